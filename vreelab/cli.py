@@ -1,0 +1,324 @@
+"""`python -m vreelab ...`: the toolkit's command line.
+
+Every command prints a readable summary, or with ``--json`` one JSON object on
+stdout (logs and warnings go to stderr). Bad input gives one line on stderr
+naming the file or field and exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from . import calibration, datasets
+from .geometry import Camera, load_cameras, save_cameras
+from .sources.images import expand_image_paths, read_gray
+
+EXIT_BAD_INPUT = 2
+
+
+class CommandError(Exception):
+    """A failure to report as one line and a non-zero exit code."""
+
+    def __init__(self, message: str, code: int = EXIT_BAD_INPUT, result: dict | None = None):
+        super().__init__(message)
+        self.code = code
+        self.result = result
+
+
+def main(argv=None) -> int:
+    parser = _build_parser()
+    args = parser.parse_args(argv)
+    if not hasattr(args, "run"):
+        parser.print_help()
+        return EXIT_BAD_INPUT
+    try:
+        result, text = args.run(args)
+    except CommandError as exc:
+        if exc.result is not None and args.json:
+            _print_json(exc.result)
+        print(f"vreelab: error: {exc}", file=sys.stderr)
+        return exc.code
+    except (ValueError, OSError) as exc:
+        print(f"vreelab: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.json:
+        _print_json(result)
+    else:
+        print(text)
+    return 0
+
+
+def _print_json(result: dict) -> None:
+    print(json.dumps(result, default=_json_default))
+
+
+def _json_default(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m vreelab",
+        description="vreelab: hybrid optical + inertial motion capture for a VR climbing wall.",
+    )
+    commands = parser.add_subparsers(title="commands", metavar="COMMAND")
+
+    demo = commands.add_parser(
+        "demo",
+        help="the main job on the embedded data (for now: calibration of the real sample set)",
+    )
+    demo.add_argument("--out", type=Path, default=Path("vreelab-demo"),
+                      help="folder for the camera file and the picture (default: ./vreelab-demo)")
+    _add_json(demo)
+    demo.set_defaults(run=_run_demo)
+
+    calibrate = commands.add_parser("calibrate", help="camera calibration").add_subparsers(
+        title="calibrations", metavar="KIND"
+    )
+
+    intrinsics = calibrate.add_parser("intrinsics", help="Zhang calibration of one camera")
+    intrinsics.add_argument("images", nargs="+", type=Path, help="checkerboard images or folders")
+    _add_board_options(intrinsics)
+    intrinsics.add_argument("--name", default="camera", help="camera name in the file")
+    intrinsics.add_argument("--rig", default="", help="rig name in the file")
+    intrinsics.add_argument("--role", default="ir", choices=("ir", "rgb"))
+    intrinsics.add_argument("--out", type=Path, required=True, help="camera file to write")
+    _add_json(intrinsics)
+    intrinsics.set_defaults(run=_run_intrinsics)
+
+    stereo = calibrate.add_parser("stereo", help="intrinsics of two cameras and their relative pose")
+    stereo.add_argument("--left", nargs="+", type=Path, required=True, help="left images or folder")
+    stereo.add_argument("--right", nargs="+", type=Path, required=True,
+                        help="right images or folder, paired with --left in order")
+    _add_board_options(stereo)
+    stereo.add_argument("--names", default="left,right", help="camera names (default left,right)")
+    stereo.add_argument("--rig", default="", help="rig name in the file")
+    stereo.add_argument("--out", type=Path, required=True, help="camera file to write")
+    _add_json(stereo)
+    stereo.set_defaults(run=_run_stereo)
+
+    extrinsics = calibrate.add_parser(
+        "extrinsics", help="world pose of each camera from one view of the wall's ChArUco board"
+    )
+    extrinsics.add_argument("--cameras", type=Path, required=True, help="camera file")
+    extrinsics.add_argument("images", nargs="+", type=Path,
+                            help="one image of the wall board per camera, in the file's order")
+    defaults = calibration.WallBoard()
+    extrinsics.add_argument("--board", default=f"{defaults.squares_x}x{defaults.squares_y}",
+                            help="squares across x down (default %(default)s)")
+    extrinsics.add_argument("--square-mm", type=float, default=defaults.square_mm)
+    extrinsics.add_argument("--marker-mm", type=float, default=defaults.marker_mm)
+    extrinsics.add_argument("--dictionary", default=defaults.dictionary)
+    extrinsics.add_argument("--out", type=Path, help="camera file to write (default: update --cameras)")
+    _add_json(extrinsics)
+    extrinsics.set_defaults(run=_run_extrinsics)
+    return parser
+
+
+def _add_json(parser):
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _add_board_options(parser):
+    parser.add_argument("--pattern", default="9x6", help="inner corners, COLUMNSxROWS (default 9x6)")
+    parser.add_argument("--square-mm", type=float, default=25.0, help="square size, mm (default 25)")
+    parser.add_argument("--max-view-error", type=_threshold, default=calibration.THESIS_MAX_VIEW_ERROR_PX,
+                        help="drop views whose mean error exceeds this many px and calibrate "
+                             "again (thesis 5.1.1; default 1); 0 or none keeps every view")
+    parser.add_argument("--subpix-window", type=_subpix_window,
+                        default=calibration.OPENCV_SUBPIX_WINDOW,
+                        help="half size of the corner refinement window in px, or auto "
+                             "(default 11, OpenCV's)")
+
+
+def _threshold(text: str) -> float | None:
+    if text.lower() in ("none", "0", "off"):
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of pixels or none, got {text!r}") from None
+    if not np.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative number, got {text!r}")
+    return value or None
+
+
+def _subpix_window(text: str) -> int | str:
+    if text == "auto":
+        return text
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number or auto, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected at least 1, got {value}")
+    return value
+
+
+# --- commands --------------------------------------------------------------------
+
+
+def _load_views(items, board, subpix_window):
+    paths = expand_image_paths(items)
+    images = [read_gray(p) for p in paths]
+    sizes = {(im.shape[1], im.shape[0]) for im in images}
+    if len(sizes) > 1:
+        first = (images[0].shape[1], images[0].shape[0])
+        odd = next(p for p, im in zip(paths, images, strict=True)
+                   if (im.shape[1], im.shape[0]) != first)
+        raise ValueError(f"{odd}: image size differs from {paths[0]} ({first[0]}x{first[1]})")
+    views = calibration.detect_checkerboard_views(images, board, [p.name for p in paths],
+                                                  subpix_window)
+    return views, sizes.pop()
+
+
+def _report_not_found(result):
+    for name in result.not_found:
+        print(f"vreelab: warning: board not found in {name}", file=sys.stderr)
+
+
+def _run_intrinsics(args):
+    board = calibration.Checkerboard.from_pattern(args.pattern, args.square_mm)
+    views, size = _load_views(args.images, board, args.subpix_window)
+    result = calibration.calibrate_intrinsics(views, size, max_view_error=args.max_view_error,
+                                              name=args.name, rig=args.rig, role=args.role)
+    _report_not_found(result)
+    save_cameras(args.out, [result.camera])
+    summary = result.summary() | {"out": str(args.out)}
+    return summary, _intrinsics_text(result) + f"\nwrote {args.out}"
+
+
+def _intrinsics_text(result) -> str:
+    K = result.camera.K
+    lines = [
+        f"camera {result.camera.name}: {len(result.views)} views used, rms {result.rms:.4f} px",
+        f"  fx {K[0, 0]:.2f}  fy {K[1, 1]:.2f}  cx {K[0, 2]:.2f}  cy {K[1, 2]:.2f} px",
+        "  dist " + " ".join(f"{d:+.5f}" for d in result.camera.dist),
+    ]
+    if result.dropped:
+        lines.append(f"  dropped (mean error above threshold): {', '.join(result.dropped)}")
+    if result.not_found:
+        lines.append(f"  board not found: {', '.join(result.not_found)}")
+    worst = max(result.per_view_errors.items(), key=lambda kv: kv[1])
+    lines.append(f"  worst view {worst[0]}: {worst[1]:.3f} px mean")
+    return "\n".join(lines)
+
+
+def _run_stereo(args):
+    board = calibration.Checkerboard.from_pattern(args.pattern, args.square_mm)
+    names = tuple(n.strip() for n in args.names.split(","))
+    if len(names) != 2 or not all(names) or names[0] == names[1]:
+        raise ValueError(f"--names: expected two different names such as left,right, got {args.names!r}")
+    left, left_size = _load_views(args.left, board, args.subpix_window)
+    right, right_size = _load_views(args.right, board, args.subpix_window)
+    if len(left) != len(right):
+        raise ValueError(f"--right: {len(right)} right images for {len(left)} left images")
+    result = calibration.calibrate_stereo(left, right, left_size, right_size,
+                                          max_view_error=args.max_view_error, names=names,
+                                          rig=args.rig)
+    _report_not_found(result.left)
+    _report_not_found(result.right)
+    save_cameras(args.out, result.cameras)
+    text = "\n".join([
+        _intrinsics_text(result.left),
+        _intrinsics_text(result.right),
+        f"stereo: {result.summary()['pairs']} pairs, rms {result.rms:.4f} px, "
+        f"baseline {result.baseline_mm:.2f} mm",
+        f"wrote {args.out}",
+    ])
+    return result.summary() | {"out": str(args.out)}, text
+
+
+def _run_extrinsics(args):
+    cameras = load_cameras(args.cameras)
+    if len(args.images) != len(cameras):
+        raise ValueError(
+            f"{args.cameras}: holds {len(cameras)} cameras, got {len(args.images)} images "
+            "(one per camera, in the file's order)"
+        )
+    try:
+        squares_x, squares_y = (int(v) for v in args.board.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--board: expected SQUARESxSQUARES such as 7x5, got {args.board!r}") from None
+    board = calibration.WallBoard(squares_x, squares_y, args.square_mm, args.marker_mm,
+                                  args.dictionary)
+    updated: list[Camera] = []
+    per_camera, failures = {}, []
+    for camera, path in zip(cameras, args.images, strict=True):
+        try:
+            image = read_gray(path)
+            result = calibration.calibrate_extrinsics(camera, image, board, image_name=str(path))
+        except ValueError as exc:
+            # The other cameras go on; this one keeps what the file had.
+            failures.append(str(exc))
+            per_camera[camera.name] = {"image": str(path), "error": str(exc)}
+            updated.append(camera)
+            continue
+        updated.append(result.camera)
+        per_camera[camera.name] = {
+            "image": str(path),
+            "reprojection_error_px": result.reprojection_error_px,
+            "corners": len(result.view.ids),
+            "center_mm": result.camera.center.tolist(),
+        }
+    out = args.out or args.cameras
+    if len(failures) < len(cameras):
+        save_cameras(out, updated)
+    summary = {"cameras": per_camera, "out": str(out) if len(failures) < len(cameras) else None}
+    lines = []
+    for name, entry in per_camera.items():
+        if "error" in entry:
+            lines.append(f"camera {name}: FAILED: {entry['error']}")
+        else:
+            x, y, z = entry["center_mm"]
+            lines.append(f"camera {name}: {entry['corners']} corners, reprojection "
+                         f"{entry['reprojection_error_px']:.3f} px, centre "
+                         f"({x:.0f}, {y:.0f}, {z:.0f}) mm")
+    if failures:
+        raise CommandError("; ".join(failures), result=summary)
+    lines.append(f"wrote {out}")
+    return summary, "\n".join(lines)
+
+
+def _run_demo(args):
+    from . import plots  # matplotlib only where a picture is drawn
+
+    folder = datasets.data_path("calibration", "opencv-9x6-stereo")
+    board = calibration.Checkerboard(9, 6, 25.0)
+    left_paths = sorted(folder.glob("left*.jpg"))
+    right_paths = sorted(folder.glob("right*.jpg"))
+    left = calibration.detect_checkerboard_views([read_gray(p) for p in left_paths], board,
+                                                 [p.name for p in left_paths])
+    right = calibration.detect_checkerboard_views([read_gray(p) for p in right_paths], board,
+                                                  [p.name for p in right_paths])
+    size = read_gray(left_paths[0]).shape[::-1]
+    result = calibration.calibrate_stereo(left, right, size, names=("left", "right"))
+    args.out.mkdir(parents=True, exist_ok=True)
+    cameras_file = args.out / "cameras.json"
+    save_cameras(cameras_file, result.cameras)
+    picture = args.out / "reprojection_errors.png"
+    plots.save_view_error_figure(result.left, picture,
+                                 threshold=calibration.THESIS_MAX_VIEW_ERROR_PX)
+    summary = {
+        "data": "calibration/opencv-9x6-stereo (13 real stereo pairs)",
+        "stereo": result.summary(),
+        "cameras_file": str(cameras_file),
+        "picture": str(picture),
+    }
+    text = "\n".join([
+        "vreelab demo: calibration of the real 9x6 stereo sample set (thesis 5.1.1, Fig. 5.8)",
+        _intrinsics_text(result.left),
+        _intrinsics_text(result.right),
+        f"stereo: rms {result.rms:.4f} px, baseline {result.baseline_mm:.2f} mm",
+        f"wrote {cameras_file} and {picture}",
+    ])
+    return summary, text

@@ -1,0 +1,93 @@
+"""Plot helpers shared by the notebooks, the evaluation scripts and the demo.
+
+Each takes matplotlib axes (or a path) and data; none computes a result.
+"""
+
+from __future__ import annotations
+
+import cv2
+import matplotlib.pyplot as plt
+import numpy as np
+
+
+def plot_view_errors(ax, names, errors, threshold=None, title=None, dropped=()):
+    """Bar chart of per-view mean reprojection errors (thesis Fig. 5.8).
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    names : sequence of str
+    errors : sequence of float
+        Mean pixel distance per view.
+    threshold : float, optional
+        Drawn as a dashed line.
+    dropped : sequence of str
+        Views drawn in red (the ones the refinement removes).
+    """
+    errors = np.asarray(errors, float)
+    colors = ["tab:red" if n in dropped else "tab:blue" for n in names]
+    ax.bar(range(len(errors)), errors, color=colors)
+    ax.set_xticks(range(len(errors)), [_short(n) for n in names], rotation=60, fontsize=8)
+    ax.axhline(errors.mean(), color="tab:orange", lw=1, label=f"mean {errors.mean():.3f} px")
+    if threshold:
+        ax.axhline(threshold, color="k", ls="--", lw=1, label=f"threshold {threshold:g} px")
+    ax.set_ylabel("mean reprojection error (px)")
+    if title:
+        ax.set_title(title)
+    ax.legend(fontsize=8)
+    return ax
+
+
+def plot_calibration_rounds(result, threshold=None, axes=None):
+    """First and last round of an intrinsic calibration side by side (Fig. 5.8a, b)."""
+    if axes is None:
+        _, axes = plt.subplots(1, 2, figsize=(11, 3.6), sharey=True, layout="constrained")
+    first, last = result.rounds[0], result.rounds[-1]
+    plot_view_errors(axes[0], first.names, first.per_view_errors, threshold,
+                     f"all views: rms {first.rms:.3f} px", dropped=result.dropped)
+    plot_view_errors(axes[1], last.names, last.per_view_errors, threshold,
+                     f"after refinement: rms {last.rms:.3f} px")
+    return axes
+
+
+def save_view_error_figure(result, path, threshold=None):
+    """Write :func:`plot_calibration_rounds` to an image file."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.6), sharey=True, layout="constrained")
+    plot_calibration_rounds(result, threshold, axes)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def draw_corners(image, view, pattern_size=None):
+    """Colour copy of an image with the detected board corners drawn, BGR uint8.
+
+    ``pattern_size`` (columns, rows) draws OpenCV's connected checkerboard;
+    otherwise each corner is a circle with its id.
+    """
+    canvas = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2 else image.copy()
+    points = view.image_points.astype(np.float32)
+    if pattern_size is not None and view.found:
+        cv2.drawChessboardCorners(canvas, pattern_size, points.reshape(-1, 1, 2), True)
+        cv2.circle(canvas, tuple(np.round(points[0]).astype(int)), 8, (0, 0, 255), 2)
+        return canvas
+    for point, idx in zip(points, view.ids, strict=True):
+        center = tuple(np.round(point).astype(int))
+        cv2.circle(canvas, center, 4, (0, 0, 255), 1)
+        cv2.putText(canvas, str(idx), center, cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 160, 0), 1)
+    return canvas
+
+
+def show_bgr(ax, image, title=None):
+    """Show a BGR or grey uint8 image on matplotlib axes."""
+    if image.ndim == 3:
+        ax.imshow(image[..., ::-1])
+    else:
+        ax.imshow(image, cmap="gray", vmin=0, vmax=255)
+    ax.set_axis_off()
+    if title:
+        ax.set_title(title, fontsize=9)
+    return ax
+
+
+def _short(name: str) -> str:
+    return name.rsplit(".", 1)[0]
