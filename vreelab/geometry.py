@@ -583,8 +583,9 @@ def look_at(center, target, up=(0.0, 1.0, 0.0), roll: float = 0.0):
 
     The image's x axis points along ``target - center`` x ``up`` (to the right
     for an upright camera), y down, z along the view direction. ``roll``
-    (radians) turns the camera about its optical axis, clockwise in the image:
-    ``pi / 2`` gives the thesis' portrait cameras.
+    (radians) turns the camera about its optical axis: with ``pi / 2`` (a
+    portrait camera, as in the thesis' rigs) the world's ``up`` points to the
+    image's left (-x), with ``-pi / 2`` to its right.
 
     Returns
     -------

@@ -1,0 +1,34 @@
+"""Synthetic cameras with known truth, shared by the tests."""
+
+import math
+
+import numpy as np
+
+from vreelab.geometry import Camera, look_at
+
+#: A Logitech C920 at 1920x1080: 78 degree diagonal field of view (datasheet).
+C920_FOCAL_PX = (math.hypot(1920, 1080) / 2) / math.tan(math.radians(78 / 2))
+
+#: The real sample set's left-camera distortion (strong barrel with a large k3).
+REAL_SET_DIST = np.array([-0.2651, -0.0467, 0.00183, -0.00031, 0.2523])
+
+C920_DIST = np.array([0.08, -0.2, 0.001, -0.0005, 0.1])
+
+
+def portrait_c920(name, center, target, roll=math.pi / 2, rig="", dist=C920_DIST):
+    """A C920 turned to portrait (1080 x 1920), as in the thesis' rigs."""
+    K = np.array([[C920_FOCAL_PX, 0, 540.0], [0, C920_FOCAL_PX, 960.0], [0, 0, 1]])
+    R, t = look_at(center, target, roll=roll)
+    return Camera(name, K, dist, (1080, 1920), R, t, rig=rig)
+
+
+def wall_rigs(target=(240.0, -160.0, 0.0)):
+    """Two mirrored rigs 2.5 m in front of the wall, each a high and a low portrait camera
+    2 m apart, tilted inwards; ``right-low`` is mounted upside down."""
+    return [
+        portrait_c920("left-high", (-1200, 1000, 2500), target, rig="left"),
+        portrait_c920("left-low", (-1200, -1000, 2500), target, rig="left"),
+        portrait_c920("right-high", (1700, 1000, 2500), target, roll=-math.pi / 2, rig="right"),
+        portrait_c920("right-low", (1700, -1000, 2500), target, roll=-math.pi / 2 + math.pi,
+                      rig="right"),
+    ]
