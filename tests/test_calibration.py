@@ -251,9 +251,9 @@ def test_wall_board_world_frame_conventions():
 def test_extrinsics_without_the_board_fail_with_the_image_name():
     camera = wall_rigs()[0]
     blank = np.full((1920, 1080), 90, np.uint8)
-    with pytest.raises(ValueError, match="shot.png: wall board not found"):
+    with pytest.raises(ValueError, match=r"shot\.png: wall board not found"):
         calibration.calibrate_extrinsics(camera, blank, image_name="shot.png")
-    with pytest.raises(ValueError, match="shot.png: image is 640x480"):
+    with pytest.raises(ValueError, match=r"shot\.png: image is 640x480"):
         calibration.calibrate_extrinsics(camera, np.zeros((480, 640), np.uint8),
                                          image_name="shot.png")
 

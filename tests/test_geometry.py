@@ -177,7 +177,7 @@ def test_look_at_centres_the_target_and_portrait_turns_the_image():
 
 def test_reprojection_errors_is_pixel_distance():
     cam = portrait_c920("c", (0, 0, 2500), (0, 0, 0))
-    uv = project_points(cam, [[0, 0, 0], [10, 0, 0]]) + [[3.0, 4.0], [0.0, 0.0]]
+    uv = project_points(cam, [[0, 0, 0], [10, 0, 0]]) + np.array([[3.0, 4.0], [0.0, 0.0]])
     np.testing.assert_allclose(reprojection_errors(cam, [[0, 0, 0], [10, 0, 0]], uv), [5.0, 0.0],
                                atol=1e-9)
 

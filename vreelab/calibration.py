@@ -591,7 +591,7 @@ def _pair_pose(cam_a: Camera, cam_b: Camera, views_a, views_b):
 
 
 def _board_pose(camera: Camera, view: BoardView):
-    ok, rvec, tvec = cv2.solvePnP(view.object_points, view.image_points, camera.K, camera.dist)
+    _, rvec, tvec = cv2.solvePnP(view.object_points, view.image_points, camera.K, camera.dist)
     R, _ = cv2.Rodrigues(rvec)
     return R, np.ravel(tvec)
 

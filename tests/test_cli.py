@@ -1,0 +1,218 @@
+import json
+import shutil
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+from synthetic import wall_rigs
+
+from vreelab.calibration import WallBoard
+from vreelab.cli import main
+from vreelab.datasets import data_path
+from vreelab.geometry import Camera, load_cameras, rotation_angle, save_cameras
+from vreelab.sim.boards import render_texture, wall_board_texture
+
+REAL_SET = data_path("calibration", "opencv-9x6-stereo")
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def run_process(*argv):
+    """The CLI as a user runs it, to see exit code and stderr with no traceback."""
+    return subprocess.run([sys.executable, "-m", "vreelab", *map(str, argv)],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_help_lists_the_commands():
+    result = run_process("--help")
+    assert result.returncode == 0
+    for command in ("demo", "calibrate"):
+        assert command in result.stdout
+    sub = run_process("calibrate", "--help")
+    for kind in ("intrinsics", "stereo", "extrinsics"):
+        assert kind in sub.stdout
+
+
+def test_calibrate_intrinsics_json_and_camera_file(capsys, tmp_path):
+    out = tmp_path / "left.json"
+    left = sorted(REAL_SET.glob("left*.jpg"))
+    code, stdout, _ = run(capsys, "calibrate", "intrinsics", *left, "--pattern", "9x6",
+                          "--square-mm", "25", "--max-view-error", "0.5", "--out", out, "--json")
+    assert code == 0
+    result = json.loads(stdout)
+    assert result["dropped"] == ["left02.jpg"]
+    assert set(result["per_view_errors"]) == {p.name for p in left} - {"left02.jpg"}
+    assert result["initial_per_view_errors"]["left02.jpg"] > 0.7
+    assert result["rms"] < result["initial_rms"]
+    camera = load_cameras(out)[0]
+    np.testing.assert_allclose(camera.K, result["K"])
+    assert camera.image_size == (640, 480) and not camera.has_pose
+
+
+@pytest.mark.parametrize("keep_all", ["0", "none"])
+def test_max_view_error_zero_or_none_keeps_every_view(capsys, tmp_path, keep_all):
+    folder = tmp_path / "left"
+    folder.mkdir()
+    for path in REAL_SET.glob("left*.jpg"):
+        shutil.copy(path, folder)
+    code, stdout, _ = run(capsys, "calibrate", "intrinsics", folder, "--max-view-error", keep_all,
+                          "--out", tmp_path / "c.json", "--json")
+    result = json.loads(stdout)
+    assert code == 0 and result["dropped"] == [] and len(result["per_view_errors"]) == 13
+    assert result["per_view_errors"]["left02.jpg"] > 0.7
+
+
+def test_calibrate_stereo_reports_baseline(capsys, tmp_path):
+    out = tmp_path / "pair.json"
+    code, stdout, _ = run(capsys, "calibrate", "stereo",
+                          "--left", *sorted(REAL_SET.glob("left*.jpg")),
+                          "--right", *sorted(REAL_SET.glob("right*.jpg")),
+                          "--out", out, "--json")
+    assert code == 0
+    result = json.loads(stdout)
+    cameras = load_cameras(out)
+    assert [c.name for c in cameras] == ["left", "right"]
+    baseline = np.linalg.norm(cameras[1].center - cameras[0].center)
+    assert result["baseline_mm"] == pytest.approx(baseline)
+    assert result["rms"] < 0.6 and len(result["T"]) == 3 and len(result["R"]) == 3
+
+
+def test_readable_summary_without_json(capsys, tmp_path):
+    code, stdout, _ = run(capsys, "calibrate", "intrinsics", *sorted(REAL_SET.glob("right*.jpg")),
+                          "--out", tmp_path / "c.json")
+    assert code == 0 and "rms" in stdout and "fx" in stdout
+    with pytest.raises(json.JSONDecodeError):
+        json.loads(stdout)
+
+
+@pytest.fixture(scope="module")
+def wall_shots(tmp_path_factory):
+    """A camera file of both rigs (intrinsics only) and one wall-board image per camera."""
+    folder = tmp_path_factory.mktemp("wall")
+    rng = np.random.default_rng(9)
+    texture = wall_board_texture(WallBoard())
+    truth = wall_rigs()
+    images = []
+    for cam in truth:
+        path = folder / f"{cam.name}.png"
+        cv2.imwrite(str(path), render_texture(cam, texture, background=70, blur_sigma_px=0.6,
+                                              noise_std=2.0, rng=rng))
+        images.append(path)
+    cams_file = folder / "cams.json"
+    save_cameras(cams_file, [Camera(c.name, c.K, c.dist, c.image_size, rig=c.rig) for c in truth])
+    return truth, cams_file, images
+
+
+def test_calibrate_extrinsics_writes_world_poses(capsys, tmp_path, wall_shots):
+    truth, cams_file, images = wall_shots
+    out = tmp_path / "posed.json"
+    code, stdout, _ = run(capsys, "calibrate", "extrinsics", "--cameras", cams_file, *images,
+                          "--out", out, "--json")
+    assert code == 0
+    result = json.loads(stdout)
+    assert set(result["cameras"]) == {c.name for c in truth}
+    for cam, loaded in zip(truth, load_cameras(out), strict=True):
+        assert result["cameras"][cam.name]["reprojection_error_px"] < 0.2
+        np.testing.assert_allclose(loaded.t, cam.t, atol=2.0)
+        assert rotation_angle(loaded.R @ cam.R.T) < np.radians(0.15)
+
+
+def test_extrinsics_go_on_for_the_other_cameras_when_one_image_lacks_the_board(tmp_path, wall_shots):
+    _, cams_file, images = wall_shots
+    blank = tmp_path / "blank.png"
+    cv2.imwrite(str(blank), np.full((1920, 1080), 80, np.uint8))
+    out = tmp_path / "posed.json"
+    result = run_process("calibrate", "extrinsics", "--cameras", cams_file, images[0], blank,
+                         *images[2:], "--out", out, "--json")
+    assert result.returncode == 2
+    assert "blank.png: wall board not found" in result.stderr
+    assert "Traceback" not in result.stderr
+    summary = json.loads(result.stdout)
+    assert "error" in summary["cameras"]["left-low"]
+    posed = load_cameras(out)
+    assert [c.has_pose for c in posed] == [True, False, True, True]
+
+
+# --- bad input: one clear line, exit code 2, no traceback --------------------------
+
+
+def _assert_clean_failure(result, *fragments):
+    assert result.returncode == 2, result.stderr
+    assert "Traceback" not in result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("vreelab: error:")
+    for fragment in fragments:
+        assert fragment in lines[0]
+
+
+def test_empty_folder(tmp_path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    result = run_process("calibrate", "intrinsics", empty, "--out", tmp_path / "c.json")
+    _assert_clean_failure(result, "empty", "no image files")
+
+
+def test_file_that_is_not_an_image(tmp_path):
+    fake = tmp_path / "left01.jpg"
+    fake.write_text("this is not a JPEG")
+    result = run_process("calibrate", "intrinsics", fake, "--out", tmp_path / "c.json")
+    _assert_clean_failure(result, "left01.jpg", "not a readable image")
+    assert not (tmp_path / "c.json").exists()
+
+
+def test_board_never_found(tmp_path):
+    rng = np.random.default_rng(0)
+    for i in range(3):
+        cv2.imwrite(str(tmp_path / f"noise{i}.png"), rng.integers(0, 255, (480, 640), np.uint8))
+    result = run_process("calibrate", "intrinsics", tmp_path, "--out", tmp_path / "c.json")
+    _assert_clean_failure(result, "found in 0 of 3 images")
+
+
+def test_truncated_camera_file(tmp_path, wall_shots):
+    _, cams_file, images = wall_shots
+    broken = tmp_path / "cams.json"
+    broken.write_text(cams_file.read_text()[:300])
+    result = run_process("calibrate", "extrinsics", "--cameras", broken, *images)
+    _assert_clean_failure(result, "cams.json", "not valid JSON")
+
+
+def test_camera_file_with_a_missing_field(tmp_path, wall_shots):
+    _, cams_file, images = wall_shots
+    data = json.loads(cams_file.read_text())
+    del data["cameras"][2]["dist"]
+    broken = tmp_path / "cams.json"
+    broken.write_text(json.dumps(data))
+    result = run_process("calibrate", "extrinsics", "--cameras", broken, *images)
+    _assert_clean_failure(result, "cams.json", "cameras[2].dist: missing")
+
+
+def test_missing_image_and_wrong_image_count(tmp_path, wall_shots):
+    _, cams_file, images = wall_shots
+    result = run_process("calibrate", "intrinsics", tmp_path / "nope.jpg", "--out", tmp_path / "c.json")
+    _assert_clean_failure(result, "nope.jpg", "no such file")
+    result = run_process("calibrate", "extrinsics", "--cameras", cams_file, *images[:2])
+    _assert_clean_failure(result, "holds 4 cameras, got 2 images")
+
+
+def test_bad_option_values_exit_with_2(tmp_path):
+    result = run_process("calibrate", "intrinsics", REAL_SET, "--pattern", "nine", "--out",
+                         tmp_path / "c.json")
+    _assert_clean_failure(result, "pattern")
+    result = run_process("calibrate", "intrinsics", REAL_SET, "--max-view-error", "-3",
+                         "--out", tmp_path / "c.json")
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+
+
+def test_demo_runs_on_the_shipped_data(capsys, tmp_path):
+    code, stdout, _ = run(capsys, "demo", "--out", tmp_path, "--json")
+    assert code == 0
+    result = json.loads(stdout)
+    assert (tmp_path / "cameras.json").exists() and (tmp_path / "reprojection_errors.png").exists()
+    assert result["stereo"]["baseline_mm"] > 0
+    assert len(load_cameras(tmp_path / "cameras.json")) == 2
