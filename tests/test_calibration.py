@@ -73,9 +73,12 @@ def test_auto_window_removes_the_left02_artefact():
     images = [read_gray(p) for p in paths]
     names = [p.name for p in paths]
     auto = calibration.detect_checkerboard_views(images, BOARD_9X6, names, subpix_window="auto")
-    spacing = {v.name: calibration.corner_spacing(v.image_points, BOARD_9X6) for v in auto}
-    # OpenCV's 23 px window spans left02's corner spacing, and no other view's.
-    assert spacing["left02.jpg"] < 2 * 11 + 1 < min(v for n, v in spacing.items() if n != "left02.jpg")
+    fixed = calibration.detect_checkerboard_views(images[1:2], BOARD_9X6, names[1:2])[0]
+    assert fixed.name == "left02.jpg" == auto[1].name
+    # The fixed window pulls only the corners at the row ends (next to the board's narrow
+    # outer squares), by pixels; the inner corners agree to a tenth of a pixel.
+    moved = np.linalg.norm(fixed.image_points - auto[1].image_points, axis=1).reshape(6, 9)
+    assert moved[:, 0].min() > 1.0 and moved[:, 1:].max() < 0.2
     result = calibration.calibrate_intrinsics(auto, (640, 480), max_view_error=0.5)
     assert result.dropped == ()
     assert result.per_view_errors["left02.jpg"] < 0.3

@@ -220,10 +220,12 @@ def detect_checkerboard(
         Half size of ``cv2.cornerSubPix``'s search window, px. The default 11
         is OpenCV's calibration sample's (and what its reference calibration of
         the real sample set used). ``"auto"`` takes 40 % of the smallest
-        corner spacing in the image, so the window never reaches a
-        neighbouring corner; a fixed window that does pulls the corners of
-        small or oblique boards off (the sample set's ``left02``, with a
-        spacing of 21.8 px against the 23 px window, is its "outlier").
+        corner spacing in the image, so the window stays within the squares
+        around its corner. A fixed window on a small or oblique board reaches
+        past the outermost squares (printed narrower than the others on the
+        sample set's board) into the board's edge and pulls the corners at
+        the ends of the rows off by several pixels: that is what makes the
+        sample set's ``left02`` its "outlier" view.
     """
     gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
@@ -660,6 +662,11 @@ class StereoCalibration:
     def rms(self) -> float:
         return next(iter(self.rig.rms.values()))
 
+    @property
+    def pairs(self) -> int:
+        """Number of image pairs the relative pose was estimated from."""
+        return self.rig.shared_views[self.cameras[1].name]
+
     def summary(self) -> dict:
         return {
             "left": self.left.summary(),
@@ -668,7 +675,7 @@ class StereoCalibration:
             "T": self.T.tolist(),
             "baseline_mm": self.baseline_mm,
             "rms": self.rms,
-            "pairs": self.rig.shared_views[self.cameras[1].name],
+            "pairs": self.pairs,
         }
 
 

@@ -231,7 +231,7 @@ def _run_stereo(args):
     text = "\n".join([
         _intrinsics_text(result.left),
         _intrinsics_text(result.right),
-        f"stereo: {result.summary()['pairs']} pairs, rms {result.rms:.4f} px, "
+        f"stereo: {result.pairs} pairs, rms {result.rms:.4f} px, "
         f"baseline {result.baseline_mm:.2f} mm",
         f"wrote {args.out}",
     ])

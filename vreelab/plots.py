@@ -45,15 +45,24 @@ def plot_calibration_rounds(result, threshold=None, axes=None):
     first, last = result.rounds[0], result.rounds[-1]
     plot_view_errors(axes[0], first.names, first.per_view_errors, threshold,
                      f"all views: rms {first.rms:.3f} px", dropped=result.dropped)
-    plot_view_errors(axes[1], last.names, last.per_view_errors, threshold,
-                     f"after refinement: rms {last.rms:.3f} px")
+    if result.dropped:
+        second = f"after dropping {len(result.dropped)} view(s): rms {last.rms:.3f} px"
+    else:
+        second = f"nothing above the threshold, nothing dropped: rms {last.rms:.3f} px"
+    plot_view_errors(axes[1], last.names, last.per_view_errors, threshold, second)
     return axes
 
 
 def save_view_error_figure(result, path, threshold=None):
-    """Write :func:`plot_calibration_rounds` to an image file."""
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.6), sharey=True, layout="constrained")
-    plot_calibration_rounds(result, threshold, axes)
+    """Write :func:`plot_calibration_rounds` to an image file (one panel if nothing was dropped)."""
+    if len(result.rounds) == 1:
+        fig, ax = plt.subplots(figsize=(6, 3.6), layout="constrained")
+        first = result.rounds[0]
+        plot_view_errors(ax, first.names, first.per_view_errors, threshold,
+                         f"{result.camera.name}: rms {first.rms:.3f} px, no view above the threshold")
+    else:
+        fig, axes = plt.subplots(1, 2, figsize=(11, 3.6), sharey=True, layout="constrained")
+        plot_calibration_rounds(result, threshold, axes)
     fig.savefig(path, dpi=100)
     plt.close(fig)
 
@@ -91,3 +100,40 @@ def show_bgr(ax, image, title=None):
 
 def _short(name: str) -> str:
     return name.rsplit(".", 1)[0]
+
+
+def plot_subpix_window(ax, image, corner, half_window, other=None, span=None, title=None,
+                       labels=("window centre", "other estimate")):
+    """Crop around one corner with ``cv2.cornerSubPix``'s (2 * half_window + 1) px window drawn.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    image : ndarray (H, W) uint8
+    corner : (2,) pixels
+        The window's centre, drawn as '+'.
+    half_window : int
+    other : (2,) pixels, optional
+        A second estimate of the same corner, drawn as 'x'.
+    span : float, optional
+        Half size of the crop, px (default three half windows).
+    labels : (str, str)
+        Legend entries of the centre and of the other estimate.
+    """
+    from matplotlib.patches import Rectangle
+
+    x, y = corner
+    span = span or 3 * half_window
+    ax.imshow(image, cmap="gray", vmin=0, vmax=255)
+    side = 2 * half_window + 1
+    ax.add_patch(Rectangle((x - half_window - 0.5, y - half_window - 0.5), side, side,
+                           fill=False, color="gold", lw=1.5, label=f"{side} px window"))
+    if other is not None:
+        ax.plot(*other, "x", color="red", ms=10, mew=2, label=labels[1])
+    ax.plot(x, y, "+", color="lime", ms=12, mew=2, label=labels[0])
+    ax.set_xlim(x - span, x + span)
+    ax.set_ylim(y + span, y - span)
+    if title:
+        ax.set_title(title)
+    ax.legend(fontsize=8, loc="upper left")
+    return ax

@@ -1,0 +1,182 @@
+"""Intrinsic calibration experiment (thesis 5.1.1, Fig. 5.8) on OpenCV's 9x6 stereo sample set.
+
+Runs the calibrations of ``notebooks/01_calibration.ipynb`` and writes, into ``--out``:
+
+* ``calibration_reprojection_errors.png``: per-view mean reprojection errors of the left
+  camera before and after dropping the views above 0.5 px (Fig. 5.8a, b);
+* ``calibration.csv``: the vreelab values beside the reference, with columns
+  ``quantity, thesis_or_reference, vreelab, difference, note`` (pixels, except the
+  baseline in mm; difference = vreelab - reference unless the note says). The reference is
+  ``left_intrinsics.yml``, OpenCV's own calibration of the set's left camera; the thesis
+  contributes its refinement rule (views above 1 px mean error are removed).
+
+``VREELAB_QUICK=1`` skips the re-detection with the automatic sub-pixel window (the rows
+marked "auto window"); everything else takes about a second either way.
+
+Usage: ``python evaluation/calibration.py [--out FOLDER]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+
+from vreelab import calibration, datasets, plots
+from vreelab.sources.images import read_gray
+
+DEFAULT_OUT = Path(__file__).resolve().parent / "results"
+BOARD = calibration.Checkerboard(9, 6, 25.0)  # square size as recorded with the set
+IMAGE_SIZE = (640, 480)
+#: A stricter threshold than the thesis' 1 px: the one at which this set's outlier goes.
+STRICT_MAX_VIEW_ERROR_PX = 0.5
+
+
+def load_views(folder: Path, side: str, subpix_window=calibration.OPENCV_SUBPIX_WINDOW):
+    paths = sorted(folder.glob(f"{side}*.jpg"))
+    images = [read_gray(p) for p in paths]
+    return calibration.detect_checkerboard_views(
+        images, BOARD, [p.name for p in paths], subpix_window=subpix_window
+    )
+
+
+def read_reference(path: Path) -> dict:
+    """OpenCV's calibration of the left camera: K, rms and per-view RMS errors (in list order)."""
+    storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+    reference = {
+        "K": storage.getNode("camera_matrix").mat(),
+        "rms": storage.getNode("avg_reprojection_error").real(),
+        "per_view": storage.getNode("per_view_reprojection_errors").mat().ravel(),
+    }
+    storage.release()
+    return reference
+
+
+def names_or_none(names) -> str:
+    return " ".join(names) if len(names) else "none"
+
+
+def main(argv=None) -> pd.DataFrame:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                        help="folder for the figure and the CSV (default: evaluation/results)")
+    args = parser.parse_args(argv)
+    quick = os.environ.get("VREELAB_QUICK") == "1"
+
+    folder = datasets.data_path("calibration", "opencv-9x6-stereo")
+    reference = read_reference(folder / "left_intrinsics.yml")
+    K_ref = reference["K"]
+    left, right = load_views(folder, "left"), load_views(folder, "right")
+    names = [v.name for v in left]
+    if len(reference["per_view"]) != len(names):
+        raise ValueError(f"left_intrinsics.yml: {len(reference['per_view'])} per-view errors "
+                         f"for {len(names)} left images")
+
+    thesis_px = calibration.THESIS_MAX_VIEW_ERROR_PX
+    strict_px = STRICT_MAX_VIEW_ERROR_PX
+    all_views = calibration.calibrate_intrinsics(left, IMAGE_SIZE, max_view_error=None,
+                                                 name="left")
+    thesis_rule = calibration.calibrate_intrinsics(left, IMAGE_SIZE, max_view_error=thesis_px,
+                                                   name="left")
+    strict_rule = calibration.calibrate_intrinsics(left, IMAGE_SIZE, max_view_error=strict_px,
+                                                   name="left")
+    stereo_all = calibration.calibrate_stereo(left, right, IMAGE_SIZE, max_view_error=None)
+    stereo_strict = calibration.calibrate_stereo(left, right, IMAGE_SIZE,
+                                                 max_view_error=strict_px)
+
+    K = all_views.camera.K
+    fx_rel = 100 * (K[0, 0] - K_ref[0, 0]) / K_ref[0, 0]
+    pp_diff = float(np.hypot(K[0, 2] - K_ref[0, 2], K[1, 2] - K_ref[1, 2]))
+
+    def above(threshold):
+        # The reference lists per-view RMS errors in the order of its image list.
+        return [n for n, e in zip(names, reference["per_view"], strict=True) if e > threshold]
+
+    def row(quantity, ref, value, note, difference=None):
+        if difference is None and isinstance(ref, float) and isinstance(value, float):
+            difference = value - ref
+        return {"quantity": quantity, "thesis_or_reference": ref, "vreelab": value,
+                "difference": difference, "note": note}
+
+    square_note = (f"square {BOARD.square_mm:g} mm as recorded with the set (physical size "
+                   "undocumented); the baseline scales with it")
+    rows = [
+        row("fx", float(K_ref[0, 0]), float(K[0, 0]),
+            f"{fx_rel:+.3f} %; criterion |fx difference| < 0.1 %"),
+        row("fy", float(K_ref[1, 1]), float(K[1, 1]),
+            "reference calibrated with CALIB_FIX_ASPECT_RATIO (fx = fy), vreelab frees fy"),
+        row("cx", float(K_ref[0, 2]), float(K[0, 2]),
+            f"principal point distance {pp_diff:.3f} px; criterion < 0.5 px"),
+        row("cy", float(K_ref[1, 2]), float(K[1, 2]), "see cx"),
+        row("rms all views", float(reference["rms"]), all_views.rms,
+            "cv2.calibrateCamera RMS over all corners; 11 px cornerSubPix half window as the "
+            "reference"),
+        row(f"dropped at {thesis_px:g} px (thesis rule)", names_or_none(above(thesis_px)),
+            names_or_none(thesis_rule.dropped),
+            "thesis: views with mean error > 1 px removed. vreelab measures the mean pixel "
+            "distance (as MATLAB); the reference column applies the rule to the reference's "
+            "per-view RMS", difference=""),
+        row(f"dropped at {strict_px:g} px", names_or_none(above(strict_px)),
+            names_or_none(strict_rule.dropped), "as above, stricter threshold", difference=""),
+        row(f"rms after dropping at {strict_px:g} px", "", strict_rule.rms,
+            "difference: against vreelab's rms with all views",
+            difference=strict_rule.rms - all_views.rms),
+        row(f"fx after dropping at {strict_px:g} px", float(K_ref[0, 0]),
+            float(strict_rule.camera.K[0, 0]),
+            f"{len(strict_rule.views)} of {len(names)} views"),
+        row("stereo baseline mm", "", stereo_all.baseline_mm, "all pairs; " + square_note,
+            difference=""),
+        row("stereo rms", "", stereo_all.rms,
+            "all pairs; cv2.stereoCalibrate with both intrinsics fixed", difference=""),
+        row(f"stereo baseline mm, dropping at {strict_px:g} px", "", stereo_strict.baseline_mm,
+            f"dropped {names_or_none(stereo_strict.left.dropped + stereo_strict.right.dropped)}; "
+            "difference: against all pairs",
+            difference=stereo_strict.baseline_mm - stereo_all.baseline_mm),
+        row(f"stereo rms, dropping at {strict_px:g} px", "", stereo_strict.rms,
+            "difference: against all pairs", difference=stereo_strict.rms - stereo_all.rms),
+    ]
+
+    if not quick:
+        auto = load_views(folder, "left", subpix_window="auto")
+        auto_rule = calibration.calibrate_intrinsics(auto, IMAGE_SIZE,
+                                                     max_view_error=strict_px, name="left")
+        rows += [
+            row("largest per-view error, auto window", "",
+                float(auto_rule.rounds[0].per_view_errors.max()),
+                "cornerSubPix half window 40 % of the corner spacing; difference: against the "
+                "11 px window",
+                difference=float(auto_rule.rounds[0].per_view_errors.max()
+                                 - all_views.rounds[0].per_view_errors.max())),
+            row(f"dropped at {strict_px:g} px, auto window", "",
+                names_or_none(auto_rule.dropped), "", difference=""),
+            row("rms, auto window", float(reference["rms"]), auto_rule.rms,
+                "all views kept" if not auto_rule.dropped else "after dropping"),
+            row("fx, auto window", float(K_ref[0, 0]), float(auto_rule.camera.K[0, 0]),
+                f"{100 * (auto_rule.camera.K[0, 0] / K_ref[0, 0] - 1):+.3f} %; the reference "
+                "was made with the 11 px window"),
+        ]
+
+    table = pd.DataFrame(rows, columns=["quantity", "thesis_or_reference", "vreelab",
+                                        "difference", "note"])
+    table = table.map(lambda v: round(v, 4) if isinstance(v, float) else v)
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    plots.save_view_error_figure(strict_rule, args.out / "calibration_reprojection_errors.png",
+                                 threshold=strict_px)
+    table.to_csv(args.out / "calibration.csv", index=False)
+    print(table.drop(columns="note").to_string(index=False))
+    print("\nnotes:")
+    for quantity, note in zip(table["quantity"], table["note"], strict=True):
+        if note:
+            print(f"  {quantity}: {note}")
+    print(f"\nwrote {args.out / 'calibration.csv'} and calibration_reprojection_errors.png"
+          + (" (quick mode: auto-window rows skipped)" if quick else ""))
+    return table
+
+
+if __name__ == "__main__":
+    main()

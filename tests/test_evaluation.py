@@ -1,0 +1,28 @@
+"""The evaluation scripts run and write tables whose numbers agree with the references."""
+
+import importlib.util
+from pathlib import Path
+
+import pandas as pd
+
+EVALUATION = Path(__file__).resolve().parent.parent / "evaluation"
+
+
+def load_script(name):
+    spec = importlib.util.spec_from_file_location(name, EVALUATION / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_calibration_experiment_table(tmp_path):
+    table = load_script("calibration").main(["--out", str(tmp_path)])
+    written = pd.read_csv(tmp_path / "calibration.csv")
+    assert list(written["quantity"]) == list(table["quantity"])
+    assert (tmp_path / "calibration_reprojection_errors.png").stat().st_size > 10_000
+    rows = table.set_index("quantity")
+    fx = rows.loc["fx"]
+    assert abs(fx["vreelab"] / fx["thesis_or_reference"] - 1) < 1e-3
+    assert rows.loc["dropped at 0.5 px", "vreelab"] == "left02.jpg"
+    assert rows.loc["dropped at 1 px (thesis rule)", "vreelab"] == "none"
+    assert rows.loc["rms after dropping at 0.5 px", "vreelab"] < rows.loc["rms all views", "vreelab"]
