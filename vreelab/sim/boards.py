@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.interpolate import RectBivariateSpline
 
 from ..geometry import Camera, project_points, undistort_points
 
@@ -134,27 +135,27 @@ def render_texture(
     x0, y0, x1, y1 = _texture_bounds(camera, texture)
     accumulated = np.zeros((y1 - y0, x1 - x0), np.float32)
     rows, cols = np.mgrid[y0:y1, x0:x1].astype(float)
-    box_h, box_w = rows.shape
     tex = texture.image.astype(np.float32)
     x_axis, y_axis = texture.x_axis, texture.y_axis
     basis = np.stack([x_axis, y_axis, texture.normal], axis=1)
     inverse_basis = np.linalg.inv(basis)
-    center = camera.center
+    to_local = camera.R @ inverse_basis.T
+    local_origin = inverse_basis @ (camera.center - texture.origin)
+    lens = _UndistortionGrid(camera, x0, y0, x1, y1) if accumulated.size else None
     for dy in offsets if accumulated.size else ():
         for dx in offsets:
-            uv = np.stack([cols + dx, rows + dy], axis=-1)
-            xy = undistort_points(camera, uv)
-            rays = np.concatenate([xy, np.ones((box_h, box_w, 1))], axis=-1) @ camera.R
-            # Ray-plane intersection in the texture's own coordinates.
-            local_dir = rays @ inverse_basis.T
-            local_origin = inverse_basis @ (center - texture.origin)
+            xy = lens(cols[0] + dx, rows[:, 0] + dy)
+            x, y = xy[..., 0], xy[..., 1]
+            # Ray-plane intersection in the texture's own coordinates: the ray (x, y, 1) in
+            # the camera frame has the direction (x, y, 1) @ A there.
+            dir_u = x * to_local[0, 0] + y * to_local[1, 0] + to_local[2, 0]
+            dir_v = x * to_local[0, 1] + y * to_local[1, 1] + to_local[2, 1]
+            dir_n = x * to_local[0, 2] + y * to_local[1, 2] + to_local[2, 2]
             with np.errstate(divide="ignore", invalid="ignore"):
-                depth = -local_origin[2] / local_dir[..., 2]
+                depth = -local_origin[2] / dir_n
             hit = np.isfinite(depth) & (depth > 0)
-            map_x = local_origin[0] + depth * local_dir[..., 0] - 0.5
-            map_y = local_origin[1] + depth * local_dir[..., 1] - 0.5
-            map_x = np.where(hit, map_x, -10).astype(np.float32)
-            map_y = np.where(hit, map_y, -10).astype(np.float32)
+            map_x = np.where(hit, local_origin[0] - 0.5 + depth * dir_u, -10).astype(np.float32)
+            map_y = np.where(hit, local_origin[1] - 0.5 + depth * dir_v, -10).astype(np.float32)
             accumulated += cv2.remap(tex, map_x, map_y, cv2.INTER_LINEAR,
                                      borderMode=cv2.BORDER_CONSTANT, borderValue=float(background))
     image = np.full((height, width), float(background), np.float32)
@@ -187,3 +188,19 @@ def _texture_bounds(camera: Camera, texture: PlanarTexture, pad: int = 4):
     if x1 <= x0 or y1 <= y0:
         return 0, 0, 0, 0
     return x0, y0, x1, y1
+
+
+class _UndistortionGrid:
+    """Undistorted normalised coordinates over a pixel box: exact on a coarse grid, a
+    bicubic spline in between (the lens model is smooth: at an 8 px step the spline errs by
+    well under a thousandth of a pixel, even for a strong barrel lens)."""
+
+    def __init__(self, camera: Camera, x0, y0, x1, y1, step: int = 8):
+        xs = np.arange(x0 - 2 * step, x1 + 2 * step + 1, step, dtype=float)
+        ys = np.arange(y0 - 2 * step, y1 + 2 * step + 1, step, dtype=float)
+        table = undistort_points(camera, np.stack(np.meshgrid(xs, ys), axis=-1))
+        self.splines = [RectBivariateSpline(ys, xs, table[..., k]) for k in range(2)]
+
+    def __call__(self, u, v):
+        """Normalised coordinates on the grid of columns ``u`` (W,) and rows ``v`` (H,): (H, W, 2)."""
+        return np.stack([spline(v, u, grid=True) for spline in self.splines], axis=-1)

@@ -1,0 +1,169 @@
+"""Every physical parameter of the simulated climbing wall, in one place, with its source.
+
+Each number says where it comes from: a thesis section, a datasheet, a fit to
+the real IR frames in ``data/ir/luo-3cam`` (``evaluation/fit_ir_noise.py``),
+or "assumed" where nothing better is known (then it is a parameter a study
+should vary). Units: mm, s, px, grey levels (DN) of 8-bit frames.
+
+Use :func:`dataclasses.replace` for variants, e.g. the design's half and
+double noise (``SimParams().with_noise_scale(2.0)``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """The Logitech C920 webcam used for IR and RGB (thesis 5.1.1, Table 5.1)."""
+
+    sensor_width_px: int = 1920  # Table 5.1: 1080p
+    sensor_height_px: int = 1080
+    diagonal_fov_deg: float = 78.0  # Table 5.1 (Logitech C920 specification)
+    fps: float = 30.0  # Table 5.1: 1080p@30fps
+    # Lens distortion k1, k2, p1, p2, k3: assumed, a mild barrel of the size published
+    # C920 calibrations show; the true camera of each simulated unit varies around it.
+    dist: tuple = (0.09, -0.22, 0.0006, -0.0004, 0.12)
+    dist_spread: float = 0.15  # assumed: relative unit-to-unit spread of the coefficients
+    principal_point_spread_px: float = 8.0  # assumed: unit-to-unit offset of cx, cy
+    # Rolling shutter: the sensor is read out line by line over most of the frame period.
+    readout_fraction: float = 0.9  # assumed (no C920 sensor timing is published)
+    exposure_s: float = 0.002  # assumed tracking exposure (short: only the LEDs show, 5.2.1)
+    calibration_exposure_s: float = 0.03  # assumed; thesis Fig. 5.19: long enough to see the board
+
+    @property
+    def focal_px(self) -> float:
+        """Focal length from the diagonal field of view, px (at the full sensor size)."""
+        half_diagonal = math.hypot(self.sensor_width_px, self.sensor_height_px) / 2
+        return half_diagonal / math.tan(math.radians(self.diagonal_fov_deg) / 2)
+
+    @property
+    def frame_period_s(self) -> float:
+        return 1.0 / self.fps
+
+    @property
+    def line_time_s(self) -> float:
+        """Time between the exposure starts of two successive sensor lines, s."""
+        return self.readout_fraction * self.frame_period_s / self.sensor_height_px
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Background and noise of an IR-converted C920 at tracking exposure.
+
+    Fitted to the real IR webcam frames of ``data/ir/luo-3cam`` where stated
+    (640x480 webcams with an IR filter; a censored normal fit, see
+    :mod:`vreelab.sim.ir_fit`): their background is black, clipped at 0.
+    """
+
+    background_dn: float = -1.0  # mean before clipping at 0; fitted (luo-3cam)
+    read_noise_dn: float = 1.5  # standard deviation; fitted (luo-3cam)
+    # Shot noise: variance in DN^2 per DN of signal (photon noise through the sensor gain).
+    shot_noise_dn: float = 0.5  # assumed (no C920 conversion gain is published)
+    saturation_dn: int = 255  # 8-bit output
+    jpeg_quality: int | None = None  # MJPEG artefacts off by default; a C920 sends 1080p30 as MJPEG
+
+    def scaled(self, factor: float) -> SensorNoise:
+        return replace(self, read_noise_dn=self.read_noise_dn * factor,
+                       shot_noise_dn=self.shot_noise_dn * factor**2)
+
+
+@dataclass(frozen=True)
+class MarkerOptics:
+    """The active IR marker: a 940 nm LED in a diffusing sphere (thesis 5.1.2, Fig. 5.9)."""
+
+    sphere_radius_mm: float = 7.5  # thesis 5.1.2: a sphere of about 15 mm
+    # A diffuse sphere's image has the same surface brightness at any distance; only its
+    # size changes. Level before clipping, DN: fitted (luo-3cam spot, at its exposure).
+    level_dn: float = 600.0
+    psf_sigma_px: float = 0.9  # fitted (luo-3cam spot edge), scaled to the C920's pixel pitch
+    motion_substeps: int = 8  # samples over the exposure for motion blur
+
+
+@dataclass(frozen=True)
+class BoardImaging:
+    """A printed board seen by an IR camera at calibration exposure (thesis 5.2.1, Fig. 5.19).
+
+    The board only reflects ambient IR, so exposure, gain and contrast are raised until it
+    shows; the frame is dim and low in contrast.
+    """
+
+    white_dn: float = 140.0  # assumed, read off the look of thesis Fig. 5.19
+    black_dn: float = 25.0  # assumed
+    surround_dn: float = 70.0  # assumed: the wall around the board
+    noise_dn: float = 3.0  # assumed: noise at the raised gain
+    blur_sigma_px: float = 0.8  # assumed: lens blur
+    # The intrinsic board: 9 x 6 inner corners like the real sample set, with squares large
+    # enough for a 1080 x 1920 camera at 1-2 m (thesis: about 20 snapshots, Fig. 5.7).
+    checkerboard_pattern: tuple = (9, 6)
+    checkerboard_square_mm: float = 60.0
+    checkerboard_distance_mm: tuple = (1100.0, 2000.0)  # assumed range of poses
+    checkerboard_tilt_rad: float = 0.6  # assumed: tilts up to about 35 degrees
+
+
+@dataclass(frozen=True)
+class Interference:
+    """Static ambient IR sources in the tracking area (thesis 5.2.1 "IR Interference Filtering")."""
+
+    spots_per_camera: int = 3  # assumed: lamps and reflections in view
+    radius_px: tuple = (2.0, 8.0)  # assumed range
+    level_dn: tuple = (120.0, 400.0)  # assumed range, before clipping
+    flicker_hz: float = 100.0  # mains-powered lamps flicker at twice 50 Hz
+    flicker_depth: float = 0.8  # assumed: relative modulation of a flickering source
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Unsynchronised webcams (thesis Ch. 7)."""
+
+    clock_offset_s: float = 0.05  # assumed: spread of host clock offsets between cameras
+    timestamp_jitter_s: float = 0.002  # assumed: USB/driver delivery jitter of a timestamp (std)
+    drop_probability: float = 0.002  # assumed: an occasional dropped frame
+    # Thesis Ch. 7: with three or more webcams on one USB host "the frame rate ... fluctuated
+    # increasingly". Modelled as extra period jitter and drops per camera beyond the second.
+    crowding_period_jitter_s: float = 0.004  # assumed, per extra camera
+    crowding_drop_probability: float = 0.05  # assumed, per extra camera
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The room: wall, board and the two mirrored camera rigs (thesis 5.1.1, Fig. 4.3b, 5.6)."""
+
+    wall_x_mm: tuple = (-1500.0, 1500.0)  # a 3 m x 3 m wall
+    wall_y_mm: tuple = (-1600.0, 1400.0)  # floor at y = -1600: the board's corner 1.6 m up
+    rig_x_mm: float = 1000.0  # rigs at x = -1000 and +1000 (mirrored), assumed
+    rig_distance_mm: float = 2500.0  # thesis 5.1.1: about 2.5 m in front of the wall
+    high_camera_y_mm: float = 800.0  # 2.4 m above the floor; high and low 2 m apart (thesis)
+    low_camera_y_mm: float = -1200.0  # 0.4 m above the floor
+    rgb_camera_y_mm: float = -200.0  # thesis 5.1.1: RGB camera at about 1.4 m height
+    aim_mm: tuple = (0.0, -100.0, 0.0)  # the cameras aim at the wall's centre (tilted inwards)
+    portrait: bool = True  # thesis: IR cameras turned by 90 degrees
+
+
+@dataclass(frozen=True)
+class Platform:
+    """The rotating platform of thesis 6.1 (Fig. 6.1): a marker on its edge."""
+
+    radius_mm: float = 150.0  # assumed
+    speed_mm_s: float = 1000.0  # about 1 m/s (the tracking issue's test speed)
+    center_mm: tuple = (0.0, -300.0, 400.0)  # assumed: in front of the wall's centre
+
+
+@dataclass(frozen=True)
+class SimParams:
+    """All parameters of the simulated wall."""
+
+    camera: CameraModel = field(default_factory=CameraModel)
+    noise: SensorNoise = field(default_factory=SensorNoise)
+    marker: MarkerOptics = field(default_factory=MarkerOptics)
+    boards: BoardImaging = field(default_factory=BoardImaging)
+    interference: Interference = field(default_factory=Interference)
+    timing: Timing = field(default_factory=Timing)
+    layout: Layout = field(default_factory=Layout)
+    platform: Platform = field(default_factory=Platform)
+
+    def with_noise_scale(self, factor: float) -> SimParams:
+        """The same world with the sensor noise scaled (the design's half/double-noise check)."""
+        return replace(self, noise=self.noise.scaled(factor))

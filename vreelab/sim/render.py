@@ -1,0 +1,206 @@
+"""Rendering of simulated IR frames: background noise, marker spots, interference.
+
+The frame is a slice, at a random offset, of a noise bank made once per
+camera (a fresh per-pixel draw for every 1080 x 1920 frame costs tens of
+milliseconds, a slice almost nothing), and each marker is drawn only in a
+small patch around its image:
+
+* its true 3-D size and distance set the spot's radius
+  (:func:`vreelab.sim.markers.apparent_radius_px`), the lens and sensor blur
+  its edge, and its centre saturates;
+* rolling shutter: every sensor line starts its exposure ``line_time_s``
+  after the previous one, and the marker is drawn on each line where it is
+  at that line's exposure time;
+* motion blur: each line averages the spot over its exposure time;
+* shot noise inside the patch (variance proportional to the signal), then
+  clipping to 8 bits; optionally MJPEG compression (a C920 sends 1080p30 only
+  as MJPEG).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..geometry import project_points
+from .markers import apparent_radius_px, spot_profile
+from .params import SimParams
+from .wall import SimCamera
+
+_BANK_PAD = 48
+
+
+@dataclass(frozen=True, eq=False)
+class StaticSpot:
+    """An ambient IR source fixed in one camera's image (a lamp, a reflection)."""
+
+    center_px: tuple
+    radius_px: float
+    level_dn: float
+    flicker: bool = False
+
+
+class IRRenderer:
+    """Renders the frames of one simulated IR camera.
+
+    Parameters
+    ----------
+    sim_camera : SimCamera
+    params : SimParams
+    seed : int
+        Seeds the noise bank, the per-frame offsets and the shot noise.
+    interference : sequence of StaticSpot
+    """
+
+    def __init__(self, sim_camera: SimCamera, params: SimParams, seed: int, interference=()):
+        self.sim_camera = sim_camera
+        self.camera = sim_camera.camera
+        self.params = params
+        self.interference = tuple(interference)
+        self.rng = np.random.default_rng(seed)
+        width, height = self.camera.image_size
+        noise = params.noise
+        draw = self.rng.standard_normal((height + 2 * _BANK_PAD, width + 2 * _BANK_PAD),
+                                        dtype=np.float32)
+        self._bank = np.clip(np.rint(noise.background_dn + noise.read_noise_dn * draw), 0,
+                             noise.saturation_dn).astype(np.uint8)
+
+    def render(
+        self,
+        exposure_start_s: float,
+        marker_positions: Callable[[np.ndarray], np.ndarray] | None = None,
+        visible=None,
+        exposure_s: float | None = None,
+    ) -> np.ndarray:
+        """One frame, grey uint8 of shape (height, width).
+
+        Parameters
+        ----------
+        exposure_start_s : float
+            True time when the first sensor line starts its exposure.
+        marker_positions : callable, optional
+            ``f(t)`` with ``t`` of shape (T,) returning (T, M, 3) world mm.
+        visible : array_like of bool (M,), optional
+            Markers this camera can see in this frame (occlusion is decided per frame).
+        exposure_s : float, optional
+            Default: the tracking exposure of the camera model.
+        """
+        width, height = self.camera.image_size
+        oy, ox = self.rng.integers(0, 2 * _BANK_PAD, 2)
+        frame = self._bank[oy:oy + height, ox:ox + width].copy()
+        exposure = self.params.camera.exposure_s if exposure_s is None else exposure_s
+        patches = []
+        for spot in self.interference:
+            patches.append(self._static_spot_patch(frame, spot, exposure_start_s))
+        if marker_positions is not None:
+            patches.extend(self._marker_patches(frame, exposure_start_s, marker_positions,
+                                                visible, exposure))
+        for y0, x0, signal in patches:
+            self._add_signal(frame, y0, x0, signal)
+        if self.params.noise.jpeg_quality:
+            ok, encoded = cv2.imencode(".jpg", frame,
+                                       [cv2.IMWRITE_JPEG_QUALITY, int(self.params.noise.jpeg_quality)])
+            frame = cv2.imdecode(encoded, cv2.IMREAD_GRAYSCALE)
+        return frame
+
+    # --- spots ---------------------------------------------------------------------
+
+    def _marker_patches(self, frame, t0, marker_positions, visible, exposure):
+        camera, sim_camera, optics = self.camera, self.sim_camera, self.params.marker
+        width, height = camera.image_size
+        n_lines = height if sim_camera.readout == "rows" else width
+        readout_span = (n_lines - 1) * sim_camera.line_time_s
+        # Where the marker is over the whole frame: the patch must hold all of it.
+        coarse_t = t0 + np.linspace(0.0, readout_span + exposure, 9)
+        coarse = np.asarray(marker_positions(coarse_t), float)
+        n_markers = coarse.shape[1]
+        visible = np.ones(n_markers, bool) if visible is None else np.asarray(visible, bool)
+        patches = []
+        focal = 0.5 * (camera.K[0, 0] + camera.K[1, 1])
+        for m in range(n_markers):
+            if not visible[m]:
+                continue
+            uv = project_points(camera, coarse[:, m])
+            if not np.all(np.isfinite(uv)):
+                continue
+            distance = np.linalg.norm(coarse[:, m] - camera.center, axis=1)
+            reach = apparent_radius_px(focal, optics.sphere_radius_mm, distance.min()) \
+                + 4 * optics.psf_sigma_px + 2
+            x0 = int(np.floor(uv[:, 0].min() - reach))
+            x1 = int(np.ceil(uv[:, 0].max() + reach)) + 1
+            y0 = int(np.floor(uv[:, 1].min() - reach))
+            y1 = int(np.ceil(uv[:, 1].max() + reach)) + 1
+            x0, x1 = max(x0, 0), min(x1, width)
+            y0, y1 = max(y0, 0), min(y1, height)
+            if x1 <= x0 or y1 <= y0:
+                continue
+            patches.append((y0, x0, self._draw_marker(m, t0, marker_positions, exposure,
+                                                      (y0, y1, x0, x1), focal)))
+        return patches
+
+    def _draw_marker(self, m, t0, marker_positions, exposure, box, focal):
+        sim_camera, optics = self.sim_camera, self.params.marker
+        y0, y1, x0, x1 = box
+        rows, cols = np.mgrid[y0:y1, x0:x1]
+        lines = sim_camera.line_index(rows, cols)
+        line_ids = np.unique(lines)
+        substeps = max(1, int(optics.motion_substeps)) if exposure > 0 else 1
+        offsets = (np.arange(substeps) + 0.5) / substeps * exposure
+        times = t0 + line_ids[:, None] * sim_camera.line_time_s + offsets[None, :]  # (L, S)
+        positions = np.asarray(marker_positions(times.ravel()), float)[:, m]  # (L*S, 3)
+        centers = project_points(self.camera, positions).reshape(len(line_ids), substeps, 2)
+        distance = np.linalg.norm(positions - self.camera.center, axis=1)
+        radius = apparent_radius_px(focal, optics.sphere_radius_mm, distance).reshape(
+            len(line_ids), substeps)
+        # Each pixel takes the spot of its own line's exposure.
+        which = np.searchsorted(line_ids, lines)  # (h, w) index into line_ids
+        c = centers[which]  # (h, w, S, 2)
+        r = radius[which]  # (h, w, S)
+        rho = np.hypot(cols[..., None] - c[..., 0], rows[..., None] - c[..., 1])
+        signal = spot_profile(rho, r, optics.psf_sigma_px, optics.level_dn).mean(axis=-1)
+        return np.nan_to_num(signal).astype(np.float32)
+
+    def _static_spot_patch(self, frame, spot, t0):
+        height, width = frame.shape
+        x, y = spot.center_px
+        reach = spot.radius_px + 4 * self.params.marker.psf_sigma_px + 2
+        x0, x1 = max(int(x - reach), 0), min(int(x + reach) + 2, width)
+        y0, y1 = max(int(y - reach), 0), min(int(y + reach) + 2, height)
+        rows, cols = np.mgrid[y0:y1, x0:x1]
+        level = spot.level_dn
+        if spot.flicker:
+            depth = self.params.interference.flicker_depth
+            hz = self.params.interference.flicker_hz
+            level = level * (1 - depth * 0.5 * (1 + np.cos(2 * np.pi * hz * t0)))
+        signal = spot_profile(np.hypot(cols - x, rows - y), spot.radius_px,
+                              self.params.marker.psf_sigma_px, level)
+        return y0, x0, signal.astype(np.float32)
+
+    def _add_signal(self, frame, y0, x0, signal):
+        h, w = signal.shape
+        region = frame[y0:y0 + h, x0:x0 + w]
+        values = region.astype(np.float32) + signal
+        if self.params.noise.shot_noise_dn > 0:
+            sigma = np.sqrt(self.params.noise.shot_noise_dn * np.maximum(signal, 0))
+            values += sigma * self.rng.standard_normal(signal.shape, dtype=np.float32)
+        np.clip(np.rint(values), 0, self.params.noise.saturation_dn, out=values)
+        region[...] = values.astype(np.uint8)
+
+
+def random_interference(sim_camera: SimCamera, params: SimParams, rng: np.random.Generator,
+                        flickering: bool = True):
+    """Static ambient IR spots at fixed places in one camera's image (one may flicker)."""
+    settings = params.interference
+    width, height = sim_camera.camera.image_size
+    spots = []
+    for k in range(settings.spots_per_camera):
+        spots.append(StaticSpot(
+            center_px=(float(rng.uniform(0.05, 0.95) * width), float(rng.uniform(0.05, 0.95) * height)),
+            radius_px=float(rng.uniform(*settings.radius_px)),
+            level_dn=float(rng.uniform(*settings.level_dn)),
+            flicker=flickering and k == 0,
+        ))
+    return spots

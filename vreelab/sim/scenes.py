@@ -1,0 +1,141 @@
+"""The experiment scenes of the simulated wall, by name.
+
+* ``resting-marker``: one marker at rest (thesis 6.2.1, 6.2.2: accuracy and jitter);
+* ``platform-horizontal`` / ``platform-vertical``: a marker on the edge of the
+  rotating platform of thesis 6.1 (Fig. 6.1a), circling in a horizontal
+  (x-z) or vertical (x-y) plane (Fig. 6.5);
+* ``climber``: a climber of simple solids with markers on both wrists and both
+  feet, whose body occludes markers (thesis 6.4.1, Fig. 6.12);
+* ``checkerboard``: the intrinsic checkerboard held at many poses in front of
+  each camera (thesis 5.1.1, Fig. 5.7);
+* ``wall-board``: the ChArUco wall board, one frame per camera (thesis 5.2.1,
+  Fig. 5.19);
+* ``empty``: the tracking area without markers, only ambient IR interference
+  (thesis 5.2.1 "IR Interference Filtering").
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .params import SimParams
+
+SCENES = ("resting-marker", "platform-horizontal", "platform-vertical", "climber",
+          "checkerboard", "wall-board", "empty")
+
+#: The resting marker of thesis 6.2.2: at the wall's centre, 300 mm in front of it (assumed).
+RESTING_MARKER_MM = (0.0, -300.0, 300.0)
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """What a scene puts in front of the cameras.
+
+    Attributes
+    ----------
+    name : str
+    kind : str
+        ``"markers"`` (tracking exposure), or ``"board"`` (calibration exposure).
+    marker_names : tuple of str
+    positions : callable
+        ``positions(t)``, t of shape (T,) s -> (T, M, 3) world mm; None without markers.
+    occlusion : callable or None
+        ``occlusion(t, viewpoints)`` with viewpoints (C, 3) mm -> (C, M) bool, True where a
+        marker is hidden from that camera centre at time t.
+    climber : object or None
+        The climber of the ``climber`` scene (its solids and joints, for drawing).
+    """
+
+    name: str
+    kind: str
+    marker_names: tuple = ()
+    positions: Callable | None = None
+    occlusion: Callable | None = None
+    climber: object = None
+
+
+def build_scene(name: str, params: SimParams | None = None, seconds: float = 10.0,
+                seed: int = 0) -> Scene:
+    """The scene called ``name`` (one of :data:`SCENES`)."""
+    params = params or SimParams()
+    if name == "resting-marker":
+        point = np.asarray(RESTING_MARKER_MM, float)
+        return Scene(name, "markers", ("marker",), _constant(point[None]))
+    if name in ("platform-horizontal", "platform-vertical"):
+        return Scene(name, "markers", ("marker",),
+                     _platform(params, vertical=name.endswith("vertical")))
+    if name == "climber":
+        from .climber import MARKER_NAMES, Climber, occluded
+
+        climber = Climber(duration_s=max(float(seconds), 1.0), seed=seed)
+
+        def occlusion(t, viewpoints):
+            return occluded(climber.solids(float(t)), climber.marker_positions(float(t)),
+                            np.asarray(viewpoints, float))
+
+        return Scene(name, "markers", tuple(MARKER_NAMES), climber.marker_positions, occlusion,
+                     climber)
+    if name in ("checkerboard", "wall-board"):
+        return Scene(name, "board")
+    if name == "empty":
+        return Scene(name, "markers")
+    raise ValueError(f"scene: unknown scene {name!r} (known: {', '.join(SCENES)})")
+
+
+def _constant(points):
+    def positions(t):
+        t = np.atleast_1d(np.asarray(t, float))
+        return np.broadcast_to(points, (len(t), *points.shape))
+
+    return positions
+
+
+def _platform(params: SimParams, vertical: bool):
+    platform = params.platform
+    center = np.asarray(platform.center_mm, float)
+    omega = platform.speed_mm_s / platform.radius_mm
+
+    def positions(t):
+        t = np.atleast_1d(np.asarray(t, float))
+        a, b = platform.radius_mm * np.cos(omega * t), platform.radius_mm * np.sin(omega * t)
+        zero = np.zeros_like(a)
+        offset = np.stack([a, b, zero] if vertical else [a, zero, b], axis=-1)
+        return (center + offset)[:, None, :]
+
+    return positions
+
+
+def checkerboard_poses(sim_camera, params: SimParams, n: int, rng: np.random.Generator):
+    """Poses (R, t) board -> world of the intrinsic board held in front of one camera.
+
+    The board faces the camera at a random distance and tilt, placed so that it
+    lands anywhere in the image (the corners of the image matter for distortion).
+    """
+    camera = sim_camera.camera
+    boards = params.boards
+    columns, rows = boards.checkerboard_pattern
+    half = 0.5 * boards.checkerboard_square_mm * np.array([columns - 1, rows - 1, 0.0])
+    width, height = camera.image_size
+    poses = []
+    for _ in range(n):
+        depth = rng.uniform(*boards.checkerboard_distance_mm)
+        # A target pixel for the board's centre, kept away from the edges by the board's size.
+        board_px = camera.K[0, 0] * 2 * half[0] / depth
+        margin_x = min(0.5 * width, 0.6 * board_px + 20)
+        margin_y = min(0.5 * height, 0.6 * board_px + 20)
+        u = rng.uniform(margin_x, width - margin_x)
+        v = rng.uniform(margin_y, height - margin_y)
+        ray = np.linalg.solve(camera.K, [u, v, 1.0])
+        center_cam = ray / ray[2] * depth
+        tilt, _ = cv2.Rodrigues(rng.uniform(-1, 1, 3) * np.array(
+            [boards.checkerboard_tilt_rad, boards.checkerboard_tilt_rad, np.pi]))
+        R_cam = tilt  # board axes in the camera frame
+        t_cam = center_cam - R_cam @ half
+        R_world = camera.R.T @ R_cam
+        t_world = camera.R.T @ (t_cam - camera.t)
+        poses.append((R_world, t_world))
+    return poses

@@ -1,0 +1,227 @@
+"""The simulated wall as a frame source: frames of every camera, lazily, with ground truth.
+
+A 10-minute session needs no memory for its frames: each is rendered when the
+iterator reaches it. The same seed gives the same frames.
+"""
+
+from __future__ import annotations
+
+import heapq
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..calibration import Checkerboard, WallBoard
+from ..sources.frame import Frame
+from .boards import checkerboard_texture, render_texture, wall_board_texture
+from .params import SimParams
+from .render import IRRenderer, random_interference
+from .scenes import build_scene, checkerboard_poses
+from .timing import FrameSchedule, frame_schedule
+from .wall import build_cameras
+
+#: Seed streams, so that changing one part of a scene leaves the others' draws unchanged.
+_CAMERAS, _TIMING, _NOISE, _INTERFERENCE, _BOARDS = range(5)
+
+
+@dataclass(frozen=True, eq=False)
+class FrameTruth:
+    """What really happened in one frame.
+
+    Attributes
+    ----------
+    camera : str
+    index : int
+    exposure_start_s : float
+        True time the frame's first sensor line started its exposure.
+    line_time_s : float
+        Delay per sensor line: line k starts at ``exposure_start_s + k * line_time_s``.
+    readout : str
+        ``"rows"``, ``"columns"`` or ``"columns-reversed"`` (see :class:`SimCamera`).
+    exposure_s : float
+    visible : ndarray of bool (M,)
+        Markers not occluded from this camera (decided at mid-frame).
+    delivered : bool
+    """
+
+    camera: str
+    index: int
+    exposure_start_s: float
+    line_time_s: float
+    readout: str
+    exposure_s: float
+    visible: np.ndarray
+    delivered: bool
+
+
+class SimulatedWall:
+    """Frames of the simulated climbing wall for one scene.
+
+    Parameters
+    ----------
+    scene : str
+        One of :data:`vreelab.sim.scenes.SCENES`.
+    seconds : float
+        Duration (board scenes: one board pose per second; ``wall-board`` one frame).
+    seed : int
+    params : SimParams, optional
+    include_rgb : bool
+        Put the RGB cameras in the camera list (their frames come with the hand-pose issue;
+        this source renders IR frames only).
+    synchronised : bool
+        Ideal cameras: no phase differences, jitter, offsets or drops.
+    cameras_on_host : int
+        Webcams per USB host (thesis Ch. 7: from three on the frame rate fluctuates).
+    """
+
+    def __init__(self, scene: str = "climber", seconds: float = 10.0, seed: int = 0,
+                 params: SimParams | None = None, include_rgb: bool = False,
+                 synchronised: bool = False, cameras_on_host: int = 2):
+        if not np.isfinite(seconds) or seconds <= 0:
+            raise ValueError(f"seconds: expected a positive duration, got {seconds}")
+        self.params = params or SimParams()
+        self.seconds = float(seconds)
+        self.seed = int(seed)
+        self.scene = build_scene(scene, self.params, seconds, seed)
+        streams = np.random.SeedSequence(seed).spawn(5)
+        self.sim_cameras = build_cameras(self.params, int(streams[_CAMERAS].generate_state(1)[0]),
+                                         include_rgb=include_rgb)
+        self.ir_cameras = [c for c in self.sim_cameras if c.camera.role == "ir"]
+        timing_rng = np.random.default_rng(streams[_TIMING])
+        self.schedules: dict[str, FrameSchedule] = {}
+        for sim_camera in self.ir_cameras:
+            if self.scene.kind == "board":
+                self.schedules[sim_camera.name] = self._board_schedule()
+            else:
+                self.schedules[sim_camera.name] = frame_schedule(
+                    self.seconds, self.params, timing_rng, cameras_on_host, synchronised)
+        noise_seeds = streams[_NOISE].spawn(len(self.ir_cameras))
+        interference_rng = np.random.default_rng(streams[_INTERFERENCE])
+        self.renderers = {}
+        for sim_camera, noise_seed in zip(self.ir_cameras, noise_seeds, strict=True):
+            spots = random_interference(sim_camera, self.params, interference_rng) \
+                if self.scene.kind == "markers" else ()
+            self.renderers[sim_camera.name] = IRRenderer(sim_camera, self.params, noise_seed, spots)
+        self._board_rng_seed = streams[_BOARDS]
+        self._board_poses = None
+
+    # --- cameras and truth -----------------------------------------------------------
+
+    @property
+    def cameras(self):
+        """The true cameras (for the camera file), IR first."""
+        return [c.camera for c in self.sim_cameras]
+
+    @property
+    def marker_names(self) -> tuple:
+        return self.scene.marker_names
+
+    def marker_positions(self, t) -> np.ndarray:
+        """True marker positions at times ``t`` (T,), shape (T, M, 3) mm."""
+        if self.scene.positions is None:
+            return np.zeros((len(np.atleast_1d(t)), 0, 3))
+        return np.asarray(self.scene.positions(np.atleast_1d(np.asarray(t, float))), float)
+
+    def truth(self, camera: str, index: int) -> FrameTruth:
+        """Ground truth of frame ``index`` of ``camera``."""
+        sim_camera = self._sim_camera(camera)
+        schedule = self.schedules[camera]
+        start = float(schedule.exposure_start_s[index])
+        exposure = self._exposure()
+        visible = self._visible(sim_camera, start)
+        return FrameTruth(camera, index, start, sim_camera.line_time_s, sim_camera.readout,
+                          exposure, visible, bool(schedule.delivered[index]))
+
+    def board_poses(self, camera: str):
+        """(R, t) board -> world of the intrinsic checkerboard in each frame of ``camera``."""
+        if self._board_poses is None:
+            rng = np.random.default_rng(self._board_rng_seed)
+            n = len(self._board_schedule().exposure_start_s)
+            self._board_poses = {c.name: checkerboard_poses(c, self.params, n, rng)
+                                 for c in self.ir_cameras}
+        return self._board_poses[camera]
+
+    @property
+    def checkerboard(self) -> Checkerboard:
+        columns, rows = self.params.boards.checkerboard_pattern
+        return Checkerboard(columns, rows, self.params.boards.checkerboard_square_mm)
+
+    @property
+    def wall_board(self) -> WallBoard:
+        return WallBoard()
+
+    # --- frames ------------------------------------------------------------------------
+
+    def frames(self, cameras=None):
+        """Delivered frames of all (or the named) IR cameras, in the order they were taken.
+
+        Yields
+        ------
+        Frame
+        """
+        names = [c.name for c in self.ir_cameras] if cameras is None else list(cameras)
+        for name in names:
+            self._sim_camera(name)
+        queue = []
+        for order, name in enumerate(names):
+            schedule = self.schedules[name]
+            for index in np.flatnonzero(schedule.delivered):
+                queue.append((float(schedule.exposure_start_s[index]), order, name, int(index)))
+        heapq.heapify(queue)
+        while queue:
+            _, _, name, index = heapq.heappop(queue)
+            yield self.render_frame(name, index)
+
+    def render_frame(self, camera: str, index: int) -> Frame:
+        """Frame ``index`` of ``camera`` (also a dropped one, for inspection)."""
+        sim_camera = self._sim_camera(camera)
+        schedule = self.schedules[camera]
+        start = float(schedule.exposure_start_s[index])
+        if self.scene.kind == "board":
+            image = self._render_board(sim_camera, index)
+        else:
+            image = self.renderers[camera].render(
+                start, self.scene.positions, self._visible(sim_camera, start), self._exposure())
+        return Frame(camera, int(index), float(schedule.timestamp_s[index]), image)
+
+    # --- internals ---------------------------------------------------------------------
+
+    def _sim_camera(self, name):
+        for sim_camera in self.ir_cameras:
+            if sim_camera.name == name:
+                return sim_camera
+        known = ", ".join(c.name for c in self.ir_cameras)
+        raise ValueError(f"camera: no IR camera {name!r} in the simulation (known: {known})")
+
+    def _exposure(self):
+        camera = self.params.camera
+        return camera.calibration_exposure_s if self.scene.kind == "board" else camera.exposure_s
+
+    def _board_schedule(self):
+        n = 1 if self.scene.name == "wall-board" else max(1, int(round(self.seconds)))
+        starts = np.arange(n, dtype=float)
+        return FrameSchedule(starts, starts.copy(), np.ones(n, bool), 0.0)
+
+    def _visible(self, sim_camera, start):
+        n = len(self.scene.marker_names)
+        if self.scene.occlusion is None or n == 0:
+            return np.ones(n, bool)
+        mid = start + 0.5 * (self.params.camera.frame_period_s * self.params.camera.readout_fraction)
+        hidden = self.scene.occlusion(mid, sim_camera.camera.center[None])
+        return ~np.asarray(hidden, bool)[0]
+
+    def _render_board(self, sim_camera, index):
+        boards = self.params.boards
+        if self.scene.name == "wall-board":
+            texture = wall_board_texture(self.wall_board)
+        else:
+            R, t = self.board_poses(sim_camera.name)[index]
+            texture = checkerboard_texture(self.checkerboard, R, t, px_per_square=48)
+        # Texture grey 0..255 maps to black..white of the dim IR calibration image.
+        gain = (boards.white_dn - boards.black_dn) / 255.0
+        surround = (boards.surround_dn - boards.black_dn) / gain
+        rng = np.random.default_rng([self.seed, index, self.ir_cameras.index(sim_camera)])
+        return render_texture(sim_camera.camera, texture, background=int(np.clip(surround, 0, 255)),
+                              supersample=2,
+                              blur_sigma_px=boards.blur_sigma_px, noise_std=boards.noise_dn,
+                              gain=gain, offset=boards.black_dn, rng=rng)

@@ -1,0 +1,106 @@
+"""The simulated room: the climbing wall and the cameras of the two mirrored rigs.
+
+Rebuilds the room of thesis 5.1.1 (Fig. 4.3b, 5.5, 5.6): two rigs about 2.5 m in
+front of a 3 m x 3 m wall, each with a high and a low IR camera about 2 m
+apart, turned to portrait and tilted inwards towards the wall's centre, and
+an RGB camera at 1.4 m. Each simulated camera unit has its own small lens
+deviations (seeded), so calibration has something to find.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry import Camera, look_at
+from .params import SimParams
+
+#: Camera names, in the order the simulator lists them: per rig high, low, then RGB.
+IR_CAMERA_NAMES = ("left-high", "left-low", "right-high", "right-low")
+RGB_CAMERA_NAMES = ("left-rgb", "right-rgb")
+
+
+@dataclass(frozen=True, eq=False)
+class SimCamera:
+    """A simulated camera: its true model and how its sensor is read out.
+
+    Attributes
+    ----------
+    camera : Camera
+        The true camera (the truth that calibration is checked against).
+    readout : str
+        Which image lines the rolling shutter sweeps: ``"rows"`` (top to
+        bottom, a landscape camera) or ``"columns"`` / ``"columns-reversed"``
+        (a portrait camera: the sensor's rows are the image's columns).
+    line_time_s : float
+        Delay between the exposure starts of successive lines, s.
+    """
+
+    camera: Camera
+    readout: str
+    line_time_s: float
+
+    @property
+    def name(self) -> str:
+        return self.camera.name
+
+    def line_index(self, rows, cols):
+        """Readout line of image pixels (rows, cols), same shape."""
+        if self.readout == "rows":
+            return np.asarray(rows)
+        if self.readout == "columns":
+            return np.asarray(cols)
+        return self.camera.image_size[0] - 1 - np.asarray(cols)
+
+
+def build_cameras(params: SimParams | None = None, seed: int = 0, include_rgb: bool = True):
+    """The true cameras of both rigs.
+
+    Parameters
+    ----------
+    params : SimParams, optional
+    seed : int
+        Draws each unit's deviations of principal point and distortion.
+    include_rgb : bool
+        Also the two RGB cameras (landscape, at 1.4 m).
+
+    Returns
+    -------
+    list of SimCamera
+        In the order of ``IR_CAMERA_NAMES`` then ``RGB_CAMERA_NAMES``.
+    """
+    params = params or SimParams()
+    model, layout = params.camera, params.layout
+    rng = np.random.default_rng(seed)
+    aim = np.asarray(layout.aim_mm, float)
+    units = []
+    for side, sign in (("left", -1.0), ("right", 1.0)):
+        x = sign * layout.rig_x_mm
+        # Mirrored rigs: the left rig's portrait cameras turn one way, the right's the other.
+        roll = (math.pi / 2) * (1 if side == "left" else -1) if layout.portrait else 0.0
+        for height_name, y in (("high", layout.high_camera_y_mm), ("low", layout.low_camera_y_mm)):
+            center = (x, y, layout.rig_distance_mm)
+            readout = ("columns" if side == "left" else "columns-reversed") if layout.portrait \
+                else "rows"
+            units.append((f"{side}-{height_name}", side, "ir", center, roll, readout))
+    if include_rgb:
+        for side, sign in (("left", -1.0), ("right", 1.0)):
+            center = (sign * layout.rig_x_mm, layout.rgb_camera_y_mm, layout.rig_distance_mm)
+            units.append((f"{side}-rgb", side, "rgb", center, 0.0, "rows"))
+    cameras = []
+    for name, rig, role, center, roll, readout in units:
+        portrait = role == "ir" and layout.portrait
+        width, height = model.sensor_width_px, model.sensor_height_px
+        if portrait:
+            width, height = height, width
+        f = model.focal_px
+        cx = (width - 1) / 2 + rng.normal(0, model.principal_point_spread_px)
+        cy = (height - 1) / 2 + rng.normal(0, model.principal_point_spread_px)
+        dist = np.asarray(model.dist) * (1 + rng.normal(0, model.dist_spread, 5))
+        R, t = look_at(center, aim, roll=roll)
+        camera = Camera(name, [[f, 0, cx], [0, f, cy], [0, 0, 1]], dist, (width, height), R, t,
+                        rig=rig, role=role)
+        cameras.append(SimCamera(camera, readout, model.line_time_s))
+    return cameras
