@@ -101,7 +101,7 @@ class IRRenderer:
         for y0, x0, signal in patches:
             self._add_signal(frame, y0, x0, signal)
         if self.params.noise.jpeg_quality:
-            ok, encoded = cv2.imencode(".jpg", frame,
+            _, encoded = cv2.imencode(".jpg", frame,
                                        [cv2.IMWRITE_JPEG_QUALITY, int(self.params.noise.jpeg_quality)])
             frame = cv2.imdecode(encoded, cv2.IMREAD_GRAYSCALE)
         return frame

@@ -198,7 +198,7 @@ class SimulatedWall:
         return camera.calibration_exposure_s if self.scene.kind == "board" else camera.exposure_s
 
     def _board_schedule(self):
-        n = 1 if self.scene.name == "wall-board" else max(1, int(round(self.seconds)))
+        n = 1 if self.scene.name == "wall-board" else max(1, round(self.seconds))
         starts = np.arange(n, dtype=float)
         return FrameSchedule(starts, starts.copy(), np.ones(n, bool), 0.0)
 
