@@ -16,6 +16,7 @@ import numpy as np
 
 from . import calibration, datasets
 from .geometry import Camera, load_cameras, save_cameras
+from .sim.scenes import SCENES
 from .sources.images import expand_image_paths, read_gray
 
 EXIT_BAD_INPUT = 2
@@ -80,6 +81,19 @@ def _build_parser() -> argparse.ArgumentParser:
                       help="folder for the camera file and the picture (default: ./vreelab-demo)")
     _add_json(demo)
     demo.set_defaults(run=_run_demo)
+
+    sim = commands.add_parser("sim", help="record a scene of the simulated climbing wall")
+    sim.add_argument("scene", choices=SCENES, help="the experiment scene")
+    sim.add_argument("--seconds", type=_positive_seconds, default=2.0,
+                     help="duration (board scenes: one pose per second); default 2")
+    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--out", type=Path, required=True, help="recording folder to write")
+    sim.add_argument("--synchronised", action="store_true",
+                     help="ideal cameras: no phase offsets, jitter, clock offsets or drops")
+    sim.add_argument("--cameras-on-host", type=int, default=2,
+                     help="webcams per USB host; from 3 on the frame rate fluctuates (thesis Ch. 7)")
+    _add_json(sim)
+    sim.set_defaults(run=_run_sim)
 
     calibrate = commands.add_parser("calibrate", help="camera calibration").add_subparsers(
         title="calibrations", metavar="KIND"
@@ -150,6 +164,16 @@ def _threshold(text: str) -> float | None:
     if not np.isfinite(value) or value < 0:
         raise argparse.ArgumentTypeError(f"expected a non-negative number, got {text!r}")
     return value or None
+
+
+def _positive_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not np.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive duration, got {text!r}")
+    return value
 
 
 def _subpix_window(text: str) -> int | str:
@@ -286,6 +310,21 @@ def _run_extrinsics(args):
     if failures:
         raise CommandError("; ".join(failures), result=summary)
     lines.append(f"wrote {out}")
+    return summary, "\n".join(lines)
+
+
+def _run_sim(args):
+    from .sim.source import SimulatedWall
+    from .sources.recording import record_simulation
+
+    if args.cameras_on_host < 1:
+        raise ValueError(f"--cameras-on-host: expected at least 1, got {args.cameras_on_host}")
+    wall = SimulatedWall(args.scene, seconds=args.seconds, seed=args.seed,
+                         synchronised=args.synchronised, cameras_on_host=args.cameras_on_host)
+    summary = record_simulation(wall, args.out)
+    lines = [f"scene {args.scene}: {args.seconds:g} s, seed {args.seed}, recording in {args.out}"]
+    for name, count in summary["frames"].items():
+        lines.append(f"  {name}: {count} frames, {summary['dropped'][name]} dropped")
     return summary, "\n".join(lines)
 
 

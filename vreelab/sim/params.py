@@ -118,7 +118,7 @@ class Interference:
 class Timing:
     """Unsynchronised webcams (thesis Ch. 7)."""
 
-    clock_offset_s: float = 0.05  # assumed: spread of host clock offsets between cameras
+    clock_offset_s: float = 0.05  # assumed: host timestamps lag the true exposure by up to this
     timestamp_jitter_s: float = 0.002  # assumed: USB/driver delivery jitter of a timestamp (std)
     drop_probability: float = 0.002  # assumed: an occasional dropped frame
     # Thesis Ch. 7: with three or more webcams on one USB host "the frame rate ... fluctuated

@@ -60,7 +60,8 @@ class IRRenderer:
         self.camera = sim_camera.camera
         self.params = params
         self.interference = tuple(interference)
-        self.rng = np.random.default_rng(seed)
+        self._seeds = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+        self.rng = np.random.default_rng(self._seeds)
         width, height = self.camera.image_size
         noise = params.noise
         draw = self.rng.standard_normal((height + 2 * _BANK_PAD, width + 2 * _BANK_PAD),
@@ -74,6 +75,7 @@ class IRRenderer:
         marker_positions: Callable[[np.ndarray], np.ndarray] | None = None,
         visible=None,
         exposure_s: float | None = None,
+        frame_key: int | None = None,
     ) -> np.ndarray:
         """One frame, grey uint8 of shape (height, width).
 
@@ -87,9 +89,14 @@ class IRRenderer:
             Markers this camera can see in this frame (occlusion is decided per frame).
         exposure_s : float, optional
             Default: the tracking exposure of the camera model.
+        frame_key : int, optional
+            With a key (the frame index) the frame's random draws depend only on the seed and
+            the key, so a frame renders the same whatever was rendered before it.
         """
         width, height = self.camera.image_size
-        oy, ox = self.rng.integers(0, 2 * _BANK_PAD, 2)
+        rng = self.rng if frame_key is None else np.random.default_rng(np.random.SeedSequence(
+            self._seeds.entropy, spawn_key=(*self._seeds.spawn_key, int(frame_key))))
+        oy, ox = rng.integers(0, 2 * _BANK_PAD, 2)
         frame = self._bank[oy:oy + height, ox:ox + width].copy()
         exposure = self.params.camera.exposure_s if exposure_s is None else exposure_s
         patches = []
@@ -99,7 +106,7 @@ class IRRenderer:
             patches.extend(self._marker_patches(frame, exposure_start_s, marker_positions,
                                                 visible, exposure))
         for y0, x0, signal in patches:
-            self._add_signal(frame, y0, x0, signal)
+            self._add_signal(frame, y0, x0, signal, rng)
         if self.params.noise.jpeg_quality:
             _, encoded = cv2.imencode(".jpg", frame,
                                        [cv2.IMWRITE_JPEG_QUALITY, int(self.params.noise.jpeg_quality)])
@@ -179,13 +186,13 @@ class IRRenderer:
                               self.params.marker.psf_sigma_px, level)
         return y0, x0, signal.astype(np.float32)
 
-    def _add_signal(self, frame, y0, x0, signal):
+    def _add_signal(self, frame, y0, x0, signal, rng):
         h, w = signal.shape
         region = frame[y0:y0 + h, x0:x0 + w]
         values = region.astype(np.float32) + signal
         if self.params.noise.shot_noise_dn > 0:
             sigma = np.sqrt(self.params.noise.shot_noise_dn * np.maximum(signal, 0))
-            values += sigma * self.rng.standard_normal(signal.shape, dtype=np.float32)
+            values += sigma * rng.standard_normal(signal.shape, dtype=np.float32)
         np.clip(np.rint(values), 0, self.params.noise.saturation_dn, out=values)
         region[...] = values.astype(np.uint8)
 

@@ -181,7 +181,8 @@ class SimulatedWall:
             image = self._render_board(sim_camera, index)
         else:
             image = self.renderers[camera].render(
-                start, self.scene.positions, self._visible(sim_camera, start), self._exposure())
+                start, self.scene.positions, self._visible(sim_camera, start), self._exposure(),
+                frame_key=index)
         return Frame(camera, int(index), float(schedule.timestamp_s[index]), image)
 
     # --- internals ---------------------------------------------------------------------

@@ -75,6 +75,6 @@ def frame_schedule(
     starts = starts[starts < duration_s]
     drop = timing.drop_probability + crowding * timing.crowding_drop_probability
     delivered = rng.random(len(starts)) >= drop
-    offset = rng.uniform(-timing.clock_offset_s, timing.clock_offset_s)
+    offset = rng.uniform(0.0, timing.clock_offset_s)
     stamps = starts + offset + np.abs(rng.normal(0, timing.timestamp_jitter_s, len(starts)))
     return FrameSchedule(starts, stamps, delivered, float(offset))
