@@ -43,18 +43,24 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.optimize import least_squares, minimize
-from scipy.special import log_ndtr, ndtr
+from scipy.optimize import least_squares, minimize, minimize_scalar
+from scipy.special import erfcinv, log_ndtr
 
 from .markers import spot_profile
 
-#: Green excess G - max(R, B) above which a pixel belongs to the overlay, DN. The IR
-#: frames are near-grey (|G - max(R, B)| below about 8 DN off the overlay, from JPEG
-#: chroma noise); the overlay's text reaches about 65 DN and its dot about 90 DN.
-OVERLAY_GREEN_EXCESS_DN = 12
-#: Dilation of the overlay mask, px: JPEG's half-resolution chroma smears its colour
-#: edge over about one pixel, and its anti-aliased rim is dimmer than the threshold.
+#: Green excess G - max(R, B) above which a pixel was drawn by the overlay, DN. The IR
+#: frames are near-grey (the excess stays below about 8 DN off the overlay, JPEG chroma
+#: noise); the overlay's text reaches about 65 DN, its dot about 90 DN.
+OVERLAY_CORE_EXCESS_DN = 30
+#: A lower threshold, dilated by one pixel, for the overlay's rim: JPEG stores chroma at
+#: half resolution, so a thin green stroke on black shows only part of its green excess
+#: on pixels whose luma it still raises (up to about 195 DN on luo-3cam).
+OVERLAY_RIM_EXCESS_DN = 12
 OVERLAY_DILATION_PX = 1
+#: Rim pixels at least this bright (BT.601 luma) are kept: the overlay's text never
+#: reaches it (at most about 198 DN on luo-3cam), so they are marker pixels next to the
+#: dot whose colour, not luma, the dot's chroma bled into.
+OVERLAY_RIM_KEEP_LUMA_DN = 210
 #: A pixel at or above this value is treated as "at least this" (censored) by
 #: :func:`fit_spot`: JPEG ringing pulls the saturated plateau of the real spots down
 #: to about 220 DN (measured on luo-3cam), so those values are not the true level.
@@ -90,6 +96,15 @@ class BackgroundFit:
     above_10_fraction: float
     n_pixels: int
 
+    @property
+    def margin_sigma(self) -> float:
+        """How far below the first grey level the background sits, in read-noise units.
+
+        ``(0.5 - level_dn) / read_noise_dn``: the fraction of zeros is Phi of it, so
+        it is what the data fix even where level and noise trade off.
+        """
+        return (0.5 - self.level_dn) / self.read_noise_dn
+
 
 @dataclass(frozen=True)
 class SpotFit:
@@ -107,6 +122,9 @@ class SpotFit:
         Level of the disc above the background before clipping at 255, DN.
     background_dn : float
         Background level in the patch, DN (includes any halo around the spot).
+    edge_radius_px : float
+        Radius at which the fitted profile crosses 127.5 DN, px
+        (:func:`edge_radius_px`): the best-determined size of a saturated spot.
     saturated_fraction : float
         Fraction of the used pixels inside the fitted radius that are at or above the
         censoring level (saturated, as far as the JPEG lets one tell).
@@ -126,6 +144,7 @@ class SpotFit:
     psf_sigma_px: float
     level_dn: float
     background_dn: float
+    edge_radius_px: float
     saturated_fraction: float
     rms_residual_dn: float
     n_pixels: int
@@ -164,31 +183,47 @@ def reduce_to_gray(bgr, rule: str = "luma") -> np.ndarray:
 
 
 def overlay_mask(
-    bgr, green_excess_dn: float = OVERLAY_GREEN_EXCESS_DN, dilation_px: int = OVERLAY_DILATION_PX
+    bgr,
+    core_excess_dn: float = OVERLAY_CORE_EXCESS_DN,
+    rim_excess_dn: float = OVERLAY_RIM_EXCESS_DN,
+    dilation_px: int = OVERLAY_DILATION_PX,
+    keep_luma_dn: float = OVERLAY_RIM_KEEP_LUMA_DN,
 ) -> np.ndarray:
     """Pixels of the green text overlay and dot that the recording tool drew.
 
-    A pixel is overlay where its green channel exceeds both red and blue by more
-    than ``green_excess_dn``; the result is dilated by ``dilation_px``.
+    With ``excess = G - max(R, B)``, a pixel is overlay if
+
+    * ``excess > core_excess_dn`` (a drawn pixel: its luma is the overlay's), or
+    * it lies within ``dilation_px`` of a pixel with ``excess > rim_excess_dn``
+      (the text's dim rim and JPEG's half-resolution chroma around it) and its
+      BT.601 luma is below ``keep_luma_dn``.
+
+    The second rule keeps the saturated marker pixels around the dot (the dot is
+    drawn at the marker's centroid): the dot's colour bleeds into them through the
+    subsampled chroma, but their luma, stored at full resolution, is the marker's.
 
     Parameters
     ----------
     bgr : ndarray of shape (H, W, 3), uint8
-    green_excess_dn : float
-        Threshold on G - max(R, B), DN.
+    core_excess_dn, rim_excess_dn : float
+        Thresholds on G - max(R, B), DN.
     dilation_px : int
-        Dilation radius, px (a (2 d + 1)-square structuring element).
+        Dilation radius of the rim, px (a (2 d + 1)-square structuring element).
+    keep_luma_dn : float
+        Rim pixels at least this bright (luma, DN) are not overlay.
 
     Returns
     -------
     ndarray of shape (H, W), bool
     """
-    bgr = _check_bgr(bgr).astype(np.int16)
-    excess = bgr[:, :, 1] - np.maximum(bgr[:, :, 0], bgr[:, :, 2])
-    mask = (excess > green_excess_dn).astype(np.uint8)
+    bgr = _check_bgr(bgr)
+    wide = bgr.astype(np.int16)
+    excess = wide[:, :, 1] - np.maximum(wide[:, :, 0], wide[:, :, 2])
+    rim = (excess > rim_excess_dn).astype(np.uint8)
     if dilation_px > 0:
-        mask = cv2.dilate(mask, np.ones((2 * dilation_px + 1,) * 2, np.uint8))
-    return mask.astype(bool)
+        rim = cv2.dilate(rim, np.ones((2 * dilation_px + 1,) * 2, np.uint8))
+    luma = reduce_to_gray(bgr, "luma")
+    return (excess > core_excess_dn) | ((rim > 0) & (luma < keep_luma_dn))
 
 
 def jpeg_block_mask(mask, block_px: int = JPEG_BLOCK_PX, margin_px: int = 2) -> np.ndarray:
@@ -426,18 +461,52 @@ def render_spot(shape, center, radius_px, psf_sigma_px, level_dn, background_dn=
     return np.clip(background_dn + spot_profile(rho, radius_px, psf_sigma_px, level_dn), 0, max_dn)
 
 
+def edge_radius_px(radius_px, psf_sigma_px, level_dn, background_dn=0.0, crossing_dn=127.5):
+    """Radius at which a fitted spot's profile crosses ``crossing_dn``, px.
+
+    For a saturated spot the disc radius, PSF and level trade off against each
+    other along a valley of almost equal fit; the radius of the half-scale
+    crossing stays put along it, so it is the size the frames determine best.
+
+    Parameters
+    ----------
+    radius_px, psf_sigma_px, level_dn, background_dn : float or array_like
+        Parameters of :func:`vreelab.sim.markers.spot_profile` plus background.
+    crossing_dn : float
+        Grey level of the crossing (absolute, DN).
+
+    Returns
+    -------
+    float or ndarray, px; NaN where the profile never reaches ``crossing_dn``.
+    """
+    fraction = (crossing_dn - np.asarray(background_dn, float)) / np.asarray(level_dn, float)
+    with np.errstate(invalid="ignore"):
+        offset = np.sqrt(2.0) * np.asarray(psf_sigma_px, float) * erfcinv(2.0 * fraction)
+    valid = (fraction > 0) & (fraction < 1)
+    return np.where(valid, np.asarray(radius_px, float) + offset, np.nan)[()]
+
+
+#: Starting PSF widths of :func:`fit_spot`, px: the fit of a small saturated spot has
+#: shallow valleys, so it starts from a sharp, a medium and a soft edge and keeps the best.
+_SIGMA_STARTS_PX = (0.4, 0.8, 1.6)
+
+
 def fit_spot(gray, center_guess, exclude=None, patch_radius: int = 15,
-             censor_dn: float = CENSOR_DN) -> SpotFit:
+             censor_dn: float = CENSOR_DN, psf_sigma_px: float | None = None) -> SpotFit:
     """Least-squares fit of one marker spot over a square patch.
 
     The model is ``clip(b + spot_profile(|p - c|, R, sigma, L), 0, 255)`` with
     free centre ``c``, radius ``R``, PSF ``sigma``, level ``L`` and background
-    ``b``. Saturation is handled as censoring: a data pixel at or above
-    ``censor_dn`` says only "at least ``censor_dn``", so its residual is
-    ``min(model - censor_dn, 0)`` (zero wherever the clipped model reaches it);
-    other pixels have residual ``model - data``. The level above saturation is
-    therefore only seen through the shape of the edge and is the least
-    determined parameter of a strongly saturated spot.
+    ``b``, evaluated at pixel centres (as the simulator renders it; the pixel's
+    own area is part of the fitted ``sigma``). Saturation is handled as
+    censoring: a data pixel at or above ``censor_dn`` says only "at least
+    ``censor_dn``", so its residual is ``min(model - censor_dn, 0)`` (zero
+    wherever the clipped model reaches it); other pixels have residual ``model -
+    data``. The level above saturation is therefore seen only through the shape
+    of the edge: for a small, sharp, saturated spot ``R``, ``sigma`` and ``L``
+    trade off along a shallow valley (see ``stderr``, and
+    :func:`edge_radius_px` for the well-determined size). The fit starts from
+    several edge widths and keeps the lowest cost.
 
     Parameters
     ----------
@@ -452,6 +521,8 @@ def fit_spot(gray, center_guess, exclude=None, patch_radius: int = 15,
     censor_dn : float
         Values at or above it are treated as censored, DN (255 for clean 8-bit
         frames; lower for JPEG frames, see :data:`CENSOR_DN`).
+    psf_sigma_px : float, optional
+        Hold the PSF at this value instead of fitting it (its ``stderr`` is then 0).
 
     Returns
     -------
@@ -463,6 +534,8 @@ def fit_spot(gray, center_guess, exclude=None, patch_radius: int = 15,
     guess = np.asarray(center_guess, dtype=float).ravel()
     if guess.shape != (2,) or not np.all(np.isfinite(guess)):
         raise ValueError(f"center_guess: expected a finite (x, y), got {center_guess!r}")
+    if psf_sigma_px is not None and not psf_sigma_px > 0:
+        raise ValueError(f"psf_sigma_px: expected a positive width, got {psf_sigma_px!r}")
     h, w = gray.shape
     x0, y0 = np.rint(guess).astype(int)
     r0, r1 = max(y0 - patch_radius, 0), min(y0 + patch_radius + 1, h)
@@ -477,36 +550,111 @@ def fit_spot(gray, center_guess, exclude=None, patch_radius: int = 15,
             raise ValueError(f"exclude: expected shape {gray.shape}, got {exclude.shape}")
         used = ~exclude[r0:r1, c0:c1]
     x, y, data = cols[used].astype(float), rows[used].astype(float), gray[r0:r1, c0:c1][used]
-    censored = data >= censor_dn
     if data.size < 12:
         raise ValueError(f"center_guess: only {data.size} usable pixels around {tuple(guess)}")
+    censored = data >= censor_dn
+    free = np.ones(6, bool)
+    if psf_sigma_px is not None:
+        free[3] = False
 
-    def model(theta):
-        rho = np.hypot(x - theta[0], y - theta[1])
-        return np.clip(theta[5] + spot_profile(rho, theta[2], theta[3], theta[4]), 0, 255)
+    def full(theta_free, sigma):
+        theta = np.empty(6)
+        theta[free] = theta_free
+        if not free[3]:
+            theta[3] = sigma
+        return theta
 
-    def residuals(theta):
-        m = model(theta)
+    def residuals(theta_free, sigma):
+        t = full(theta_free, sigma)
+        m = np.clip(t[5] + spot_profile(np.hypot(x - t[0], y - t[1]), t[2], t[3], t[4]), 0, 255)
         return np.where(censored, np.minimum(m - censor_dn, 0.0), m - data)
 
+    dark = data[data < 0.5 * data.max()]
     bright_area = np.count_nonzero(data > 0.5 * data.max())
-    start = np.array([guess[0], guess[1], max(np.sqrt(bright_area / np.pi), 1.0), 0.8,
-                      max(data.max(), 1.0) * (1.5 if censored.any() else 1.0),
-                      float(np.median(data[data < 0.5 * data.max()])) if data.size else 0.0])
     span = patch_radius / 2
-    lower = [guess[0] - span, guess[1] - span, 0.2, 0.1, 1.0, -64.0]
-    upper = [guess[0] + span, guess[1] + span, float(patch_radius), 10.0, 1e5, 255.0]
-    start = np.clip(start, np.add(lower, 1e-6), np.subtract(upper, 1e-6))
-    fit = least_squares(residuals, start, bounds=(lower, upper), x_scale="jac", method="trf")
-    theta = fit.x
+    lower = np.array([guess[0] - span, guess[1] - span, 0.2, 0.1, 1.0, -64.0])
+    upper = np.array([guess[0] + span, guess[1] + span, float(patch_radius), 10.0, 1e5, 255.0])
+    best = None
+    sigmas = _SIGMA_STARTS_PX if psf_sigma_px is None else (float(psf_sigma_px),)
+    for sigma in sigmas:
+        start = np.array([guess[0], guess[1], max(np.sqrt(bright_area / np.pi), 1.0), sigma,
+                          max(data.max(), 1.0) * (1.5 if censored.any() else 1.0),
+                          float(np.median(dark)) if dark.size else 0.0])
+        start = np.clip(start, lower + 1e-6, upper - 1e-6)
+        fit = least_squares(residuals, start[free], bounds=(lower[free], upper[free]),
+                            x_scale="jac", args=(sigma,))
+        if best is None or fit.cost < best[0].cost:
+            best = (fit, sigma)
+    fit, sigma = best
+    theta = full(fit.x, sigma)
     r = fit.fun
-    dof = max(r.size - theta.size, 1)
-    jtj = fit.jac.T @ fit.jac
-    stderr = np.sqrt(np.diag(np.linalg.pinv(jtj)) * (r @ r) / dof)
+    dof = max(r.size - int(free.sum()), 1)
+    stderr = np.zeros(6)
+    stderr[free] = np.sqrt(np.diag(np.linalg.pinv(fit.jac.T @ fit.jac)) * (r @ r) / dof)
     inside = np.hypot(x - theta[0], y - theta[1]) <= theta[2]
     saturated = float(censored[inside].mean()) if inside.any() else float("nan")
     return SpotFit(
         center=theta[:2].copy(), radius_px=float(theta[2]), psf_sigma_px=float(theta[3]),
-        level_dn=float(theta[4]), background_dn=float(theta[5]), saturated_fraction=saturated,
-        rms_residual_dn=float(np.sqrt(np.mean(r**2))), n_pixels=int(data.size), stderr=stderr,
+        level_dn=float(theta[4]), background_dn=float(theta[5]),
+        edge_radius_px=float(edge_radius_px(theta[2], theta[3], theta[4], theta[5])),
+        saturated_fraction=saturated, rms_residual_dn=float(np.sqrt(np.mean(r**2))),
+        n_pixels=int(data.size), stderr=stderr,
     )
+
+
+def fit_shared_psf(gray_frames, center_guesses, excludes=None, patch_radius: int = 15,
+                   censor_dn: float = CENSOR_DN, sigma_range_px=(0.15, 3.0)):
+    """One PSF width for several frames of the same lens, then each spot refitted with it.
+
+    A single frame hardly separates the PSF from the level of a saturated spot
+    (see :func:`fit_spot`); the lens, though, is the same in every frame. The
+    shared ``sigma`` maximises the profile likelihood of all frames with each
+    frame's own unknown noise variance, i.e. minimises ``sum_i n_i log SS_i(sigma)``
+    where ``SS_i`` is frame i's residual sum of squares with its other parameters
+    refitted (bounded scalar search).
+
+    Parameters
+    ----------
+    gray_frames : sequence of ndarray of shape (H, W)
+        Grey frames, DN.
+    center_guesses : array_like of shape (F, 2)
+        One spot-centre guess (x, y) per frame, px.
+    excludes : sequence of ndarray of shape (H, W), bool, optional
+        Per-frame pixels not to use.
+    patch_radius : int
+    censor_dn : float
+        As in :func:`fit_spot`.
+    sigma_range_px : tuple of float
+        Search interval for the PSF width, px.
+
+    Returns
+    -------
+    psf_sigma_px : float
+    fits : list of SpotFit
+        Each frame fitted with the PSF held at ``psf_sigma_px``.
+    """
+    frames = list(gray_frames)
+    guesses = np.asarray(center_guesses, float).reshape(-1, 2)
+    if len(frames) != len(guesses) or not frames:
+        raise ValueError(
+            f"center_guesses: expected one (x, y) per frame ({len(frames)}), got {len(guesses)}"
+        )
+    excludes = [None] * len(frames) if excludes is None else list(excludes)
+    if len(excludes) != len(frames):
+        raise ValueError(f"excludes: expected one mask per frame ({len(frames)}), got {len(excludes)}")
+
+    def fits_at(sigma):
+        return [fit_spot(g, c, e, patch_radius, censor_dn, psf_sigma_px=sigma)
+                for g, c, e in zip(frames, guesses, excludes, strict=True)]
+
+    def objective(sigma):
+        return sum(f.n_pixels * np.log(f.n_pixels * f.rms_residual_dn**2 + 1e-12) for f in fits_at(sigma))
+
+    # A coarse grid first: the profile is shallow and need not be unimodal.
+    grid = np.geomspace(*sigma_range_px, 12)
+    values = [objective(s) for s in grid]
+    k = int(np.argmin(values))
+    lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+    result = minimize_scalar(objective, bounds=(lo, hi), method="bounded", options={"xatol": 1e-3})
+    sigma = float(result.x) if result.fun <= values[k] else float(grid[k])
+    return sigma, fits_at(sigma)

@@ -47,7 +47,7 @@ class RecordingWriter:
         save_cameras(self.folder / "cameras.json", cameras)
         self.meta = {"version": RECORDING_VERSION, **meta}
         (self.folder / "recording.json").write_text(json.dumps(self.meta, indent=1) + "\n")
-        self._file = open(self.folder / "frames.csv", "w", newline="")  # noqa: SIM115
+        self._file = open(self.folder / "frames.csv", "w", newline="")
         self._csv = csv.writer(self._file)
         self._csv.writerow(_FRAME_COLUMNS)
         self.count = 0
