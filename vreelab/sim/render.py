@@ -125,7 +125,7 @@ class IRRenderer:
         coarse = np.asarray(marker_positions(coarse_t), float)
         n_markers = coarse.shape[1]
         visible = np.ones(n_markers, bool) if visible is None else np.asarray(visible, bool)
-        patches = []
+        boxes = []
         focal = 0.5 * (camera.K[0, 0] + camera.K[1, 1])
         for m in range(n_markers):
             if not visible[m]:
@@ -144,22 +144,33 @@ class IRRenderer:
             y0, y1 = max(y0, 0), min(y1, height)
             if x1 <= x0 or y1 <= y0:
                 continue
-            patches.append((y0, x0, self._draw_marker(m, t0, marker_positions, exposure,
-                                                      (y0, y1, x0, x1), focal)))
-        return patches
+            boxes.append((m, (y0, y1, x0, x1)))
+        if not boxes:
+            return []
+        # One call for every line time that any patch needs (the scene's motion is the cost).
+        line_sets = [np.unique(sim_camera.line_index(*np.mgrid[y0:y1, x0:x1]))
+                     for _, (y0, y1, x0, x1) in boxes]
+        all_lines = np.unique(np.concatenate(line_sets))
+        substeps = max(1, int(optics.motion_substeps)) if exposure > 0 else 1
+        offsets = (np.arange(substeps) + 0.5) / substeps * exposure
+        times = t0 + all_lines[:, None] * sim_camera.line_time_s + offsets[None, :]  # (L, S)
+        positions = np.asarray(marker_positions(times.ravel()), float).reshape(
+            len(all_lines), substeps, n_markers, 3)
+        return [(box[0], box[2], self._draw_marker(positions[:, :, m], all_lines, box, focal))
+                for m, box in boxes]
 
-    def _draw_marker(self, m, t0, marker_positions, exposure, box, focal):
+    def _draw_marker(self, positions, all_lines, box, focal):
+        """The marker's signal in its patch; ``positions`` (L, S, 3) at lines ``all_lines``."""
         sim_camera, optics = self.sim_camera, self.params.marker
         y0, y1, x0, x1 = box
         rows, cols = np.mgrid[y0:y1, x0:x1]
         lines = sim_camera.line_index(rows, cols)
         line_ids = np.unique(lines)
-        substeps = max(1, int(optics.motion_substeps)) if exposure > 0 else 1
-        offsets = (np.arange(substeps) + 0.5) / substeps * exposure
-        times = t0 + line_ids[:, None] * sim_camera.line_time_s + offsets[None, :]  # (L, S)
-        positions = np.asarray(marker_positions(times.ravel()), float)[:, m]  # (L*S, 3)
-        centers = project_points(self.camera, positions).reshape(len(line_ids), substeps, 2)
-        distance = np.linalg.norm(positions - self.camera.center, axis=1)
+        picked = positions[np.searchsorted(all_lines, line_ids)]  # (l, S, 3)
+        substeps = picked.shape[1]
+        flat = picked.reshape(-1, 3)
+        centers = project_points(self.camera, flat).reshape(len(line_ids), substeps, 2)
+        distance = np.linalg.norm(flat - self.camera.center, axis=1)
         radius = apparent_radius_px(focal, optics.sphere_radius_mm, distance).reshape(
             len(line_ids), substeps)
         # Each pixel takes the spot of its own line's exposure.
