@@ -137,3 +137,65 @@ def plot_subpix_window(ax, image, corner, half_window, other=None, span=None, ti
         ax.set_title(title)
     ax.legend(fontsize=8, loc="upper left")
     return ax
+
+
+_PLANES = {"top": (0, 2, "x (mm)", "z (mm), out of the wall"),
+           "side": (2, 1, "z (mm), out of the wall", "y (mm)"),
+           "front": (0, 1, "x (mm)", "y (mm)")}
+
+
+def plot_room(ax, cameras, layout, view="top", markers=None, colors=None):
+    """The room seen from above (``"top"``), the side or the front, with the cameras'
+    fields of view traced to the wall (thesis Fig. 4.3b).
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    cameras : sequence of Camera
+        With poses.
+    layout : vreelab.sim.params.Layout
+        The wall's extent.
+    view : str
+        ``"top"`` (x-z), ``"side"`` (z-y) or ``"front"`` (x-y).
+    markers : ndarray (..., 3), optional
+        Points (e.g. marker paths) drawn in the same projection.
+    """
+    from .geometry import undistort_points
+
+    i, j, xlabel, ylabel = _PLANES[view]
+    (x0, x1), (y0, y1) = layout.wall_x_mm, layout.wall_y_mm
+    wall = np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0], [x0, y0, 0]], float)
+    ax.plot(wall[:, i], wall[:, j], color="saddlebrown", lw=3, label="wall")
+    colors = colors or plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, cam in enumerate(cameras):
+        color = colors[k % len(colors)]
+        c = cam.center
+        width, height = cam.image_size
+        corners = np.array([[0, 0], [width - 1, 0], [width - 1, height - 1], [0, height - 1]], float)
+        rays = np.column_stack([undistort_points(cam, corners), np.ones(4)]) @ cam.R
+        # Where the image's corner rays meet the wall plane z = 0.
+        hits = c + (-c[2] / rays[:, 2])[:, None] * rays
+        for hit in hits:
+            ax.plot([c[i], hit[i]], [c[j], hit[j]], color=color, lw=0.6, alpha=0.6)
+        outline = np.vstack([hits, hits[:1]])
+        ax.plot(outline[:, i], outline[:, j], color=color, lw=0.8, ls="--")
+        ax.plot(c[i], c[j], "o", color=color, label=cam.name)
+    if markers is not None:
+        points = np.asarray(markers, float).reshape(-1, 3)
+        ax.plot(points[:, i], points[:, j], ".", ms=1, color="k", alpha=0.4)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_aspect("equal")
+    ax.legend(fontsize=7, loc="best")
+    return ax
+
+
+def plot_ir_frames(images, names, axes=None, vmax=255):
+    """A row of IR frames with their camera names."""
+    if axes is None:
+        _, axes = plt.subplots(1, len(images), figsize=(3 * len(images), 5), layout="constrained")
+    for ax, image, name in zip(np.atleast_1d(axes), images, names, strict=True):
+        ax.imshow(image, cmap="gray", vmin=0, vmax=vmax)
+        ax.set_title(name, fontsize=9)
+        ax.set_axis_off()
+    return axes
