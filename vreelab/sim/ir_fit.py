@@ -17,24 +17,28 @@ Two properties of these files shape every fit:
 
 * The recording tool drew a green text overlay "(x, y)" and a small dot (inside the
   spot, at its centroid) into each frame before saving. :func:`overlay_mask` finds
-  it by colour; every fit excludes it. No single channel removes the overlay (its
-  text reaches about 196 DN in BT.601 luma, 170 in red, 237 in green), so it must be
-  masked whatever the grey rule.
+  it by colour; every fit excludes it. No single channel removes the overlay (away
+  from the spot its text peaks at about 198 DN in BT.601 luma, 180 in red, 241 in
+  green, 181 in blue), so it must be masked whatever the grey rule.
 * The files are JPEG (quality about 95, 4:2:0 chroma subsampling, as OpenCV's
-  ``imwrite`` writes them), and the webcam itself sent MJPEG before that. The
-  values are therefore shaped by compression: ringing within the 8 x 8 DCT blocks
+  ``imwrite`` writes them; whether the webcam also sent MJPEG is not recorded).
+  The values are therefore shaped by compression: ringing within the 8 x 8 DCT blocks
   near edges, blocky 1-2 DN patches where the DC coefficient rounds up, and chroma
   at half resolution bleeding over 16 x 16 pixel blocks. :func:`jpeg_block_mask`
   widens an exclusion to the blocks it touches.
 
 Grey rule (:func:`reduce_to_gray`): an IR image stored in colour is reduced to one
 channel by BT.601 luma (``0.299 R + 0.587 G + 0.114 B``, OpenCV's ``BGR2GRAY``, as
-:func:`vreelab.sources.images.read_gray` does). For these files luma is the JPEG's
-own full-resolution Y plane (JPEG's YCbCr is BT.601), while each of R, G and B is
-rebuilt from it with half-resolution chroma, so luma carries the least compression
-noise. The red channel does not suppress the overlay (see above) and the spot is
-near-white (saturated in every channel), so it brings nothing for the spot; the
-comparison is measured by ``evaluation/fit_ir_noise.py``.
+:func:`vreelab.sources.images.read_gray` does). That is appropriate here: JPEG's
+YCbCr is BT.601, so luma of the decoded frame gives back the file's own
+full-resolution Y plane (on luo-3cam within 0.3 DN on average over the bright
+pixels; up to 23 DN only where R, G or B clipped), while each of R, G and B is
+rebuilt from it with half-resolution chroma and differs from it by 14-22 DN on
+average there. The red channel does not remove the overlay (above) and the spot is
+near-white, saturated in every channel, so red brings nothing for the spot either:
+``evaluation/fit_ir_noise.py`` measures the same spot sizes (edge radius within
+0.04 px), a slightly higher spot residual (11.1 against 10.9 DN) and the same
+triangulation error (1.57 px) with red as with luma.
 """
 
 from __future__ import annotations
@@ -62,8 +66,10 @@ OVERLAY_DILATION_PX = 1
 #: dot whose colour, not luma, the dot's chroma bled into.
 OVERLAY_RIM_KEEP_LUMA_DN = 210
 #: A pixel at or above this value is treated as "at least this" (censored) by
-#: :func:`fit_spot`: JPEG ringing pulls the saturated plateau of the real spots down
-#: to about 220 DN (measured on luo-3cam), so those values are not the true level.
+#: :func:`fit_spot`: compression pulls the saturated plateau of the real spots below
+#: 255 (on luo-3cam the luma well inside the spots reads 227 to 251 DN, median 249,
+#: and only 1 % is exactly 255), so those values are not the true level. The fitted
+#: PSF and level depend on this choice; ``evaluation/fit_ir_noise.py`` shows how much.
 CENSOR_DN = 220
 #: The JPEG minimum coded unit with 4:2:0 chroma: 16 x 16 pixels.
 JPEG_BLOCK_PX = 16
@@ -379,7 +385,11 @@ def fit_background(gray_frames, exclude=None) -> BackgroundFit:
     rounds small noise to 0 and turns what survives into blocky patches, so on
     JPEG frames the fit describes the background as the file shows it, not the
     sensor before compression (exclude the blocks around bright content with
-    :func:`jpeg_block_mask` to keep ringing out of it).
+    :func:`jpeg_block_mask` to keep ringing out of it). On luo-3cam the few
+    non-zero background pixels (about 2 in 10 000) are 1-2 DN patches in a handful
+    of blocks: there the fit is pinned by the zero fraction, i.e. by
+    :attr:`BackgroundFit.margin_sigma`, while the split into level and noise rests
+    on the tail of those patches.
 
     When the used pixels take fewer than two distinct non-zero levels the
     likelihood has no maximum at a finite ``read_noise_dn`` (all zeros: any level
@@ -505,7 +515,8 @@ def fit_spot(gray, center_guess, exclude=None, patch_radius: int = 15,
     data``. The level above saturation is therefore seen only through the shape
     of the edge: for a small, sharp, saturated spot ``R``, ``sigma`` and ``L``
     trade off along a shallow valley (see ``stderr``, and
-    :func:`edge_radius_px` for the well-determined size). The fit starts from
+    :func:`edge_radius_px` for the well-determined size); where the edge fits
+    best as a step the level runs to its upper bound, 1e5 DN. The fit starts from
     several edge widths and keeps the lowest cost.
 
     Parameters

@@ -54,12 +54,14 @@ class SensorNoise:
     """Background and noise of an IR-converted C920 at tracking exposure.
 
     Fitted to the real IR webcam frames of ``data/ir/luo-3cam`` where stated
-    (640x480 webcams with an IR filter; a censored normal fit, see
-    :mod:`vreelab.sim.ir_fit`): their background is black, clipped at 0.
+    (640x480 webcams with an IR filter; ``evaluation/fit_ir_noise.py``, a censored,
+    quantised normal fit of :mod:`vreelab.sim.ir_fit`): their background is black,
+    99.98 % of the pixels exactly 0. Only the ratio (0.5 - level) / noise = 3.6 is
+    pinned down by such data; level and noise separately are not.
     """
 
-    background_dn: float = -1.0  # mean before clipping at 0; fitted (luo-3cam)
-    read_noise_dn: float = 1.5  # standard deviation; fitted (luo-3cam)
+    background_dn: float = -7.2  # mean before clipping at 0; fitted (luo-3cam, pooled)
+    read_noise_dn: float = 2.14  # standard deviation; fitted (luo-3cam, pooled)
     # Shot noise: variance in DN^2 per DN of signal (photon noise through the sensor gain).
     shot_noise_dn: float = 0.5  # assumed (no C920 conversion gain is published)
     saturation_dn: int = 255  # 8-bit output
@@ -76,9 +78,14 @@ class MarkerOptics:
 
     sphere_radius_mm: float = 7.5  # thesis 5.1.2: a sphere of about 15 mm
     # A diffuse sphere's image has the same surface brightness at any distance; only its
-    # size changes. Level before clipping, DN: fitted (luo-3cam spot, at its exposure).
-    level_dn: float = 600.0
-    psf_sigma_px: float = 0.9  # fitted (luo-3cam spot edge), scaled to the C920's pixel pitch
+    # size changes. Level before clipping, DN: fitted (luo-3cam spot, shared-PSF fit, median
+    # 276, interquartile 229-440; weakly identified, it trades against the PSF width).
+    level_dn: float = 276.0
+    # Edge blur, px: fitted (luo-3cam, one PSF shared by all 15 frames); taken to hold in the
+    # C920's pixels (assumed: webcam pixels and lenses alike). The real marker's disc radius
+    # implies a sphere of 7.7 mm radius (7.4-9.3) at its triangulated distance: the
+    # thesis' 15 mm sphere.
+    psf_sigma_px: float = 0.667
     motion_substeps: int = 8  # samples over the exposure for motion blur
 
 
