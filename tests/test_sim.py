@@ -213,3 +213,36 @@ def test_empty_scene_shows_only_interference_and_a_flickering_spot_changes():
     assert np.ptp([level(im, steady) for im in images]) < 0.1 * np.mean([level(im, steady)
                                                                           for im in images])
     assert np.ptp([level(im, flickering) for im in images]) > 20
+
+
+def test_marker_behind_the_torso_is_invisible_and_not_drawn():
+    wall = SimulatedWall("climber", seconds=20.0, seed=0, synchronised=True)
+    name = "left-high"
+    camera = next(c for c in wall.cameras if c.name == name)
+    schedule = wall.schedules[name]
+    hidden = None
+    for index in range(len(schedule.exposure_start_s)):
+        truth = wall.truth(name, index)
+        if not truth.visible.all():
+            hidden = truth
+            break
+    assert hidden is not None, "the climber never hid a marker from the left-high camera"
+    m = int(np.flatnonzero(~hidden.visible)[0])
+    # The occlusion is the body's: the sight line from the marker to the camera hits a solid.
+    from vreelab.sim.climber import occluded
+
+    mid = hidden.exposure_start_s + 0.015
+    position = wall.marker_positions([mid])[0]
+    assert occluded(wall.scene.climber.solids(mid), position[m:m + 1], camera.center[None])[0, 0]
+    image = wall.render_frame(name, hidden.index).image
+    uv = project_points(camera, position[m])
+    u, v = np.round(uv).astype(int)
+    width, height = camera.image_size
+    if 10 <= u < width - 10 and 10 <= v < height - 10:
+        assert image[v - 6:v + 7, u - 6:u + 7].max() < 100
+    visible = int(np.flatnonzero(hidden.visible)[0]) if hidden.visible.any() else None
+    if visible is not None:
+        uv = project_points(camera, position[visible])
+        u, v = np.round(uv).astype(int)
+        if 10 <= u < width - 10 and 10 <= v < height - 10:
+            assert image[v - 6:v + 7, u - 6:u + 7].max() == 255
