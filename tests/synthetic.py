@@ -15,8 +15,9 @@ REAL_SET_DIST = np.array([-0.2651, -0.0467, 0.00183, -0.00031, 0.2523])
 C920_DIST = np.array([0.08, -0.2, 0.001, -0.0005, 0.1])
 
 
-def portrait_c920(name, center, target, roll=math.pi / 2, rig="", dist=C920_DIST):
-    """A C920 turned to portrait (1080 x 1920), as in the thesis' rigs."""
+def portrait_c920(name, center, target, roll=0.0, rig="", dist=C920_DIST):
+    """A C920 turned to portrait (1080 x 1920), as in the thesis' rigs; ``roll`` turns it
+    further about its optical axis (pi: mounted upside down)."""
     K = np.array([[C920_FOCAL_PX, 0, 540.0], [0, C920_FOCAL_PX, 960.0], [0, 0, 1]])
     R, t = look_at(center, target, roll=roll)
     return Camera(name, K, dist, (1080, 1920), R, t, rig=rig)
@@ -24,11 +25,11 @@ def portrait_c920(name, center, target, roll=math.pi / 2, rig="", dist=C920_DIST
 
 def wall_rigs(target=(240.0, -160.0, 0.0)):
     """Two mirrored rigs 2.5 m in front of the wall, each a high and a low portrait camera
-    2 m apart, tilted inwards; ``right-low`` is mounted upside down."""
+    2 m apart, tilted inwards; ``right-high`` is turned sideways on its mount and
+    ``right-low`` mounted upside down, so that frames are seen in every orientation."""
     return [
         portrait_c920("left-high", (-1200, 1000, 2500), target, rig="left"),
         portrait_c920("left-low", (-1200, -1000, 2500), target, rig="left"),
         portrait_c920("right-high", (1700, 1000, 2500), target, roll=-math.pi / 2, rig="right"),
-        portrait_c920("right-low", (1700, -1000, 2500), target, roll=-math.pi / 2 + math.pi,
-                      rig="right"),
+        portrait_c920("right-low", (1700, -1000, 2500), target, roll=math.pi, rig="right"),
     ]

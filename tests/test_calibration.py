@@ -267,6 +267,8 @@ def test_board_parameters_are_validated():
     with pytest.raises(ValueError, match="square_mm"):
         Checkerboard(9, 6, -1)
     with pytest.raises(ValueError, match="marker_mm"):
-        WallBoard(marker_mm=90)
+        WallBoard(marker_mm=120)
     with pytest.raises(ValueError, match="dictionary"):
         WallBoard(dictionary="DICT_NOPE")
+    with pytest.raises(ValueError, match="too few markers"):
+        WallBoard(squares_x=12, squares_y=10, dictionary="DICT_4X4_50")

@@ -167,8 +167,12 @@ def test_look_at_centres_the_target_and_portrait_turns_the_image():
     cam = portrait_c920("c", (-1200, 1000, 2500), (240, -160, 0))
     np.testing.assert_allclose(project_points(cam, [240, -160, 0]), [540, 960], atol=1e-9)
     np.testing.assert_allclose(cam.center, [-1200, 1000, 2500], atol=1e-9)
-    # Portrait, rolled by +90 degrees: world "up" points to the image's left.
+    # Upright: world "up" points up the image (-y).
     up = world_to_camera(cam, [240, -160 + 100, 0]) - world_to_camera(cam, [240, -160, 0])
+    assert -up[1] > 0.9 * np.linalg.norm(up)
+    # Rolled by +90 degrees: world "up" points to the image's left.
+    rolled = portrait_c920("r", (-1200, 1000, 2500), (240, -160, 0), roll=math.pi / 2)
+    up = world_to_camera(rolled, [240, -60, 0]) - world_to_camera(rolled, [240, -160, 0])
     assert -up[0] > 0.9 * np.linalg.norm(up)
     turned = portrait_c920("d", (-1200, 1000, 2500), (240, -160, 0), roll=-math.pi / 2)
     up = world_to_camera(turned, [240, -60, 0]) - world_to_camera(turned, [240, -160, 0])

@@ -70,7 +70,7 @@ def test_moving_marker_is_smeared_and_rolling_shutter_images_it_at_its_line_time
     assert sim_camera.readout == "columns"
     camera = sim_camera.camera
     start = np.array([0.0, -300.0, 300.0])
-    velocity = np.array([0.0, 2000.0, 0.0])  # 2 m/s upwards: across the readout lines (columns)
+    velocity = np.array([2000.0, 0.0, 0.0])  # 2 m/s sideways: across the readout lines (columns)
 
     def moving(t):
         t = np.atleast_1d(t)

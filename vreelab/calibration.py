@@ -86,10 +86,12 @@ class Checkerboard:
 class WallBoard:
     """The ChArUco board hung on the wall that defines the world frame.
 
-    The default is 7 x 5 squares of 80 mm with 60 mm markers of the 4x4
-    dictionary (560 x 400 mm, printable on A1): at the rigs' distance of
-    2.5-3.5 m a C920 (f about 1360 px) sees a square as 30-45 px and a marker
-    cell as 4-5 px, above the about 20 px square the design asks for.
+    The default is 9 x 7 squares of 100 mm with 75 mm markers of the 4x4
+    dictionary (900 x 700 mm, printable on A0): at the rigs' distance of
+    2.5-3.5 m a C920 (f about 1360 px) sees a square as 40-55 px, above the
+    about 20 px square the design asks for. The board's size matters for the
+    world frame: on the simulated wall one view of a 560 x 400 mm board put
+    the camera centres 2-8 mm off (true intrinsics), this board 1-3 mm.
 
     Attributes
     ----------
@@ -101,10 +103,10 @@ class WallBoard:
         Name of a predefined ``cv2.aruco`` dictionary.
     """
 
-    squares_x: int = 7
-    squares_y: int = 5
-    square_mm: float = 80.0
-    marker_mm: float = 60.0
+    squares_x: int = 9
+    squares_y: int = 7
+    square_mm: float = 100.0
+    marker_mm: float = 75.0
     dictionary: str = "DICT_4X4_50"
 
     def __post_init__(self):

@@ -272,7 +272,7 @@ def _run_extrinsics(args):
     try:
         squares_x, squares_y = (int(v) for v in args.board.lower().split("x"))
     except ValueError:
-        raise ValueError(f"--board: expected SQUARESxSQUARES such as 7x5, got {args.board!r}") from None
+        raise ValueError(f"--board: expected SQUARESxSQUARES such as 9x7, got {args.board!r}") from None
     board = calibration.WallBoard(squares_x, squares_y, args.square_mm, args.marker_mm,
                                   args.dictionary)
     updated: list[Camera] = []

@@ -9,7 +9,6 @@ deviations (seeded), so calibration has something to find.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,8 +77,11 @@ def build_cameras(params: SimParams | None = None, seed: int = 0, include_rgb: b
     units = []
     for side, sign in (("left", -1.0), ("right", 1.0)):
         x = sign * layout.rig_x_mm
-        # Mirrored rigs: the left rig's portrait cameras turn one way, the right's the other.
-        roll = (math.pi / 2) * (1 if side == "left" else -1) if layout.portrait else 0.0
+        # A portrait camera is turned by 90 degrees on its mount and its frames are delivered
+        # upright (1080 wide, 1920 tall): the image stays upright in the world (no roll), but
+        # the sensor's lines, and so the rolling shutter, run along the image's columns. The
+        # mirrored rigs turn their cameras opposite ways, so their readouts run opposite ways.
+        roll = 0.0
         for height_name, y in (("high", layout.high_camera_y_mm), ("low", layout.low_camera_y_mm)):
             center = (x, y, layout.rig_distance_mm)
             readout = ("columns" if side == "left" else "columns-reversed") if layout.portrait \
