@@ -246,3 +246,14 @@ def test_marker_behind_the_torso_is_invisible_and_not_drawn():
         u, v = np.round(uv).astype(int)
         if 10 <= u < width - 10 and 10 <= v < height - 10:
             assert image[v - 6:v + 7, u - 6:u + 7].max() == 255
+
+
+def test_mjpeg_artefacts_change_the_frame_but_not_the_spot_centre():
+    jpeg = replace(QUIET, noise=replace(QUIET.noise, jpeg_quality=80))
+    sim_camera = build_cameras(QUIET, seed=0, include_rgb=False)[0]
+    point = np.array([100.0, -200.0, 250.0])
+    plain = IRRenderer(sim_camera, QUIET, seed=1).render(0.0, still(point))
+    compressed = IRRenderer(sim_camera, jpeg, seed=1).render(0.0, still(point))
+    assert not np.array_equal(plain, compressed)
+    uv = project_points(sim_camera.camera, point)
+    np.testing.assert_allclose(centroid(compressed, uv), uv, atol=0.1)
