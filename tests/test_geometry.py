@@ -13,6 +13,7 @@ from vreelab.geometry import (
     load_cameras,
     look_at,
     project_points,
+    project_points_jacobian,
     reprojection_errors,
     save_cameras,
     triangulate_points,
@@ -252,3 +253,15 @@ def test_truncated_and_missing_camera_files(tmp_path):
         load_cameras(path)
     with pytest.raises(ValueError, match=r"nothing\.json: cannot read"):
         load_cameras(tmp_path / "nothing.json")
+
+
+def test_projection_jacobian_matches_finite_differences():
+    rng = np.random.default_rng(RNG_SEED + 4)
+    cam = portrait_c920("c", (-1200, 1000, 2500), (240, -160, 0), dist=REAL_SET_DIST * 0.3)
+    points = wall_points(50, rng)
+    uv, jac = project_points_jacobian(cam, points)
+    np.testing.assert_allclose(uv, project_points(cam, points))
+    h = 1e-3
+    numeric = np.stack([(project_points(cam, points + h * e) - project_points(cam, points - h * e))
+                        / (2 * h) for e in np.eye(3)], axis=-1)
+    np.testing.assert_allclose(jac, numeric, rtol=1e-6, atol=1e-9)

@@ -248,6 +248,26 @@ def _project_camera_frame(camera: Camera, xc: np.ndarray) -> np.ndarray:
     return _normalized_to_pixels(camera, distort_normalized(xy, camera.dist))
 
 
+def project_points_jacobian(camera: Camera, points):
+    """Pixels of world points and their derivative with respect to the point.
+
+    Parameters
+    ----------
+    camera : Camera
+        With extrinsics.
+    points : array_like of shape (..., 3)
+        World points, mm.
+
+    Returns
+    -------
+    uv : ndarray of shape (..., 2)
+        Pixels (NaN behind the camera), as :func:`project_points`.
+    jacobian : ndarray of shape (..., 2, 3)
+        d(uv) / d(point), pixels per mm (lens distortion included).
+    """
+    return _project_with_jacobian(camera, np.asarray(points, dtype=float))
+
+
 def _project_with_jacobian(camera: Camera, points: np.ndarray):
     """Pixels (..., 2) and d(pixels)/d(world point) (..., 2, 3)."""
     xc = world_to_camera(camera, points)
