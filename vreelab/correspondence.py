@@ -1,0 +1,244 @@
+"""Stereo correspondence: which 2-D blob in which camera is which marker.
+
+Rebuilds thesis 5.2.1 ("Tracking Stage", point tracker): every combination of
+centroids of a rig's two cameras is triangulated, and combinations with a high
+reprojection error or a 3-D position outside the tracking area (behind the
+wall, say) are rejected. The general case here is any number of cameras and
+markers: candidates are pruned first by their epipolar distance (a wrong pair
+rarely lies on the same epipolar line), triangulated, checked against the
+volume, extended by every other camera whose blob reprojects close by, and the
+best non-overlapping set is kept (each blob belongs to at most one marker).
+A marker seen by only one camera of each rig is still triangulated from those
+two; the thesis' own rule (the two cameras of one rig) is ``same_rig_only``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+
+from .geometry import Camera, project_points, triangulate_points, undistort_points
+
+
+@dataclass(frozen=True)
+class CorrespondenceParameters:
+    """Gates of the correspondence search.
+
+    Attributes
+    ----------
+    epipolar_tolerance_px : float
+        Largest distance of a blob from the epipolar line of its partner, px
+        (measured in the distortion-free image; a few times the centroid noise
+        plus the calibration error).
+    max_reprojection_error_px : float
+        Largest reprojection error of an accepted view, px.
+    volume_mm : tuple of three (min, max) pairs
+        The tracking volume in world x, y, z, mm (default: the 3 m x 3 m wall
+        and 1.5 m in front of it; thesis 5.2.1: positions behind the wall are
+        rejected).
+    same_rig_only : bool
+        Pair only cameras of the same rig (the thesis' rule).
+    """
+
+    epipolar_tolerance_px: float = 3.0
+    max_reprojection_error_px: float = 2.5
+    volume_mm: tuple = ((-1700.0, 1700.0), (-1700.0, 1600.0), (-20.0, 1500.0))
+    same_rig_only: bool = False
+
+
+@dataclass(frozen=True, eq=False)
+class Correspondences:
+    """Markers found by :func:`correspond`.
+
+    Attributes
+    ----------
+    points : ndarray of shape (M, 3)
+        World positions, mm.
+    blob_index : ndarray of shape (M, C) int
+        Index of the blob each camera contributed, -1 where it did not.
+    errors_px : ndarray of shape (M, C)
+        Reprojection error per camera, px; NaN where the camera was not used.
+    camera_names : tuple of str
+    """
+
+    points: np.ndarray
+    blob_index: np.ndarray
+    errors_px: np.ndarray
+    camera_names: tuple
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def to_json(self) -> list:
+        """The design's ``locate`` JSON: per point ``xyz``, ``reprojection_error_px``, ``cameras``."""
+        out = []
+        for point, index, errors in zip(self.points, self.blob_index, self.errors_px, strict=True):
+            used = index >= 0
+            out.append({
+                "xyz": [float(v) for v in point],
+                "reprojection_error_px": [float(e) for e in errors[used]],
+                "cameras": [n for n, u in zip(self.camera_names, used, strict=True) if u],
+            })
+        return out
+
+
+def epipolar_distance_px(camera_a: Camera, camera_b: Camera, uv_a, uv_b) -> np.ndarray:
+    """Symmetric epipolar distance between every blob of camera a and every blob of camera b.
+
+    Parameters
+    ----------
+    camera_a, camera_b : Camera
+        With extrinsics.
+    uv_a : array_like of shape (Na, 2), uv_b : array_like of shape (Nb, 2)
+        Distorted pixel positions.
+
+    Returns
+    -------
+    ndarray of shape (Na, Nb)
+        The larger of the two point-to-epipolar-line distances, in pixels of the
+        distortion-free image (normalised distance times the focal length).
+    """
+    xa = _homogeneous(undistort_points(camera_a, np.asarray(uv_a, float).reshape(-1, 2)))
+    xb = _homogeneous(undistort_points(camera_b, np.asarray(uv_b, float).reshape(-1, 2)))
+    R = camera_b.R @ camera_a.R.T
+    t = camera_b.t - R @ camera_a.t
+    E = _skew(t) @ R  # x_b^T E x_a = 0
+    lines_b = xa @ E.T  # (Na, 3) epipolar lines in b
+    lines_a = xb @ E  # (Nb, 3) epipolar lines in a
+    residual = xb @ E @ xa.T  # (Nb, Na)
+    d_b = np.abs(residual) / np.hypot(lines_b[:, 0], lines_b[:, 1])[None, :]
+    d_a = np.abs(residual) / np.hypot(lines_a[:, 0], lines_a[:, 1])[:, None]
+    fa = 0.5 * (camera_a.K[0, 0] + camera_a.K[1, 1])
+    fb = 0.5 * (camera_b.K[0, 0] + camera_b.K[1, 1])
+    return np.maximum(d_a * fa, d_b * fb).T
+
+
+def correspond(cameras, blobs, params: CorrespondenceParameters | None = None) -> Correspondences:
+    """Find the markers seen by two or more cameras.
+
+    Parameters
+    ----------
+    cameras : sequence of Camera, length C
+        With extrinsics.
+    blobs : sequence of length C of array_like (N_c, 2)
+        Blob centroids per camera, px (``Blobs.xy``); an empty array where a
+        camera saw nothing.
+    params : CorrespondenceParameters, optional
+
+    Returns
+    -------
+    Correspondences
+    """
+    params = params or CorrespondenceParameters()
+    cameras = list(cameras)
+    blobs = [np.asarray(b, float).reshape(-1, 2) for b in blobs]
+    if len(blobs) != len(cameras):
+        raise ValueError(f"blobs: {len(blobs)} blob lists for {len(cameras)} cameras")
+    n_cam = len(cameras)
+    hypotheses = []
+    for a, b in combinations(range(n_cam), 2):
+        if params.same_rig_only and (cameras[a].rig != cameras[b].rig or not cameras[a].rig):
+            continue
+        if len(blobs[a]) == 0 or len(blobs[b]) == 0:
+            continue
+        distance = epipolar_distance_px(cameras[a], cameras[b], blobs[a], blobs[b])
+        ia, ib = np.nonzero(distance <= params.epipolar_tolerance_px)
+        if len(ia) == 0:
+            continue
+        uv = np.full((n_cam, len(ia), 2), np.nan)
+        uv[a] = blobs[a][ia]
+        uv[b] = blobs[b][ib]
+        index = np.full((len(ia), n_cam), -1)
+        index[:, a], index[:, b] = ia, ib
+        hypotheses.append((uv, index))
+    if not hypotheses:
+        return _empty(cameras)
+    uv = np.concatenate([h[0] for h in hypotheses], axis=1)
+    index = np.concatenate([h[1] for h in hypotheses], axis=0)
+    if params.same_rig_only:
+        points, index, errors = _accept(cameras, blobs, uv, index, params, extend=False)
+    else:
+        points, index, errors = _accept(cameras, blobs, uv, index, params, extend=True)
+    return _select(cameras, points, index, errors)
+
+
+def _accept(cameras, blobs, uv, index, params, extend):
+    """Triangulate the pair hypotheses, gate them, add agreeing views, gate again."""
+    result = triangulate_points(cameras, uv)
+    keep = _gate(result.points, result.errors_px, params)
+    points, index = result.points[keep], index[keep]
+    if not len(points):
+        return points, index, np.zeros((0, len(cameras)))
+    if extend:
+        for c, cam in enumerate(cameras):
+            if len(blobs[c]) == 0:
+                continue
+            free = index[:, c] < 0
+            if not free.any():
+                continue
+            projected = project_points(cam, points[free])  # (H, 2)
+            d = np.linalg.norm(projected[:, None, :] - blobs[c][None, :, :], axis=2)
+            nearest = np.argmin(d, axis=1)
+            close = d[np.arange(len(nearest)), nearest] <= params.max_reprojection_error_px
+            rows = np.flatnonzero(free)[close]
+            index[rows, c] = nearest[close]
+        uv = np.full((len(cameras), len(points), 2), np.nan)
+        for c in range(len(cameras)):
+            used = index[:, c] >= 0
+            uv[c, used] = blobs[c][index[used, c]]
+        result = triangulate_points(cameras, uv)
+        keep = _gate(result.points, result.errors_px, params)
+        points, index = result.points[keep], index[keep]
+        return points, index, result.errors_px[:, keep].T
+    return points, index, result.errors_px[:, keep].T
+
+
+def _gate(points, errors_px, params):
+    (x0, x1), (y0, y1), (z0, z1) = params.volume_mm
+    inside = ((points[:, 0] >= x0) & (points[:, 0] <= x1) & (points[:, 1] >= y0)
+              & (points[:, 1] <= y1) & (points[:, 2] >= z0) & (points[:, 2] <= z1))
+    worst = np.fmax.reduce(errors_px, axis=0)  # NaN (unused view) ignored; all-NaN stays NaN
+    return inside & (worst <= params.max_reprojection_error_px)
+
+
+def _select(cameras, points, index, errors):
+    """Best non-overlapping hypotheses: most views first, then the smallest mean error."""
+    if not len(points):
+        return _empty(cameras)
+    views = (index >= 0).sum(axis=1)
+    used = np.isfinite(errors)
+    mean_error = np.where(used, errors, 0.0).sum(axis=1) / np.maximum(used.sum(axis=1), 1)
+    order = np.lexsort((mean_error, -views))
+    taken = [set() for _ in cameras]
+    chosen = []
+    seen_keys = set()
+    for k in order:
+        key = tuple(index[k])
+        if key in seen_keys:
+            continue
+        seen_keys.add(key)
+        if any(index[k, c] >= 0 and index[k, c] in taken[c] for c in range(len(cameras))):
+            continue
+        chosen.append(k)
+        for c in range(len(cameras)):
+            if index[k, c] >= 0:
+                taken[c].add(int(index[k, c]))
+    chosen = np.array(chosen, int)
+    return Correspondences(points[chosen], index[chosen], errors[chosen],
+                           tuple(c.name for c in cameras))
+
+
+def _empty(cameras):
+    n = len(cameras)
+    return Correspondences(np.zeros((0, 3)), np.zeros((0, n), int), np.zeros((0, n)),
+                           tuple(c.name for c in cameras))
+
+
+def _homogeneous(xy):
+    return np.column_stack([xy, np.ones(len(xy))])
+
+
+def _skew(v):
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
