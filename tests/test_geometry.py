@@ -265,3 +265,18 @@ def test_projection_jacobian_matches_finite_differences():
     numeric = np.stack([(project_points(cam, points + h * e) - project_points(cam, points - h * e))
                         / (2 * h) for e in np.eye(3)], axis=-1)
     np.testing.assert_allclose(jac, numeric, rtol=1e-6, atol=1e-9)
+
+
+def test_shipped_luo3cam_camera_file_agrees_with_the_sets_own_files():
+    from vreelab.datasets import data_path, luo3cam_cameras
+
+    shipped = load_cameras(data_path("ir", "luo-3cam", "cameras.json"))
+    converted = luo3cam_cameras()
+    assert [c.name for c in shipped] == [c.name for c in converted]
+    for a, b in zip(shipped, converted, strict=True):
+        np.testing.assert_allclose(a.K, b.K)
+        np.testing.assert_allclose(a.dist, b.dist)
+        np.testing.assert_allclose(a.R, b.R)
+        np.testing.assert_allclose(a.t, b.t)
+    # Poses in mm: the second camera sits some 100-1000 mm from the first.
+    assert 100 < np.linalg.norm(converted[1].center - converted[0].center) < 1000

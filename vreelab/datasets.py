@@ -23,3 +23,38 @@ def data_path(*parts: str) -> Path:
     if not path.exists():
         raise ValueError(f"{path}: data not found (set VREELAB_DATA to the folder holding it)")
     return path
+
+
+def luo3cam_cameras(folder=None):
+    """The cameras of the real IR set ``ir/luo-3cam`` from its own files, in vreelab's model.
+
+    ``camera-params.json`` holds each camera's ``intrinsic_matrix`` and five
+    distortion coefficients, ``camera-poses.json`` the poses in metres with
+    ``x_cam = R X + t`` and the world = camera 0; here ``t`` becomes mm. The set's
+    ``cameras.json`` is this, written in the camera-file format.
+
+    Returns
+    -------
+    list of vreelab.geometry.Camera
+        ``camera_0``, ``camera_1``, ``camera_2``, 640 x 480.
+    """
+    import json
+
+    from .geometry import Camera
+
+    folder = Path(folder) if folder is not None else data_path("ir", "luo-3cam")
+    params_path, poses_path = folder / "camera-params.json", folder / "camera-poses.json"
+    try:
+        params = json.loads(params_path.read_text())
+        poses = json.loads(poses_path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{folder}: cannot read the set's camera files ({exc})") from None
+    if poses.get("units") != "metres":
+        raise ValueError(f"{poses_path}: units: expected 'metres', got {poses.get('units')!r}")
+    if len(params) != len(poses.get("poses", [])):
+        raise ValueError(f"{folder}: camera-params.json and camera-poses.json disagree on the count")
+    return [
+        Camera(f"camera_{i}", p["intrinsic_matrix"], p["distortion_coef"], (640, 480),
+               q["R"], [1000.0 * float(v) for v in q["t"]], rig="luo-3cam")
+        for i, (p, q) in enumerate(zip(params, poses["poses"], strict=True))
+    ]
