@@ -95,6 +95,17 @@ def _build_parser() -> argparse.ArgumentParser:
     _add_json(sim)
     sim.set_defaults(run=_run_sim)
 
+    locate = commands.add_parser(
+        "locate", help="3-D marker positions from one image per camera (blobs, correspondence, "
+                       "triangulation)")
+    locate.add_argument("--cameras", type=Path, required=True, help="camera file (with poses)")
+    locate.add_argument("images", nargs="+", type=Path,
+                        help="one IR image per camera, in the camera file's order")
+    locate.add_argument("--threshold", type=float, default=None,
+                        help="blob threshold, grey levels (default: the blob detector's)")
+    _add_json(locate)
+    locate.set_defaults(run=_run_locate)
+
     calibrate = commands.add_parser("calibrate", help="camera calibration").add_subparsers(
         title="calibrations", metavar="KIND"
     )
@@ -310,6 +321,48 @@ def _run_extrinsics(args):
     if failures:
         raise CommandError("; ".join(failures), result=summary)
     lines.append(f"wrote {out}")
+    return summary, "\n".join(lines)
+
+
+def _run_locate(args):
+    from .blobs import detect_blobs
+    from .correspondence import correspond
+    from .masks import mask_for_camera
+
+    cameras = load_cameras(args.cameras)
+    if len(args.images) != len(cameras):
+        raise ValueError(f"{args.cameras}: holds {len(cameras)} cameras, got {len(args.images)} images "
+                         "(one per camera, in the file's order)")
+    missing_pose = [c.name for c in cameras if not c.has_pose]
+    if missing_pose:
+        raise ValueError(f"{args.cameras}: cameras {missing_pose} have no R, t (calibrate extrinsics first)")
+    options = {} if args.threshold is None else {"threshold_dn": args.threshold}
+    blobs, failures, per_camera = [], [], {}
+    for camera, path in zip(cameras, args.images, strict=True):
+        try:
+            image = read_gray(path)
+            if (image.shape[1], image.shape[0]) != camera.image_size:
+                raise ValueError(f"{path}: image is {image.shape[1]}x{image.shape[0]}, camera "
+                                 f"{camera.name!r} is {camera.image_size[0]}x{camera.image_size[1]}")
+            found = detect_blobs(image, mask=mask_for_camera(camera, args.cameras), **options)
+        except ValueError as exc:
+            # This camera contributes nothing; the others still locate.
+            failures.append(str(exc))
+            blobs.append(np.zeros((0, 2)))
+            per_camera[camera.name] = {"image": str(path), "error": str(exc)}
+            continue
+        blobs.append(found.xy)
+        per_camera[camera.name] = {"image": str(path), "blobs": found.xy.tolist()}
+    result = correspond(cameras, blobs)
+    summary = {"points": result.to_json(), "cameras": per_camera}
+    lines = [f"{len(result)} marker(s) located"]
+    for point in summary["points"]:
+        x, y, z = point["xyz"]
+        errors = ", ".join(f"{e:.2f}" for e in point["reprojection_error_px"])
+        lines.append(f"  ({x:.1f}, {y:.1f}, {z:.1f}) mm from {', '.join(point['cameras'])}; "
+                     f"reprojection {errors} px")
+    if failures:
+        raise CommandError("; ".join(failures), result=summary)
     return summary, "\n".join(lines)
 
 

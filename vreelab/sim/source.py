@@ -7,7 +7,7 @@ iterator reaches it. The same seed gives the same frames.
 from __future__ import annotations
 
 import heapq
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -109,8 +109,27 @@ class SimulatedWall:
 
     @property
     def cameras(self):
-        """The true cameras (for the camera file), IR first."""
-        return [c.camera for c in self.sim_cameras]
+        """The true cameras (for the camera file), IR first.
+
+        IR cameras carry their sensor timing as extra camera-file fields, as a
+        calibrated live setup would know it: ``readout`` and ``line_time_s`` (the
+        rolling shutter), ``exposure_s``, and ``timestamp_offset_s``, the mean of the
+        host timestamp minus the true exposure start of line 0 (its clock offset plus
+        the mean delivery delay). The jitter around it stays unknown to the tracker.
+        """
+        mean_jitter = self.params.timing.timestamp_jitter_s * np.sqrt(2 / np.pi)
+        out = []
+        for sim_camera in self.sim_cameras:
+            camera = sim_camera.camera
+            schedule = self.schedules.get(sim_camera.name)
+            if schedule is not None:
+                timing = {"readout": sim_camera.readout, "line_time_s": sim_camera.line_time_s,
+                          "exposure_s": self._exposure(),
+                          "timestamp_offset_s": schedule.clock_offset_s + (
+                              mean_jitter if schedule.clock_offset_s else 0.0)}
+                camera = replace(camera, extra={**camera.extra, **timing})
+            out.append(camera)
+        return out
 
     @property
     def marker_names(self) -> tuple:
