@@ -100,8 +100,14 @@ def epipolar_distance_px(camera_a: Camera, camera_b: Camera, uv_a, uv_b) -> np.n
         The larger of the two point-to-epipolar-line distances, in pixels of the
         distortion-free image (normalised distance times the focal length).
     """
-    xa = _homogeneous(undistort_points(camera_a, np.asarray(uv_a, float).reshape(-1, 2)))
-    xb = _homogeneous(undistort_points(camera_b, np.asarray(uv_b, float).reshape(-1, 2)))
+    xa = undistort_points(camera_a, np.asarray(uv_a, float).reshape(-1, 2))
+    xb = undistort_points(camera_b, np.asarray(uv_b, float).reshape(-1, 2))
+    return _epipolar_distance(camera_a, camera_b, xa, xb)
+
+
+def _epipolar_distance(camera_a, camera_b, xy_a, xy_b):
+    """:func:`epipolar_distance_px` from undistorted normalised coordinates (Na, 2), (Nb, 2)."""
+    xa, xb = _homogeneous(xy_a), _homogeneous(xy_b)
     R = camera_b.R @ camera_a.R.T
     t = camera_b.t - R @ camera_a.t
     E = _skew(t) @ R  # x_b^T E x_a = 0
@@ -137,13 +143,14 @@ def correspond(cameras, blobs, params: CorrespondenceParameters | None = None) -
     if len(blobs) != len(cameras):
         raise ValueError(f"blobs: {len(blobs)} blob lists for {len(cameras)} cameras")
     n_cam = len(cameras)
+    normalized = [undistort_points(cam, b) for cam, b in zip(cameras, blobs, strict=True)]
     hypotheses = []
     for a, b in combinations(range(n_cam), 2):
         if params.same_rig_only and (cameras[a].rig != cameras[b].rig or not cameras[a].rig):
             continue
         if len(blobs[a]) == 0 or len(blobs[b]) == 0:
             continue
-        distance = epipolar_distance_px(cameras[a], cameras[b], blobs[a], blobs[b])
+        distance = _epipolar_distance(cameras[a], cameras[b], normalized[a], normalized[b])
         ia, ib = np.nonzero(distance <= params.epipolar_tolerance_px)
         if len(ia) == 0:
             continue

@@ -1,0 +1,403 @@
+"""The optical tracking pipeline: the stages of thesis Fig. 4.4 composed, each one timed.
+
+masks -> blobs -> correspondence -> triangulation -> allocation -> Kalman, as
+two trackers over the same stages:
+
+* :class:`PairedTracker`, the thesis' way (5.2.1): the frames of all cameras
+  taken at about the same time form a frame set (paired by timestamp); its
+  blobs are matched and triangulated, the points allocated to limbs, and the
+  Kalman filter outputs the measured positions plus a predicted mid-frame
+  position between frame sets (30 fps -> 60 Hz);
+* :class:`AsyncTracker`: each camera's frame is used alone at its own time;
+  every blob gets its own measurement time (the frame's exposure start plus
+  its rolling-shutter line), and each tracked limb's filter takes that
+  camera's 2-D observation (SCAAT, Welch & Bishop 1997); triangulation of
+  near-simultaneous blobs only starts tracks (thesis Ch. 7: the webcams are
+  not synchronised, and a hand at 2 m/s moves 10 mm in 5 ms).
+
+This module holds no maths of its own and no sockets or threads: it calls the
+stage functions and times them (thesis 6.3.2 reports per-stage latency). The
+live loop (sources, network) is built on it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .blobs import detect_blobs
+from .correspondence import CorrespondenceParameters, correspond
+
+#: Stage names, in pipeline order.
+STAGES = ("blobs", "correspondence", "allocation", "kalman")
+
+
+class StageTimer:
+    """Wall-clock time per stage, ms, for every processed frame (set)."""
+
+    def __init__(self):
+        self.samples = defaultdict(list)
+
+    def time(self, stage: str):
+        return _Timed(self.samples[stage])
+
+    def summary(self) -> dict:
+        """Per stage ``{"p50": ms, "p99": ms, "n": count}``."""
+        out = {}
+        for stage, values in self.samples.items():
+            values = np.asarray(values)
+            out[stage] = {"p50": float(np.percentile(values, 50)),
+                          "p99": float(np.percentile(values, 99)), "n": len(values)}
+        return out
+
+
+class _Timed:
+    def __init__(self, sink):
+        self.sink = sink
+
+    def __enter__(self):
+        self.start = time.perf_counter()
+
+    def __exit__(self, *exc):
+        self.sink.append(1000.0 * (time.perf_counter() - self.start))
+
+
+def exposure_time(camera, timestamp_s: float, xy) -> np.ndarray:
+    """When the pixels ``xy`` (N, 2) of a frame were exposed, on the timestamp clock, s.
+
+    Uses the camera file's sensor timing when present (``timestamp_offset_s``,
+    ``readout``, ``line_time_s``, ``exposure_s``: the rolling shutter's line k starts
+    ``k * line_time_s`` after line 0); without it, every pixel gets the frame's
+    timestamp (a global-shutter camera with no known delay).
+
+    Returns
+    -------
+    ndarray of shape (N,)
+        Mid-exposure time of each pixel's line.
+    """
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    extra = camera.extra
+    start = timestamp_s - float(extra.get("timestamp_offset_s", 0.0))
+    line_time = float(extra.get("line_time_s", 0.0))
+    readout = extra.get("readout", "rows")
+    if readout == "rows":
+        lines = xy[:, 1]
+    elif readout == "columns":
+        lines = xy[:, 0]
+    elif readout == "columns-reversed":
+        lines = camera.image_size[0] - 1 - xy[:, 0]
+    else:
+        raise ValueError(f"camera {camera.name!r}: readout: unknown {readout!r}")
+    return start + np.round(lines) * line_time + 0.5 * float(extra.get("exposure_s", 0.0))
+
+
+def pair_frames(frames, camera_names, tolerance_s: float, time_of=None):
+    """Group a time-ordered stream of frames into frame sets, one frame per camera at most.
+
+    The thesis' way of combining unsynchronised webcams: a frame set closes when a
+    camera delivers its next frame, or when a frame was taken more than ``tolerance_s``
+    after the set's first one.
+
+    Parameters
+    ----------
+    frames : iterable of Frame
+    camera_names : sequence of str
+    tolerance_s : float
+    time_of : callable, optional
+        ``time_of(frame)`` -> s, the time to pair by (default: ``frame.timestamp_s``; the
+        trackers pass the timestamp less the camera's known delay).
+
+    Yields
+    ------
+    dict of camera name to Frame
+    """
+    names = set(camera_names)
+    time_of = time_of or (lambda frame: frame.timestamp_s)
+    current: dict = {}
+    first = None
+    for frame in frames:
+        if frame.camera not in names:
+            continue
+        t = time_of(frame)
+        if current and (frame.camera in current or t - first > tolerance_s):
+            yield current
+            current, first = {}, None
+        if first is None:
+            first = t
+        current[frame.camera] = frame
+    if current:
+        yield current
+
+
+@dataclass(frozen=True)
+class TrackerParameters:
+    """Settings of the trackers (the stages' own parameters inside)."""
+
+    blob_options: dict = field(default_factory=dict)  # keyword arguments of detect_blobs
+    correspondence: CorrespondenceParameters = field(default_factory=CorrespondenceParameters)
+    pairing_tolerance_s: float = 0.5 / 30.0  # thesis pairing: half a frame period
+
+
+def detect_all(frames_by_camera: dict, masks: dict, params: TrackerParameters) -> dict:
+    """Blobs of each camera's frame, ``{name: Blobs}``."""
+    return {name: detect_blobs(frame.image, mask=masks.get(name), **params.blob_options)
+            for name, frame in frames_by_camera.items()}
+
+
+def locate_frame_set(cameras, frames_by_camera: dict, masks: dict, params: TrackerParameters,
+                     timer: StageTimer | None = None):
+    """Blobs, correspondence and triangulation of one frame set (the ``locate`` command).
+
+    Returns
+    -------
+    Correspondences
+        Over the cameras that delivered a frame (a camera without one contributes no blobs).
+    """
+    timer = timer or StageTimer()
+    with timer.time("blobs"):
+        found = detect_all(frames_by_camera, masks, params)
+    blobs = [found[c.name].xy if c.name in found else np.zeros((0, 2)) for c in cameras]
+    with timer.time("correspondence"):
+        return correspond(cameras, blobs, params.correspondence)
+
+
+@dataclass(frozen=True, eq=False)
+class TrackOutput:
+    """The limbs at one output time: the design's ``Pos:`` messages before encoding.
+
+    Attributes
+    ----------
+    t : float
+        s, on the timestamp clock.
+    positions : ndarray of shape (4, 3)
+        mm, NaN where lost; in the order of :data:`vreelab.allocation.LIMBS`.
+    flags : tuple of str
+        ``"M"`` measured, ``"P"`` predicted, ``"L"`` lost, per limb.
+    """
+
+    t: float
+    positions: np.ndarray
+    flags: tuple
+
+
+_FLAG = {"measured": "M", "predicted": "P", "lost": "L"}
+
+
+def _output(t, allocations):
+    return TrackOutput(float(t), np.array([a.position for a in allocations]),
+                       tuple(_FLAG[a.state] for a in allocations))
+
+
+class PairedTracker:
+    """The thesis' tracker: frame sets paired by timestamp, triangulated, allocated, filtered.
+
+    Parameters
+    ----------
+    cameras : sequence of Camera
+    masks : dict of camera name to bool mask, optional
+    params : TrackerParameters, optional
+    allocator : LimbAllocator, optional
+        Default: :class:`vreelab.allocation.LimbAllocator` with its defaults.
+    """
+
+    def __init__(self, cameras, masks=None, params=None, allocator=None):
+        from .allocation import LimbAllocator
+
+        self.cameras = list(cameras)
+        self.masks = dict(masks or {})
+        self.params = params or TrackerParameters()
+        self.allocator = allocator or LimbAllocator()
+        self.timer = StageTimer()
+        self._last_t = None
+
+    def update(self, frame_set: dict):
+        """One frame set -> the measured output at its time and the mid-frame prediction.
+
+        Returns
+        -------
+        list of TrackOutput
+            The frame set's output (flags M where a point was allocated), then the
+            prediction half a frame period later (flags P): 30 fps in, 60 Hz out.
+        """
+        by_name = {c.name: c for c in self.cameras}
+        times = [float(exposure_time(by_name[n], f.timestamp_s, [[0.0, 0.0]])[0])
+                 for n, f in frame_set.items()]
+        t = float(np.mean(times))
+        if self._last_t is not None:
+            t = max(t, self._last_t)  # the allocator's clock never runs backwards
+        found = locate_frame_set(self.cameras, frame_set, self.masks, self.params, self.timer)
+        with self.timer.time("allocation"):
+            allocations = self.allocator.update(t, found.points)
+        period = (t - self._last_t) if self._last_t is not None else 1.0 / 30.0
+        self._last_t = t
+        with self.timer.time("kalman"):
+            mid = self.allocator.peek(t + 0.5 * min(period, 2.0 / 30.0))
+        return [_output(t, allocations), _output(t + 0.5 * min(period, 2.0 / 30.0), mid)]
+
+    def run(self, frames):
+        """All outputs of a time-ordered frame stream (frames paired by :func:`pair_frames`)."""
+        outputs = []
+        names = [c.name for c in self.cameras]
+        by_name = {c.name: c for c in self.cameras}
+
+        def taken(frame):
+            return float(exposure_time(by_name[frame.camera], frame.timestamp_s, [[0.0, 0.0]])[0])
+
+        for frame_set in pair_frames(frames, names, self.params.pairing_tolerance_s, taken):
+            outputs.extend(self.update(frame_set))
+        return outputs
+
+
+class AsyncTracker:
+    """Tracking with unsynchronised cameras: each blob is a 2-D observation at its own time.
+
+    Every tracked limb's filter takes the blobs of each camera as they come,
+    at the exposure time of their rolling-shutter line (SCAAT). A blob that
+    fits no tracked limb waits in a pool; when two or more cameras hold such
+    blobs within ``pool_window_s`` they are matched and triangulated, and the
+    points go to the allocator, which starts or re-identifies limbs. Observations
+    are processed in time order: a frame's blobs are held until no earlier
+    exposure can still arrive (the next frame's exposure start).
+
+    Parameters
+    ----------
+    cameras : sequence of Camera
+        With poses and, for the timing, the camera file's ``timestamp_offset_s``,
+        ``readout``, ``line_time_s``, ``exposure_s`` fields.
+    masks, params, allocator : as for :class:`PairedTracker`.
+    pool_window_s : float
+        Blobs of different cameras this close in time may start a track together.
+    reorder_margin_s : float
+        How long observations wait beyond the newest frame's exposure start, s (a few
+        standard deviations of the timestamp jitter); one that still comes late is used
+        at the time already reached.
+    """
+
+    def __init__(self, cameras, masks=None, params=None, allocator=None,
+                 pool_window_s: float = 1.0 / 30.0, reorder_margin_s: float = 0.008):
+        from .allocation import LimbAllocator
+
+        self.cameras = {c.name: c for c in cameras}
+        self.camera_list = list(cameras)
+        self.masks = dict(masks or {})
+        self.params = params or TrackerParameters()
+        self.allocator = allocator or LimbAllocator()
+        self.pool_window_s = pool_window_s
+        self.reorder_margin_s = reorder_margin_s
+        self.timer = StageTimer()
+        self._pending = []  # (t, camera name, uv (2,), frame key)
+        self._pool = []  # unassigned observations: (t, camera name, uv)
+        self._now = None
+
+    def update(self, frame):
+        """One camera's frame; returns the outputs of the observations that became due.
+
+        Returns
+        -------
+        list of TrackOutput
+            One per processed observation time at which a limb was measured.
+        """
+        camera = self.cameras.get(frame.camera)
+        if camera is None:
+            raise ValueError(f"frame: camera {frame.camera!r} is not among the tracker's cameras")
+        with self.timer.time("blobs"):
+            blobs = detect_blobs(frame.image, mask=self.masks.get(frame.camera), **self.params.blob_options)
+        start = float(exposure_time(camera, frame.timestamp_s, [[0.0, 0.0]])[0]) \
+            - 0.5 * float(camera.extra.get("exposure_s", 0.0))
+        times = exposure_time(camera, frame.timestamp_s, blobs.xy)
+        key = (frame.camera, frame.index)
+        for t, uv in zip(times, blobs.xy, strict=True):
+            self._pending.append((float(t), frame.camera, uv, key))
+        self._pending.sort(key=lambda item: item[0])
+        # Timestamps jitter, so a later frame may still bring slightly earlier blobs: hold a margin.
+        horizon = start - self.reorder_margin_s
+        due = [p for p in self._pending if p[0] <= horizon]
+        self._pending = [p for p in self._pending if p[0] > horizon]
+        return self._process(due)
+
+    def flush(self):
+        """Process every observation still held (at the end of a recording)."""
+        due, self._pending = self._pending, []
+        return self._process(due)
+
+    def run(self, frames):
+        outputs = []
+        for frame in frames:
+            outputs.extend(self.update(frame))
+        outputs.extend(self.flush())
+        return outputs
+
+    def peek(self, t: float) -> TrackOutput:
+        """The limbs' predicted positions at ``t`` (any output rate, e.g. 60 Hz)."""
+        return _output(t, self.allocator.peek(max(t, self.allocator.t or t)))
+
+    # --- internals ---------------------------------------------------------------
+
+    def _process(self, due):
+        outputs = []
+        gate = float(np.sqrt(self.allocator.params.kalman.gate(2)))
+        used_by_frame = defaultdict(set)
+        for t, name, uv, key in due:
+            camera = self.cameras[name]
+            t = max(t, self._now or t)
+            self._now = t
+            with self.timer.time("kalman"):
+                distances = [f.mahalanobis_pixel(t, camera, uv) for f in self.allocator.filters]
+                order = np.argsort(distances)
+                limb = next((int(k) for k in order
+                             if distances[k] <= gate and k not in used_by_frame[key]), None)
+                if limb is not None:
+                    used = self.allocator.filters[limb].update_pixel(t, camera, uv, gate=False)
+                    if used:
+                        used_by_frame[key].add(limb)
+                        self.allocator.t = t
+                        outputs.append(self._measured_output(t, limb))
+                        continue
+            self._pool.append((t, name, uv))
+            outputs.extend(self._start_tracks(t))
+        return outputs
+
+    def _measured_output(self, t, limb):
+        out = self.allocator.peek(t)
+        flags = tuple("M" if k == limb else a.state[0].upper() for k, a in enumerate(out))
+        return TrackOutput(float(t), np.array([a.position for a in out]), flags)
+
+    def _start_tracks(self, now):
+        self._pool = [p for p in self._pool if now - p[0] <= self.pool_window_s]
+        names = {p[1] for p in self._pool}
+        if len(names) < 2:
+            return []
+        latest = {}
+        for t, name, uv in self._pool:
+            latest.setdefault(name, []).append((t, uv))
+        blobs = [np.array([uv for _, uv in latest.get(c.name, [])]).reshape(-1, 2)
+                 for c in self.camera_list]
+        with self.timer.time("correspondence"):
+            found = correspond(self.camera_list, blobs, self.params.correspondence)
+        if not len(found):
+            return []
+        t = max(now, self.allocator.t or now)
+        self._now = t
+        with self.timer.time("allocation"):
+            allocations = self.allocator.update(t, found.points)
+        taken = {int(a.point_index) for a in allocations if a.point_index >= 0}
+        if not taken:
+            return []
+        # Blobs of the points that started or re-found a limb leave the pool.
+        used = set()
+        for k in taken:
+            for c, index in enumerate(found.blob_index[k]):
+                if index >= 0:
+                    used.add((self.camera_list[c].name, index))
+        counters = defaultdict(int)
+        kept = []
+        for t_obs, name, uv in self._pool:
+            i = counters[name]
+            counters[name] += 1
+            if (name, i) not in used:
+                kept.append((t_obs, name, uv))
+        self._pool = kept
+        return [_output(t, allocations)]
