@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from . import calibration, datasets
+from .correspondence import CorrespondenceParameters
 from .geometry import Camera, load_cameras, save_cameras
 from .sim.scenes import SCENES
 from .sources.images import expand_image_paths, read_gray
@@ -103,6 +104,13 @@ def _build_parser() -> argparse.ArgumentParser:
                         help="one IR image per camera, in the camera file's order")
     locate.add_argument("--threshold", type=float, default=None,
                         help="blob threshold, grey levels (default: the blob detector's)")
+    defaults_c = CorrespondenceParameters()
+    locate.add_argument("--epipolar-tolerance", type=float, default=defaults_c.epipolar_tolerance_px,
+                        help="largest epipolar distance of a pair, px (default %(default)s)")
+    locate.add_argument("--max-reprojection-error", type=float,
+                        default=defaults_c.max_reprojection_error_px,
+                        help="largest reprojection error of a used view, px (default %(default)s; "
+                             "raise it for cameras calibrated to about a pixel)")
     _add_json(locate)
     locate.set_defaults(run=_run_locate)
 
@@ -353,7 +361,13 @@ def _run_locate(args):
             continue
         blobs.append(found.xy)
         per_camera[camera.name] = {"image": str(path), "blobs": found.xy.tolist()}
-    result = correspond(cameras, blobs)
+    for name in ("epipolar_tolerance", "max_reprojection_error"):
+        value = getattr(args, name)
+        if not np.isfinite(value) or value <= 0:
+            raise ValueError(f"--{name.replace('_', '-')}: expected a positive number of px, got {value}")
+    params = CorrespondenceParameters(epipolar_tolerance_px=args.epipolar_tolerance,
+                                      max_reprojection_error_px=args.max_reprojection_error)
+    result = correspond(cameras, blobs, params)
     summary = {"points": result.to_json(), "cameras": per_camera}
     lines = [f"{len(result)} marker(s) located"]
     for point in summary["points"]:

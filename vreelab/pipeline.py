@@ -338,7 +338,7 @@ class AsyncTracker:
 
     def _process(self, due):
         outputs = []
-        gate = float(np.sqrt(self.allocator.params.kalman.gate(2)))
+        gate = self.allocator.params.kalman.gate(2)  # a distance, not squared
         used_by_frame = defaultdict(set)
         for t, name, uv, key in due:
             camera = self.cameras[name]
