@@ -53,7 +53,7 @@ def test_async_tracking_of_the_platform_beats_the_thesis_pairing(platform):
 
 
 def test_paired_tracker_doubles_the_rate_with_midframe_predictions(platform):
-    wall, masks, frames, cameras = platform
+    _, masks, frames, cameras = platform
     outputs = PairedTracker(cameras, masks=masks, allocator=single_marker()).run(iter(frames))
     flags = [o.flags[0] for o in outputs[10:]]
     assert set(flags[1::2]) == {"P"}  # every second output is the mid-frame prediction
