@@ -17,6 +17,7 @@ from vreelab.geometry import (
     reprojection_errors,
     save_cameras,
     triangulate_points,
+    triangulation_covariance,
     undistort_points,
     world_to_camera,
 )
@@ -124,6 +125,7 @@ def test_error_with_pixel_noise_follows_error_propagation(sigma_px):
     result = triangulate_points(cameras, uv)
     measured = np.cov((result.points - point).T)
     predicted = _predicted_covariance(cameras, point, sigma_px)
+    np.testing.assert_allclose(triangulation_covariance(cameras, point, sigma_px), predicted, rtol=1e-5)
     # Per-axis standard deviations agree within 5 % (Monte Carlo: about 1.1 % standard error).
     np.testing.assert_allclose(np.sqrt(np.diag(measured)), np.sqrt(np.diag(predicted)), rtol=0.05)
     # The estimate is unbiased to well below its spread.

@@ -451,6 +451,31 @@ def _refine_points(cameras, uv, seen, points, max_iterations) -> np.ndarray:
     return points
 
 
+def triangulation_covariance(cameras, point, sigma_px: float = 1.0) -> np.ndarray:
+    """First-order covariance of a triangulated point from pixel noise (error propagation).
+
+    With J the stacked pixel Jacobians of the cameras at ``point``, the
+    least-squares estimate's covariance is ``(J^T J)^-1 sigma_px^2``.
+
+    Parameters
+    ----------
+    cameras : sequence of Camera
+        The cameras that see the point (two or more).
+    point : array_like of shape (3,)
+        mm.
+    sigma_px : float
+        Standard deviation of each pixel coordinate, px.
+
+    Returns
+    -------
+    ndarray of shape (3, 3)
+        mm^2.
+    """
+    point = np.asarray(point, dtype=float)
+    J = np.vstack([_project_with_jacobian(c, point)[1] for c in cameras])
+    return np.linalg.inv(J.T @ J) * sigma_px**2
+
+
 # --- camera file -----------------------------------------------------------------
 
 

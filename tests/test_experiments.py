@@ -1,0 +1,47 @@
+import numpy as np
+import pytest
+
+from vreelab.experiments import resting_marker
+from vreelab.geometry import triangulation_covariance
+from vreelab.metrics import error_statistics, jitter_statistics
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {c: resting_marker(2.0, seed=0, centroid=c) for c in ("weighted", "integer")}
+
+
+def test_subpixel_centroids_give_continuous_positions_closer_to_the_truth(runs):
+    truth = runs["weighted"]["truth"]
+    for rig in ("left", "right"):
+        weighted = runs["weighted"][rig]["points"]
+        integer = runs["integer"][rig]["points"]
+        assert np.all(jitter_statistics(integer)["distinct_values"] <= 3)  # thesis Fig. 6.3
+        assert np.all(jitter_statistics(weighted)["distinct_values"] > 20)
+        # Rounding may freeze a resting marker (zero jitter) or flip it between two values
+        # (jitter of a pixel's worth); either way it costs accuracy.
+        e_weighted = error_statistics(weighted, np.broadcast_to(truth, weighted.shape))["rms_mm"]
+        e_integer = error_statistics(integer, np.broadcast_to(truth, integer.shape))["rms_mm"]
+        assert e_weighted < 0.25 * e_integer
+
+
+def test_resting_marker_jitter_follows_error_propagation_and_truth(runs):
+    run = runs["weighted"]
+    for rig in ("left", "right"):
+        cameras = [c for c in run["cameras"] if c.rig == rig]
+        sigma_px = np.mean([run["blob_xy"][c.name].std(axis=0) for c in cameras])
+        predicted = np.sqrt(np.diag(triangulation_covariance(cameras, run["truth"], sigma_px)))
+        measured = jitter_statistics(run[rig]["points"])["std_mm"]
+        np.testing.assert_allclose(measured, predicted, rtol=0.35)
+        error = error_statistics(run[rig]["points"], np.broadcast_to(run["truth"], run[rig]["points"].shape))
+        assert error["rms_mm"] < 0.2 and error["missing"] == 0
+
+
+def test_jitter_statistics_on_an_analytic_case():
+    points = np.array([[0, 0, 0], [2, 0, 0], [0, 4, 0], [2, 4, 0]], float)
+    stats = jitter_statistics(points)
+    np.testing.assert_allclose(stats["half_range_mm"], [1, 2, 0])
+    np.testing.assert_allclose(stats["rms_3d_mm"], np.sqrt(5))
+    np.testing.assert_array_equal(stats["distinct_values"], [2, 2, 1])
+    with pytest.raises(ValueError, match="positions"):
+        jitter_statistics(np.full((3, 3), np.nan))
