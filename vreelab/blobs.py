@@ -1,0 +1,689 @@
+"""Blob detection: the IR markers' 2-D centroids in one camera frame (thesis 5.2.1 "Tracking Stage").
+
+The thesis' *Marker Detector* binarises each IR frame "at a very low threshold",
+drops what the calibration mask removes (ROI and static interference, thesis
+5.2.1 "Calibration Stage", :mod:`vreelab.masks`), and takes the centroid of
+every remaining blob. Two findings of the thesis shape this module:
+
+* blob detection took 6 of the 7.5 ms per frame (thesis 6.3.2), so detection
+  here reads the frame once: the maximum of each block of rows finds the few bands
+  that hold anything bright, the bands' bright columns cut them into small boxes,
+  and only the boxes, packed side by side into one small canvas, are labelled and
+  measured; the whole frame is never labelled. On a 1080 x 1920 frame with four
+  markers this costs about 4-5 bare ``cv2.threshold`` calls and is about 50 times
+  faster than thresholding and labelling the frame (``evaluation/bench_blobs.py``);
+  the rest of the time is a fixed number of small array operations;
+* the positions of a resting marker fell into 2-3 discrete values (thesis 6.2.2,
+  Fig. 6.3), which the thesis blames on rounded centroids. The default centroid
+  here is sub-pixel and intensity-weighted; ``centroid="integer"`` keeps the
+  thesis' rounded variant so the notebooks can show the difference.
+
+Pixel coordinates: x is the column and y the row, with pixel centres at integer
+coordinates (OpenCV's and :func:`vreelab.geometry.project_points`' convention).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import re
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+#: Binarisation threshold, DN (grey > threshold is foreground). The markers are saturated
+#: (the simulator's level 276 DN before clipping, fitted to the real spots); the sensor
+#: background sits at 0-2 DN (99.98 % zeros on the real frames). A quarter of full scale keeps
+#: the threshold "very low" for a marker (thesis 5.2.1) while rejecting the faint reflections
+#: (peaks of 50-110 DN, at most 5 px above 64 DN) and JPEG ringing of the real luo-3cam frames.
+THRESHOLD_DN = 64
+#: Smallest blob kept, px above the threshold. A marker at 4 m covers about 29 px on the
+#: simulator's C920 (sphere radius 2.5 px); noise specks and overlay/JPEG leftovers on the
+#: real frames cover at most 5 px.
+MIN_AREA_PX = 8
+#: Largest blob kept, px above the threshold: a marker at about 0.4 m (radius 25 px);
+#: larger blobs are glare (a lamp, a window) and are rejected.
+MAX_AREA_PX = 2000
+#: Intensity-weighted centroids use the blob's pixels plus this many pixels around it, so the
+#: blurred edge below the threshold takes part (measured best, see :func:`detect_blobs`).
+FRINGE_PX = 2
+#: A frame with more than this fraction of its pixels above the threshold is blinded
+#: (overexposed, a lamp in view): detection returns no blobs instead of labelling it.
+MAX_BRIGHT_FRACTION = 0.02
+#: Default half-side of a search window around a predicted position, px.
+WINDOW_RADIUS_PX = 40.0
+
+CENTROIDS = ("weighted", "binary", "integer")
+
+# Rows per block of the first scan; boxes larger than _SPLIT_AREA_PX are cut again.
+_BLOCK_ROWS = 32
+_SPLIT_AREA_PX = 4096
+_SHELF_PX = 512  # canvas width: slots are packed in shelves of about this width
+_MAX_LABELS_16 = 32767  # with 16-bit labels, label + (n - label) must not overflow
+_FRINGE_KERNEL = np.ones((2 * FRINGE_PX + 1,) * 2, np.uint8)
+_RING_KERNEL = np.ones((2 * FRINGE_PX + 3,) * 2, np.uint8)
+_GREY_LEVELS = np.arange(256)
+_INTEGERS = (int, np.integer)
+# _MINUS[b] maps a grey level g to max(g - b, 0) (cv2.LUT tables).
+_MINUS = np.clip(_GREY_LEVELS[None, :] - _GREY_LEVELS[:, None], 0, 255).astype(np.uint8)
+
+
+@dataclass(frozen=True, eq=False)
+class Blobs:
+    """The blobs of one frame.
+
+    Attributes
+    ----------
+    xy : ndarray of shape (N, 2), float
+        Centroids (x = column, y = row), px; sub-pixel unless made with ``centroid="integer"``.
+    area : ndarray of shape (N,), int
+        Pixels above the threshold (and not masked), px.
+    peak : ndarray of shape (N,), int
+        Largest grey value in the blob, DN (255: saturated).
+    flux : ndarray of shape (N,), float
+        Sum of (grey - local background), clipped at 0, over the blob's pixels and its
+        ``FRINGE_PX`` fringe, DN px: the weight of the weighted centroid. The local background
+        is the mean grey of the one-pixel ring just outside the fringe, rounded to a whole DN.
+        Saturated pixels count at 255, so a saturated marker's flux understates its light.
+
+    Blobs are listed in raster order of their centroids (by row, then column).
+    """
+
+    xy: np.ndarray
+    area: np.ndarray
+    peak: np.ndarray
+    flux: np.ndarray
+
+    def __post_init__(self):
+        xy = np.array(self.xy, dtype=float).reshape(-1, 2)
+        n = len(xy)
+        fields = {"xy": xy}
+        for name, dtype in (("area", np.int64), ("peak", np.int64), ("flux", np.float64)):
+            value = np.array(getattr(self, name), dtype=dtype)
+            if value.shape != (n,):
+                raise ValueError(f"{name}: expected shape ({n},) (one value per blob), got {value.shape}")
+            fields[name] = value
+        for name, value in fields.items():
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+
+    def __len__(self) -> int:
+        return len(self.xy)
+
+    @classmethod
+    def empty(cls) -> Blobs:
+        """No blobs."""
+        return cls(np.zeros((0, 2)), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
+
+    @classmethod
+    def _from_arrays(cls, xy, area, peak, flux) -> Blobs:
+        """Blobs from fresh arrays of the right shapes and types (no checks, no copies)."""
+        blobs = object.__new__(cls)
+        for name, value in (("xy", xy), ("area", area), ("peak", peak), ("flux", flux)):
+            value.setflags(write=False)
+            object.__setattr__(blobs, name, value)
+        return blobs
+
+
+def detect_blobs(
+    image,
+    *,
+    threshold_dn: float = THRESHOLD_DN,
+    mask=None,
+    min_area_px: int = MIN_AREA_PX,
+    max_area_px: int = MAX_AREA_PX,
+    centroid: str = "weighted",
+    windows=None,
+    window_radius_px=WINDOW_RADIUS_PX,
+    max_bright_fraction: float = MAX_BRIGHT_FRACTION,
+) -> Blobs:
+    """Find the bright blobs (the IR markers) in one grey frame.
+
+    A pixel is foreground when its grey value is above ``threshold_dn`` and the mask
+    keeps it; foreground pixels form blobs by 8-connectivity. Blobs with fewer than
+    ``min_area_px`` or more than ``max_area_px`` pixels are dropped (noise specks, glare).
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W), uint8
+        IR frame, grey values (DN).
+    threshold_dn : float
+        Foreground is grey > ``threshold_dn``, DN.
+    mask : ndarray of shape (H, W), bool, optional
+        True where a pixel may be used (:mod:`vreelab.masks`: ROI and interference mask).
+        Masked pixels take no part in a blob, its fringe or its background.
+    min_area_px, max_area_px : int
+        Size limits of a kept blob, px above the threshold.
+    centroid : {"weighted", "binary", "integer"}
+        ``"weighted"``: intensity-weighted mean over the blob's pixels and the
+        ``FRINGE_PX`` pixels around it, with weights grey - local background (clipped at 0;
+        the background is the mean of the one-pixel ring outside the fringe, rounded to a
+        whole DN). Pixels within reach of two blobs count for neither.
+        ``"binary"``: the plain mean of the foreground pixels' coordinates (what Matlab's
+        ``regionprops`` returns). ``"integer"``: that mean rounded to whole pixels, the
+        thesis' variant that put a resting marker's positions into 2-3 discrete values
+        (thesis 6.2.2, Fig. 6.3).
+    windows : array_like of shape (K, 2), optional
+        Predicted positions (x, y), px (e.g. from the Kalman filter): search only the
+        windows around them, the pixels within ``window_radius_px`` of a position in x and
+        in y. Every blob with a foreground pixel in a window is returned, measured whole:
+        the search grows around the window until no bright pixel is near its edge, by at
+        most ``sqrt(max_area_px)`` + 7 px per side (blobs near a side where it could not grow
+        far enough, glare, are dropped). So the result is the subset of the full-frame blobs
+        that reach into a window, at a cost that does not depend on the frame size. When a
+        marker is missing from its window (lost, occluded, mispredicted) the caller searches
+        the full frame again (``windows=None``), as a tracker does after losing a target.
+        ``max_bright_fraction`` does not apply here (the windows bound the work).
+    window_radius_px : float or array_like of shape (K,)
+        Half-side of each window, px.
+    max_bright_fraction : float
+        If more than this fraction of the frame is foreground (before masking), the camera
+        is blinded (glare, overexposure): no blobs are returned, without labelling it (an
+        all-white frame costs two passes, not a labelling of millions of pixels).
+
+    Returns
+    -------
+    Blobs
+        In raster order of the centroids. Empty when nothing is found.
+
+    Raises
+    ------
+    ValueError
+        Naming the argument, for an image that is not a non-empty 2-D uint8 array, a mask of
+        another shape, an unknown ``centroid``, or out-of-range limits or windows.
+
+    Notes
+    -----
+    Weights of the weighted centroid, measured on 100 resting markers at random image
+    positions and 1-4 m in the simulator's four IR cameras (truth: the projected centre),
+    RMS error in px at threshold 64 DN (``evaluation/bench_blobs.py --centroids``):
+
+    ==============================  ==========  =============  ====================
+    weights (fringe)                noise-free  default noise  background +15 DN
+    ==============================  ==========  =============  ====================
+    grey, no fringe                 0.033       0.037          0.035
+    grey - threshold (any fringe)   0.011       0.023          0.021
+    grey, 2 px fringe               0.0019      0.014          0.028
+    grey - local bg, 1 px fringe    0.0034      0.014          0.016
+    grey - local bg, 2 px (chosen)  0.0019      0.014          0.017
+    grey - local bg, 3 px fringe    0.0019      0.014          0.017
+    binary mean (unweighted)        0.100       0.104          0.096
+    rounded (thesis)                0.42        0.42           0.41
+    ==============================  ==========  =============  ====================
+
+    The fringe lets the blurred edge below the threshold take part (grey - threshold is
+    zero there, so it cannot); 1 px is too little at higher thresholds (0.008 px at
+    128 DN), 3 px adds nothing. Subtracting the local background changes nothing where the
+    background is black (the simulator's default, the real frames) and keeps the estimate
+    right where it is not. At double noise the chosen weights give 0.028 px.
+    """
+    image = _check_image(image)
+    height, width = image.shape
+    try:
+        threshold_dn = float(threshold_dn)
+    except (TypeError, ValueError):
+        raise ValueError(f"threshold_dn: expected a grey level, got {threshold_dn!r}") from None
+    if not 0 <= threshold_dn < 255:  # also rejects NaN
+        raise ValueError(f"threshold_dn: expected a grey level in [0, 255), got {threshold_dn}")
+    threshold = math.floor(threshold_dn)  # grey > threshold_dn <=> grey > floor(threshold_dn)
+    if not (isinstance(min_area_px, _INTEGERS) and isinstance(max_area_px, _INTEGERS)):
+        raise ValueError(f"min_area_px, max_area_px: expected integers, got {min_area_px!r}, "
+                         f"{max_area_px!r}")
+    if min_area_px < 1 or max_area_px < min_area_px:
+        raise ValueError(f"min_area_px, max_area_px: expected 1 <= min <= max, got {min_area_px}, "
+                         f"{max_area_px}")
+    if centroid not in CENTROIDS:
+        raise ValueError(f"centroid: expected one of {CENTROIDS}, got {centroid!r}")
+    if not (0 < max_bright_fraction <= 1):
+        raise ValueError(f"max_bright_fraction: expected a fraction in (0, 1], got {max_bright_fraction}")
+    if mask is not None:
+        mask = np.asarray(mask)
+        if mask.shape != image.shape:
+            raise ValueError(f"mask: expected shape {image.shape} (the image's), got {mask.shape}")
+        if mask.dtype != bool:
+            raise ValueError(f"mask: expected a bool array (True = usable), got {mask.dtype}")
+    margin = FRINGE_PX + 1
+    gap = 2 * margin + 1  # boxes closer than this are merged: their margins must stay dark
+    if windows is None:
+        boxes = _frame_boxes(image, threshold, gap)
+        area = sum(_area(box) for box in boxes)
+        limit = max_bright_fraction * height * width
+        if area > limit and _count_bright(image, boxes, threshold) > limit:
+            return Blobs.empty()
+        # Cut again what is large, or tall (a band of several blocks: its rows are loose).
+        boxes = [tight for box in boxes for tight in
+                 (_cut(image, box, threshold, gap) if _area(box) > _SPLIT_AREA_PX
+                  or box[1] - box[0] > 2 * _BLOCK_ROWS else [box])]
+        if not boxes:
+            return Blobs.empty()
+        return _measure(image, mask, boxes, None, threshold, min_area_px, max_area_px, centroid,
+                        margin)[0]
+    boxes, regions, open_sides, squares = _window_boxes(image, windows, window_radius_px, threshold, gap,
+                                                        max_area_px)
+    if not boxes:
+        return Blobs.empty()
+    if all(region in squares for region in regions):
+        # No window grew or merged: every blob found lies inside its window.
+        return _measure(image, mask, boxes, None, threshold, min_area_px, max_area_px, centroid,
+                        margin)[0]
+    blobs, extents, keep = _measure(image, mask, boxes, squares, threshold, min_area_px, max_area_px,
+                                    centroid, margin)
+    if len(blobs) == 0:
+        return blobs
+    # ``keep``: the blobs with a pixel in a window (not those met only while growing it).
+    # Drop those near a side where a window could not grow far enough.
+    if np.any(open_sides):
+        top, bottom, left, right = (extents[:, k:k + 1] for k in range(4))
+        r0, r1, c0, c1 = np.asarray(regions).T[:, None, :]
+        cut = np.asarray(open_sides, bool).T[:, None, :]
+        near_cut = ((cut[0] & (top < r0 + gap)) | (cut[1] & (bottom > r1 - gap))
+                    | (cut[2] & (left < c0 + gap)) | (cut[3] & (right > c1 - gap)))
+        overlap = (top < r1) & (bottom > r0) & (left < c1) & (right > c0)
+        keep &= ~(near_cut & overlap).any(axis=1)
+    return Blobs(blobs.xy[keep], blobs.area[keep], blobs.peak[keep], blobs.flux[keep])
+
+
+# --- input ---------------------------------------------------------------------------------
+
+def _check_image(image) -> np.ndarray:
+    if not isinstance(image, np.ndarray):
+        image = np.asarray(image)
+    if image.dtype != np.uint8:
+        raise ValueError(f"image: expected a grey uint8 frame, got dtype {image.dtype}")
+    if image.ndim != 2:
+        raise ValueError(f"image: expected a 2-D (H, W) grey frame, got shape {image.shape}")
+    if image.size == 0:
+        raise ValueError(f"image: empty frame of shape {image.shape}")
+    return image
+
+
+# --- finding boxes around the bright pixels ------------------------------------------------
+
+def _runs(flags: np.ndarray, gap: int) -> list:
+    """Start/stop indices of the runs of True in a 1-D bool array, runs less than ``gap`` apart merged."""
+    return [match.span() for match in _run_pattern(gap).finditer(flags.tobytes())]
+
+
+def _frame_boxes(image, threshold, gap):
+    """Boxes (y0, y1, x0, x1) around the bright pixels of the whole frame, in about one pass.
+
+    The maximum of every block of ``_BLOCK_ROWS`` rows finds the bright blocks (the one
+    pass); consecutive bright blocks form a band (between two bands lies a dark block, so no
+    blob spans two). Each band is cut at the runs of its columns that hold a bright pixel,
+    runs closer than ``gap`` merged, vectorised over all bands. Every box is surrounded by at
+    least ``gap // 2`` dark pixels or the image edge, so no blob leaves it.
+    """
+    height, width = image.shape
+    n_full = height // _BLOCK_ROWS
+    blocks = image[:n_full * _BLOCK_ROWS].reshape(n_full, _BLOCK_ROWS * width)
+    block_max = blocks.max(axis=1) if n_full else np.zeros(0, np.uint8)
+    if n_full * _BLOCK_ROWS < height:  # the last rows, fewer than a block
+        block_max = np.append(block_max, image[n_full * _BLOCK_ROWS:].max())
+    bright = np.flatnonzero(block_max > threshold)
+    if len(bright) == 0:
+        return []
+    # Bright columns per block, in rows padded to whole 8-byte words and at least ``gap``
+    # columns wider than the image, so that runs of different rows never merge.
+    padded_width = -(-(width + gap + 1) // 8) * 8
+    columns = np.zeros((len(bright), padded_width), bool)
+    full = bright[bright < n_full]
+    columns[:len(full), :width] = blocks[full].reshape(len(full), _BLOCK_ROWS, width).max(axis=1) \
+        > threshold
+    if len(full) < len(bright):
+        columns[-1, :width] = image[n_full * _BLOCK_ROWS:].max(axis=0) > threshold
+    first = np.ones(len(bright), bool)
+    first[1:] = bright[1:] - bright[:-1] > 1
+    band_first = np.flatnonzero(first)
+    if len(band_first) < len(bright):  # OR the blocks of each band, 8 columns at a time
+        columns = np.bitwise_or.reduceat(columns.view(np.uint64), band_first, axis=0).view(bool)
+    band_last = np.append(band_first[1:], len(bright)) - 1
+    band_y0 = (bright[band_first] * _BLOCK_ROWS).tolist()
+    band_y1 = np.minimum((bright[band_last] + 1) * _BLOCK_ROWS, height).tolist()
+    # Runs of bright columns, runs less than ``gap`` apart merged, over all bands at once: a
+    # regular expression over the flags as bytes (offset = band * padded_width + column).
+    boxes = []
+    for run in _run_pattern(gap).finditer(columns.tobytes()):
+        band, x0 = divmod(run.start(), padded_width)
+        boxes.append((band_y0[band], band_y1[band], x0, run.end() - band * padded_width))
+    return boxes
+
+
+@functools.cache
+def _run_pattern(gap: int) -> re.Pattern:
+    """Runs of 1 bytes, merged across gaps of fewer than ``gap`` 0 bytes."""
+    return re.compile(rb"\x01(?:\x00{0,%d}\x01)*" % (gap - 1))
+
+
+def _area(box) -> int:
+    return (box[1] - box[0]) * (box[3] - box[2])
+
+
+def _count_bright(image, boxes, threshold) -> int:
+    return sum(cv2.countNonZero(cv2.compare(image[y0:y1, x0:x1], threshold, cv2.CMP_GT))
+               for y0, y1, x0, x1 in boxes)
+
+
+def _cut(image, box, threshold, gap):
+    """Split a box whose edge is dark into tight boxes around its bright pixels.
+
+    Rows, then columns within each band of rows; a box still larger than
+    ``_SPLIT_AREA_PX`` is cut again. Every returned box is surrounded, within
+    ``gap // 2`` px, by dark pixels or the image edge, so no blob leaves it.
+    """
+    y0, y1, x0, x1 = box
+    sub = image[y0:y1, x0:x1]
+    out = []
+    for ra, rb in _runs(sub.max(axis=1) > threshold, gap):
+        col_runs = _runs(sub[ra:rb].max(axis=0) > threshold, gap)
+        for ca, cb in col_runs:
+            tight = (y0 + ra, y0 + rb, x0 + ca, x0 + cb)
+            if (rb - ra) * (cb - ca) > _SPLIT_AREA_PX and not (len(col_runs) == 1 and tight == box):
+                out.extend(_cut(image, tight, threshold, gap))
+            else:
+                out.append(tight)
+    return out
+
+
+def _window_boxes(image, windows, radius, threshold, gap, max_area_px):
+    """Boxes around the blobs of the search windows, the grown windows, and their cut sides.
+
+    Each window grows until no bright pixel lies within ``gap`` px of its edge (by at
+    most ``sqrt(max_area_px)`` px per side), so every blob reaching into it lies inside,
+    with dark pixels around it; its box is then the rows and columns holding a bright
+    pixel. Windows that overlap once grown (one blob seen from two) are merged and grown
+    again.
+
+    Returns
+    -------
+    boxes : list of (y0, y1, x0, x1)
+    regions : list of (y0, y1, x0, x1)
+        The grown windows, one per box.
+    open_sides : list of tuple of bool
+        Per region (top, bottom, left, right): still bright near that side at its limit.
+    squares : list of (y0, y1, x0, x1)
+        The windows as asked for (clipped to the image).
+    """
+    centers = np.asarray(windows, float)
+    if centers.ndim != 2 or centers.shape[1] != 2 or not np.all(np.isfinite(centers)):
+        raise ValueError(f"windows: expected finite (x, y) positions of shape (K, 2), got "
+                         f"shape {centers.shape}")
+    radius = np.asarray(radius, float)
+    if radius.ndim == 0:
+        radius = np.full(len(centers), float(radius))
+    if radius.shape != (len(centers),) or not np.all(np.isfinite(radius)) or np.any(radius <= 0):
+        raise ValueError(f"window_radius_px: expected a positive radius or one per window "
+                         f"({len(centers)}), got {np.asarray(radius).tolist()}")
+    height, width = image.shape
+    reach = math.ceil(math.sqrt(max_area_px)) + gap
+    squares = []
+    for (cx, cy), r in zip(centers.tolist(), radius.tolist(), strict=True):
+        # The pixels whose centres lie within r of the window's centre in x and in y.
+        y0, y1 = max(math.ceil(cy - r), 0), min(math.floor(cy + r) + 1, height)
+        x0, x1 = max(math.ceil(cx - r), 0), min(math.floor(cx + r) + 1, width)
+        if y1 > y0 and x1 > x0:
+            squares.append((y0, y1, x0, x1))
+    if not squares:
+        return [], [], [], squares
+
+    def limits_of(box):
+        return (max(box[0] - reach, 0), min(box[1] + reach, height), max(box[2] - reach, 0),
+                min(box[3] + reach, width))
+
+    grown = [(*_grow(image, box, limits_of(box), threshold, gap), limits_of(box)) for box in squares]
+    while True:  # windows that overlap once grown (one blob seen from two) are merged, grown again
+        merged = _merge_overlapping([(region, limits) for region, _, _, limits in grown])
+        if len(merged) == len(grown):
+            break
+        grown = [(*_grow(image, region, limits, threshold, gap), limits) for region, limits in merged]
+    found = [g for g in grown if g[1] is not None]
+    return [g[1] for g in found], [g[0] for g in found], [g[2] for g in found], squares
+
+
+def _grow(image, box, limits, threshold, gap):
+    """Grow ``box`` within ``limits`` until no bright pixel lies within ``gap`` px of its edge.
+
+    Returns the grown box, the box of its bright rows and columns (None if none), and
+    per side (top, bottom, left, right) whether it is still bright near it at its limit.
+    """
+    height, width = image.shape
+    y0, y1, x0, x1 = box
+    step = 2 * gap
+    while True:
+        crop = image[y0:y1, x0:x1]
+        rows = np.flatnonzero(crop.max(axis=1) > threshold)
+        if len(rows) == 0:
+            return (y0, y1, x0, x1), None, (False,) * 4
+        cols = np.flatnonzero(crop.max(axis=0) > threshold)
+        near = (y0 > 0 and rows[0] < gap, y1 < height and rows[-1] >= y1 - y0 - gap,
+                x0 > 0 and cols[0] < gap, x1 < width and cols[-1] >= x1 - x0 - gap)
+        grown = (max(y0 - step, limits[0]) if near[0] else y0, min(y1 + step, limits[1]) if near[1] else y1,
+                 max(x0 - step, limits[2]) if near[2] else x0, min(x1 + step, limits[3]) if near[3] else x1)
+        if grown == (y0, y1, x0, x1):
+            tight = (y0 + int(rows[0]), y0 + int(rows[-1]) + 1, x0 + int(cols[0]), x0 + int(cols[-1]) + 1)
+            return (y0, y1, x0, x1), tight, tuple(bool(v) for v in near)
+        y0, y1, x0, x1 = grown
+
+
+def _merge_overlapping(regions):
+    """Replace every group of overlapping (box, limits) by one (the hull of the boxes and of the limits)."""
+    regions = list(regions)
+    i = 0
+    while i < len(regions):
+        a, la = regions[i]
+        for j in range(i + 1, len(regions)):
+            b, lb = regions[j]
+            if a[0] < b[1] and b[0] < a[1] and a[2] < b[3] and b[2] < a[3]:
+                regions[i] = ((min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3])),
+                              (min(la[0], lb[0]), max(la[1], lb[1]), min(la[2], lb[2]), max(la[3], lb[3])))
+                del regions[j]
+                break
+        else:
+            i += 1
+    return regions
+
+
+# --- measuring the blobs in the packed boxes -----------------------------------------------
+
+def _measure(image, mask, boxes, windows, threshold, min_area_px, max_area_px, centroid, margin):
+    """Label and measure the blobs of all boxes at once, packed into one small canvas.
+
+    Each box gets a slot of its size plus ``margin`` px on every side (for the fringe and
+    the background ring) holding the image's pixels there; the boxes' finders guarantee that
+    the margin is dark. Slot pixels outside the image or masked take no part. With
+    ``windows`` (boxes (y0, y1, x0, x1) in the image), also returns the blobs' bounding boxes
+    (N, 4) as (y0, y1, x0, x1) in the image and whether each has a pixel in a window (N,).
+    """
+    canvas, usable, slots = _pack(image, mask, boxes, margin)
+    foreground = cv2.compare(canvas, threshold, cv2.CMP_GT)
+    if usable is not None:
+        foreground &= usable
+    # 16-bit labels (OpenCV dilates those) unless the canvas could hold more components.
+    wide = canvas.size // 4 >= _MAX_LABELS_16
+    ltype = cv2.CV_32S if wide else cv2.CV_16U
+    if windows is not None:
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(foreground, connectivity=8, ltype=ltype)
+    else:
+        n, labels = cv2.connectedComponents(foreground, connectivity=8, ltype=ltype)
+        if n - 1 <= len(boxes):
+            blobs = _measure_slots(canvas, foreground, usable, n, slots, min_area_px, max_area_px, centroid)
+            if blobs is not None:
+                return blobs, None, None
+    if n == 1:
+        return Blobs.empty(), None, None
+    return _measure_labels(canvas, foreground, usable, n, labels, stats if windows is not None else None,
+                           slots, windows, min_area_px, max_area_px, centroid, wide)
+
+
+def _pack(image, mask, boxes, margin):
+    """The boxes' slots packed in shelves into a canvas.
+
+    Returns the canvas (uint8), its usable pixels (0/255; None: all) and per slot
+    ``(row, column, height, width, origin_x, origin_y)``: the slot's place in the canvas and
+    the offset from canvas to image coordinates (image x = canvas x + origin_x).
+    """
+    height, width = image.shape
+    sizes = [(y1 - y0 + 2 * margin, x1 - x0 + 2 * margin) for y0, y1, x0, x1 in boxes]
+    shelf = max(_SHELF_PX, max(w for _, w in sizes))
+    # Shelves, tallest slots first (one shelf, in the boxes' order, for the usual few boxes).
+    order = range(len(boxes)) if sum(w for _, w in sizes) <= shelf else \
+        sorted(range(len(boxes)), key=lambda k: -sizes[k][0])
+    places = [None] * len(boxes)
+    row = column = shelf_height = used_width = 0
+    for k in order:
+        h, w = sizes[k]
+        if column + w > shelf:
+            row, column, shelf_height = row + shelf_height, 0, 0
+        places[k] = (row, column)
+        column += w
+        shelf_height = max(shelf_height, h)
+        used_width = max(used_width, column)
+    canvas = np.zeros((row + shelf_height, used_width), np.uint8)
+    usable = None if mask is None else np.zeros_like(canvas)
+    slots = []
+    for (y0, y1, x0, x1), (h, w), (r, c) in zip(boxes, sizes, places, strict=True):
+        cy0, cy1, cx0, cx1 = y0 - margin, y1 + margin, x0 - margin, x1 + margin
+        slots.append((r, c, h, w, cx0 - c, cy0 - r))
+        if cy0 >= 0 and cx0 >= 0 and cy1 <= height and cx1 <= width:
+            canvas[r:r + h, c:c + w] = image[cy0:cy1, cx0:cx1]
+            if mask is not None:
+                usable[r:r + h, c:c + w] = mask[cy0:cy1, cx0:cx1]
+            continue
+        # The slot leaves the image: the part outside is not usable.
+        if usable is None:
+            usable = np.full_like(canvas, 255)
+        usable[r:r + h, c:c + w] = 0
+        r0, c0 = r - min(cy0, 0), c - min(cx0, 0)
+        cy0, cx0, cy1, cx1 = max(cy0, 0), max(cx0, 0), min(cy1, height), min(cx1, width)
+        inside = (slice(r0, r0 + cy1 - cy0), slice(c0, c0 + cx1 - cx0))
+        canvas[inside] = image[cy0:cy1, cx0:cx1]
+        usable[inside] = 255 if mask is None else mask[cy0:cy1, cx0:cx1]
+    if mask is not None:
+        usable *= np.uint8(255)  # the mask was copied in as 0/1
+    return canvas, usable, slots
+
+
+def _measure_slots(canvas, foreground, usable, n, slots, min_area_px, max_area_px, centroid):
+    """The blobs when every slot holds at most one (the usual case), slot by slot; else None.
+
+    The same definitions as :func:`_measure_labels` (with one blob in a slot no pixel is
+    within reach of two), with a few OpenCV calls per slot instead of array work per pixel.
+    """
+    near = cv2.dilate(foreground, _FRINGE_KERNEL)
+    ring = cv2.subtract(cv2.dilate(foreground, _RING_KERNEL), near)
+    if usable is not None:
+        near &= usable
+        ring &= usable
+    rows, occupied = [], 0
+    for r, c, h, w, origin_x, origin_y in slots:
+        slot = (slice(r, r + h), slice(c, c + w))
+        blob = foreground[slot]
+        area = cv2.countNonZero(blob)
+        if area == 0:
+            continue
+        occupied += 1
+        if not min_area_px <= area <= max_area_px:
+            continue
+        grey = canvas[slot]
+        background = math.floor(cv2.mean(grey, ring[slot])[0] + 0.5)  # 0 for an empty ring
+        above = cv2.LUT(grey, _MINUS[background]) if background else grey  # grey - background, >= 0
+        moments = cv2.moments(cv2.bitwise_and(above, near[slot]))
+        flux = moments["m00"]
+        peak = cv2.minMaxLoc(grey, blob)[1]
+        if centroid != "weighted" or not flux > 0:
+            moments = cv2.moments(blob, binaryImage=True)
+        rows.append((moments["m10"] / moments["m00"] + c + origin_x,
+                     moments["m01"] / moments["m00"] + r + origin_y, area, peak, flux))
+    if occupied != n - 1:  # a slot holds several blobs
+        return None
+    if not rows:
+        return Blobs.empty()
+    table = np.array(rows, float)
+    if centroid == "integer":
+        table[:, :2] = np.floor(table[:, :2] + 0.5)
+    table = table[np.lexsort((table[:, 0], table[:, 1]))]
+    return Blobs._from_arrays(table[:, :2].copy(), table[:, 2].astype(np.int64), table[:, 3].astype(np.int64),
+                              table[:, 4].copy())
+
+
+def _measure_labels(canvas, foreground, usable, n, labels, stats, slots, windows, min_area_px,
+                    max_area_px, centroid, wide):
+    """The blobs of a canvas in which slots may hold several blobs, as array work over their pixels."""
+    # Blob and fringe: the labels spread by FRINGE_PX; background ring: one pixel beyond. A
+    # pixel within reach of two blobs belongs to neither (the largest and the smallest label
+    # around it differ), whatever order the labelling chose.
+    if wide:
+        spread = labels.astype(np.float32)
+        near = cv2.dilate(spread, _FRINGE_KERNEL).astype(np.int32)
+        far = cv2.dilate(spread, _RING_KERNEL).astype(np.int32)
+        low = cv2.erode(np.where(labels > 0, spread, np.float32(n)), _RING_KERNEL).astype(np.int32)
+        alone = far == low
+    else:
+        near = cv2.dilate(labels, _FRINGE_KERNEL)
+        far = cv2.dilate(labels, _RING_KERNEL)
+        alone = far == cv2.erode(labels - 1, _RING_KERNEL) + 1  # background wraps to 65535
+    used = alone | (foreground > 0)
+    if usable is not None:
+        used &= usable > 0
+    index = np.flatnonzero(used & (far > 0))
+    own = labels.take(index)
+    area = np.bincount(own, minlength=n)
+    keep = (area >= min_area_px) & (area <= max_area_px)
+    keep[0] = False
+    if not keep.any():
+        return Blobs.empty(), None, None
+    label = np.where(own > 0, own, near.take(index))  # 0 on the ring
+    ring = label == 0
+    grey = canvas.take(index)
+    # One histogram per label of its blob-and-fringe grey values (rows 0..n-1) and of its
+    # ring's (rows n..2n-1).
+    code = np.where(ring, far.take(index).astype(np.int32) + n, label)
+    hist = np.bincount((code << 8) | grey, minlength=2 * n * 256).reshape(2 * n, 256)
+    peak = 255 - np.argmax(hist[:n, ::-1] > 0, axis=1)  # fringe pixels are below the threshold
+    ring_count = hist[n:].sum(axis=1)
+    background = np.floor(hist[n:] @ _GREY_LEVELS / np.maximum(ring_count, 1) + 0.5).astype(np.int64)
+    # Ring pixels have label 0 and land in bin 0, which is not a blob.
+    weight = np.maximum(grey - background[label], 0)
+    flux = np.bincount(label, weight, minlength=n)
+    rows, cols = np.divmod(index, canvas.shape[1])
+    chosen = np.flatnonzero(keep)
+    if centroid == "weighted":
+        # Every foreground pixel is above its ring's mean (ring pixels are below the
+        # threshold), so flux > 0 for every blob; the guard keeps any division by 0 out.
+        total = np.maximum(flux, 1e-300)
+        x = np.bincount(label, weight * cols, minlength=n) / total
+        y = np.bincount(label, weight * rows, minlength=n) / total
+    else:
+        count = np.maximum(area, 1)
+        x = np.bincount(own, cols, minlength=n) / count
+        y = np.bincount(own, rows, minlength=n) / count
+    # The slot of each blob (the slot of any of its pixels) gives its offset to the image.
+    slot_map = np.zeros(canvas.shape, np.int32)
+    for k, (r, c, h, w, _, _) in enumerate(slots):
+        slot_map[r:r + h, c:c + w] = k
+    in_blob = own > 0
+    pixel_slot = slot_map.take(index[in_blob])
+    slot_of = np.zeros(n, np.intp)
+    slot_of[own[in_blob]] = pixel_slot
+    offsets = np.array([(o_x, o_y) for _, _, _, _, o_x, o_y in slots], float)
+    origin = offsets[slot_of[chosen]]
+    x, y = x[chosen] + origin[:, 0], y[chosen] + origin[:, 1]
+    if centroid == "integer":
+        x, y = np.floor(x + 0.5), np.floor(y + 0.5)  # Matlab's round (half away from zero), x, y > 0
+    order = np.lexsort((x, y))
+    sel = chosen[order]
+    blobs = Blobs._from_arrays(np.column_stack((x[order], y[order])), area[sel].astype(np.int64),
+                               peak[sel].astype(np.int64), flux[sel].astype(np.float64))
+    if windows is None:
+        return blobs, None, None
+    # Bounding boxes (y0, y1, x0, x1) in the image, and which blobs have a pixel in a window.
+    top, left = stats[chosen, cv2.CC_STAT_TOP] + origin[:, 1], stats[chosen, cv2.CC_STAT_LEFT] + origin[:, 0]
+    extents = np.column_stack((top, top + stats[chosen, cv2.CC_STAT_HEIGHT], left,
+                               left + stats[chosen, cv2.CC_STAT_WIDTH]))
+    pixel_origin = offsets[pixel_slot]
+    x_px, y_px = cols[in_blob] + pixel_origin[:, 0], rows[in_blob] + pixel_origin[:, 1]
+    y0, y1, x0, x1 = np.asarray(windows).T[:, None, :]
+    inside = ((y_px[:, None] >= y0) & (y_px[:, None] < y1) & (x_px[:, None] >= x0)
+              & (x_px[:, None] < x1)).any(axis=1)
+    reaches = np.bincount(own[in_blob], inside, minlength=n) > 0
+    return blobs, extents[order], reaches[chosen[order]]
