@@ -2,11 +2,16 @@
 
 Modules follow the thesis' pipeline (Fig. 4.4): ``geometry`` (camera model,
 triangulation, camera files), ``calibration`` (boards, Zhang intrinsics,
-stereo/rig poses, wall-board extrinsics), ``sources`` (frames from files),
+stereo/rig poses, wall-board extrinsics), ``masks``, ``blobs``,
+``correspondence``, ``allocation``, ``kalman`` (the optical stages),
+``pipeline`` (the stages composed and timed), ``metrics``, ``experiments``,
+``sources`` (frames from files and recordings),
 ``sim`` (the simulated wall), ``plots`` (figures shared by notebooks and
 evaluation scripts) and ``cli``.
 """
 
+from .allocation import LIMBS, LimbAllocator, PointFilter, SingleMarkerAllocator
+from .blobs import Blobs, detect_blobs
 from .calibration import (
     BoardView,
     Checkerboard,
@@ -19,6 +24,7 @@ from .calibration import (
     detect_checkerboard_views,
     detect_wall_board,
 )
+from .correspondence import CorrespondenceParameters, Correspondences, correspond
 from .geometry import (
     Camera,
     load_cameras,
@@ -27,28 +33,46 @@ from .geometry import (
     reprojection_errors,
     save_cameras,
     triangulate_points,
+    triangulation_covariance,
     undistort_points,
 )
+from .kalman import KalmanParameters, MarkerFilter
+from .masks import apply_mask, interference_mask, roi_mask
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "LIMBS",
+    "Blobs",
     "BoardView",
     "Camera",
     "Checkerboard",
+    "CorrespondenceParameters",
+    "Correspondences",
+    "KalmanParameters",
+    "LimbAllocator",
+    "MarkerFilter",
+    "PointFilter",
+    "SingleMarkerAllocator",
     "WallBoard",
+    "apply_mask",
     "calibrate_extrinsics",
     "calibrate_intrinsics",
     "calibrate_rig",
     "calibrate_stereo",
+    "correspond",
+    "detect_blobs",
     "detect_checkerboard",
     "detect_checkerboard_views",
     "detect_wall_board",
+    "interference_mask",
     "load_cameras",
     "look_at",
     "project_points",
     "reprojection_errors",
+    "roi_mask",
     "save_cameras",
     "triangulate_points",
+    "triangulation_covariance",
     "undistort_points",
 ]
