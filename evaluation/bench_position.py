@@ -20,7 +20,6 @@ import os
 import time
 
 import cv2
-import numpy as np
 from bench_blobs import run_timing
 
 from vreelab.allocation import LimbAllocator
@@ -57,7 +56,6 @@ def main(argv=None):
     parser.add_argument("--seconds", type=float, default=2.0 if quick else 10.0)
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
-    np.random.seed(0)
     figures = run_timing(args.repeats)
     bench_pipeline(args.seconds)
     return figures
