@@ -33,7 +33,6 @@ Usage: ``python evaluation/fit_ir_noise.py [--out FOLDER]``.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 from pathlib import Path
 
@@ -47,30 +46,12 @@ from vreelab.sources.images import read_image
 DEFAULT_OUT = Path(__file__).resolve().parent / "results"
 CAMERAS = (0, 1, 2)
 IMAGES = (0, 1, 2, 3, 4)
-IMAGE_SIZE = (640, 480)
 #: Blobs above this (luma, DN) are kept out of the background: the marker and, in
 #: camera_0/image_2, a faint ambient IR source (peak about 110 DN).
 BLOB_THRESHOLD_DN = 20
 #: Radius around each blob kept out of the background, px: the flare of the nearest,
 #: brightest spot (camera_1/image_4) reaches about 60 px.
 BLOB_CLEARANCE_PX = 64
-
-
-def load_cameras(folder: Path) -> list[geometry.Camera]:
-    """The set's three cameras: intrinsics from camera-params.json, poses (m -> mm) from camera-poses.json."""
-    params = json.loads((folder / "camera-params.json").read_text())
-    poses = json.loads((folder / "camera-poses.json").read_text())
-    if poses.get("units") != "metres":
-        raise ValueError(f"{folder / 'camera-poses.json'}: units: expected 'metres', "
-                         f"got {poses.get('units')!r}")
-    if len(params) != len(CAMERAS) or len(poses["poses"]) != len(CAMERAS):
-        raise ValueError(f"{folder}: expected {len(CAMERAS)} cameras in camera-params.json "
-                         "and camera-poses.json")
-    return [
-        geometry.Camera(name=f"camera_{i}", K=p["intrinsic_matrix"], dist=p["distortion_coef"],
-                        image_size=IMAGE_SIZE, R=q["R"], t=1000.0 * np.asarray(q["t"], float))
-        for i, (p, q) in enumerate(zip(params, poses["poses"], strict=True))
-    ]
 
 
 def physical_radius_mm(radius_px, distance_mm, focal_px):
@@ -158,7 +139,7 @@ def main(argv=None) -> dict:
     quick = os.environ.get("VREELAB_QUICK") == "1"
 
     folder = datasets.data_path("ir", "luo-3cam")
-    cameras = load_cameras(folder)
+    cameras = datasets.luo3cam_cameras(folder)
     frames = []
     for c in CAMERAS:
         for i in IMAGES:
