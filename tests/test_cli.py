@@ -216,3 +216,8 @@ def test_demo_runs_on_the_shipped_data(capsys, tmp_path):
     assert (tmp_path / "cameras.json").exists() and (tmp_path / "reprojection_errors.png").exists()
     assert result["stereo"]["baseline_mm"] > 0
     assert len(load_cameras(tmp_path / "cameras.json")) == 2
+    streams = result["tracking"]["streams"]
+    assert set(streams) == {"pos/left_hand", "pos/left_foot", "pos/right_hand", "pos/right_foot"}
+    for stream in streams.values():
+        assert stream["tracked_fraction"] > 0.8 and stream["error_mm"]["rms"] < 10.0
+    assert (tmp_path / "tracking.png").stat().st_size > 10_000

@@ -76,10 +76,14 @@ def _build_parser() -> argparse.ArgumentParser:
 
     demo = commands.add_parser(
         "demo",
-        help="the main job on the embedded data (for now: calibration of the real sample set)",
+        help="the main job on the embedded data: calibration of the real stereo set, then optical "
+             "tracking of the simulated climber",
     )
     demo.add_argument("--out", type=Path, default=Path("vreelab-demo"),
-                      help="folder for the camera file and the picture (default: ./vreelab-demo)")
+                      help="folder for the camera file and the pictures (default: ./vreelab-demo)")
+    demo.add_argument("--seconds", type=_positive_seconds, default=3.0,
+                      help="seconds of the simulated climber to track (default 3)")
+    demo.add_argument("--seed", type=int, default=1, help="seed of the simulated session")
     _add_json(demo)
     demo.set_defaults(run=_run_demo)
 
@@ -414,17 +418,63 @@ def _run_demo(args):
     picture = args.out / "reprojection_errors.png"
     plots.save_view_error_figure(result.left, picture,
                                  threshold=calibration.THESIS_MAX_VIEW_ERROR_PX)
+    tracking, track_picture, track_lines = _demo_tracking(args, plots)
     summary = {
         "data": "calibration/opencv-9x6-stereo (13 real stereo pairs)",
         "stereo": result.summary(),
         "cameras_file": str(cameras_file),
         "picture": str(picture),
+        "tracking": tracking,
+        "tracking_picture": str(track_picture),
     }
     text = "\n".join([
-        "vreelab demo: calibration of the real 9x6 stereo sample set (thesis 5.1.1, Fig. 5.8)",
+        "vreelab demo",
+        "1. calibration of the real 9x6 stereo sample set (thesis 5.1.1, Fig. 5.8)",
         _intrinsics_text(result.left),
         _intrinsics_text(result.right),
         f"stereo: rms {result.rms:.4f} px, baseline {result.baseline_mm:.2f} mm",
-        f"wrote {cameras_file} and {picture}",
+        f"2. optical tracking of the simulated climber, {args.seconds:g} s, four unsynchronised "
+        "IR cameras (asynchronous tracker)",
+        *track_lines,
+        f"wrote {cameras_file}, {picture} and {track_picture}",
     ])
     return summary, text
+
+
+def _demo_tracking(args, plots):
+    """Track the simulated climber with the asynchronous tracker; errors against the truth."""
+    from .allocation import LIMBS, LimbAllocator
+    from .experiments import interference_masks
+    from .metrics import error_statistics
+    from .pipeline import AsyncTracker
+    from .sim.source import SimulatedWall
+
+    wall = SimulatedWall("climber", seconds=args.seconds, seed=args.seed)
+    cameras = [c for c in wall.cameras if c.role == "ir"]
+    tracker = AsyncTracker(cameras, masks=interference_masks(args.seed), allocator=LimbAllocator())
+    outputs = tracker.run(wall.frames())
+    t = np.array([o.t for o in outputs])
+    positions = np.array([o.positions for o in outputs]).reshape(-1, len(LIMBS), 3)
+    flags = np.array([o.flags for o in outputs]).reshape(-1, len(LIMBS))
+    truth = wall.marker_positions(t) if len(t) else np.zeros((0, len(LIMBS), 3))
+    settled = t > 0.5
+    streams, lines = {}, []
+    for k, limb in enumerate(LIMBS):
+        entry = {"rate_hz": float(np.sum(flags[:, k] == "M") / args.seconds),
+                 "tracked_fraction": float(np.isfinite(positions[settled, k, 0]).mean())
+                 if settled.any() else 0.0}
+        try:
+            error = error_statistics(positions[settled, k], truth[settled, k])
+            entry["error_mm"] = {"rms": error["rms_mm"], "p95": error["p95_mm"]}
+        except ValueError:
+            entry["error_mm"] = None
+        streams[f"pos/{limb}"] = entry
+        err = entry["error_mm"]
+        lines.append(f"  {limb:11s} updates {entry['rate_hz']:6.1f} Hz (one per camera frame), tracked "
+                     f"{100 * entry['tracked_fraction']:5.1f} %, error "
+                     + (f"rms {err['rms']:.2f} mm, p95 {err['p95']:.2f} mm" if err else "n/a"))
+    picture = args.out / "tracking.png"
+    plots.save_track_figure(truth, positions, LIMBS, picture)
+    summary = {"seconds": args.seconds, "source": "sim", "streams": streams,
+               "stages_ms": tracker.timer.summary()}
+    return summary, picture, lines

@@ -199,3 +199,25 @@ def plot_ir_frames(images, names, axes=None, vmax=255):
         ax.set_title(name, fontsize=9)
         ax.set_axis_off()
     return axes
+
+
+def save_track_figure(truth, estimates, names, path):
+    """Front view (x-y) of true marker paths (lines) and tracked positions (dots), to a file.
+
+    Parameters
+    ----------
+    truth, estimates : ndarray of shape (T, M, 3)
+        mm; NaN estimates are left out.
+    names : sequence of M str
+    """
+    fig, ax = plt.subplots(figsize=(6, 6), layout="constrained")
+    for k, name in enumerate(names):
+        line, = ax.plot(truth[:, k, 0], truth[:, k, 1], lw=1, label=f"{name} (truth)")
+        ax.plot(estimates[:, k, 0], estimates[:, k, 1], ".", ms=2, color=line.get_color())
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.legend(fontsize=7)
+    ax.set_title("tracked markers (dots) on their true paths (lines)")
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
