@@ -3,6 +3,7 @@
 import importlib.util
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 EVALUATION = Path(__file__).resolve().parent.parent / "evaluation"
@@ -26,3 +27,11 @@ def test_calibration_experiment_table(tmp_path):
     assert rows.loc["dropped at 0.5 px", "vreelab"] == "left02.jpg"
     assert rows.loc["dropped at 1 px (thesis rule)", "vreelab"] == "none"
     assert rows.loc["rms after dropping at 0.5 px", "vreelab"] < rows.loc["rms all views", "vreelab"]
+
+
+def test_platform_experiment_table(tmp_path):
+    table = load_script("rotating_platform").main(["--seconds", "2", "--seeds", "1", "--out", str(tmp_path)])
+    assert set(table["scene"]) == {"platform-horizontal", "platform-vertical"}
+    assert (tmp_path / "platform.csv").exists()
+    assert np.all(table["async_rms_mm"] < table["paired_rms_mm"])
+    assert np.all(table["async_rms_mm"] < 5.0)
