@@ -22,6 +22,7 @@ live loop (sources, network) is built on it.
 
 from __future__ import annotations
 
+import math
 import time
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -30,6 +31,7 @@ import numpy as np
 
 from .blobs import detect_blobs
 from .correspondence import CorrespondenceParameters, correspond
+from .geometry import project_points
 
 #: Stage names, in pipeline order.
 STAGES = ("blobs", "correspondence", "allocation", "kalman")
@@ -274,10 +276,14 @@ class AsyncTracker:
         How long observations wait beyond the newest frame's exposure start, s (a few
         standard deviations of the timestamp jitter); one that still comes late is used
         at the time already reached.
+    coarse_gate_px : float
+        A blob farther than this from a limb's predicted pixel in that frame is not
+        tested against it (the Mahalanobis gate is the real one; this only saves work).
     """
 
     def __init__(self, cameras, masks=None, params=None, allocator=None,
-                 pool_window_s: float = 1.0 / 30.0, reorder_margin_s: float = 0.008):
+                 pool_window_s: float = 1.0 / 30.0, reorder_margin_s: float = 0.008,
+                 coarse_gate_px: float = 150.0):
         from .allocation import LimbAllocator
 
         self.cameras = {c.name: c for c in cameras}
@@ -287,6 +293,7 @@ class AsyncTracker:
         self.allocator = allocator or LimbAllocator()
         self.pool_window_s = pool_window_s
         self.reorder_margin_s = reorder_margin_s
+        self.coarse_gate_px = coarse_gate_px
         self.timer = StageTimer()
         self._pending = []  # (t, camera name, uv (2,), frame key)
         self._pool = []  # unassigned observations: (t, camera name, uv)
@@ -340,12 +347,22 @@ class AsyncTracker:
         outputs = []
         gate = self.allocator.params.kalman.gate(2)  # a distance, not squared
         used_by_frame = defaultdict(set)
+        near = {}  # (frame, limb) -> the limb's predicted pixel in that frame, a coarse gate
         for t, name, uv, key in due:
             camera = self.cameras[name]
             t = max(t, self._now or t)
             self._now = t
             with self.timer.time("kalman"):
-                distances = [f.mahalanobis_pixel(t, camera, uv) for f in self.allocator.filters]
+                distances = [math.inf] * len(self.allocator.filters)
+                for limb, f in enumerate(self.allocator.filters):
+                    if (key, limb) not in near:
+                        live = f.initialized and f.status_at(t) != "lost"
+                        near[(key, limb)] = project_points(camera, f.peek(t)[0]) if live else None
+                    predicted = near[(key, limb)]
+                    if predicted is None or not np.all(np.isfinite(predicted)) \
+                            or np.hypot(*(uv - predicted)) > self.coarse_gate_px:
+                        continue
+                    distances[limb] = f.mahalanobis_pixel(t, camera, uv)
                 order = np.argsort(distances)
                 limb = next((int(k) for k in order
                              if distances[k] <= gate and k not in used_by_frame[key]), None)
