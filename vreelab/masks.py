@@ -23,6 +23,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .sources.images import decode_image_file
+
 #: Grey level above which a pixel of an empty-area frame counts as interference, DN: half the
 #: blob detector's threshold (:data:`vreelab.blobs.THRESHOLD_DN`), so that the mask also
 #: covers the dim rim of a source and the dim phase of a flickering lamp.
@@ -235,12 +237,7 @@ def load_mask(path, image_size=None) -> np.ndarray:
         holds values other than 0 and 255, or has another size than ``image_size``.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"{path}: no such mask file")
-    data = np.fromfile(path, dtype=np.uint8)
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if image is None:
-        raise ValueError(f"{path}: not a readable image")
+    image = decode_image_file(path, "mask")
     if image.dtype != np.uint8:
         raise ValueError(f"{path}: expected an 8-bit mask, got {image.dtype}")
     if image.ndim == 3:

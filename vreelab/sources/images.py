@@ -33,12 +33,7 @@ def read_gray(path) -> np.ndarray:
 def read_image(path) -> np.ndarray:
     """One image file as uint8, (H, W) grey or (H, W, 3) BGR (alpha dropped, 16 bit scaled)."""
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"{path}: no such image file")
-    data = np.fromfile(path, dtype=np.uint8)
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if image is None:
-        raise ValueError(f"{path}: not a readable image")
+    image = decode_image_file(path)
     if image.dtype == np.uint16:
         image = (image >> 8).astype(np.uint8)
     elif image.dtype != np.uint8:
@@ -48,6 +43,24 @@ def read_image(path) -> np.ndarray:
     elif image.ndim == 3 and image.shape[2] == 1:
         image = image[:, :, 0]
     return np.ascontiguousarray(image)
+
+
+def decode_image_file(path, what: str = "image") -> np.ndarray:
+    """An image file decoded as stored (any depth and channel count), no conversion.
+
+    Raises
+    ------
+    ValueError
+        Naming the file when it is missing or not a readable image.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path}: no such {what} file")
+    data = np.fromfile(path, dtype=np.uint8)
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    if image is None:
+        raise ValueError(f"{path}: not a readable image")
+    return image
 
 
 def expand_image_paths(items) -> list[Path]:
