@@ -13,7 +13,7 @@ round-robin in one run so that they share the machine's state:
   predictions would place them) against the full frame.
 
 With ``--centroids`` it also measures the centroid estimators against the simulator's
-truth (the table in :func:`vreelab.blobs.detect_blobs`' notes): weights grey, grey -
+truth (the table in :func:`vreelab.optical.blobs.detect_blobs`' notes): weights grey, grey -
 threshold and grey - local background over the blob plus a fringe of 0-3 px, the
 unweighted mean and the rounded one, on resting markers at random image positions and
 1-4 m in the four IR cameras, noise-free, with default noise and with a raised background.
@@ -32,12 +32,12 @@ from dataclasses import replace
 import cv2
 import numpy as np
 
-from vreelab.blobs import THRESHOLD_DN, detect_blobs
-from vreelab.geometry import project_points, undistort_points
-from vreelab.masks import interference_mask
+from vreelab.optical import THRESHOLD_DN, detect_blobs
+from vreelab.camera import project_points, undistort_points
+from vreelab.optical import interference_mask
 from vreelab.sim.params import SimParams
 from vreelab.sim.render import IRRenderer
-from vreelab.sim.source import SimulatedWall
+from vreelab.sources.simulator import SimulatedWall
 from vreelab.sim.wall import build_cameras
 
 CAMERA = "left-high"

@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
-from vreelab.geometry import Camera, look_at, project_points, triangulate_points, undistort_points
+from vreelab.camera import Camera, look_at, project_points, triangulate_points, undistort_points
 
 REAL_SET_DIST = np.array([-0.2651, -0.0467, 0.00183, -0.00031, 0.2523])
 

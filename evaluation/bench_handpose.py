@@ -4,7 +4,7 @@ With OpenCV pinned to one thread, on windows of the simulated hand that opens an
 closes, at 2.5 m from the left RGB camera (a C920: the window is then about 240 px
 wide), it prints, measured round-robin in one run:
 
-* milliseconds per window of :func:`vreelab.handpose.estimate_hand_pose` (fixed
+* milliseconds per window of :func:`vreelab.hand.pose.estimate_hand_pose` (fixed
   thresholds, and the self-calibrating skin model) against the same steps written
   plainly with scikit-image and scipy (``skimage.color.rgb2ycbcr``,
   ``skimage.morphology`` opening and closing, ``scipy.ndimage.label`` and
@@ -12,7 +12,7 @@ wide), it prints, measured round-robin in one run:
   least 5x faster;
 * the sustained rate per hand with both hands on one core (goal: at least the
   camera's 30 fps);
-* the live component (:class:`vreelab.handlive.HandPoseWorker`, one per hand) in
+* the live component (:class:`vreelab.live.hand.HandPoseWorker`, one per hand) in
   real time: 30 fps frames of both hands for ``--seconds`` (default 600, the
   thesis' 10 minutes), latency from each frame's capture time, 50th and 99th
   percentile overall and per minute (it must not grow), frames processed and
@@ -35,8 +35,8 @@ import scipy.ndimage as ndi
 from skimage.color import rgb2ycbcr
 from skimage.morphology import closing, disk, opening, skeletonize
 
-from vreelab.handlive import HandPoseWorker, RgbFrame, hand_pose_stage
-from vreelab.handpose import (
+from vreelab.live import HandPoseWorker, RgbFrame, hand_pose_stage
+from vreelab.hand import (
     HandPoseEstimator,
     HandPoseParameters,
     SkinThresholds,

@@ -22,10 +22,10 @@ import time
 import cv2
 from bench_blobs import run_timing
 
-from vreelab.allocation import LimbAllocator
+from vreelab.optical import LimbAllocator
 from vreelab.experiments import interference_masks
-from vreelab.pipeline import AsyncTracker, PairedTracker
-from vreelab.sim.source import SimulatedWall
+from vreelab.optical import AsyncTracker, PairedTracker
+from vreelab.sources.simulator import SimulatedWall
 
 
 def bench_pipeline(seconds: float, seed: int = 1):

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vreelab import firmware
+from vreelab.sources import firmware
 from vreelab.sim.imu import ImuModel, imu_scene
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -5,12 +5,12 @@ Three runs on the simulated IMU (``vreelab.sim.imu``):
 
 1. ``quat``: the climber's left-hand tracker (ID 1) at 100 Hz for 60 s in real time (the
    thesis' 6.4.2 check: sent, received, lost); the quaternions against the Python float32
-   reference of the same loop (``vreelab.firmware.firmware_reference``) and against the
+   reference of the same loop (``vreelab.sources.firmware.firmware_reference``) and against the
    simulator's truth;
 2. ``faults``: the same samples replayed faster than real time with three sensor read errors, a
    NaN gyroscope sample and a 2 s WiFi loss: which sequence numbers were not sent, and why;
 3. ``raw``: tracker ID 0 turned through all poses for 60 s (faster than real time); the
-   received ``Raw:`` samples fitted with ``vreelab.magcal.fit_magnetometer``.
+   received ``Raw:`` samples fitted with ``vreelab.inertial.magcal.fit_magnetometer``.
 
 Writes ``firmware_host.json`` into ``--out`` (default ``evaluation/results``). ``VREELAB_QUICK=1``
 runs 10 s instead of 60 s. Needs ``g++``/``gcc``.
@@ -28,9 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from vreelab import firmware
-from vreelab.ahrs import quat_conjugate, quat_multiply
-from vreelab.magcal import MagCalibration, fit_magnetometer
+from vreelab.sources import firmware
+from vreelab.inertial import quat_conjugate, quat_multiply
+from vreelab.inertial import MagCalibration, fit_magnetometer
 from vreelab.sim.imu import ImuModel, imu_scene, simulate_imu, tumbling_motion
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -6,11 +6,11 @@ runs :mod:`vreelab.sim.ir_fit`:
 
 * the overlay mask (the recording tool's green text and dot), the grey rule (BT.601
   luma) and the marker spot (the brightest blob outside the overlay);
-* the background: a censored, quantised normal (:func:`~vreelab.sim.ir_fit.fit_background`)
+* the background: a censored, quantised normal (:func:`~vreelab.experiments.ir_noise.fit_background`)
   over the pixels outside the JPEG blocks around the overlay and around every blob
   (the marker, its flare and any ambient IR source), per frame and pooled;
-* the spot: :func:`~vreelab.sim.ir_fit.fit_spot` with every parameter free, then with one
-  PSF width shared by all frames (:func:`~vreelab.sim.ir_fit.fit_shared_psf`), because a
+* the spot: :func:`~vreelab.experiments.ir_noise.fit_spot` with every parameter free, then with one
+  PSF width shared by all frames (:func:`~vreelab.experiments.ir_noise.fit_shared_psf`), because a
   single small saturated spot hardly separates PSF, radius and level;
 * the marker's 3-D position, triangulated from the three cameras with the set's
   calibration (poses in metres, converted to mm), its distance from each camera, and the
@@ -39,8 +39,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from vreelab import datasets, geometry
-from vreelab.sim import ir_fit
+from vreelab import camera as geometry, datasets
+from vreelab.experiments import ir_noise as ir_fit
 from vreelab.sources.images import read_image
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results"

@@ -8,7 +8,7 @@ synthetic segments and faults that reach every branch of the filter: start witho
 accelerometer, NaN and infinite samples, saturated sensors, a missing magnetometer, zero,
 negative, non-finite and too long time steps, shocks, a fluctuating field that stays
 disturbed for more than ``mag_max_rejection_s``, and restarts (a row with dt =
-``vreelab.firmware.RESET_DT`` resets the filter): upside-down starts, a start without
+``vreelab.sources.firmware.RESET_DT`` resets the filter): upside-down starts, a start without
 magnetometer, a new field that becomes the reference. The Mahony vectors are BROAD samples with
 NaN, infinite, zero and tiny (norm below the filters' threshold) samples and bad time steps.
 
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vreelab import firmware
+from vreelab.sources import firmware
 
 ROOT = Path(__file__).resolve().parents[1]
 BROAD = ROOT / "data" / "imu" / "broad"

@@ -4,7 +4,7 @@ our filter against the ``vqf`` package and the thesis' Mahony filter, in one tab
 BROAD: D. Laidig, M. Caruso, A. Cereatti, T. Seel, Data 6(7), 2021 (CC BY 4.0). Its metric:
 RMS over the moving samples of the total, heading and inclination error of
 q_est * conj(q_truth). Also per method: the per-axis jitter on the rest segments
-(``vreelab.experiments.broad_rest_segments``) and the error in the first 5 s of each movement
+(``vreelab.experiments.experiments.broad_rest_segments``) and the error in the first 5 s of each movement
 phase (how fast a filter follows motion out of rest).
 
 Reads the original ``.mat`` files when ``--source`` holds them (default ``../shared/data/imu/broad``

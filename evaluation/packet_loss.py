@@ -11,11 +11,11 @@ lossy link and checks the receiver's counts against the truth:
    2 x 30 Hz, fused poses 4 x 60 Hz (with ``--raw`` also the raw IMU stream, 75 Hz), one sender
    process per message type, paced on an absolute schedule (packet k of a stream is due at
    ``start + k / rate``, so sleep overshoot does not accumulate).
-3. **Lossy link**: the same senders through a :class:`vreelab.net.Relay` in its own process
-   (the default :class:`vreelab.net.LinkModel`: 1 % loss, 3.5 ms delay, 1 ms jitter, 1 % of
+3. **Lossy link**: the same senders through a :class:`vreelab.net.net.Relay` in its own process
+   (the default :class:`vreelab.net.net.LinkModel`: 1 % loss, 3.5 ms delay, 1 ms jitter, 1 % of
    datagrams held 40 ms, seeded). The relay logs every datagram it drops and the order it
    forwards them in; the receiver's lost and reordered counts per stream must equal what that
-   log implies (:meth:`vreelab.net.RelayLog.expected`, which leaves out drops after the last
+   log implies (:meth:`vreelab.net.net.RelayLog.expected`, which leaves out drops after the last
    forwarded datagram, invisible to any receiver), and the log itself must account for every
    datagram sent.
 
@@ -49,7 +49,7 @@ import numpy as np
 import pandas as pd
 
 from vreelab.net import LinkModel, Receiver, Relay, RelayLog, SequenceCounter, Transmitter, now_us
-from vreelab.protocol import PORTS, STREAM_PORTS
+from vreelab.net import PORTS, STREAM_PORTS
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results"
 
@@ -98,7 +98,7 @@ def message_fields(stream: str, t_s: float) -> dict:
 
 def send_streams(rates: dict, ports: dict, seconds: float, start_us: int, results, host: str = "127.0.0.1"):
     """Send ``rates`` (stream -> Hz) to ``ports`` (stream -> port) for ``seconds`` from ``start_us``
-    (:func:`vreelab.net.now_us`) on an absolute schedule; puts per stream ``sent``, ``skipped``
+    (:func:`vreelab.net.net.now_us`) on an absolute schedule; puts per stream ``sent``, ``skipped``
     and the lateness against the schedule (ms, p50 and p99) on the queue ``results``.
 
     Packet k of a stream is due at ``start_us + k / rate``; a late packet is sent at once, so
@@ -200,10 +200,10 @@ def run_streams(rates: dict, seconds: float, base_port: int = 0, model: LinkMode
     Returns
     -------
     dict
-        ``summary`` (the receiver's :meth:`~vreelab.net.Receiver.summary`), ``ports`` (stream ->
+        ``summary`` (the receiver's :meth:`~vreelab.net.net.Receiver.summary`), ``ports`` (stream ->
         the receiver's port), ``senders`` (stream -> sent, skipped, lateness), ``arrivals``
         (DataFrame: port, stream, seq, t_us, arrival_us, one row per new or late datagram) and,
-        with ``model``, ``relay_log`` (a :class:`~vreelab.net.RelayLog`).
+        with ``model``, ``relay_log`` (a :class:`~vreelab.net.net.RelayLog`).
     """
     arrivals = []
     design = [STREAM_PORTS[stream] for stream in rates]
@@ -350,7 +350,7 @@ def verdict(measured, *truths) -> str:
 
 def loss_over_time(arrivals: pd.DataFrame) -> pd.DataFrame:
     """Per stream, the receiver's cumulative lost count after each arrival (the
-    :class:`vreelab.net.SequenceCounter` fed in arrival order): columns stream, arrival_us, lost."""
+    :class:`vreelab.net.net.SequenceCounter` fed in arrival order): columns stream, arrival_us, lost."""
     frames = []
     for stream, group in arrivals.sort_values("arrival_us").groupby("stream", sort=False):
         counter = SequenceCounter()

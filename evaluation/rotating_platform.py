@@ -18,12 +18,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from vreelab.allocation import AllocationParameters, SingleMarkerAllocator
+from vreelab.optical import AllocationParameters, SingleMarkerAllocator
 from vreelab.experiments import interference_masks
-from vreelab.kalman import KalmanParameters
+from vreelab.optical import KalmanParameters
 from vreelab.metrics import error_statistics
-from vreelab.pipeline import AsyncTracker, PairedTracker
-from vreelab.sim.source import SimulatedWall
+from vreelab.optical import AsyncTracker, PairedTracker
+from vreelab.sources.simulator import SimulatedWall
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results"
 THESIS_NOTE = "thesis Fig. 6.5: depth jitter visible in the horizontal circle (no figure in mm)"

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from vreelab.geometry import Camera, look_at
+from vreelab.camera import Camera, look_at
 
 #: A Logitech C920 at 1920x1080: 78 degree diagonal field of view (datasheet).
 C920_FOCAL_PX = (math.hypot(1920, 1080) / 2) / math.tan(math.radians(78 / 2))

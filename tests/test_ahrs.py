@@ -6,7 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from vreelab.ahrs import (
+from vreelab.inertial import (
     SKIP_REASONS,
     FilterParameters,
     MahonyFilter,

@@ -5,8 +5,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from vreelab.ahrs import OrientationFilter, orientation_errors, quat_conjugate, quat_multiply, quat_rotate
-from vreelab.alignment import (
+from vreelab.inertial import OrientationFilter, orientation_errors, quat_conjugate, quat_multiply, quat_rotate
+from vreelab.inertial import (
     LIMBS,
     T_POSE,
     Alignment,

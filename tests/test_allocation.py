@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from vreelab.allocation import (
+from vreelab.optical import (
     LIMBS,
     AllocationParameters,
     LimbAllocator,

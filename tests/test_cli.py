@@ -11,7 +11,7 @@ from synthetic import wall_rigs
 from vreelab.calibration import WallBoard
 from vreelab.cli import main
 from vreelab.datasets import data_path
-from vreelab.geometry import Camera, load_cameras, rotation_angle, save_cameras
+from vreelab.camera import Camera, load_cameras, rotation_angle, save_cameras
 from vreelab.sim.boards import render_texture, wall_board_texture
 
 REAL_SET = data_path("calibration", "opencv-9x6-stereo")
@@ -240,7 +240,7 @@ def test_an_image_header_claiming_too_many_pixels_is_one_line(tmp_path, capsys):
 
 
 def test_a_bug_is_one_line_with_its_own_exit_code_and_json_stays_strict(monkeypatch, capsys):
-    from vreelab import cli as cli_module
+    from vreelab.cli import cli as cli_module
 
     def broken(args):
         raise RuntimeError("something inside")

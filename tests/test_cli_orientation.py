@@ -6,9 +6,9 @@ import sys
 
 import numpy as np
 
-from vreelab.ahrs import orientation_errors
+from vreelab.inertial import orientation_errors
 from vreelab.cli import main
-from vreelab.magcal import calibration_from_json
+from vreelab.inertial import calibration_from_json
 from vreelab.sim.imu import imu_scene, simulate_imu, tumbling_motion
 from vreelab.sources.imu import write_imu_csv
 

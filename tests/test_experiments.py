@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from vreelab.experiments import resting_marker, resting_positions
-from vreelab.geometry import triangulation_covariance
+from vreelab.camera import triangulation_covariance
 from vreelab.metrics import error_statistics, jitter_statistics
 
 

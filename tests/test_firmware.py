@@ -12,11 +12,11 @@ import subprocess
 import numpy as np
 import pytest
 
-from vreelab import firmware
-from vreelab.ahrs import FilterParameters, OrientationFilter, quat_multiply
-from vreelab.magcal import MagCalibration, fit_magnetometer
+from vreelab.sources import firmware
+from vreelab.inertial import FilterParameters, OrientationFilter, quat_multiply
+from vreelab.inertial import MagCalibration, fit_magnetometer
 from vreelab.net import find_free_base
-from vreelab.protocol import Quat, Raw, decode
+from vreelab.net import Quat, Raw, decode
 from vreelab.sim.imu import ImuModel, imu_scene, simulate_imu, tumbling_motion
 
 RATE_HZ = 100
@@ -281,7 +281,7 @@ def test_magcal_listen_calibrates_from_the_host_build_s_raw_stream(build, tmp_pa
     import time
 
     from vreelab.cli import main
-    from vreelab.magcal import calibration_from_json
+    from vreelab.inertial import calibration_from_json
 
     recording = simulate_imu(tumbling_motion(), 60.0, ImuModel(rate_hz=RATE_HZ), seed=11)
     path = tmp_path / "tumbling.csv"

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from synthetic import REAL_SET_DIST, portrait_c920, wall_rigs
 
-from vreelab.geometry import (
+from vreelab.camera import (
     Camera,
     load_cameras,
     look_at,

@@ -12,8 +12,8 @@ from vreelab import datasets
 from vreelab.cli import main
 from vreelab.datasets import data_path
 from vreelab.experiments import hand_session
-from vreelab.handlive import HandPoseWorker, LatestValue, RgbFrame, hand_pose_stage
-from vreelab.handpose import (
+from vreelab.live import HandPoseWorker, LatestValue, RgbFrame, hand_pose_stage
+from vreelab.hand import (
     HandPoseEstimator,
     HandPoseParameters,
     SkinModel,

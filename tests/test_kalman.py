@@ -4,8 +4,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from vreelab.geometry import project_points, triangulate_points
-from vreelab.kalman import (
+from vreelab.camera import project_points, triangulate_points
+from vreelab.optical import (
     KalmanParameters,
     MarkerFilter,
     midframe_times,

@@ -6,7 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from vreelab.magcal import (
+from vreelab.inertial import (
     MagAccumulator,
     MagCalibration,
     calibration_from_json,
@@ -40,7 +40,7 @@ def test_recovers_hard_and_soft_iron(tumble):
 
 def _noise(rec):
     """The magnetometer noise of a recording: measured field minus the true field in the sensor frame."""
-    from vreelab.ahrs import quat_conjugate, quat_rotate
+    from vreelab.inertial import quat_conjugate, quat_rotate
 
     return rec.mag - quat_rotate(quat_conjugate(rec.truth), rec.earth_field)
 

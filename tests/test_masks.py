@@ -4,8 +4,8 @@ import cv2
 import numpy as np
 import pytest
 
-from vreelab.geometry import Camera, load_cameras, save_cameras
-from vreelab.masks import (
+from vreelab.camera import Camera, load_cameras, save_cameras
+from vreelab.optical import (
     apply_mask,
     combine_masks,
     interference_mask,
@@ -14,7 +14,7 @@ from vreelab.masks import (
     roi_mask,
     save_mask,
 )
-from vreelab.sim.source import SimulatedWall
+from vreelab.sources.simulator import SimulatedWall
 from vreelab.sources.frame import Frame
 
 

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from vreelab import cli
 from vreelab.net import LinkModel, Receiver, Relay, SequenceCounter, Transmitter, now_us
 from vreelab.net import find_free_base as free_base
-from vreelab.protocol import Pos, Quat, encode
+from vreelab.net import Pos, Quat, encode
 
 
 def wait_for(condition, timeout=5.0):

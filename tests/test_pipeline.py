@@ -4,13 +4,13 @@ import math
 import numpy as np
 import pytest
 
-from vreelab.allocation import AllocationParameters, LimbAllocator, SingleMarkerAllocator
+from vreelab.optical import AllocationParameters, LimbAllocator, SingleMarkerAllocator
 from vreelab.cli import main
 from vreelab.datasets import data_path
-from vreelab.kalman import KalmanParameters
-from vreelab.masks import interference_mask
-from vreelab.pipeline import AsyncTracker, PairedTracker, exposure_time, pair_frames
-from vreelab.sim.source import SimulatedWall
+from vreelab.optical import KalmanParameters
+from vreelab.optical import interference_mask
+from vreelab.optical import AsyncTracker, PairedTracker, exposure_time, pair_frames
+from vreelab.sources.simulator import SimulatedWall
 
 
 def scene_frames(scene, seconds, seed):

@@ -5,8 +5,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vreelab import protocol
-from vreelab.protocol import (
+from vreelab.net import protocol
+from vreelab.net import (
     MAX_DATAGRAM_BYTES,
     PORTS,
     REASONS,

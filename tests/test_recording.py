@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vreelab.cli import main
-from vreelab.sim.source import SimulatedWall
+from vreelab.sources.simulator import SimulatedWall
 from vreelab.sources.recording import read_recording, record_simulation
 
 

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from vreelab import calibration
-from vreelab.geometry import Camera, project_points
+from vreelab.camera import Camera, project_points
 from vreelab.sim.params import SimParams
 from vreelab.sim.render import IRRenderer
-from vreelab.sim.source import SimulatedWall
+from vreelab.sources.simulator import SimulatedWall
 from vreelab.sim.timing import frame_schedule
 from vreelab.sim.wall import IR_CAMERA_NAMES, build_cameras
 
@@ -179,7 +179,7 @@ def test_rendered_checkerboard_and_wall_board_recover_the_true_cameras(checkerbo
 
 
 def test_camera_file_of_the_simulation_is_the_truth(tmp_path):
-    from vreelab.geometry import load_cameras, save_cameras
+    from vreelab.camera import load_cameras, save_cameras
 
     wall = SimulatedWall("empty", seconds=0.1, seed=1, include_rgb=True)
     save_cameras(tmp_path / "cams.json", wall.cameras)

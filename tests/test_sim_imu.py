@@ -6,7 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from vreelab.ahrs import quat_conjugate, quat_rotate
+from vreelab.inertial import quat_conjugate, quat_rotate
 from vreelab.sim.imu import (
     IMU_SCENES,
     MagneticDisturbance,

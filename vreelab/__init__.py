@@ -1,152 +1,66 @@
 """vreelab: a research toolkit for low-cost hybrid motion capture on a VR climbing wall.
 
-Modules follow the thesis' pipeline (Fig. 4.4): ``geometry`` (camera model,
-triangulation, camera files), ``calibration`` (boards, Zhang intrinsics,
-stereo/rig poses, wall-board extrinsics), ``masks``, ``blobs``,
-``correspondence``, ``allocation``, ``kalman`` (the optical stages),
-``pipeline`` (the stages composed and timed), ``protocol`` (wire messages, port table),
-``net`` (UDP transmitters, receiver, statistics, lossy relay), ``handpose`` (window selection,
-YCbCr skin segmentation with a self-calibrating skin model, palm, fingertips,
-opening width and openness), ``handlive`` (the live hand-pose worker that keeps
-only the newest frame), ``ahrs`` (the thesis' Mahony filter and our orientation
-filter, quaternions, BROAD's error metric), ``magcal`` (magnetometer hard/soft-iron
-calibration), ``alignment`` (tracker orientations to the wall and the limbs),
-``metrics``, ``experiments``,
-``sources`` (frames from files and recordings, raw IMU files),
-``sim`` (the simulated wall and IMU), ``plots`` (figures shared by notebooks and
-evaluation scripts) and ``cli``.
+The package follows the thesis' three components (Fig. 4.2) and the runtime that joins
+them; each subpackage holds one module per pipeline stage:
+
+``camera``       the camera model, triangulation, sensor timing, camera and mask files
+``calibration``  boards, intrinsics, stereo and rig poses, wall-board extrinsics (4.3.2, 5.1.1)
+``optical``      masks, blobs, correspondence, allocation, Kalman filter, trackers (4.3.3, 5.2.1)
+``hand``         hand window, skin models, palm, fingertips, opening width (4.4, 5.2.2)
+``inertial``     Mahony and the gated complementary filter, magnetometer calibration, alignment (5.2.3)
+``net``          the wire protocol, transmitters, the receiver and its statistics, a lossy relay (5.3)
+``sources``      frames and samples: image files, IMU files, recordings, the simulated wall
+``live``         the live loop's runtime parts (the hand-pose worker so far)
+``experiments``  the thesis' experiments (Ch. 6) as functions
+``sim``          the simulated climbing wall, hands and IMUs
+``conventions``, ``rotations``, ``metrics``, ``plots``, ``datasets``, ``cli``
+
+``import vreelab`` is light: a subpackage, and each name below, loads on first use
+(PEP 562), so no OpenCV, numba, scipy or sockets are imported until they are needed.
 """
 
-from .ahrs import (
-    FilterParameters,
-    MahonyFilter,
-    MahonyParameters,
-    OrientationFilter,
-    orientation_errors,
-    orientation_from_vectors,
-    quat_multiply,
-    quat_rotate,
-    rest_jitter,
-)
-from .alignment import Alignment, alignment_from_json, mount_rotation_from_tpose, wall_rotation_from_edge
-from .allocation import LIMBS, LimbAllocator, PointFilter, SingleMarkerAllocator
-from .blobs import Blobs, detect_blobs
-from .calibration import (
-    BoardView,
-    Checkerboard,
-    WallBoard,
-    calibrate_extrinsics,
-    calibrate_intrinsics,
-    calibrate_rig,
-    calibrate_stereo,
-    detect_checkerboard,
-    detect_checkerboard_views,
-    detect_wall_board,
-)
-from .correspondence import CorrespondenceParameters, Correspondences, correspond
-from .geometry import (
-    Camera,
-    load_cameras,
-    look_at,
-    project_points,
-    reprojection_errors,
-    save_cameras,
-    triangulate_points,
-    triangulation_covariance,
-    undistort_points,
-)
-from .handlive import HandPoseWorker, RgbFrame, hand_pose_stage
-from .handpose import (
-    HandPose,
-    HandPoseEstimator,
-    HandPoseParameters,
-    SkinModel,
-    SkinModelParameters,
-    SkinThresholds,
-    calibration_disc,
-    cut_window,
-    estimate_hand_pose,
-    hand_window,
-    seed_skin_model,
-    segment_skin,
-)
-from .kalman import KalmanParameters, MarkerFilter
-from .magcal import MagAccumulator, MagCalibration, calibration_from_json, fit_magnetometer
-from .masks import apply_mask, interference_mask, roi_mask
-from .net import Receiver, Transmitter
-from .protocol import ProtocolError, decode, encode
+import importlib
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "LIMBS",
-    "Alignment",
-    "Blobs",
-    "BoardView",
-    "Camera",
-    "Checkerboard",
-    "CorrespondenceParameters",
-    "Correspondences",
-    "FilterParameters",
-    "HandPose",
-    "HandPoseEstimator",
-    "HandPoseParameters",
-    "HandPoseWorker",
-    "KalmanParameters",
-    "LimbAllocator",
-    "MagAccumulator",
-    "MagCalibration",
-    "MahonyFilter",
-    "MahonyParameters",
-    "MarkerFilter",
-    "OrientationFilter",
-    "PointFilter",
-    "ProtocolError",
-    "Receiver",
-    "RgbFrame",
-    "SingleMarkerAllocator",
-    "SkinModel",
-    "SkinModelParameters",
-    "SkinThresholds",
-    "Transmitter",
-    "WallBoard",
-    "alignment_from_json",
-    "apply_mask",
-    "calibrate_extrinsics",
-    "calibrate_intrinsics",
-    "calibrate_rig",
-    "calibrate_stereo",
-    "calibration_disc",
-    "calibration_from_json",
-    "correspond",
-    "cut_window",
-    "decode",
-    "detect_blobs",
-    "detect_checkerboard",
-    "detect_checkerboard_views",
-    "detect_wall_board",
-    "encode",
-    "estimate_hand_pose",
-    "fit_magnetometer",
-    "hand_pose_stage",
-    "hand_window",
-    "interference_mask",
-    "load_cameras",
-    "look_at",
-    "mount_rotation_from_tpose",
-    "orientation_errors",
-    "orientation_from_vectors",
-    "project_points",
-    "quat_multiply",
-    "quat_rotate",
-    "reprojection_errors",
-    "rest_jitter",
-    "roi_mask",
-    "save_cameras",
-    "seed_skin_model",
-    "segment_skin",
-    "triangulate_points",
-    "triangulation_covariance",
-    "undistort_points",
-    "wall_rotation_from_edge",
-]
+_SUBMODULES = (
+    "calibration", "camera", "cli", "conventions", "datasets", "experiments", "hand", "inertial",
+    "live", "metrics", "net", "optical", "plots", "rotations", "sim", "sources",
+)
+
+# public name -> the module that defines it
+_NAMES = {
+    "Camera": "camera", "load_cameras": "camera", "save_cameras": "camera", "look_at": "camera",
+    "project_points": "camera", "undistort_points": "camera", "reprojection_errors": "camera",
+    "triangulate_points": "camera", "triangulation_covariance": "camera",
+    "Checkerboard": "calibration", "WallBoard": "calibration", "BoardView": "calibration",
+    "detect_checkerboard": "calibration", "detect_checkerboard_views": "calibration",
+    "detect_wall_board": "calibration", "calibrate_intrinsics": "calibration",
+    "calibrate_stereo": "calibration", "calibrate_rig": "calibration", "calibrate_extrinsics": "calibration",
+    "detect_blobs": "optical", "Blobs": "optical", "correspond": "optical", "roi_mask": "optical",
+    "interference_mask": "optical", "apply_mask": "optical", "LimbAllocator": "optical",
+    "SingleMarkerAllocator": "optical", "MarkerFilter": "optical", "PairedTracker": "optical",
+    "AsyncTracker": "optical", "TrackerParameters": "optical",
+    "HandPoseEstimator": "hand", "HandPoseParameters": "hand", "HandPose": "hand",
+    "estimate_hand_pose": "hand", "hand_window": "hand", "segment_skin": "hand", "SkinModel": "hand",
+    "MahonyFilter": "inertial", "OrientationFilter": "inertial", "fit_magnetometer": "inertial",
+    "MagCalibration": "inertial", "Alignment": "inertial",
+    "encode": "net", "decode": "net", "Receiver": "net", "Transmitter": "net",
+    "Frame": "sources", "read_recording": "sources", "SimulatedWall": "sources",
+    "HandPoseWorker": "live",
+    "LIMBS": "conventions",
+}
+
+__all__ = sorted((*_SUBMODULES, *_NAMES))
+
+
+def __getattr__(name):
+    if name in _SUBMODULES:
+        return importlib.import_module(f".{name}", __name__)
+    if name in _NAMES:
+        return getattr(importlib.import_module(f".{_NAMES[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return __all__

@@ -42,7 +42,7 @@ def luo3cam_cameras(folder=None):
     """
     import json
 
-    from .geometry import Camera
+    from .camera import Camera
 
     folder = Path(folder) if folder is not None else data_path("ir", "luo-3cam")
     params_path, poses_path = folder / "camera-params.json", folder / "camera-poses.json"

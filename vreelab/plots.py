@@ -160,7 +160,7 @@ def plot_room(ax, cameras, layout, view="top", markers=None, colors=None):
     markers : ndarray (..., 3), optional
         Points (e.g. marker paths) drawn in the same projection.
     """
-    from .geometry import undistort_points
+    from .camera import undistort_points
 
     i, j, xlabel, ylabel = _PLANES[view]
     (x0, x1), (y0, y1) = layout.wall_x_mm, layout.wall_y_mm
@@ -312,7 +312,7 @@ def plot_skin_tone_study(axes, table, tones_srgb):
 # ---------------------------------------------------------------- orientation (thesis 6.2.3)
 def plot_rest_deviation(ax, t, q, title=None):
     """A resting tracker's deviation per axis from its mean orientation, deg (thesis Fig. 6.8)."""
-    from .ahrs import rest_deviation
+    from .inertial import rest_deviation
 
     deviation = np.degrees(rest_deviation(q))
     for axis, color in zip("xyz", ("tab:red", "tab:green", "tab:blue"), strict=True):
@@ -326,7 +326,7 @@ def plot_rest_deviation(ax, t, q, title=None):
 
 def plot_heading(ax, t, estimates: dict, truth=None, title=None):
     """Heading (deg, from north towards east) of sensor-to-ENU orientations (thesis Fig. 6.10)."""
-    from .ahrs import quat_rotate
+    from .inertial import quat_rotate
 
     def heading(q):
         x = quat_rotate(q, [1.0, 0.0, 0.0])
@@ -345,7 +345,7 @@ def plot_heading(ax, t, estimates: dict, truth=None, title=None):
 
 def plot_orientation_error(ax, t, estimates: dict, truth, title=None):
     """Total orientation error against truth over time, deg."""
-    from .ahrs import orientation_errors
+    from .inertial import orientation_errors
 
     for name, q in estimates.items():
         ax.plot(t, np.degrees(orientation_errors(q, truth)[0]), lw=0.9, label=name)

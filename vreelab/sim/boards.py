@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 from scipy.interpolate import RectBivariateSpline
 
-from ..geometry import Camera, project_points, undistort_points
+from ..camera import Camera, project_points, undistort_points
 
 
 @dataclass(frozen=True, eq=False)

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ..geometry import Camera, project_points, world_to_camera
+from ..camera import Camera, project_points, world_to_camera
 from .params import SimParams
 
 #: Labels of the rendered parts (0 is the wall).

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..ahrs import quat_conjugate, quat_from_matrix, quat_from_rotvec, quat_multiply, quat_rotate
+from ..inertial import quat_conjugate, quat_from_matrix, quat_from_rotvec, quat_multiply, quat_rotate
 from .params import ImuModel
 
 IMU_SCENES = ("resting-tracker", "rotating-tracker", "climber")

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ..geometry import project_points
+from ..camera import project_points
 from .markers import apparent_radius_px, spot_profile
 from .params import SimParams
 from .wall import SimCamera

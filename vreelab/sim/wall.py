@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import Camera, look_at
+from ..camera import Camera, look_at
 from .params import SimParams
 
 #: Camera names, in the order the simulator lists them: per rig high, low, then RGB.

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from ..geometry import load_cameras, save_cameras
+from ..camera import load_cameras, save_cameras
 from .frame import Frame
 from .images import read_image
 

@@ -36,7 +36,7 @@ import cv2
 import numpy as np
 from skimage.morphology import skeletonize
 
-from .geometry import Camera, project_points, world_to_camera
+from ..camera import Camera, project_points, world_to_camera
 
 _EMPTY_POINTS = np.zeros((0, 2))
 _EMPTY_POINTS.setflags(write=False)

@@ -12,13 +12,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..calibration import Checkerboard, WallBoard
-from ..sources.frame import Frame
-from .boards import checkerboard_texture, render_texture, wall_board_texture
-from .params import SimParams
-from .render import IRRenderer, random_interference
-from .scenes import build_scene, checkerboard_poses
-from .timing import FrameSchedule, frame_schedule
-from .wall import build_cameras
+from .frame import Frame
+from ..sim.boards import checkerboard_texture, render_texture, wall_board_texture
+from ..sim.params import SimParams
+from ..sim.render import IRRenderer, random_interference
+from ..sim.scenes import build_scene, checkerboard_poses
+from ..sim.timing import FrameSchedule, frame_schedule
+from ..sim.wall import build_cameras
 
 #: Seed streams, so that changing one part of a scene leaves the others' draws unchanged.
 _CAMERAS, _TIMING, _NOISE, _INTERFERENCE, _BOARDS = range(5)

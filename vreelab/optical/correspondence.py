@@ -19,7 +19,7 @@ from itertools import combinations
 
 import numpy as np
 
-from .geometry import Camera, project_points, triangulate_points, undistort_points
+from ..camera import Camera, project_points, triangulate_points, undistort_points
 
 
 @dataclass(frozen=True)

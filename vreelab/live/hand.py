@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .handpose import HandPoseEstimator, HandPoseParameters, cut_window, hand_window
+from ..hand import HandPoseEstimator, HandPoseParameters, cut_window, hand_window
 
 
 class LatestValue:
@@ -192,7 +192,7 @@ def hand_pose_stage(camera, estimator: HandPoseEstimator | None = None,
         ``process(frame: RgbFrame, marker_mm)`` -> HandPose (no hand when there is no marker
         yet or its window misses the frame).
     """
-    from .handpose import HandPose
+    from ..hand import HandPose
 
     estimator = estimator or HandPoseEstimator(params)
     params = estimator.params

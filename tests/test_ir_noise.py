@@ -9,7 +9,7 @@ import pytest
 from scipy.special import ndtr
 
 from vreelab import datasets
-from vreelab.sim import ir_fit
+from vreelab.experiments import ir_noise
 from vreelab.sim.markers import spot_profile
 from vreelab.sources.images import read_gray, read_image
 
@@ -26,7 +26,7 @@ def synthetic_spot(center, radius_px, psf_sigma_px, level_dn, background_dn=6.0,
                    shape=(64, 80), seed=RNG_SEED):
     """A spot as the simulator draws it: profile plus noise, rounded and clipped to 8 bits."""
     rng = np.random.default_rng(seed)
-    clean = ir_fit.render_spot(shape, center, radius_px, psf_sigma_px, level_dn, background_dn, max_dn=1e9)
+    clean = ir_noise.render_spot(shape, center, radius_px, psf_sigma_px, level_dn, background_dn, max_dn=1e9)
     return np.clip(np.rint(clean + rng.normal(0.0, noise_dn, shape)), 0, 255).astype(np.uint8)
 
 
@@ -35,7 +35,7 @@ def synthetic_spot(center, radius_px, psf_sigma_px, level_dn, background_dn=6.0,
 @pytest.mark.parametrize(("mu", "sigma"), [(-1.0, 1.5), (3.0, 2.0), (-4.0, 2.5)])
 def test_fit_background_recovers_clipped_quantised_normal(mu, sigma):
     frames = clipped_normal_frames(mu, sigma, (4, 240, 320), RNG_SEED)
-    fit = ir_fit.fit_background(frames)
+    fit = ir_noise.fit_background(frames)
     np.testing.assert_allclose(fit.level_dn, mu, atol=0.05)
     np.testing.assert_allclose(fit.read_noise_dn, sigma, rtol=0.05, atol=0.05)
     assert fit.n_pixels == frames.size
@@ -50,29 +50,29 @@ def test_fit_background_ignores_excluded_pixels():
     exclude = np.zeros(frames.shape, bool)
     exclude[100:130, 150:190] = True
     frames[exclude] = 255  # a saturated marker the exclusion must keep out
-    fit = ir_fit.fit_background(frames, exclude)
+    fit = ir_noise.fit_background(frames, exclude)
     np.testing.assert_allclose([fit.level_dn, fit.read_noise_dn], [-1.0, 1.5], rtol=0.05, atol=0.05)
     assert fit.n_pixels == frames.size - exclude.sum()
     assert fit.above_10_fraction == 0.0
-    unmasked = ir_fit.fit_background(frames)
+    unmasked = ir_noise.fit_background(frames)
     assert unmasked.above_10_fraction > 0.01
 
 
 def test_fit_background_all_zero_is_not_identified():
-    fit = ir_fit.fit_background(np.zeros((50, 60), np.uint8))
+    fit = ir_noise.fit_background(np.zeros((50, 60), np.uint8))
     assert np.isnan(fit.level_dn) and np.isnan(fit.read_noise_dn)
     assert fit.zero_fraction == 1.0
 
 
 def test_fit_background_rejects_mismatched_exclusion():
     with pytest.raises(ValueError, match="exclude"):
-        ir_fit.fit_background(np.zeros((3, 10, 10)), np.zeros((5, 5), bool))
+        ir_noise.fit_background(np.zeros((3, 10, 10)), np.zeros((5, 5), bool))
 
 
 @pytest.mark.parametrize(("mu", "sigma"), [(-1.0, 1.5), (-30.0, 2.0), (128.0, 30.0), (300.0, 5.0)])
 def test_quantised_normal_probabilities_sum_to_one(mu, sigma):
     levels = np.arange(256)
-    log_p = ir_fit.quantized_normal_log_probability(levels, mu, sigma)
+    log_p = ir_noise.quantized_normal_log_probability(levels, mu, sigma)
     np.testing.assert_allclose(np.exp(log_p).sum(), 1.0, rtol=1e-9)
     direct = ndtr((levels + 0.5 - mu) / sigma) - ndtr((levels - 0.5 - mu) / sigma)
     direct[0], direct[-1] = ndtr((0.5 - mu) / sigma), 1 - ndtr((254.5 - mu) / sigma)
@@ -88,7 +88,7 @@ def test_quantised_normal_probabilities_sum_to_one(mu, sigma):
 def test_fit_spot_recovers_synthetic_spot(radius, sigma, level):
     center = np.array([40.37, 31.71])
     image = synthetic_spot(center, radius, sigma, level)
-    fit = ir_fit.fit_spot(image, center + np.array([0.8, -0.6]), censor_dn=255)
+    fit = ir_noise.fit_spot(image, center + np.array([0.8, -0.6]), censor_dn=255)
     np.testing.assert_allclose(fit.center, center, atol=0.05)
     np.testing.assert_allclose(fit.radius_px, radius, rtol=0.02)
     np.testing.assert_allclose(fit.psf_sigma_px, sigma, rtol=0.05)
@@ -112,24 +112,24 @@ def test_fit_spot_with_censoring_and_masked_dot():
     dot = np.zeros(image.shape, bool)
     dot[27:30, 29:32] = True
     image[dot] = 150  # what the overlay's dot does to the luma
-    fit = ir_fit.fit_spot(image, center + 0.5, exclude=dot, censor_dn=ir_fit.CENSOR_DN)
+    fit = ir_noise.fit_spot(image, center + 0.5, exclude=dot, censor_dn=ir_noise.CENSOR_DN)
     np.testing.assert_allclose(fit.center, center, atol=0.05)
     np.testing.assert_allclose(fit.radius_px, 4.5, rtol=0.03)
     np.testing.assert_allclose(fit.psf_sigma_px, 0.8, rtol=0.1)
     np.testing.assert_allclose(fit.level_dn, 400.0, rtol=0.15)
     assert fit.n_pixels == 31 * 31 - dot.sum()
     # Without the mask the dot drags the fit.
-    unmasked = ir_fit.fit_spot(image, center + 0.5, censor_dn=ir_fit.CENSOR_DN)
+    unmasked = ir_noise.fit_spot(image, center + 0.5, censor_dn=ir_noise.CENSOR_DN)
     assert unmasked.rms_residual_dn > 2 * fit.rms_residual_dn
 
 
 def test_fit_spot_with_fixed_psf():
     center = np.array([40.37, 31.71])
     image = synthetic_spot(center, 5.2, 1.0, 450.0)
-    fit = ir_fit.fit_spot(image, center, censor_dn=255, psf_sigma_px=1.0)
+    fit = ir_noise.fit_spot(image, center, censor_dn=255, psf_sigma_px=1.0)
     assert fit.psf_sigma_px == 1.0 and fit.stderr[3] == 0.0
     np.testing.assert_allclose([fit.radius_px, fit.level_dn], [5.2, 450.0], rtol=0.03)
-    wrong = ir_fit.fit_spot(image, center, censor_dn=255, psf_sigma_px=2.0)
+    wrong = ir_noise.fit_spot(image, center, censor_dn=255, psf_sigma_px=2.0)
     assert wrong.rms_residual_dn > 1.2 * fit.rms_residual_dn
 
 
@@ -138,7 +138,7 @@ def test_fit_shared_psf_recovers_the_common_width():
     images = [synthetic_spot(c, r, 0.9, level, seed=RNG_SEED + k)
               for k, (c, r, level) in enumerate(zip(centers, (4.0, 5.0, 6.5), (300.0, 400.0, 600.0),
                                                    strict=True))]
-    sigma, fits = ir_fit.fit_shared_psf(images, [c + 0.4 for c in centers], censor_dn=255)
+    sigma, fits = ir_noise.fit_shared_psf(images, [c + 0.4 for c in centers], censor_dn=255)
     np.testing.assert_allclose(sigma, 0.9, rtol=0.05)
     np.testing.assert_allclose([f.radius_px for f in fits], [4.0, 5.0, 6.5], rtol=0.02)
     for fit, c in zip(fits, centers, strict=True):
@@ -146,39 +146,39 @@ def test_fit_shared_psf_recovers_the_common_width():
 
 
 def test_edge_radius_crosses_half_scale():
-    edge = ir_fit.edge_radius_px(4.0, 0.8, 510.0, 0.0)
+    edge = ir_noise.edge_radius_px(4.0, 0.8, 510.0, 0.0)
     np.testing.assert_allclose(spot_profile(edge, 4.0, 0.8, 510.0), 127.5)
-    assert np.isnan(ir_fit.edge_radius_px(4.0, 0.8, 100.0, 0.0))  # never reaches half scale
+    assert np.isnan(ir_noise.edge_radius_px(4.0, 0.8, 100.0, 0.0))  # never reaches half scale
 
 
 def test_fit_spot_rejects_bad_input():
     image = np.zeros((20, 20))
     with pytest.raises(ValueError, match="center_guess"):
-        ir_fit.fit_spot(image, [np.nan, 3])
+        ir_noise.fit_spot(image, [np.nan, 3])
     with pytest.raises(ValueError, match="center_guess"):
-        ir_fit.fit_spot(image, [500, 500])
+        ir_noise.fit_spot(image, [500, 500])
     with pytest.raises(ValueError, match="psf_sigma_px"):
-        ir_fit.fit_spot(image, [10, 10], psf_sigma_px=0.0)
+        ir_noise.fit_spot(image, [10, 10], psf_sigma_px=0.0)
 
 
 def test_jpeg_block_mask_covers_whole_blocks():
     mask = np.zeros((48, 64), bool)
     mask[20, 37] = True
-    blocks = ir_fit.jpeg_block_mask(mask, block_px=16, margin_px=2)
+    blocks = ir_noise.jpeg_block_mask(mask, block_px=16, margin_px=2)
     expected = np.zeros_like(mask)
     expected[16:32, 32:48] = True
     np.testing.assert_array_equal(blocks, expected)
     mask[20, 33] = True  # within 2 px of the block to the left
-    assert ir_fit.jpeg_block_mask(mask, 16, 2)[16:32, 16:32].all()
+    assert ir_noise.jpeg_block_mask(mask, 16, 2)[16:32, 16:32].all()
 
 
 def test_find_spots_orders_by_brightness_and_merges_a_cut_spot():
     image = np.zeros((60, 80))
-    image += ir_fit.render_spot(image.shape, (20.3, 30.6), 4.0, 0.6, 300.0)
-    image += ir_fit.render_spot(image.shape, (60.0, 15.0), 2.0, 0.6, 200.0)
+    image += ir_noise.render_spot(image.shape, (20.3, 30.6), 4.0, 0.6, 300.0)
+    image += ir_noise.render_spot(image.shape, (60.0, 15.0), 2.0, 0.6, 200.0)
     cut = np.zeros(image.shape, bool)
     cut[:, 20] = True  # a one-pixel gap through the first spot
-    centers = ir_fit.find_spots(image, cut)
+    centers = ir_noise.find_spots(image, cut)
     assert len(centers) == 2
     np.testing.assert_allclose(centers[0], (20.3, 30.6), atol=0.15)
     np.testing.assert_allclose(centers[1], (60.0, 15.0), atol=0.15)
@@ -194,10 +194,10 @@ def real_frames():
         for i in range(5):
             path = folder / f"camera_{c}" / f"image_{i}.jpg"
             bgr = read_image(path)
-            gray = ir_fit.reduce_to_gray(bgr)
-            overlay = ir_fit.overlay_mask(bgr)
-            spots = ir_fit.find_spots(gray, overlay)
-            fit = ir_fit.fit_spot(gray, spots[0], overlay)
+            gray = ir_noise.reduce_to_gray(bgr)
+            overlay = ir_noise.overlay_mask(bgr)
+            spots = ir_noise.find_spots(gray, overlay)
+            fit = ir_noise.fit_spot(gray, spots[0], overlay)
             frames.append({"camera": c, "image": i, "path": path, "bgr": bgr, "gray": gray,
                            "overlay": overlay, "spots": spots, "fit": fit})
     return frames
@@ -207,7 +207,7 @@ def test_real_frames_one_spot_outside_the_overlay(real_frames):
     for frame in real_frames:
         assert len(frame["spots"]) == 1, (frame["camera"], frame["image"])
         # A plain grey threshold also picks up the overlay's text.
-        assert len(ir_fit.find_spots(frame["gray"])) > 1
+        assert len(ir_noise.find_spots(frame["gray"])) > 1
         np.testing.assert_allclose(frame["fit"].center, frame["spots"][0], atol=0.5)
 
 
@@ -221,8 +221,8 @@ def test_real_spot_centre_matches_the_recording_tools_dot(real_frames):
     for frame in real_frames:
         bgr = frame["bgr"].astype(int)
         excess = bgr[:, :, 1] - np.maximum(bgr[:, :, 0], bgr[:, :, 2])
-        near = ir_fit.disc_mask(excess.shape, [frame["fit"].center], 4.0)
-        rows, cols = np.nonzero(near & (excess > ir_fit.OVERLAY_CORE_EXCESS_DN))
+        near = ir_noise.disc_mask(excess.shape, [frame["fit"].center], 4.0)
+        rows, cols = np.nonzero(near & (excess > ir_noise.OVERLAY_CORE_EXCESS_DN))
         w = excess[rows, cols]
         dot = np.array([np.average(cols, weights=w), np.average(rows, weights=w)])
         offsets.append(frame["fit"].center - dot)
@@ -236,21 +236,21 @@ def test_overlay_mask_covers_the_green_text(real_frames):
         bgr, mask, gray = frame["bgr"].astype(int), frame["overlay"], frame["gray"]
         excess = bgr[:, :, 1] - np.maximum(bgr[:, :, 0], bgr[:, :, 2])
         assert 300 < mask.sum() < 800
-        assert np.all(mask[excess > ir_fit.OVERLAY_CORE_EXCESS_DN])
+        assert np.all(mask[excess > ir_noise.OVERLAY_CORE_EXCESS_DN])
         # Away from the marker, nothing unmasked is bright: the text is covered.
-        away = ~ir_fit.disc_mask(gray.shape, frame["spots"], 12)
+        away = ~ir_noise.disc_mask(gray.shape, frame["spots"], 12)
         assert gray[away & ~mask].max() < 128
         assert gray[away & mask].max() > 180
         # The marker's pixels around the dot are kept.
-        assert np.count_nonzero(~mask & ir_fit.disc_mask(gray.shape, frame["spots"], 3) & (gray >= 210)) > 5
+        assert np.count_nonzero(~mask & ir_noise.disc_mask(gray.shape, frame["spots"], 3) & (gray >= 210)) > 5
 
 
 def test_gray_rule_is_read_gray(real_frames):
     frame = real_frames[0]
     np.testing.assert_array_equal(frame["gray"], read_gray(frame["path"]))
-    np.testing.assert_array_equal(ir_fit.reduce_to_gray(frame["bgr"], "red"), frame["bgr"][:, :, 2])
+    np.testing.assert_array_equal(ir_noise.reduce_to_gray(frame["bgr"], "red"), frame["bgr"][:, :, 2])
     with pytest.raises(ValueError, match="rule"):
-        ir_fit.reduce_to_gray(frame["bgr"], "infrared")
+        ir_noise.reduce_to_gray(frame["bgr"], "infrared")
 
 
 def test_real_spot_size_consistent_within_each_camera(real_frames):
@@ -269,10 +269,10 @@ def test_real_background_is_black(real_frames):
     grays = np.stack([f["gray"] for f in real_frames])
     exclude = []
     for f in real_frames:
-        blobs = ir_fit.find_spots(f["gray"], f["overlay"], threshold_dn=20)
-        exclude.append(ir_fit.jpeg_block_mask(f["overlay"] | ir_fit.disc_mask(f["gray"].shape, blobs, 64)))
+        blobs = ir_noise.find_spots(f["gray"], f["overlay"], threshold_dn=20)
+        exclude.append(ir_noise.jpeg_block_mask(f["overlay"] | ir_noise.disc_mask(f["gray"].shape, blobs, 64)))
     exclude = np.stack(exclude)
-    fit = ir_fit.fit_background(grays, exclude)
+    fit = ir_noise.fit_background(grays, exclude)
     assert fit.zero_fraction > 0.999
     assert fit.above_10_fraction < 1e-5
     assert np.isfinite(fit.level_dn) and fit.level_dn < 0

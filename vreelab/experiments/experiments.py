@@ -11,14 +11,14 @@ from dataclasses import replace
 
 import numpy as np
 
-from .blobs import detect_blobs
-from .masks import interference_mask
-from .pipeline import TrackerParameters, exposure_time, locate_frame_set, pair_frames
+from ..optical import detect_blobs
+from ..optical import interference_mask
+from ..optical import TrackerParameters, exposure_time, locate_frame_set, pair_frames
 
 
 def interference_masks(seed: int, params=None, seconds: float = 1.0) -> dict:
     """The thesis' interference masks of every IR camera, from the empty scene of ``seed``."""
-    from .sim.source import SimulatedWall
+    from ..sources.simulator import SimulatedWall
 
     empty = SimulatedWall("empty", seconds=seconds, seed=seed, params=params)
     return {c.name: interference_mask(empty.frames([c.name])) for c in empty.ir_cameras}
@@ -39,8 +39,8 @@ def resting_marker(seconds: float, seed: int = 0, params=None, centroid: str = "
         where the rig found no marker) and ``t`` (N,) s; ``blob_xy``: per camera the
         marker's centroid in every frame (F, 2) px; ``cameras``.
     """
-    from .sim.params import SimParams
-    from .sim.source import SimulatedWall
+    from ..sim.params import SimParams
+    from ..sources.simulator import SimulatedWall
 
     if position_mm is not None:
         params = replace(params or SimParams(), resting_marker_mm=tuple(float(v) for v in position_mm))
@@ -115,7 +115,7 @@ def resting_positions(n_positions: int, seconds: float, seed: int = 0, params=No
 
 def noise_variants(params=None, factors=(0.5, 1.0, 2.0)) -> dict:
     """The simulator's parameters at scaled sensor noise (the design's sensitivity check)."""
-    from .sim.params import SimParams
+    from ..sim.params import SimParams
 
     params = params or SimParams()
     return {factor: params.with_noise_scale(factor) if factor != 1.0 else replace(params)
@@ -152,10 +152,10 @@ def hand_session(estimators: dict, seconds: float = 4.0, fps: float = 30.0, tone
     """
     from dataclasses import replace as _replace
 
-    from .handpose import calibration_disc, hand_window
-    from .sim.hand import HandMotion, HandRenderer
-    from .sim.params import SimParams
-    from .sim.wall import build_cameras
+    from ..hand import calibration_disc, hand_window
+    from ..sim.hand import HandMotion, HandRenderer
+    from ..sim.params import SimParams
+    from ..sim.wall import build_cameras
 
     params = params or SimParams()
     if not 1 <= int(tone) <= len(params.hand.skin_tones_srgb):
@@ -208,7 +208,7 @@ def skin_tone_study(tones=range(1, 11), seconds: float = 4.0, fps: float = 6.0, 
         ``iou_median``, ``iou_p10``, ``found_fraction``, ``width_error_px_median`` (median absolute
         error where found), ``width_error_px_p90``, ``frames``.
     """
-    from .handpose import HandPoseEstimator
+    from ..hand import HandPoseEstimator
 
     rows = []
     for tone in tones:
@@ -247,7 +247,7 @@ def estimate_orientations(gyr, acc, mag, dt, methods=ORIENTATION_METHODS, dtype:
     -------
     dict of name -> ndarray of shape (N, 4), w x y z, sensor to ENU.
     """
-    from .ahrs import MahonyFilter, MahonyParameters, OrientationFilter
+    from ..inertial import MahonyFilter, MahonyParameters, OrientationFilter
 
     out = {}
     for name in methods:
@@ -313,7 +313,7 @@ def broad_figures(trial: dict, estimate, onset_s: float = 5.0) -> dict:
         :func:`broad_rest_segments`), ``rest_error_deg`` (RMS total error over those rest
         segments: the accuracy that a smoother rest can cost), ``rest_segments``.
     """
-    from .ahrs import orientation_errors, rest_jitter
+    from ..inertial import orientation_errors, rest_jitter
 
     index = trial["truth_index"]
     truth = trial["truth"]
@@ -391,8 +391,8 @@ def orientation_on_scene(scene: str, seconds: float, seed: int = 0, model=None, 
     -------
     dict: ``t`` (N,), ``truth`` (N, 4), ``ours``, ``mahony`` (N, 4) sensor to ENU, ``recording``.
     """
-    from .sim.imu import imu_scene
-    from .sim.params import ImuModel
+    from ..sim.imu import imu_scene
+    from ..sim.params import ImuModel
 
     model = (model or ImuModel()).scaled(noise_scale)
     rec = imu_scene(scene, seconds, model, seed=seed, disturbances=disturbances)[0]
@@ -403,7 +403,7 @@ def orientation_on_scene(scene: str, seconds: float, seed: int = 0, model=None, 
 def orientation_figures(run: dict, after_s: float = 0.0) -> dict:
     """Per method of :func:`orientation_on_scene`: jitter (3,) deg and RMS error against truth, deg,
     over the samples after ``after_s``."""
-    from .ahrs import orientation_errors, rest_jitter
+    from ..inertial import orientation_errors, rest_jitter
 
     keep = run["t"] >= after_s
     out = {}

@@ -23,7 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .sources.images import decode_image_file
+from ..sources.images import decode_image_file
 
 #: Grey level above which a pixel of an empty-area frame counts as interference, DN: half the
 #: blob detector's threshold (:data:`vreelab.blobs.THRESHOLD_DN`), so that the mask also

@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import calibration, datasets
-from .correspondence import CorrespondenceParameters
-from .geometry import Camera, load_cameras, save_cameras
-from .sim.scenes import SCENES
-from .sources.images import expand_image_paths, read_gray
+from .. import calibration, datasets
+from ..optical import CorrespondenceParameters
+from ..camera import Camera, load_cameras, save_cameras
+from ..sim.scenes import SCENES
+from ..sources.images import expand_image_paths, read_gray
 
 EXIT_BAD_INPUT = 2
 #: A bug in the toolkit (reported in one line; ``VREELAB_DEBUG=1`` shows the traceback).
@@ -256,9 +256,9 @@ def _positive_rate(text: str) -> float:
 
 
 def _run_orient(args):
-    from .ahrs import MahonyFilter, OrientationFilter
-    from .magcal import calibration_from_json
-    from .sources.imu import read_imu_file
+    from ..inertial import MahonyFilter, OrientationFilter
+    from ..inertial import calibration_from_json
+    from ..sources.imu import read_imu_file
 
     data = read_imu_file(args.input)
     mag = None if args.no_mag else data["mag"]
@@ -309,7 +309,7 @@ def _listen_raw(host: str, port: int, seconds: float) -> tuple:
     import threading
     import time
 
-    from .net import Receiver
+    from ..net import Receiver
 
     rows, lock = [], threading.Lock()
 
@@ -329,8 +329,8 @@ def _listen_raw(host: str, port: int, seconds: float) -> tuple:
 
 
 def _run_magcal(args):
-    from .magcal import fit_magnetometer
-    from .sources.imu import read_imu_file
+    from ..inertial import fit_magnetometer
+    from ..sources.imu import read_imu_file
 
     if (args.input is None) == (args.listen is None):
         raise CommandError("magcal: give either a raw IMU file or --listen HOST:PORT")
@@ -606,9 +606,9 @@ def _run_extrinsics(args):
 
 
 def _run_locate(args):
-    from .blobs import detect_blobs
-    from .correspondence import correspond
-    from .masks import mask_for_camera
+    from ..optical import detect_blobs
+    from ..optical import correspond
+    from ..optical import mask_for_camera
 
     cameras = load_cameras(args.cameras)
     if len(args.images) != len(cameras):
@@ -656,7 +656,7 @@ def _run_locate(args):
 def _run_receive(args):
     import time
 
-    from .net import DEFAULT_PORTS, Receiver
+    from ..net import DEFAULT_PORTS, Receiver
 
     receiver = Receiver(bind=args.bind, ports=args.ports or DEFAULT_PORTS, allow=args.allow,
                         base_port=args.base_port)
@@ -685,8 +685,8 @@ def _run_receive(args):
 
 
 def _run_sim(args):
-    from .sim.source import SimulatedWall
-    from .sources.recording import record_simulation
+    from ..sources.simulator import SimulatedWall
+    from ..sources.recording import record_simulation
 
     if args.cameras_on_host < 1:
         raise ValueError(f"--cameras-on-host: expected at least 1, got {args.cameras_on_host}")
@@ -700,7 +700,7 @@ def _run_sim(args):
 
 
 def _run_demo(args):
-    from . import plots  # matplotlib only where a picture is drawn
+    from .. import plots  # matplotlib only where a picture is drawn
 
     folder = datasets.data_path("calibration", "opencv-9x6-stereo")
     board = calibration.Checkerboard(9, 6, 25.0)
@@ -743,11 +743,11 @@ def _run_demo(args):
 
 def _demo_tracking(args, plots):
     """Track the simulated climber with the asynchronous tracker; errors against the truth."""
-    from .allocation import LIMBS, LimbAllocator
-    from .experiments import interference_masks
-    from .metrics import error_statistics
-    from .pipeline import AsyncTracker
-    from .sim.source import SimulatedWall
+    from ..optical import LIMBS, LimbAllocator
+    from ..experiments import interference_masks
+    from ..metrics import error_statistics
+    from ..optical import AsyncTracker
+    from ..sources.simulator import SimulatedWall
 
     wall = SimulatedWall("climber", seconds=args.seconds, seed=args.seed)
     cameras = [c for c in wall.cameras if c.role == "ir"]
@@ -781,13 +781,13 @@ def _demo_tracking(args, plots):
 
 
 def _run_handpose(args):
-    from .handpose import (
+    from ..hand import (
         SkinThresholds,
         cut_window,
         estimate_hand_pose,
         seed_skin_model,
     )
-    from .sources.images import read_image
+    from ..sources.images import read_image
 
     image = read_image(args.image)
     if image.ndim != 3:

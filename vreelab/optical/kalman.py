@@ -58,7 +58,7 @@ from filterpy.common import Q_continuous_white_noise
 from filterpy.kalman import KalmanFilter
 from scipy.stats import chi2
 
-from .geometry import Camera, project_points_jacobian
+from ..camera import Camera, project_points_jacobian
 
 STATUSES = ("measured", "predicted", "lost")
 #: Output flags of :func:`run_filter`: measured, predicted (mid-frame or occlusion), lost (no value).

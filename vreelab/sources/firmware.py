@@ -24,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .ahrs import MAHONY_SKIP_REASONS, SKIP_REASONS, FilterParameters, MahonyFilter, OrientationFilter
+from ..inertial import MAHONY_SKIP_REASONS, SKIP_REASONS, FilterParameters, MahonyFilter, OrientationFilter
 
 #: The firmware folder of this source tree.
-FIRMWARE_DIR = Path(__file__).resolve().parents[1] / "firmware"
+FIRMWARE_DIR = Path(__file__).resolve().parents[2] / "firmware"
 SKETCH_DIR = FIRMWARE_DIR / "vreetracker"
 HOST_DIR = FIRMWARE_DIR / "host"
 VECTORS_DIR = FIRMWARE_DIR / "vectors"
@@ -352,7 +352,7 @@ def run_host(exe, samples, tracker_id: int, base_port: int | None = None, rate_h
     import threading
     import time
 
-    from .net import Receiver, find_free_base
+    from ..net import Receiver, find_free_base
 
     base = find_free_base() if base_port is None else int(base_port)
     trace = Path(exe).parent / f"trace_{tracker_id}_{base}.csv" if trace is None else Path(trace)

@@ -31,7 +31,7 @@ import numpy as np
 
 from .blobs import detect_blobs
 from .correspondence import CorrespondenceParameters, correspond
-from .geometry import project_points
+from ..camera import project_points
 
 #: Stage names, in pipeline order.
 STAGES = ("blobs", "correspondence", "allocation", "kalman")

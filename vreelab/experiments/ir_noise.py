@@ -50,7 +50,7 @@ import numpy as np
 from scipy.optimize import least_squares, minimize, minimize_scalar
 from scipy.special import erfcinv, log_ndtr
 
-from .markers import spot_profile
+from ..sim.markers import spot_profile
 
 #: Green excess G - max(R, B) above which a pixel was drawn by the overlay, DN. The IR
 #: frames are near-grey (the excess stays below about 8 DN off the overlay, JPEG chroma

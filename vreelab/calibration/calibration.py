@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from .geometry import Camera, reprojection_errors
+from ..camera import Camera, reprojection_errors
 
 #: Refinement threshold of thesis 5.1.1 step 5: views above 1 px mean error are dropped.
 THESIS_MAX_VIEW_ERROR_PX = 1.0

@@ -1,0 +1,43 @@
+"""Camera model, projection and distortion, triangulation, sensor timing and camera files."""
+
+from .geometry import (
+    CAMERA_FILE_VERSION,
+    Camera,
+    distort_normalized,
+    undistort_points,
+    undistort_pixels,
+    world_to_camera,
+    project_points,
+    project_points_jacobian,
+    reprojection_errors,
+    Triangulation,
+    triangulate_points,
+    triangulation_covariance,
+    cameras_to_dict,
+    save_cameras,
+    load_cameras,
+    cameras_from_dict,
+    rotation_angle,
+    look_at,
+)
+
+__all__ = [
+    "CAMERA_FILE_VERSION",
+    "Camera",
+    "Triangulation",
+    "cameras_from_dict",
+    "cameras_to_dict",
+    "distort_normalized",
+    "load_cameras",
+    "look_at",
+    "project_points",
+    "project_points_jacobian",
+    "reprojection_errors",
+    "rotation_angle",
+    "save_cameras",
+    "triangulate_points",
+    "triangulation_covariance",
+    "undistort_pixels",
+    "undistort_points",
+    "world_to_camera",
+]

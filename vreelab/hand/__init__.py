@@ -1,0 +1,41 @@
+"""Markerless hand pose."""
+
+from .pose import (
+    HandPoseParameters,
+    SkinThresholds,
+    SkinModelParameters,
+    SkinModel,
+    hand_window,
+    calibration_disc,
+    cut_window,
+    circular_mask,
+    to_ycrcb,
+    HandPose,
+    segment_skin,
+    skeleton_endpoints,
+    estimate_hand_pose,
+    MAX_WINDOW_PX,
+    seed_pixels,
+    seed_skin_model,
+    HandPoseEstimator,
+)
+
+__all__ = [
+    "HandPose",
+    "HandPoseEstimator",
+    "HandPoseParameters",
+    "MAX_WINDOW_PX",
+    "SkinModel",
+    "SkinModelParameters",
+    "SkinThresholds",
+    "calibration_disc",
+    "circular_mask",
+    "cut_window",
+    "estimate_hand_pose",
+    "hand_window",
+    "seed_pixels",
+    "seed_skin_model",
+    "segment_skin",
+    "skeleton_endpoints",
+    "to_ycrcb",
+]
