@@ -32,13 +32,12 @@ from dataclasses import replace
 import cv2
 import numpy as np
 
-from vreelab.optical import THRESHOLD_DN, detect_blobs
 from vreelab.camera import project_points, undistort_points
-from vreelab.optical import interference_mask
+from vreelab.optical import THRESHOLD_DN, detect_blobs, interference_mask
 from vreelab.sim.params import SimParams
 from vreelab.sim.render import IRRenderer
-from vreelab.sources.simulator import SimulatedWall
 from vreelab.sim.wall import build_cameras
+from vreelab.sources.simulator import SimulatedWall
 
 CAMERA = "left-high"
 

@@ -35,7 +35,6 @@ import scipy.ndimage as ndi
 from skimage.color import rgb2ycbcr
 from skimage.morphology import closing, disk, opening, skeletonize
 
-from vreelab.live import HandPoseWorker, RgbFrame, hand_pose_stage
 from vreelab.hand import (
     HandPoseEstimator,
     HandPoseParameters,
@@ -47,6 +46,7 @@ from vreelab.hand import (
     hand_window,
     seed_skin_model,
 )
+from vreelab.live import HandPoseWorker, RgbFrame, hand_pose_stage
 from vreelab.sim.hand import HandMotion, HandRenderer
 from vreelab.sim.wall import build_cameras
 

@@ -38,8 +38,7 @@ from pathlib import Path
 import pandas as pd
 from packet_loss import message_fields, open_receiver, stream_rates
 
-from vreelab.net import now_us
-from vreelab.net import MESSAGE_TYPES, PORTS, STREAM_PORTS, decode, encode
+from vreelab.net import MESSAGE_TYPES, PORTS, STREAM_PORTS, decode, encode, now_us
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results"
 GOAL_FACTOR = 100

@@ -22,9 +22,8 @@ import time
 import cv2
 from bench_blobs import run_timing
 
-from vreelab.optical import LimbAllocator
 from vreelab.experiments import interference_masks
-from vreelab.optical import AsyncTracker, PairedTracker
+from vreelab.optical import AsyncTracker, LimbAllocator, PairedTracker
 from vreelab.sources.simulator import SimulatedWall
 
 

@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vreelab.sources import firmware
 from vreelab.sim.imu import ImuModel, imu_scene
+from vreelab.sources import firmware
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUT = ROOT / "evaluation" / "results"

@@ -28,10 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from vreelab.sources import firmware
-from vreelab.inertial import quat_conjugate, quat_multiply
-from vreelab.inertial import MagCalibration, fit_magnetometer
+from vreelab.inertial import MagCalibration, fit_magnetometer, quat_conjugate, quat_multiply
 from vreelab.sim.imu import ImuModel, imu_scene, simulate_imu, tumbling_motion
+from vreelab.sources import firmware
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUT = ROOT / "evaluation" / "results"

@@ -39,7 +39,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from vreelab import camera as geometry, datasets
+from vreelab import camera as geometry
+from vreelab import datasets
 from vreelab.experiments import ir_noise as ir_fit
 from vreelab.sources.images import read_image
 

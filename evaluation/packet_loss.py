@@ -48,8 +48,17 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from vreelab.net import LinkModel, Receiver, Relay, RelayLog, SequenceCounter, Transmitter, now_us
-from vreelab.net import PORTS, STREAM_PORTS
+from vreelab.net import (
+    PORTS,
+    STREAM_PORTS,
+    LinkModel,
+    Receiver,
+    Relay,
+    RelayLog,
+    SequenceCounter,
+    Transmitter,
+    now_us,
+)
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results"
 

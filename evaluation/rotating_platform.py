@@ -18,11 +18,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from vreelab.optical import AllocationParameters, SingleMarkerAllocator
 from vreelab.experiments import interference_masks
-from vreelab.optical import KalmanParameters
 from vreelab.metrics import error_statistics
-from vreelab.optical import AsyncTracker, PairedTracker
+from vreelab.optical import (
+    AllocationParameters,
+    AsyncTracker,
+    KalmanParameters,
+    PairedTracker,
+    SingleMarkerAllocator,
+)
 from vreelab.sources.simulator import SimulatedWall
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results"

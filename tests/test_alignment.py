@@ -5,13 +5,17 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from vreelab.inertial import OrientationFilter, orientation_errors, quat_conjugate, quat_multiply, quat_rotate
 from vreelab.inertial import (
     LIMBS,
     T_POSE,
     Alignment,
+    OrientationFilter,
     alignment_from_json,
     mount_rotation_from_tpose,
+    orientation_errors,
+    quat_conjugate,
+    quat_multiply,
+    quat_rotate,
     wall_rotation_from_edge,
 )
 from vreelab.sim.climber import Climber

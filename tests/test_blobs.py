@@ -8,16 +8,15 @@ import numpy as np
 import pytest
 
 from vreelab import datasets
-from vreelab.optical import Blobs, detect_blobs
 from vreelab.camera import project_points, undistort_points
-from vreelab.optical import interference_mask
 from vreelab.experiments import ir_noise as ir_fit
+from vreelab.optical import Blobs, detect_blobs, interference_mask
 from vreelab.sim.markers import spot_profile
 from vreelab.sim.params import SimParams
 from vreelab.sim.render import IRRenderer
-from vreelab.sources.simulator import SimulatedWall
 from vreelab.sim.wall import IR_CAMERA_NAMES, build_cameras
 from vreelab.sources.images import read_image
+from vreelab.sources.simulator import SimulatedWall
 
 QUIET = replace(SimParams(), noise=replace(SimParams().noise, background_dn=0.0, read_noise_dn=0.0,
                                             shot_noise_dn=0.0))

@@ -7,8 +7,8 @@ from synthetic import REAL_SET_DIST, wall_rigs
 
 from vreelab import calibration
 from vreelab.calibration import BoardView, Checkerboard, WallBoard
-from vreelab.datasets import data_path
 from vreelab.camera import Camera, project_points, rotation_angle, triangulate_points
+from vreelab.datasets import data_path
 from vreelab.sim.boards import checkerboard_texture, render_texture, wall_board_texture
 from vreelab.sources.images import read_gray
 

@@ -9,9 +9,9 @@ import pytest
 from synthetic import wall_rigs
 
 from vreelab.calibration import WallBoard
+from vreelab.camera import Camera, load_cameras, rotation_angle, save_cameras
 from vreelab.cli import main
 from vreelab.datasets import data_path
-from vreelab.camera import Camera, load_cameras, rotation_angle, save_cameras
 from vreelab.sim.boards import render_texture, wall_board_texture
 
 REAL_SET = data_path("calibration", "opencv-9x6-stereo")

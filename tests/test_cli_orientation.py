@@ -6,9 +6,8 @@ import sys
 
 import numpy as np
 
-from vreelab.inertial import orientation_errors
 from vreelab.cli import main
-from vreelab.inertial import calibration_from_json
+from vreelab.inertial import calibration_from_json, orientation_errors
 from vreelab.sim.imu import imu_scene, simulate_imu, tumbling_motion
 from vreelab.sources.imu import write_imu_csv
 

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from vreelab.optical import CorrespondenceParameters, correspond, epipolar_distance_px
 from vreelab.camera import project_points
+from vreelab.optical import CorrespondenceParameters, correspond, epipolar_distance_px
 from vreelab.sim.climber import Climber, occluded
 from vreelab.sim.wall import build_cameras
 

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from vreelab.experiments import resting_marker, resting_positions
 from vreelab.camera import triangulation_covariance
+from vreelab.experiments import resting_marker, resting_positions
 from vreelab.metrics import error_statistics, jitter_statistics
 
 

@@ -12,12 +12,16 @@ import subprocess
 import numpy as np
 import pytest
 
-from vreelab.sources import firmware
-from vreelab.inertial import FilterParameters, OrientationFilter, quat_multiply
-from vreelab.inertial import MagCalibration, fit_magnetometer
-from vreelab.net import find_free_base
-from vreelab.net import Quat, Raw, decode
+from vreelab.inertial import (
+    FilterParameters,
+    MagCalibration,
+    OrientationFilter,
+    fit_magnetometer,
+    quat_multiply,
+)
+from vreelab.net import Quat, Raw, decode, find_free_base
 from vreelab.sim.imu import ImuModel, imu_scene, simulate_imu, tumbling_motion
+from vreelab.sources import firmware
 
 RATE_HZ = 100
 #: Replay speed of the host build (times real time): fast, but gentle on the receive buffer.

@@ -1,5 +1,6 @@
 import json
 import math
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -10,6 +11,8 @@ from synthetic import REAL_SET_DIST, portrait_c920, wall_rigs
 
 from vreelab.camera import (
     Camera,
+    SensorTiming,
+    exposure_time,
     load_cameras,
     look_at,
     project_points,
@@ -212,6 +215,21 @@ def test_camera_file_round_trip(tmp_path):
     assert "R" not in data["cameras"][-1]
 
 
+def test_sensor_timing_survives_the_camera_file(tmp_path):
+    timing = SensorTiming(readout="columns-reversed", line_time_s=3.1e-5, exposure_s=0.004,
+                          timestamp_offset_s=-0.012)
+    camera = replace(wall_rigs()[0], timing=timing, extra={"mask": "left-high.png"})
+    path = tmp_path / "cams.json"
+    save_cameras(path, [camera, wall_rigs()[1]])
+    loaded = load_cameras(path)
+    assert loaded[0].timing == timing and loaded[0].extra == {"mask": "left-high.png"}
+    assert loaded[1].timing is None
+    # the time of a pixel: line k of a reversed column readout is column width-1-k
+    t = exposure_time(loaded[0], 10.0, [[camera.image_size[0] - 1, 5.0], [0.0, 5.0]])
+    start = 10.0 + 0.012 + 0.5 * 0.004
+    np.testing.assert_allclose(t, [start, start + (camera.image_size[0] - 1) * 3.1e-5])
+
+
 def _broken(tmp_path, mutate):
     path = tmp_path / "cams.json"
     save_cameras(path, wall_rigs()[:2])
@@ -236,6 +254,9 @@ def _broken(tmp_path, mutate):
         (lambda d: d.update(cameras=[]), "cameras: missing or empty"),
         (lambda d: d["cameras"][1].update(name="left-high"), "cameras[1].name: duplicate"),
         (lambda d: d["cameras"][0].update(image_size=[1080]), "cameras[0].image_size"),
+        (lambda d: d["cameras"][1].update(readout="diagonal"), "cameras[1].readout: expected one of"),
+        (lambda d: d["cameras"][0].update(line_time_s="fast"), "cameras[0].line_time_s: expected a finite"),
+        (lambda d: d["cameras"][0].update(exposure_s=-0.01), "cameras[0].line_time_s and exposure_s"),
     ],
 )
 def test_camera_file_errors_name_the_file_and_the_field(tmp_path, mutate, field):

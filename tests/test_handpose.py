@@ -12,7 +12,6 @@ from vreelab import datasets
 from vreelab.cli import main
 from vreelab.datasets import data_path
 from vreelab.experiments import hand_session
-from vreelab.live import HandPoseWorker, LatestValue, RgbFrame, hand_pose_stage
 from vreelab.hand import (
     HandPoseEstimator,
     HandPoseParameters,
@@ -25,6 +24,7 @@ from vreelab.hand import (
     seed_skin_model,
     to_ycrcb,
 )
+from vreelab.live import HandPoseWorker, LatestValue, RgbFrame, hand_pose_stage
 from vreelab.sim.hand import HandMotion, HandRenderer
 from vreelab.sim.params import MONK_SKIN_TONES_SRGB, SimParams
 from vreelab.sim.scenes import SCENES, build_scene

@@ -270,7 +270,8 @@ def test_real_background_is_black(real_frames):
     exclude = []
     for f in real_frames:
         blobs = ir_noise.find_spots(f["gray"], f["overlay"], threshold_dn=20)
-        exclude.append(ir_noise.jpeg_block_mask(f["overlay"] | ir_noise.disc_mask(f["gray"].shape, blobs, 64)))
+        near = ir_noise.disc_mask(f["gray"].shape, blobs, 64)
+        exclude.append(ir_noise.jpeg_block_mask(f["overlay"] | near))
     exclude = np.stack(exclude)
     fit = ir_noise.fit_background(grays, exclude)
     assert fit.zero_fraction > 0.999

@@ -14,8 +14,8 @@ from vreelab.optical import (
     roi_mask,
     save_mask,
 )
-from vreelab.sources.simulator import SimulatedWall
 from vreelab.sources.frame import Frame
+from vreelab.sources.simulator import SimulatedWall
 
 
 def centres_inside(polygon, width, height):

@@ -9,9 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vreelab import cli
-from vreelab.net import LinkModel, Receiver, Relay, SequenceCounter, Transmitter, now_us
+from vreelab.net import LinkModel, Pos, Quat, Receiver, Relay, SequenceCounter, Transmitter, encode, now_us
 from vreelab.net import find_free_base as free_base
-from vreelab.net import Pos, Quat, encode
 
 
 def wait_for(condition, timeout=5.0):

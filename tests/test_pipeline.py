@@ -4,12 +4,19 @@ import math
 import numpy as np
 import pytest
 
-from vreelab.optical import AllocationParameters, LimbAllocator, SingleMarkerAllocator
+from vreelab.camera import exposure_time
 from vreelab.cli import main
 from vreelab.datasets import data_path
-from vreelab.optical import KalmanParameters
-from vreelab.optical import interference_mask
-from vreelab.optical import AsyncTracker, PairedTracker, exposure_time, pair_frames
+from vreelab.optical import (
+    AllocationParameters,
+    AsyncTracker,
+    KalmanParameters,
+    LimbAllocator,
+    PairedTracker,
+    SingleMarkerAllocator,
+    interference_mask,
+    pair_frames,
+)
 from vreelab.sources.simulator import SimulatedWall
 
 

@@ -5,7 +5,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vreelab.net import protocol
 from vreelab.net import (
     MAX_DATAGRAM_BYTES,
     PORTS,
@@ -18,6 +17,7 @@ from vreelab.net import (
     Raw,
     decode,
     encode,
+    protocol,
 )
 
 # Realistic magnitudes with full double precision (the encoding is exact for any double that fits).

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from vreelab.cli import main
-from vreelab.sources.simulator import SimulatedWall
 from vreelab.sources.recording import read_recording, record_simulation
+from vreelab.sources.simulator import SimulatedWall
 
 
 @pytest.fixture(scope="module")

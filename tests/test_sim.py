@@ -7,9 +7,9 @@ from vreelab import calibration
 from vreelab.camera import Camera, project_points
 from vreelab.sim.params import SimParams
 from vreelab.sim.render import IRRenderer
-from vreelab.sources.simulator import SimulatedWall
 from vreelab.sim.timing import frame_schedule
 from vreelab.sim.wall import IR_CAMERA_NAMES, build_cameras
+from vreelab.sources.simulator import SimulatedWall
 
 QUIET = replace(SimParams(), noise=replace(SimParams().noise, background_dn=0.0, read_noise_dn=0.0,
                                             shot_noise_dn=0.0))

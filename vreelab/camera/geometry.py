@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .timing import TIMING_FIELDS, SensorTiming, timing_from_dict
+
 CAMERA_FILE_VERSION = 1
 
 _ROLES = ("ir", "rgb")
@@ -55,6 +57,10 @@ class Camera:
         Name of the camera rig the camera belongs to (``""`` if none).
     role : str
         ``"ir"`` or ``"rgb"``.
+    timing : SensorTiming or None
+        The shutter and clock (:mod:`vreelab.camera.timing`); None when not known.
+    extra : dict
+        Other fields of the camera file's entry, kept as read (for example ``"mask"``).
     """
 
     name: str
@@ -65,6 +71,7 @@ class Camera:
     t: np.ndarray | None = None
     rig: str = ""
     role: str = "ir"
+    timing: SensorTiming | None = None
     extra: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self):
@@ -494,6 +501,8 @@ def cameras_to_dict(cameras) -> dict:
         if cam.has_pose:
             entry["R"] = cam.R.tolist()
             entry["t"] = cam.t.tolist()
+        if cam.timing is not None:
+            entry.update(cam.timing.to_dict())
         entry.update(cam.extra)
         entries.append(entry)
     return {"version": CAMERA_FILE_VERSION, "units": "mm", "cameras": entries}
@@ -530,7 +539,7 @@ def load_cameras(path) -> list[Camera]:
     return cameras_from_dict(data, source=str(path))
 
 
-_KNOWN_FIELDS = {"name", "rig", "role", "image_size", "K", "dist", "R", "t"}
+_KNOWN_FIELDS = {"name", "rig", "role", "image_size", "K", "dist", "R", "t", *TIMING_FIELDS}
 
 
 def cameras_from_dict(data, source: str = "camera file") -> list[Camera]:
@@ -587,6 +596,10 @@ def cameras_from_dict(data, source: str = "camera file") -> list[Camera]:
                 fail(f"{where}.R", "not a rotation matrix")
             t = _numbers(entry["t"], (3,), f"{where}.t", fail)
         extra = {k: v for k, v in entry.items() if k not in _KNOWN_FIELDS}
+        try:
+            timing = timing_from_dict(entry, where)
+        except ValueError as exc:
+            raise ValueError(f"{source}: {exc}") from None
         cameras.append(
             Camera(
                 name=name,
@@ -597,6 +610,7 @@ def cameras_from_dict(data, source: str = "camera file") -> list[Camera]:
                 t=t,
                 rig=str(entry.get("rig", "")),
                 role=role,
+                timing=timing,
                 extra=extra,
             )
         )

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import calibration, datasets
-from ..optical import CorrespondenceParameters
 from ..camera import Camera, load_cameras, save_cameras
+from ..optical import CorrespondenceParameters
 from ..sim.scenes import SCENES
 from ..sources.images import expand_image_paths, read_gray
 
@@ -256,8 +256,7 @@ def _positive_rate(text: str) -> float:
 
 
 def _run_orient(args):
-    from ..inertial import MahonyFilter, OrientationFilter
-    from ..inertial import calibration_from_json
+    from ..inertial import MahonyFilter, OrientationFilter, calibration_from_json
     from ..sources.imu import read_imu_file
 
     data = read_imu_file(args.input)
@@ -606,9 +605,7 @@ def _run_extrinsics(args):
 
 
 def _run_locate(args):
-    from ..optical import detect_blobs
-    from ..optical import correspond
-    from ..optical import mask_for_camera
+    from ..optical import correspond, detect_blobs, mask_for_camera
 
     cameras = load_cameras(args.cameras)
     if len(args.images) != len(cameras):
@@ -685,8 +682,8 @@ def _run_receive(args):
 
 
 def _run_sim(args):
-    from ..sources.simulator import SimulatedWall
     from ..sources.recording import record_simulation
+    from ..sources.simulator import SimulatedWall
 
     if args.cameras_on_host < 1:
         raise ValueError(f"--cameras-on-host: expected at least 1, got {args.cameras_on_host}")
@@ -743,10 +740,9 @@ def _run_demo(args):
 
 def _demo_tracking(args, plots):
     """Track the simulated climber with the asynchronous tracker; errors against the truth."""
-    from ..optical import LIMBS, LimbAllocator
     from ..experiments import interference_masks
     from ..metrics import error_statistics
-    from ..optical import AsyncTracker
+    from ..optical import LIMBS, AsyncTracker, LimbAllocator
     from ..sources.simulator import SimulatedWall
 
     wall = SimulatedWall("climber", seconds=args.seconds, seed=args.seed)

@@ -11,9 +11,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..optical import detect_blobs
-from ..optical import interference_mask
-from ..optical import TrackerParameters, exposure_time, locate_frame_set, pair_frames
+from ..camera import frame_time
+from ..optical import TrackerParameters, detect_blobs, interference_mask, locate_frame_set, pair_frames
 
 
 def interference_masks(seed: int, params=None, seconds: float = 1.0) -> dict:
@@ -62,7 +61,7 @@ def resting_marker(seconds: float, seed: int = 0, params=None, centroid: str = "
             if len(subset) < 2:
                 continue
             found = locate_frame_set(rig_cameras, subset, masks, tracker)
-            times = [float(exposure_time(by_name[n], f.timestamp_s, [[0.0, 0.0]])[0])
+            times = [frame_time(by_name[n], f.timestamp_s)
                      for n, f in subset.items()]
             out[rig]["t"].append(float(np.mean(times)))
             out[rig]["points"].append(found.points[0] if len(found) else np.full(3, np.nan))

@@ -1,10 +1,10 @@
 """The live tracking loop."""
 
 from .hand import (
-    LatestValue,
-    RgbFrame,
-    LiveResult,
     HandPoseWorker,
+    LatestValue,
+    LiveResult,
+    RgbFrame,
     hand_pose_stage,
 )
 

@@ -29,9 +29,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..camera import exposure_start, exposure_time, frame_time, project_points
 from .blobs import detect_blobs
 from .correspondence import CorrespondenceParameters, correspond
-from ..camera import project_points
 
 #: Stage names, in pipeline order.
 STAGES = ("blobs", "correspondence", "allocation", "kalman")
@@ -65,35 +65,6 @@ class _Timed:
 
     def __exit__(self, *exc):
         self.sink.append(1000.0 * (time.perf_counter() - self.start))
-
-
-def exposure_time(camera, timestamp_s: float, xy) -> np.ndarray:
-    """When the pixels ``xy`` (N, 2) of a frame were exposed, on the timestamp clock, s.
-
-    Uses the camera file's sensor timing when present (``timestamp_offset_s``,
-    ``readout``, ``line_time_s``, ``exposure_s``: the rolling shutter's line k starts
-    ``k * line_time_s`` after line 0); without it, every pixel gets the frame's
-    timestamp (a global-shutter camera with no known delay).
-
-    Returns
-    -------
-    ndarray of shape (N,)
-        Mid-exposure time of each pixel's line.
-    """
-    xy = np.asarray(xy, float).reshape(-1, 2)
-    extra = camera.extra
-    start = timestamp_s - float(extra.get("timestamp_offset_s", 0.0))
-    line_time = float(extra.get("line_time_s", 0.0))
-    readout = extra.get("readout", "rows")
-    if readout == "rows":
-        lines = xy[:, 1]
-    elif readout == "columns":
-        lines = xy[:, 0]
-    elif readout == "columns-reversed":
-        lines = camera.image_size[0] - 1 - xy[:, 0]
-    else:
-        raise ValueError(f"camera {camera.name!r}: readout: unknown {readout!r}")
-    return start + np.round(lines) * line_time + 0.5 * float(extra.get("exposure_s", 0.0))
 
 
 def pair_frames(frames, camera_names, tolerance_s: float, time_of=None):
@@ -225,7 +196,7 @@ class PairedTracker:
             prediction half a frame period later (flags P): 30 fps in, 60 Hz out.
         """
         by_name = {c.name: c for c in self.cameras}
-        times = [float(exposure_time(by_name[n], f.timestamp_s, [[0.0, 0.0]])[0])
+        times = [frame_time(by_name[n], f.timestamp_s)
                  for n, f in frame_set.items()]
         t = float(np.mean(times))
         if self._last_t is not None:
@@ -246,7 +217,7 @@ class PairedTracker:
         by_name = {c.name: c for c in self.cameras}
 
         def taken(frame):
-            return float(exposure_time(by_name[frame.camera], frame.timestamp_s, [[0.0, 0.0]])[0])
+            return frame_time(by_name[frame.camera], frame.timestamp_s)
 
         for frame_set in pair_frames(frames, names, self.params.pairing_tolerance_s, taken):
             outputs.extend(self.update(frame_set))
@@ -312,8 +283,7 @@ class AsyncTracker:
             raise ValueError(f"frame: camera {frame.camera!r} is not among the tracker's cameras")
         with self.timer.time("blobs"):
             blobs = detect_blobs(frame.image, mask=self.masks.get(frame.camera), **self.params.blob_options)
-        start = float(exposure_time(camera, frame.timestamp_s, [[0.0, 0.0]])[0]) \
-            - 0.5 * float(camera.extra.get("exposure_s", 0.0))
+        start = exposure_start(camera, frame.timestamp_s)
         times = exposure_time(camera, frame.timestamp_s, blobs.xy)
         key = (frame.camera, frame.index)
         for t, uv in zip(times, blobs.xy, strict=True):

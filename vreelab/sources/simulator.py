@@ -12,13 +12,14 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..calibration import Checkerboard, WallBoard
-from .frame import Frame
+from ..camera import SensorTiming
 from ..sim.boards import checkerboard_texture, render_texture, wall_board_texture
 from ..sim.params import SimParams
 from ..sim.render import IRRenderer, random_interference
 from ..sim.scenes import build_scene, checkerboard_poses
 from ..sim.timing import FrameSchedule, frame_schedule
 from ..sim.wall import build_cameras
+from .frame import Frame
 
 #: Seed streams, so that changing one part of a scene leaves the others' draws unchanged.
 _CAMERAS, _TIMING, _NOISE, _INTERFERENCE, _BOARDS = range(5)
@@ -111,7 +112,7 @@ class SimulatedWall:
     def cameras(self):
         """The true cameras (for the camera file), IR first.
 
-        IR cameras carry their sensor timing as extra camera-file fields, as a
+        IR cameras carry their sensor timing (:class:`vreelab.camera.SensorTiming`), as a
         calibrated live setup would know it: ``readout`` and ``line_time_s`` (the
         rolling shutter), ``exposure_s``, and ``timestamp_offset_s``, the mean of the
         host timestamp minus the true exposure start of line 0 (its clock offset plus
@@ -123,11 +124,11 @@ class SimulatedWall:
             camera = sim_camera.camera
             schedule = self.schedules.get(sim_camera.name)
             if schedule is not None:
-                timing = {"readout": sim_camera.readout, "line_time_s": sim_camera.line_time_s,
-                          "exposure_s": self._exposure(),
-                          "timestamp_offset_s": schedule.clock_offset_s + (
-                              mean_jitter if schedule.clock_offset_s else 0.0)}
-                camera = replace(camera, extra={**camera.extra, **timing})
+                timing = SensorTiming(readout=sim_camera.readout, line_time_s=sim_camera.line_time_s,
+                                      exposure_s=self._exposure(),
+                                      timestamp_offset_s=schedule.clock_offset_s + (
+                                          mean_jitter if schedule.clock_offset_s else 0.0))
+                camera = replace(camera, timing=timing)
             out.append(camera)
         return out
 
