@@ -34,7 +34,7 @@ import numpy as np
 
 from vreelab.camera import project_points, undistort_points
 from vreelab.optical import THRESHOLD_DN, detect_blobs, interference_mask
-from vreelab.sim.params import SimParams
+from vreelab.sim.params import SimParameters
 from vreelab.sim.render import IRRenderer
 from vreelab.sim.wall import build_cameras
 from vreelab.sources.simulator import SimulatedWall
@@ -141,7 +141,7 @@ def _still(point):
 
 
 def run_centroids(n_per_camera: int, seed: int = 1) -> None:
-    base = SimParams()
+    base = SimParameters()
     variants = {
         "noise-free": replace(base, noise=replace(base.noise, background_dn=0.0, read_noise_dn=0.0,
                                                   shot_noise_dn=0.0)),

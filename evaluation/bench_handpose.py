@@ -39,16 +39,17 @@ from vreelab.hand import (
     HandPoseEstimator,
     HandPoseParameters,
     SkinThresholds,
-    _fingertips,
     calibration_disc,
     circular_mask,
     estimate_hand_pose,
     hand_window,
     seed_skin_model,
 )
-from vreelab.live import HandPoseWorker, RgbFrame, hand_pose_stage
+from vreelab.hand.pose import _fingertips
+from vreelab.live import HandPoseWorker, hand_pose_stage
 from vreelab.sim.hand import HandMotion, HandRenderer
 from vreelab.sim.wall import build_cameras
+from vreelab.sources import Frame
 
 DISTANCE_MM = 2500.0
 
@@ -148,7 +149,7 @@ def live_session(cameras, motions, seconds, fps=30.0):
         for side, worker in workers.items():
             image, origin, marker, _ = frames[side][k % cycle]
             worker.submit_marker(marker)
-            worker.submit_frame(RgbFrame(image, time.monotonic(), origin))
+            worker.submit_frame(Frame(cameras[side].name, k, time.monotonic(), image, origin))
     time.sleep(0.2)
     for worker in workers.values():
         worker.stop()

@@ -4,7 +4,7 @@ of all streams together on one core).
 
 Three measurements in one run:
 
-a. **In-process**: :meth:`vreelab.net.net.Receiver.handle` fed pre-encoded datagrams of every stream,
+a. **In-process**: :meth:`vreelab.net.Receiver.handle` fed pre-encoded datagrams of every stream,
    interleaved in the proportion of their rates (decode, sequence accounting, latency and
    latest-value store; no sockets), per CPU-second of this thread.
 b. **Sockets**: a sender process floods the receiver's ports with the same mix (each datagram
@@ -14,7 +14,7 @@ b. **Sockets**: a sender process floods the receiver's ports with the same mix (
    not counted and a receiver waiting for data is not flattered. On loopback the kernel's
    delivery work is done in the sender's ``sendto``, so this is the receiver's user-space cost.
    Then the same sender paced at the goal rate: whether the receiver keeps up (lost, CPU share).
-c. **Decode alone**: :func:`vreelab.net.net.protocol.decode` against ``bytes.split`` + ``int``/``float``
+c. **Decode alone**: :func:`vreelab.net.protocol.decode` against ``bytes.split`` + ``int``/``float``
    of the same fields (no validation), per message type.
 
 Prints and writes ``bench_net.csv`` into ``--out`` (default ``evaluation/results``).
@@ -36,8 +36,8 @@ import timeit
 from pathlib import Path
 
 import pandas as pd
-from packet_loss import message_fields, open_receiver, stream_rates
 
+from vreelab.experiments import message_fields, open_receiver, stream_rates
 from vreelab.net import MESSAGE_TYPES, PORTS, STREAM_PORTS, decode, encode, now_us
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results"

@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from vreelab.sim.markers import spot_profile
-from vreelab.sim.params import SimParams
+from vreelab.sim.params import SimParameters
 from vreelab.sim.render import IRRenderer
 from vreelab.sim.scenes import build_scene
 from vreelab.sim.wall import build_cameras
@@ -47,7 +47,7 @@ def main(argv=None):
     parser.add_argument("--frames", type=int, default=30 if quick else 300)
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
-    params = SimParams()
+    params = SimParameters()
     sim_camera = build_cameras(params, seed=0, include_rgb=False)[0]
     width, height = sim_camera.camera.image_size
     scene = build_scene("climber", params, seconds=30.0, seed=0)

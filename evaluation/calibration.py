@@ -22,38 +22,19 @@ import argparse
 import os
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pandas as pd
 
-from vreelab import calibration, datasets, plots
-from vreelab.sources.images import read_gray
+from vreelab import calibration, plots
+from vreelab.experiments import (
+    SAMPLE_BOARD,
+    SAMPLE_IMAGE_SIZE,
+    STRICT_MAX_VIEW_ERROR_PX,
+    read_reference,
+    sample_views,
+)
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results"
-BOARD = calibration.Checkerboard(9, 6, 25.0)  # square size as recorded with the set
-IMAGE_SIZE = (640, 480)
-#: A stricter threshold than the thesis' 1 px: the one at which this set's outlier goes.
-STRICT_MAX_VIEW_ERROR_PX = 0.5
-
-
-def load_views(folder: Path, side: str, subpix_window=calibration.OPENCV_SUBPIX_WINDOW):
-    paths = sorted(folder.glob(f"{side}*.jpg"))
-    images = [read_gray(p) for p in paths]
-    return calibration.detect_checkerboard_views(
-        images, BOARD, [p.name for p in paths], subpix_window=subpix_window
-    )
-
-
-def read_reference(path: Path) -> dict:
-    """OpenCV's calibration of the left camera: K, rms and per-view RMS errors (in list order)."""
-    storage = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    reference = {
-        "K": storage.getNode("camera_matrix").mat(),
-        "rms": storage.getNode("avg_reprojection_error").real(),
-        "per_view": storage.getNode("per_view_reprojection_errors").mat().ravel(),
-    }
-    storage.release()
-    return reference
 
 
 def names_or_none(names) -> str:
@@ -67,10 +48,9 @@ def main(argv=None) -> pd.DataFrame:
     args = parser.parse_args(argv)
     quick = os.environ.get("VREELAB_QUICK") == "1"
 
-    folder = datasets.data_path("calibration", "opencv-9x6-stereo")
-    reference = read_reference(folder / "left_intrinsics.yml")
+    reference = read_reference()
     K_ref = reference["K"]
-    left, right = load_views(folder, "left"), load_views(folder, "right")
+    left, right = sample_views("left"), sample_views("right")
     names = [v.name for v in left]
     if len(reference["per_view"]) != len(names):
         raise ValueError(f"left_intrinsics.yml: {len(reference['per_view'])} per-view errors "
@@ -78,14 +58,14 @@ def main(argv=None) -> pd.DataFrame:
 
     thesis_px = calibration.THESIS_MAX_VIEW_ERROR_PX
     strict_px = STRICT_MAX_VIEW_ERROR_PX
-    all_views = calibration.calibrate_intrinsics(left, IMAGE_SIZE, max_view_error=None,
+    all_views = calibration.calibrate_intrinsics(left, SAMPLE_IMAGE_SIZE, max_view_error=None,
                                                  name="left")
-    thesis_rule = calibration.calibrate_intrinsics(left, IMAGE_SIZE, max_view_error=thesis_px,
+    thesis_rule = calibration.calibrate_intrinsics(left, SAMPLE_IMAGE_SIZE, max_view_error=thesis_px,
                                                    name="left")
-    strict_rule = calibration.calibrate_intrinsics(left, IMAGE_SIZE, max_view_error=strict_px,
+    strict_rule = calibration.calibrate_intrinsics(left, SAMPLE_IMAGE_SIZE, max_view_error=strict_px,
                                                    name="left")
-    stereo_all = calibration.calibrate_stereo(left, right, IMAGE_SIZE, max_view_error=None)
-    stereo_strict = calibration.calibrate_stereo(left, right, IMAGE_SIZE,
+    stereo_all = calibration.calibrate_stereo(left, right, SAMPLE_IMAGE_SIZE, max_view_error=None)
+    stereo_strict = calibration.calibrate_stereo(left, right, SAMPLE_IMAGE_SIZE,
                                                  max_view_error=strict_px)
 
     K = all_views.camera.K
@@ -102,7 +82,7 @@ def main(argv=None) -> pd.DataFrame:
         return {"quantity": quantity, "thesis_or_reference": ref, "vreelab": value,
                 "difference": difference, "note": note}
 
-    square_note = (f"square {BOARD.square_mm:g} mm as recorded with the set (physical size "
+    square_note = (f"square {SAMPLE_BOARD.square_mm:g} mm as recorded with the set (physical size "
                    "undocumented); the baseline scales with it")
     rows = [
         row("fx", float(K_ref[0, 0]), float(K[0, 0]),
@@ -141,8 +121,8 @@ def main(argv=None) -> pd.DataFrame:
     ]
 
     if not quick:
-        auto = load_views(folder, "left", subpix_window="auto")
-        auto_rule = calibration.calibrate_intrinsics(auto, IMAGE_SIZE,
+        auto = sample_views("left", subpix_window="auto")
+        auto_rule = calibration.calibrate_intrinsics(auto, SAMPLE_IMAGE_SIZE,
                                                      max_view_error=strict_px, name="left")
         rows += [
             row("largest per-view error, auto window", "",

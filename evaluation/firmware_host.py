@@ -28,7 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vreelab.inertial import MagCalibration, fit_magnetometer, quat_conjugate, quat_multiply
+from vreelab.inertial import MagCalibration, fit_magnetometer
+from vreelab.rotations import quat_conjugate, quat_multiply
 from vreelab.sim.imu import ImuModel, imu_scene, simulate_imu, tumbling_motion
 from vreelab.sources import firmware
 

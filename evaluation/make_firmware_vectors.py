@@ -1,6 +1,6 @@
 """Test vectors shared by the firmware's C core and the Python filters (STYLE item 9).
 
-Writes ``firmware/vectors/orientation_vectors.bin`` (our filter, 10,000 steps) and
+Writes ``firmware/vectors/orientation_vectors.bin`` (the complementary filter, 10,000 steps) and
 ``firmware/vectors/mahony_vectors.bin`` (the thesis' Mahony filter, 2,000 steps): inputs and the
 quaternions of the Python float32 reference. The inputs are real IMU data from four BROAD trials
 (``data/imu/broad/``: slow and fast rotation, fast translation, a stationary magnet) with
@@ -141,7 +141,7 @@ def make_mahony_inputs(seed: int = SEED):
 def main():
     dt, gyr, acc, mag, faults = make_inputs()
     firmware.VECTORS_DIR.mkdir(parents=True, exist_ok=True)
-    q, skipped = firmware.reference_quaternions(dt, gyr, acc, mag, "ours")
+    q, skipped = firmware.reference_quaternions(dt, gyr, acc, mag, "complementary")
     firmware.write_vectors(firmware.VECTORS_DIR / "orientation_vectors.bin", dt, gyr, acc, mag, q)
     mahony = make_mahony_inputs()
     qm, mahony_skipped = firmware.reference_quaternions(*mahony, "mahony")

@@ -4,7 +4,7 @@ our filter against the ``vqf`` package and the thesis' Mahony filter, in one tab
 BROAD: D. Laidig, M. Caruso, A. Cereatti, T. Seel, Data 6(7), 2021 (CC BY 4.0). Its metric:
 RMS over the moving samples of the total, heading and inclination error of
 q_est * conj(q_truth). Also per method: the per-axis jitter on the rest segments
-(``vreelab.experiments.experiments.broad_rest_segments``) and the error in the first 5 s of each movement
+(``vreelab.experiments.broad_rest_segments``) and the error in the first 5 s of each movement
 phase (how fast a filter follows motion out of rest).
 
 Reads the original ``.mat`` files when ``--source`` holds them (default ``../shared/data/imu/broad``
@@ -65,9 +65,9 @@ def main(argv=None) -> pd.DataFrame:
     print(f"BROAD, {len(trials)} trials from {origin}, arithmetic {args.dtype}")
     wide = table.pivot(index="trial", columns="method", values="total_deg")
     print(wide.round(2).to_string())
-    ours = table[table["method"] == "ours"].set_index("trial")["ratio_to_vqf"]
-    print(f"ours / vqf: max {ours.drop('mean').max():.2f} over trials, mean row {ours['mean']:.2f} "
-          f"(goal <= {GOAL_RATIO})")
+    ratio = table[table["method"] == "complementary"].set_index("trial")["ratio_to_vqf"]
+    print(f"complementary / vqf: max {ratio.drop('mean').max():.2f} over trials, "
+          f"mean row {ratio['mean']:.2f} (goal <= {GOAL_RATIO})")
     columns = ["jitter_x_deg", "jitter_y_deg", "jitter_z_deg", "rest_error_deg", "onset_deg"]
     jitter = table[table["trial"] == "mean"].set_index("method")[columns]
     print("rest jitter, error at rest and in the first 5 s of motion (deg, mean over the trials):")

@@ -20,31 +20,13 @@ import argparse
 import os
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
-from vreelab.experiments import noise_variants, resting_positions
+from vreelab.experiments import noise_variants, resting_positions, resting_positions_summary
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results"
 THESIS_NOTE = ("thesis 6.2.2: ±0.4 / 0.26 / 0.75 mm (x / y / z, read as half-ranges), values in "
                "2-3 discrete bins")
-
-
-def summarise(result: dict, noise: float) -> list:
-    rows = []
-    for centroid in ("weighted", "integer"):
-        figures = result[centroid]
-        std = figures["std_mm"].reshape(-1, 3)
-        rows.append({"noise": noise, "centroid": centroid, "positions": len(result["positions"]),
-                     **{f"std_{axis}_mm": value for axis, value in zip("xyz", np.nanmean(std, axis=0),
-                                                                       strict=True)},
-                     "frozen_share": float(np.mean(np.all(std == 0, axis=1))),
-                     "max_distinct_values": int(figures["distinct"].max()),
-                     "error_rms_mm": float(np.sqrt(np.nanmean(figures["error_mm"] ** 2)))})
-    weighted, integer = rows
-    integer["std_ratio_to_weighted"] = float(np.mean([integer[f"std_{a}_mm"] / weighted[f"std_{a}_mm"]
-                                                      for a in "xyz"]))
-    return rows
 
 
 def main(argv=None) -> pd.DataFrame:
@@ -58,7 +40,8 @@ def main(argv=None) -> pd.DataFrame:
     args = parser.parse_args(argv)
     rows = []
     for noise, params in noise_variants(factors=tuple(args.noise)).items():
-        rows += summarise(resting_positions(args.positions, args.seconds, args.seed, params), noise)
+        rows += resting_positions_summary(resting_positions(args.positions, args.seconds, args.seed, params),
+                                          noise)
     table = pd.DataFrame(rows)
     args.out.mkdir(parents=True, exist_ok=True)
     table.to_csv(args.out / "resting_jitter.csv", index=False)

@@ -5,19 +5,17 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from vreelab.conventions import LIMBS
 from vreelab.inertial import (
-    LIMBS,
     T_POSE,
     Alignment,
-    OrientationFilter,
+    ComplementaryFilter,
     alignment_from_json,
     mount_rotation_from_tpose,
-    orientation_errors,
-    quat_conjugate,
-    quat_multiply,
-    quat_rotate,
     wall_rotation_from_edge,
 )
+from vreelab.metrics import orientation_errors
+from vreelab.rotations import quat_conjugate, quat_multiply, quat_rotate
 from vreelab.sim.climber import Climber
 from vreelab.sim.imu import climber_mounts, imu_scene, limb_frames, resting_motion, simulate_imu, wall_to_enu
 from vreelab.sim.params import ImuModel
@@ -26,7 +24,7 @@ from vreelab.sim.params import ImuModel
 def held(q_rest, seed, model=None):
     """The filter's output over the last 2 s of a tracker held still for 8 s."""
     rec = simulate_imu(resting_motion(q_rest), 8.0, model, seed=seed)
-    q = OrientationFilter().update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
+    q = ComplementaryFilter().update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
     return q[-150:]
 
 
@@ -59,7 +57,7 @@ def test_alignment_recovers_wall_and_mounts_and_limb_orientations():
     limb_to_enu, _ = limb_frames(climber, t)
     e2w = np.array([w2e[0], -w2e[1], -w2e[2], -w2e[3]])
     for i, (limb, rec) in enumerate(zip(LIMBS, recs, strict=True)):
-        q = OrientationFilter().update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
+        q = ComplementaryFilter().update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
         estimate = alignment.apply(limb, q)
         truth_limb = quat_multiply(e2w, limb_to_enu[:, i])
         err = np.degrees(orientation_errors(estimate[len(t) // 2:], truth_limb[len(t) // 2:])[0])

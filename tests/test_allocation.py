@@ -1,14 +1,17 @@
+import json
+
 import numpy as np
 import pytest
 
+from vreelab.conventions import LIMBS
 from vreelab.optical import (
-    LIMBS,
     AllocationParameters,
     LimbAllocator,
-    PointFilter,
+    NearestPointAllocator,
+    SingleMarkerAllocator,
     labels_of,
 )
-from vreelab.sim.climber import MARKER_NAMES, Climber, occluded
+from vreelab.sim.climber import Climber, occluded
 from vreelab.sim.wall import build_cameras
 
 RNG_SEED = 20180601
@@ -51,10 +54,6 @@ def climbing():
     return t, truth, visible
 
 
-def test_limb_names_are_the_simulator_marker_names():
-    assert LIMBS == MARKER_NAMES
-
-
 def test_parameters_are_validated_by_name():
     with pytest.raises(ValueError, match="tolerance_mm"):
         AllocationParameters(tolerance_mm=-1.0)
@@ -65,12 +64,12 @@ def test_parameters_are_validated_by_name():
 def test_first_detection_is_the_thesis_rule():
     rng = np.random.default_rng(RNG_SEED)
     order = rng.permutation(4)
-    labels = PointFilter().update(0.0, POSE[order])
+    labels = NearestPointAllocator().update(0.0, POSE[order])
     np.testing.assert_array_equal(labels, order)
     allocations = LimbAllocator().update(0.0, POSE[order])
     np.testing.assert_array_equal(labels_of(allocations, 4), order)
     assert [a.limb for a in allocations] == list(LIMBS)
-    assert all(a.state == "measured" for a in allocations)
+    assert all(a.track_state == "measured" for a in allocations)
     np.testing.assert_allclose([a.position for a in allocations], POSE)
 
 
@@ -80,8 +79,8 @@ def test_climber_labels_are_right_in_nearly_every_frame(climbing):
     assert (~visible).any(axis=0)[[LEFT_HAND, RIGHT_HAND]].all()  # both hands vanish at times
     rng = np.random.default_rng(RNG_SEED)
     points, owners = observe(truth, visible, rng)
-    ours = frame_accuracy(LimbAllocator().batch(t, points)["labels"], owners)
-    thesis = frame_accuracy(PointFilter().batch(t, points)["labels"], owners)
+    ours = frame_accuracy(LimbAllocator().update_batch(t, points)["labels"], owners)
+    thesis = frame_accuracy(NearestPointAllocator().update_batch(t, points)["labels"], owners)
     assert ours[0] > 0.99
     assert ours[0] > thesis[0]  # the point filter loses a hand that reappears away from where it vanished
 
@@ -89,8 +88,8 @@ def test_climber_labels_are_right_in_nearly_every_frame(climbing):
 def test_climber_states_follow_the_occlusions(climbing):
     t, truth, visible = climbing
     points, _ = observe(truth, visible, np.random.default_rng(RNG_SEED))
-    result = LimbAllocator().batch(t, points)
-    state = result["state"]
+    result = LimbAllocator().update_batch(t, points)
+    state = result["track_state"]
     # Measured where seen, except a limb's first frame back after it was lost: re-identification
     # waits for a second frame (confirm_frames).
     back = visible[1:] & ~visible[:-1] & (state[:-1] == "lost")
@@ -121,16 +120,16 @@ def test_a_hand_hidden_while_it_moves_fastest_keeps_its_label(climbing, hidden_s
     visible[hidden, LEFT_HAND] = False
     rng = np.random.default_rng(RNG_SEED)
     points, owners = observe(truth, visible, rng)
-    result = LimbAllocator().batch(t, points)
+    result = LimbAllocator().update_batch(t, points)
     after = np.flatnonzero(~hidden & (t > t[fast]))[:30]  # the second after it reappears
     assert visible[after[:2], LEFT_HAND].all()
     if hidden_s >= 0.5:  # lost: re-identified from the second frame on, unlabelled (not mislabelled) before
-        assert result["state"][after[0], LEFT_HAND] == "lost"
+        assert result["track_state"][after[0], LEFT_HAND] == "lost"
         assert result["labels"][after[0]][owners[after[0]] == LEFT_HAND] == -1
         after = after[1:]
     assert all(np.array_equal(result["labels"][k], owners[k]) for k in after)
-    assert result["state"][after[0], LEFT_HAND] == "measured"
-    states = result["state"][hidden, LEFT_HAND]
+    assert result["track_state"][after[0], LEFT_HAND] == "measured"
+    states = result["track_state"][hidden, LEFT_HAND]
     assert states[0] == "predicted" and set(states) <= {"predicted", "lost"}
     if hidden_s < 0.5:
         assert np.all(states == "predicted")  # bridged
@@ -164,8 +163,8 @@ def test_hands_crossing_at_speed_swap_in_the_point_filter_but_not_in_the_allocat
     assert gap.min() == pytest.approx(50.0, abs=0.1) and speed.max() > 1800.0
     rng = np.random.default_rng(RNG_SEED)
     points, owners = observe(truth, np.ones((len(t), 4), bool), rng)
-    thesis = PointFilter().batch(t, points)["labels"]
-    ours = LimbAllocator().batch(t, points)["labels"]
+    thesis = NearestPointAllocator().update_batch(t, points)["labels"]
+    ours = LimbAllocator().update_batch(t, points)["labels"]
     end = len(t) - 1
     # After the crossing the thesis' rule has the hands swapped ...
     assert thesis[end][owners[end] == LEFT_HAND] == RIGHT_HAND
@@ -191,7 +190,7 @@ def test_a_ghost_point_far_away_takes_no_label():
     hidden = POSE[[LEFT_FOOT, RIGHT_HAND, RIGHT_FOOT]]
     for tk in t[-1] + FRAME_S * np.arange(1, 25):
         allocations = allocator.update(tk, np.vstack([ghost, hidden]))
-    assert allocations[LEFT_HAND].state == "lost"
+    assert allocations[LEFT_HAND].track_state == "lost"
     np.testing.assert_array_equal(labels_of(allocations, 4), [-1, 1, 2, 3])
 
 
@@ -202,14 +201,14 @@ def test_empty_frames_give_predictions_then_lost():
     states = []
     for tk in FRAME_S * np.arange(2, 30):
         allocations = allocator.update(tk, np.zeros((0, 3)))
-        states.append({a.state for a in allocations})
+        states.append({a.track_state for a in allocations})
         if tk - FRAME_S <= 0.5:
             assert states[-1] == {"predicted"}
             np.testing.assert_allclose([a.position for a in allocations], POSE, atol=5.0)
         else:
             assert states[-1] == {"lost"}
             assert all(np.all(np.isnan(a.position)) and a.point_index == -1 for a in allocations)
-    assert all(a.state == "lost" for a in allocator.update(1.0, []))  # an empty list is an empty frame
+    assert all(a.track_state == "lost" for a in allocator.update(1.0, []))  # an empty list is an empty frame
     # All four come back: re-identified by the body constraints.
     order = np.random.default_rng(RNG_SEED).permutation(4)
     allocations = allocator.update(1.1, POSE[order] + (60.0, 40.0, 0.0))
@@ -224,7 +223,7 @@ def test_lost_limbs_are_reidentified_by_body_constraints_and_nearest_position():
     # Both hands hidden for a second while they move to new holds; the feet stay.
     for tk in 9 * FRAME_S + np.arange(1, 31) * FRAME_S:
         allocations = allocator.update(tk, POSE[[LEFT_FOOT, RIGHT_FOOT]])
-    assert allocations[LEFT_HAND].state == allocations[RIGHT_HAND].state == "lost"
+    assert allocations[LEFT_HAND].track_state == allocations[RIGHT_HAND].track_state == "lost"
     moved = POSE.copy()
     moved[LEFT_HAND] += (-150.0, 250.0, 0.0)
     moved[RIGHT_HAND] += (200.0, 200.0, 0.0)
@@ -236,7 +235,7 @@ def test_lost_limbs_are_reidentified_by_body_constraints_and_nearest_position():
     # A hand that reappears crossed over (left hand right of the right one) is still the one that was lost.
     for tk in 1.4 + np.arange(2, 20) * FRAME_S:
         allocations = allocator.update(tk, moved[[LEFT_FOOT, RIGHT_HAND, RIGHT_FOOT]])
-    assert allocations[LEFT_HAND].state == "lost"
+    assert allocations[LEFT_HAND].track_state == "lost"
     crossed = np.vstack([moved[[LEFT_FOOT, RIGHT_HAND, RIGHT_FOOT]], moved[RIGHT_HAND] + (150.0, 50.0, 0.0)])
     for tk in (2.2, 2.2 + FRAME_S):
         allocations = allocator.update(tk, crossed)
@@ -250,12 +249,12 @@ def test_a_ghost_of_one_frame_cannot_take_the_label_of_a_lost_limb():
     others = POSE[[LEFT_FOOT, RIGHT_HAND, RIGHT_FOOT]]
     for tk in 4 * FRAME_S + np.arange(1, 20) * FRAME_S:  # the left hand is lost
         allocations = allocator.update(tk, others)
-    assert allocations[LEFT_HAND].state == "lost"
+    assert allocations[LEFT_HAND].track_state == "lost"
     ghost = POSE[LEFT_HAND] + (100.0, -50.0, 80.0)  # a plausible place for the hand, for one frame
     allocations = allocator.update(1.0, np.vstack([others, ghost]))
     assert labels_of(allocations, 4)[3] == -1
     allocations = allocator.update(1.0 + FRAME_S, others)
-    assert allocations[LEFT_HAND].state == "lost"
+    assert allocations[LEFT_HAND].track_state == "lost"
     # Without the confirmation it would have been taken.
     eager = LimbAllocator(AllocationParameters(confirm_frames=1))
     for tk in np.arange(5) * FRAME_S:
@@ -269,7 +268,7 @@ def test_a_cold_start_with_too_few_markers_waits_for_all_four():
     allocator = LimbAllocator()
     for k, seen in enumerate(([LEFT_HAND, RIGHT_HAND], [RIGHT_FOOT, LEFT_HAND, RIGHT_HAND])):
         allocations = allocator.update(k * FRAME_S, POSE[seen])  # two hands, or a hand and a foot?
-        assert all(a.state == "lost" for a in allocations)
+        assert all(a.track_state == "lost" for a in allocations)
         assert np.all(labels_of(allocations, len(seen)) == -1)
     allocations = allocator.update(2 * FRAME_S, POSE)
     np.testing.assert_array_equal(labels_of(allocations, 4), [0, 1, 2, 3])
@@ -282,7 +281,7 @@ def test_peek_predicts_the_midframe_without_changing_the_allocator():
         allocator.update(t[k], truth[k])
     before = [f.x for f in allocator.filters]
     peeked = allocator.peek(t[11] + FRAME_S / 2)
-    assert all(a.state == "predicted" and a.point_index == -1 for a in peeked)
+    assert all(a.track_state == "predicted" and a.point_index == -1 for a in peeked)
     for f, x in zip(allocator.filters, before, strict=True):
         np.testing.assert_array_equal(f.x, x)
     mid_truth = crossing([t[11] + FRAME_S / 2])[1][0]
@@ -290,7 +289,7 @@ def test_peek_predicts_the_midframe_without_changing_the_allocator():
 
 
 def test_bad_input_raises_value_errors_naming_the_argument():
-    for filt in (PointFilter(), LimbAllocator()):
+    for filt in (NearestPointAllocator(), LimbAllocator()):
         with pytest.raises(ValueError, match="points"):
             filt.update(0.0, [[0.0, np.nan, 1.0]])
         with pytest.raises(ValueError, match=r"points must have shape \(N, 3\)"):
@@ -301,8 +300,49 @@ def test_bad_input_raises_value_errors_naming_the_argument():
         with pytest.raises(ValueError, match="t must be a finite"):
             filt.update(np.inf, POSE)
         with pytest.raises(ValueError, match="points_per_frame"):
-            filt.batch([2.0, 2.1], [POSE])
+            filt.update_batch([2.0, 2.1], [POSE])
         with pytest.raises(ValueError, match=r"points_per_frame\[1\]"):
-            filt.batch([2.0, 2.1], [POSE, POSE[:, :2]])
+            filt.update_batch([2.0, 2.1], [POSE, POSE[:, :2]])
     with pytest.raises(ValueError, match="params"):
         LimbAllocator(params=3)
+
+
+def test_a_saved_state_continues_exactly(climbing):
+    """Saved on the frame a lost hand reappears (its re-identification pending), restored through
+    JSON into fresh allocators: the rest of the run is the uninterrupted run's."""
+    t, truth, visible = climbing
+    points, _ = observe(truth, visible, np.random.default_rng(RNG_SEED))
+    hidden_age = np.zeros(visible.shape)
+    for k in range(1, len(t)):
+        hidden_age[k] = np.where(visible[k], 0.0, hidden_age[k - 1] + FRAME_S)
+    back = np.flatnonzero((visible[1:] & (hidden_age[:-1] > 0.6)).any(axis=1)) + 1
+    cut = int(back[0]) + 1  # the reappearing frame is the last one before the cut
+    end = cut + 90
+    for make in (LimbAllocator, NearestPointAllocator):
+        whole = make().update_batch(t[:end], points[:end])
+        first = make()
+        first.update_batch(t[:cut], points[:cut])
+        saved = json.loads(json.dumps(first.state()))
+        if make is LimbAllocator:
+            assert saved["pending"]  # the state holds a re-identification waiting for its second frame
+        rest = make().from_state(saved).update_batch(t[cut:end], points[cut:end])
+        np.testing.assert_array_equal(rest["position"], whole["position"][cut:])
+        for k in range(end - cut):
+            np.testing.assert_array_equal(rest["labels"][k], whole["labels"][cut + k])
+        if make is LimbAllocator:
+            np.testing.assert_array_equal(rest["track_state"], whole["track_state"][cut:])
+
+
+def test_a_single_marker_state_continues_exactly():
+    t, truth = crossing()
+    single = [p[:1] for p in truth]
+    whole = SingleMarkerAllocator()
+    expected = [whole.update(tk, p)[0].position for tk, p in zip(t, single, strict=True)]
+    first = SingleMarkerAllocator()
+    for k in range(10):
+        first.update(t[k], single[k])
+    second = SingleMarkerAllocator().from_state(json.loads(json.dumps(first.state())))
+    got = [second.update(t[k], single[k])[0].position for k in range(10, len(t))]
+    np.testing.assert_array_equal(got, expected[10:])
+    with pytest.raises(ValueError, match="filters"):
+        LimbAllocator().from_state({"t": None, "pending": {}})

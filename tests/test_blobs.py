@@ -9,16 +9,16 @@ import pytest
 
 from vreelab import datasets
 from vreelab.camera import project_points, undistort_points
-from vreelab.experiments import ir_noise as ir_fit
+from vreelab.experiments import ir_noise
 from vreelab.optical import Blobs, detect_blobs, interference_mask
 from vreelab.sim.markers import spot_profile
-from vreelab.sim.params import SimParams
+from vreelab.sim.params import SimParameters
 from vreelab.sim.render import IRRenderer
 from vreelab.sim.wall import IR_CAMERA_NAMES, build_cameras
 from vreelab.sources.images import read_image
 from vreelab.sources.simulator import SimulatedWall
 
-QUIET = replace(SimParams(), noise=replace(SimParams().noise, background_dn=0.0, read_noise_dn=0.0,
+QUIET = replace(SimParameters(), noise=replace(SimParameters().noise, background_dn=0.0, read_noise_dn=0.0,
                                             shot_noise_dn=0.0))
 MASK_FRAMES = 60  # two seconds of the empty tracking area (thesis 5.2.1: "several seconds")
 
@@ -169,7 +169,7 @@ def test_weighted_centroids_are_continuous_and_rounded_ones_discrete():
 
 def test_rounded_centroid_jumps_where_the_marker_sits_on_a_half_pixel():
     """Where rounding flips, the integer centroid jitters by a whole pixel; the weighted one does not."""
-    params = SimParams()
+    params = SimParameters()
     sim_camera = build_cameras(params, seed=0, include_rgb=False)[0]
     camera = sim_camera.camera
     renderer = IRRenderer(sim_camera, params, seed=3)
@@ -388,13 +388,13 @@ def test_real_frames_one_blob_outside_the_overlay():
     for c in range(3):
         for i in range(5):
             bgr = read_image(folder / f"camera_{c}" / f"image_{i}.jpg")
-            gray = ir_fit.reduce_to_gray(bgr)
-            overlay = ir_fit.overlay_mask(bgr)
+            gray = ir_noise.reduce_to_gray(bgr)
+            overlay = ir_noise.overlay_mask(bgr)
             blobs = detect_blobs(gray, mask=~overlay)
             assert len(blobs) == 1, (c, i)
             assert blobs.peak[0] >= 250
             assert len(detect_blobs(gray)) > 1  # the overlay's text is bright too
-            fit = ir_fit.fit_spot(gray, ir_fit.find_spots(gray, overlay)[0], overlay)
+            fit = ir_noise.fit_spot(gray, ir_noise.find_spots(gray, overlay)[0], overlay)
             offsets.append(np.linalg.norm(blobs.xy[0] - fit.center))
     # The spot-model fit and the weighted centroid agree (the overlay's dot punches a hole
     # into the spot that the fit bridges; camera_1/image_4 is a glaring near marker).

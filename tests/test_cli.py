@@ -240,15 +240,140 @@ def test_an_image_header_claiming_too_many_pixels_is_one_line(tmp_path, capsys):
 
 
 def test_a_bug_is_one_line_with_its_own_exit_code_and_json_stays_strict(monkeypatch, capsys):
-    from vreelab.cli import cli as cli_module
+    from vreelab.cli import _common, receive
 
     def broken(args):
         raise RuntimeError("something inside")
 
-    monkeypatch.setattr(cli_module, "_run_receive", broken)
+    monkeypatch.setattr(receive, "run", broken)
     monkeypatch.delenv("VREELAB_DEBUG", raising=False)
-    assert main(["receive", "--seconds", "0.1"]) == cli_module.EXIT_INTERNAL
+    assert main(["receive", "--seconds", "0.1"]) == _common.EXIT_INTERNAL
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "RuntimeError: something inside" in err
-    cli_module._print_json({"a": float("nan"), "b": [1.0, float("inf")], "c": np.array([np.nan, 2.0])})
+    _common.print_json({"a": float("nan"), "b": [1.0, float("inf")], "c": np.array([np.nan, 2.0])})
     assert json.loads(capsys.readouterr().out) == {"a": None, "b": [1.0, None], "c": [None, 2.0]}
+
+
+def test_version():
+    import vreelab
+
+    result = run_process("--version")
+    assert result.returncode == 0 and result.stdout == f"vreelab {vreelab.__version__}\n"
+    assert vreelab.__version__ == "0.1.0"
+
+
+def _subparsers(parser, path=()):
+    """(command path, parser) for ``parser`` and every command below it."""
+    import argparse
+
+    yield path, parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            helps = {choice.dest: choice.help for choice in action._choices_actions}
+            for name, sub in action.choices.items():
+                assert helps.get(name), f"{' '.join((*path, name))}: no one-line help in the list"
+                yield from _subparsers(sub, (*path, name))
+
+
+def _shown(default) -> list:
+    """Ways a help text may show ``default``."""
+    if default is False:
+        return ["off"]
+    forms = [str(default)]
+    if isinstance(default, float):
+        forms.append(f"{default:g}")
+    return forms
+
+
+def test_every_option_says_what_it_means_and_its_default():
+    import argparse
+
+    from vreelab.cli import build_parser
+
+    skipped = (argparse._HelpAction, argparse._VersionAction, argparse._SubParsersAction)
+    commands, checked = [], 0
+    for path, parser in _subparsers(build_parser()):
+        if path:
+            commands.append(" ".join(path))
+            assert parser.description and "\n" not in parser.description, path
+        formatter = parser._get_formatter()
+        for action in parser._actions:
+            if isinstance(action, skipped):
+                continue
+            name = " ".join((*path, action.option_strings[0] if action.option_strings else action.dest))
+            assert action.help and action.help != argparse.SUPPRESS, f"{name}: no help"
+            text = formatter._expand_help(action)
+            if action.default is not None:
+                assert "default" in text, f"{name}: the default {action.default!r} is not shown"
+                assert any(form in text for form in _shown(action.default)), \
+                    f"{name}: the help does not show the default {action.default!r}: {text!r}"
+            checked += 1
+    assert {"demo", "sim", "locate", "receive", "handpose", "calibrate intrinsics", "calibrate stereo",
+            "calibrate extrinsics", "orient", "magcal"} <= set(commands)
+    assert checked > 40
+
+
+def test_sim_shows_progress_on_stderr_and_keeps_stdout_one_json_object(capsys, tmp_path):
+    code, stdout, err = run(capsys, "sim", "resting-marker", "--seconds", "0.2", "--out", tmp_path / "r",
+                            "--json")
+    assert code == 0
+    result = json.loads(stdout)  # the whole of stdout is the one object
+    assert stdout.count("\n") == 1
+    total = sum(result["frames"].values())
+    lines = err.strip().splitlines()
+    assert 1 <= len(lines) <= 10  # captured stderr is no terminal: a line per tenth at most
+    assert all(line.startswith("sim resting-marker: ") for line in lines)
+    assert lines[-1] == f"sim resting-marker: 100 % ({total}/{total} frames)"
+    assert "\r" not in err
+
+
+class _Terminal:
+    def __init__(self):
+        import io
+
+        self.buffer = io.StringIO()
+
+    def isatty(self):
+        return True
+
+    def write(self, text):
+        self.buffer.write(text)
+
+    def flush(self):
+        pass
+
+
+def test_progress_rewrites_one_line_on_a_terminal_and_writes_tenths_elsewhere():
+    import io
+
+    from vreelab.cli._progress import Progress
+
+    terminal = _Terminal()
+    with Progress("job", "items", stream=terminal) as progress:
+        for done in range(1, 6):
+            progress(done, 5)
+    assert terminal.buffer.getvalue() == "".join(f"\rjob: {100 * k // 5:3d} % ({k}/5 items)"
+                                                 for k in range(1, 6)) + "\n"
+    # Stopped early: the open line is closed, so the error message starts a line of its own.
+    terminal = _Terminal()
+    with pytest.raises(RuntimeError), Progress("job", stream=terminal) as progress:
+        progress(1, 4)
+        raise RuntimeError("stop")
+    assert terminal.buffer.getvalue() == "\rjob:  25 % (1/4)\n"
+    log = io.StringIO()
+    progress = Progress("job", "frames", stream=log)
+    for done in range(1, 1001):
+        progress(done, 1000)
+    lines = log.getvalue().splitlines()
+    assert lines == [f"job: {10 * k:3d} % ({100 * k}/1000 frames)" for k in range(1, 11)]
+
+
+def test_handpose_window_limits_are_the_hand_package_s_named_after_the_option(capsys, tmp_path):
+    path = tmp_path / "wall.png"
+    cv2.imwrite(str(path), np.full((120, 160, 3), (60, 90, 120), np.uint8))
+    for box, message in [("50,50,40,60", "--box: expected xmin < xmax"),
+                         ("200,10,260,70", "--box: (200, 10, 260, 70) lies outside the 160x120 image"),
+                         ("0,0,10,10", "window: expected at least 16 x 16 px, got 10 x 10")]:
+        code, stdout, err = run(capsys, "handpose", path, f"--box={box}", "--json")
+        assert code == 2 and stdout == "", box
+        assert err.count("\n") == 1 and message in err, err

@@ -7,7 +7,8 @@ import sys
 import numpy as np
 
 from vreelab.cli import main
-from vreelab.inertial import calibration_from_json, orientation_errors
+from vreelab.inertial import mag_calibration_from_json
+from vreelab.metrics import orientation_errors
 from vreelab.sim.imu import imu_scene, simulate_imu, tumbling_motion
 from vreelab.sources.imu import write_imu_csv
 
@@ -68,7 +69,7 @@ def test_magcal_writes_json_and_header_and_refuses_one_plane(capsys, tmp_path):
     summary = json.loads(out)
     assert summary["accepted"] and {"gaps_percent", "variance_percent", "wobble_percent",
                                     "fit_error_percent"} <= set(summary)
-    calibration = calibration_from_json((tmp_path / "mag.json").read_text())
+    calibration = mag_calibration_from_json((tmp_path / "mag.json").read_text())
     np.testing.assert_allclose(calibration.hard_iron, tumble.hard_iron, atol=1.0)
     np.testing.assert_allclose(summary["hard_iron"], calibration.hard_iron)
     assert "MAG_SOFT_IRON" in (tmp_path / "mag.h").read_text()
@@ -109,7 +110,7 @@ def test_magcal_listens_to_the_raw_stream(capsys, tmp_path):
     summary = json.loads(out)
     sent = len(range(0, len(tumble.t), step))
     assert summary["samples"] == sent == summary["stream"]["received"] and summary["stream"]["lost"] == 0
-    calibration = calibration_from_json((tmp_path / "mag.json").read_text())
+    calibration = mag_calibration_from_json((tmp_path / "mag.json").read_text())
     np.testing.assert_allclose(calibration.hard_iron, tumble.hard_iron, atol=1.0)
     saved = np.loadtxt(tmp_path / "raw.csv", delimiter=",", skiprows=1)
     np.testing.assert_allclose(saved[:, 7:10], tumble.mag_raw[::step], rtol=1e-6, atol=1e-6)
@@ -119,6 +120,14 @@ def test_magcal_listens_to_the_raw_stream(capsys, tmp_path):
     assert code == 2 and "no Raw: message" in err
     code, _, err = run(capsys, "magcal", "--out", tmp_path / "x.json")
     assert code == 2 and "either a raw IMU file or --listen" in err
+
+
+def test_sample_intervals_from_times_or_the_nominal_rate():
+    from vreelab.sources.imu import sample_intervals
+
+    t = np.array([10.0, 10.01, 10.03, 10.04])
+    np.testing.assert_allclose(sample_intervals(t, 50.0, 4), [0.02, 0.01, 0.02, 0.01], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(sample_intervals(None, 75.0, 3), np.full(3, 1 / 75))
 
 
 # --- read_imu_file: bad files are a ValueError naming the file (and line) -----------------------
@@ -189,7 +198,7 @@ def test_orient_writes_exactly_out_and_refuses_no_accelerometer(capsys, tmp_path
     acc = np.zeros_like(rec.acc)
     acc[::2] = np.nan
     np.savez(tmp_path / "noacc.npz", gyr=rec.gyr, acc=acc, mag=rec.mag)
-    for name in ("ours", "mahony"):
+    for name in ("complementary", "mahony"):
         code, _, err = run(capsys, "orient", tmp_path / "noacc.npz", "--rate", 75,
                            "--out", tmp_path / "x.npy", "--filter", name)
         assert code == 2 and "noacc.npz" in err and "accelerometer" in err
@@ -222,5 +231,5 @@ def test_magcal_leaves_no_json_when_the_header_cannot_be_written(capsys, tmp_pat
                      "--header", tmp_path / "mag_calibration.h")
     assert code == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["MAG.json", "mag_calibration.h", "raw.csv"]
-    back = calibration_from_json((tmp_path / "MAG.json").read_text(), "MAG.json")
+    back = mag_calibration_from_json((tmp_path / "MAG.json").read_text(), "MAG.json")
     np.testing.assert_allclose(back.hard_iron, sim.hard_iron, atol=2.0)

@@ -92,7 +92,7 @@ def test_one_camera_of_each_rig_still_triangulates_and_the_thesis_rule_does_not(
     blobs, owners = observe(point, rng, hide=hide)
     result = correspond(CAMERAS, blobs)
     assert check(result, point, owners) == {0}
-    assert result.to_json()[0]["cameras"] == ["left-high", "right-low"]
+    assert result.to_records()[0]["cameras"] == ["left-high", "right-low"]
     thesis = correspond(CAMERAS, blobs, CorrespondenceParameters(same_rig_only=True))
     assert len(thesis) == 0
 

@@ -2,8 +2,15 @@ import numpy as np
 import pytest
 
 from vreelab.camera import triangulation_covariance
-from vreelab.experiments import resting_marker, resting_positions
+from vreelab.experiments import (
+    resting_error_propagation,
+    resting_marker,
+    resting_positions,
+    resting_positions_summary,
+    resting_precision_table,
+)
 from vreelab.metrics import error_statistics, jitter_statistics
+from vreelab.sources.simulator import SimulatedWall
 
 
 @pytest.fixture(scope="module")
@@ -37,8 +44,47 @@ def test_resting_marker_jitter_follows_error_propagation_and_truth(runs):
         assert error["rms_mm"] < 0.2 and error["missing"] == 0
 
 
+def test_resting_marker_detects_the_blobs_of_each_frame_once(monkeypatch):
+    from vreelab.optical import tracker
+
+    calls = []
+    detect = tracker.detect_blobs
+
+    def counted(image, **options):
+        calls.append(image.shape)
+        return detect(image, **options)
+
+    monkeypatch.setattr(tracker, "detect_blobs", counted)
+    run = resting_marker(0.3, seed=1)
+    wall = SimulatedWall("resting-marker", seconds=0.3, seed=1)
+    assert len(calls) == sum(1 for _ in wall.frames())
+    # Nearly every frame of the resting marker holds the one marker.
+    assert sum(len(xy) for xy in run["blob_xy"].values()) > 0.95 * len(calls)
+
+
+def test_resting_tables_agree_with_the_run(runs):
+    table = resting_precision_table(runs).set_index(["centroid", "rig"])
+    for centroid, run in runs.items():
+        for rig in ("left", "right"):
+            stats = jitter_statistics(run[rig]["points"])
+            np.testing.assert_allclose(table.loc[(centroid, rig), ["std x (mm)", "std y (mm)", "std z (mm)"]]
+                                       .to_numpy(float), stats["std_mm"])
+    thesis = table.loc[("thesis", "-"), [f"half-range {a} (mm)" for a in "xyz"]]
+    np.testing.assert_allclose(thesis.to_numpy(float), [0.4, 0.26, 0.75])
+    propagation = resting_error_propagation(runs["weighted"]).set_index("rig")
+    for rig in ("left", "right"):
+        predicted = propagation.loc[rig, [f"predicted std {a}" for a in "xyz"]].to_numpy(float)
+        measured = propagation.loc[rig, [f"measured std {a}" for a in "xyz"]].to_numpy(float)
+        np.testing.assert_allclose(measured, predicted, rtol=0.35)
+
+
 def test_over_positions_subpixel_centroids_jitter_less_than_rounded_ones():
     result = resting_positions(4, 1.0, seed=3)
+    weighted_row, integer_row = resting_positions_summary(result, noise=1.0)
+    np.testing.assert_allclose([weighted_row[f"std_{a}_mm"] for a in "xyz"],
+                               result["weighted"]["std_mm"].reshape(-1, 3).mean(axis=0))
+    assert integer_row["max_distinct_values"] == result["integer"]["distinct"].max()
+    assert integer_row["std_ratio_to_weighted"] > 2
     weighted, integer = result["weighted"], result["integer"]
     np.testing.assert_array_equal(integer["distinct"] <= 6, True)  # 2-6 over 1-3 s (thesis: 2-3)
     np.testing.assert_array_equal(weighted["distinct"] > 10, True)

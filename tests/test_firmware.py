@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 
 from vreelab.inertial import (
-    FilterParameters,
+    ComplementaryFilter,
+    ComplementaryParameters,
     MagCalibration,
-    OrientationFilter,
     fit_magnetometer,
-    quat_multiply,
 )
 from vreelab.net import Quat, Raw, decode, find_free_base
+from vreelab.rotations import quat_multiply
 from vreelab.sim.imu import ImuModel, imu_scene, simulate_imu, tumbling_motion
 from vreelab.sources import firmware
 
@@ -115,10 +115,10 @@ def test_vectors_c_core_matches_python_over_10000_steps(build, language):
 
 
 def test_c_core_has_the_python_parameters(build):
-    """Every parameter of FilterParameters, with its default, exists in the C core."""
+    """Every parameter of ComplementaryParameters, with its default, exists in the C core."""
     output = subprocess.run([str(build["vectors_c"]), "--params"], capture_output=True, text=True, check=True)
     c_params = json.loads(output.stdout)
-    python_params = dataclasses.asdict(FilterParameters())
+    python_params = dataclasses.asdict(ComplementaryParameters())
     assert set(c_params) == set(python_params)
     for name, value in python_params.items():
         assert c_params[name] == pytest.approx(value, rel=1e-15), name
@@ -139,7 +139,7 @@ def test_vectors_c_mahony_matches_python(build):
 def test_vectors_detect_a_changed_filter():
     """The check has teeth: a filter that differs slightly (tau_acc 3.0 -> 3.3 s) fails it."""
     vectors = firmware.read_vectors(firmware.VECTORS_DIR / "orientation_vectors.bin")
-    f = OrientationFilter(FilterParameters(tau_acc_s=3.3), dtype="float32")
+    f = ComplementaryFilter(ComplementaryParameters(tau_acc_s=3.3), dtype="float32")
     start, n = 2000, 2000  # the fast rotation (the file starts at rest)
     q = []
     for i in range(start + n):
@@ -285,7 +285,7 @@ def test_magcal_listen_calibrates_from_the_host_build_s_raw_stream(build, tmp_pa
     import time
 
     from vreelab.cli import main
-    from vreelab.inertial import calibration_from_json
+    from vreelab.inertial import mag_calibration_from_json
 
     recording = simulate_imu(tumbling_motion(), 60.0, ImuModel(rate_hz=RATE_HZ), seed=11)
     path = tmp_path / "tumbling.csv"
@@ -308,7 +308,7 @@ def test_magcal_listen_calibrates_from_the_host_build_s_raw_stream(build, tmp_pa
     assert done["run"].returncode == 0 and code == 0
     sent = json.loads(done["run"].stdout)["sent"]
     assert sent == len(recording.t)
-    calibration = calibration_from_json((tmp_path / "mag.json").read_text())
+    calibration = mag_calibration_from_json((tmp_path / "mag.json").read_text())
     np.testing.assert_allclose(calibration.hard_iron, recording.hard_iron, atol=0.5)
     assert "MAG_HARD_IRON" in (tmp_path / "mag.h").read_text()
 

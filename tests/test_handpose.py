@@ -24,11 +24,12 @@ from vreelab.hand import (
     seed_skin_model,
     to_ycrcb,
 )
-from vreelab.live import HandPoseWorker, LatestValue, RgbFrame, hand_pose_stage
+from vreelab.live import HandPoseWorker, LatestValue, hand_pose_stage
 from vreelab.sim.hand import HandMotion, HandRenderer
-from vreelab.sim.params import MONK_SKIN_TONES_SRGB, SimParams
+from vreelab.sim.params import MONK_SKIN_TONES_SRGB, SimParameters
 from vreelab.sim.scenes import SCENES, build_scene
 from vreelab.sim.wall import build_cameras
+from vreelab.sources import Frame
 
 SKIN_BGR = (120, 150, 205)  # Cr about 150, Cb about 110: inside the fixed thresholds
 WALL_BGR = (160, 172, 176)
@@ -116,7 +117,7 @@ def test_empty_window_is_no_hand():
 
 def test_window_with_only_sleeve_and_holds_is_no_hand():
     image = np.full((240, 240, 3), WALL_BGR, np.uint8)
-    hp = SimParams().hand
+    hp = SimParameters().hand
     rng = np.random.default_rng(3)
     for k, rgb in enumerate(hp.hold_colors_srgb):
         center = tuple(int(v) for v in rng.uniform(20, 220, 2))
@@ -370,7 +371,7 @@ def test_worker_processes_the_newest_frame_and_drops_stale_ones():
     try:
         worker.submit_marker("m0")
         for k in range(10):
-            worker.submit_frame(RgbFrame(np.zeros((2, 2, 3), np.uint8), float(k)))
+            worker.submit_frame(Frame("rgb", k, float(k), np.zeros((2, 2, 3), np.uint8)))
             worker.submit_marker(f"m{k}")
         release.set()
         deadline = time.monotonic() + 5.0
@@ -391,10 +392,10 @@ def test_live_stage_cuts_the_window_from_a_frame_region(rgb_camera):
     image, _ = HandRenderer(rgb_camera, seed=0).render([state], region)
     _window, (truth,) = HandRenderer(rgb_camera, seed=0).render([state], box)
     process = hand_pose_stage(rgb_camera)
-    pose = process(RgbFrame(image, 0.0, region[:2]), state.marker_mm)
+    pose = process(Frame(rgb_camera.name, 0, 0.0, image, region[:2]), state.marker_mm)
     assert pose.found
     assert np.hypot(*(pose.palm_center - truth.palm_center)) < 0.5 * truth.palm_radius_px
-    assert process(RgbFrame(image, 0.0, region[:2]), None).found is False
+    assert process(Frame(rgb_camera.name, 0, 0.0, image, region[:2]), None).found is False
 
 
 def test_self_calibrating_model_keeps_the_lightest_and_darkest_tones(rgb_camera):
@@ -416,7 +417,7 @@ def test_live_stage_gives_no_hand_for_bad_markers(rgb_camera):
     box, _, _ = hand_window(rgb_camera, state.marker_mm)
     image, _ = HandRenderer(rgb_camera, seed=0).render([state], box)
     process = hand_pose_stage(rgb_camera)
-    frame = RgbFrame(image, 0.0, box[:2])
+    frame = Frame(rgb_camera.name, 0, 0.0, image, box[:2])
     behind = rgb_camera.center - 500 * rgb_camera.R[2]
     far_away = rgb_camera.center + 1e7 * rgb_camera.R[2]  # a tiny window
     for marker in ([np.nan, 0.0, 0.0], behind, far_away):
@@ -450,7 +451,7 @@ def test_worker_survives_failing_process_and_callback():
     worker = HandPoseWorker(process, on_result).start()
     try:
         for k in range(3):  # one frame at a time: none is dropped
-            worker.submit_frame(RgbFrame(np.zeros((2, 2, 3), np.uint8), float(k)))
+            worker.submit_frame(Frame("rgb", k, float(k), np.zeros((2, 2, 3), np.uint8)))
             assert done.acquire(timeout=5.0)
         assert worker.alive
     finally:
@@ -468,7 +469,7 @@ def test_worker_restarts_after_stop():
     worker.start()
     try:
         assert worker.alive
-        worker.submit_frame(RgbFrame(np.zeros((2, 2, 3), np.uint8), 7.0))
+        worker.submit_frame(Frame("rgb", 0, 7.0, np.zeros((2, 2, 3), np.uint8)))
         deadline = time.monotonic() + 5.0
         while worker.latest is None and time.monotonic() < deadline:
             time.sleep(0.005)

@@ -188,19 +188,19 @@ def test_find_spots_orders_by_brightness_and_merges_a_cut_spot():
 
 @pytest.fixture(scope="module")
 def real_frames():
-    folder = datasets.data_path("ir", "luo-3cam")
-    frames = []
-    for c in range(3):
-        for i in range(5):
-            path = folder / f"camera_{c}" / f"image_{i}.jpg"
-            bgr = read_image(path)
-            gray = ir_noise.reduce_to_gray(bgr)
-            overlay = ir_noise.overlay_mask(bgr)
-            spots = ir_noise.find_spots(gray, overlay)
-            fit = ir_noise.fit_spot(gray, spots[0], overlay)
-            frames.append({"camera": c, "image": i, "path": path, "bgr": bgr, "gray": gray,
-                           "overlay": overlay, "spots": spots, "fit": fit})
+    frames = ir_noise.load_real_frames()
+    for frame in frames:
+        frame["fit"] = ir_noise.fit_spot(frame["gray"], frame["spots"][0], frame["overlay"])
     return frames
+
+
+def test_real_frames_are_the_set_in_camera_order(real_frames):
+    folder = datasets.data_path("ir", "luo-3cam")
+    assert [(f["camera"], f["image"]) for f in real_frames] == [(c, i) for c in range(3) for i in range(5)]
+    for frame in real_frames[::4]:
+        path = folder / f"camera_{frame['camera']}" / f"image_{frame['image']}.jpg"
+        np.testing.assert_array_equal(frame["bgr"], read_image(path))
+        assert frame["path"] == path
 
 
 def test_real_frames_one_spot_outside_the_overlay(real_frames):
@@ -267,12 +267,11 @@ def test_real_spot_size_consistent_within_each_camera(real_frames):
 
 def test_real_background_is_black(real_frames):
     grays = np.stack([f["gray"] for f in real_frames])
-    exclude = []
+    exclude = np.stack([f["background_exclude"] for f in real_frames])
     for f in real_frames:
-        blobs = ir_noise.find_spots(f["gray"], f["overlay"], threshold_dn=20)
-        near = ir_noise.disc_mask(f["gray"].shape, blobs, 64)
-        exclude.append(ir_noise.jpeg_block_mask(f["overlay"] | near))
-    exclude = np.stack(exclude)
+        # The exclusion covers the overlay and every blob above 20 DN with a margin.
+        assert np.all(f["background_exclude"][f["overlay"]])
+        assert not np.any((f["gray"] > 20) & ~f["background_exclude"])
     fit = ir_noise.fit_background(grays, exclude)
     assert fit.zero_fraction > 0.999
     assert fit.above_10_fraction < 1e-5

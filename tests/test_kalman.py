@@ -1,3 +1,4 @@
+import json
 import math
 from dataclasses import replace
 
@@ -10,12 +11,10 @@ from vreelab.optical import (
     MarkerFilter,
     midframe_times,
     process_noise,
-    run_filter,
-    run_scaat,
     transition_matrix,
 )
 from vreelab.sim.climber import Climber
-from vreelab.sim.params import SimParams
+from vreelab.sim.params import SimParameters
 from vreelab.sim.scenes import build_scene
 from vreelab.sim.timing import frame_schedule
 from vreelab.sim.wall import build_cameras
@@ -88,7 +87,7 @@ def test_constant_velocity_truth_converges_well_below_the_measurement_noise():
     # A model that matches the truth (no acceleration, no decay: q -> 0, tau -> inf) averages the noise away.
     matched = KalmanParameters(acceleration_psd_mm2_s3=1.0, hold_acceleration_psd_mm2_s3=1.0,
                                velocity_time_constant_s=math.inf)
-    results = [run_filter(t, z[r], output_times=t, params=matched) for r in range(runs)]
+    results = [MarkerFilter(matched).update_batch(t, z[r], output_times=t) for r in range(runs)]
     error = np.stack([r["position"] for r in results]) - truth
     assert rms(error[:, 30:]) < 0.4 * noise  # after the first second
     # ... and the filter knows its error: the rms matches its own covariance.
@@ -99,7 +98,7 @@ def test_constant_velocity_truth_converges_well_below_the_measurement_noise():
     assert all(np.all(r["flag"] == "M") and r["accepted"].all() for r in results)
     # The default noise models without the decay (a hold model that allows sway): still well below.
     # (The climbing defaults, whose velocity decays, expect every motion to stop: about 1.8 mm here.)
-    coasting = np.stack([run_filter(t, z[r], output_times=t, params=COASTING)["position"]
+    coasting = np.stack([MarkerFilter(COASTING).update_batch(t, z[r], output_times=t)["position"]
                          for r in range(runs)])
     assert rms(coasting[:, 30:] - truth[30:]) < 0.65 * noise
 
@@ -113,12 +112,12 @@ def test_peek_does_not_change_the_filter_and_predict_matches_it():
     position, covariance = f.peek(f.t + 0.5 * FRAME_S)
     np.testing.assert_array_equal(f.x, x)
     np.testing.assert_array_equal(f.P, P)
-    assert f.status == "measured"
+    assert f.track_state == "measured"
     np.testing.assert_allclose(position, (9.5 * 30.0, 0.0, 300.0), atol=2.0)
     predicted, predicted_covariance = f.predict(f.t + 0.5 * FRAME_S)
     np.testing.assert_allclose(predicted, position)
     np.testing.assert_allclose(predicted_covariance, covariance)
-    assert f.status == "predicted"
+    assert f.track_state == "predicted"
 
 
 def test_single_model_prediction_in_steps_equals_one_step():
@@ -139,7 +138,7 @@ def test_midframe_output_doubles_the_rate_and_predicts_smooth_motion():
     rng = np.random.default_rng(RNG_SEED)
     t = np.arange(0.0, 6.0, FRAME_S)
     z = positions(t)[:, 0] + rng.normal(0.0, 1.0, (len(t), 3))
-    result = run_filter(t, z)
+    result = MarkerFilter().update_batch(t, z)
     out = result["t"]
     assert len(out) == 2 * len(t) - 1
     np.testing.assert_allclose(np.diff(out), FRAME_S / 2)
@@ -173,7 +172,7 @@ def test_real_timestamps_beat_an_assumed_frame_rate(climber):
     The filter on the real capture times (the host's stamps with their delivery
     jitter, clock offset removed) against the same filter fed k / 30 s.
     """
-    params = SimParams()
+    params = SimParameters()
     schedule = frame_schedule(20.0, params, np.random.default_rng(RNG_SEED), cameras_on_host=4)
     exposed = schedule.exposure_start_s[schedule.delivered]
     stamps = schedule.timestamp_s[schedule.delivered] - schedule.clock_offset_s
@@ -185,7 +184,7 @@ def test_real_timestamps_beat_an_assumed_frame_rate(climber):
     for m in range(4):
         z = truth[:, m] + rng.normal(0.0, 1.0, (len(stamps), 3))
         for name, times in (("real", stamps), ("fixed", assumed)):
-            result = run_filter(times, z, output_times=midframe_times(times))
+            result = MarkerFilter().update_batch(times, z, output_times=midframe_times(times))
             # The estimate at each frame and half-way to the next, against the truth at the true times.
             true_times = np.interp(result["t"], times, exposed)
             errors[name].append(result["position"] - climber.marker_positions(true_times)[:, m])
@@ -203,7 +202,7 @@ def test_occlusion_predicts_with_growing_covariance_then_loses_the_marker(params
     z = truth + rng.normal(0.0, 1.0, truth.shape)
     hidden = (t > 1.0) & (t < 1.8)  # 0.8 s without a measurement
     z[hidden] = np.nan
-    result = run_filter(t, z, params=params)
+    result = MarkerFilter(params).update_batch(t, z)
     out, flag = result["t"], result["flag"]
     gap = (out > 1.0) & (out < 1.8)
     last_seen = t[~hidden & (t <= 1.0)][-1]
@@ -224,30 +223,59 @@ def test_occlusion_predicts_with_growing_covariance_then_loses_the_marker(params
     assert flag[np.searchsorted(out, t[~hidden & (t > 1.8)][0])] == "M"
 
 
-def test_marker_filter_status_through_an_occlusion():
+def test_marker_filter_track_state_through_an_occlusion():
     p = KalmanParameters()
     f = MarkerFilter(p)
-    assert f.status == "lost"
+    assert f.track_state == "lost"
     f.initialize(0.0, (0.0, 0.0, 300.0))
-    assert f.status == "measured"
+    assert f.track_state == "measured"
     f.update_position(FRAME_S, (10.0, 0.0, 300.0))
     traces = []
     for dt in (0.1, 0.2, 0.3, 0.4, 0.5):
         position, covariance = f.predict(FRAME_S + dt)
-        assert f.status == "predicted"
+        assert f.track_state == "predicted"
         assert np.all(np.isfinite(position))
         traces.append(np.trace(covariance))
     assert np.all(np.diff(traces) > 0)
     position, covariance = f.predict(FRAME_S + p.max_prediction_s + 0.01)
-    assert f.status == "lost"
+    assert f.track_state == "lost"
     assert np.all(np.isnan(position)) and np.all(np.isnan(covariance))
     assert np.all(np.isnan(f.peek(2.0)[0]))
     # A pixel cannot restart a lost marker; a 3-D point does.
     camera = build_cameras(include_rgb=False)[0].camera
     assert not f.update_pixel(1.0, camera, (500.0, 900.0))
     assert f.update_position(1.1, (50.0, 0.0, 300.0))
-    assert f.status == "measured"
+    assert f.track_state == "measured"
     np.testing.assert_allclose(f.position, (50.0, 0.0, 300.0))
+
+
+def test_a_saved_state_continues_exactly():
+    """Saved inside an occlusion, restored through JSON into a fresh filter: the rest of the run
+    (3-D points, then a camera's pixels) is the uninterrupted run's, to the last bit."""
+    rng = np.random.default_rng(RNG_SEED)
+    t = np.arange(0.0, 3.0, FRAME_S)
+    truth = Climber(duration_s=3.0, seed=2).marker_positions(t)[:, 0]
+    z = truth + rng.normal(0.0, 1.0, truth.shape)
+    z[40:52] = np.nan  # hidden for 0.4 s: predicted, not lost
+    out = midframe_times(t)
+    cut = 46
+    whole = MarkerFilter()
+    expected = whole.update_batch(t, z, output_times=out)
+    first = MarkerFilter()
+    first.update_batch(t[:cut], z[:cut], output_times=out[out <= t[cut - 1]])
+    saved = json.loads(json.dumps(first.state()))
+    second = MarkerFilter().from_state(saved)
+    assert second.track_state_at(t[cut - 1]) == "predicted"
+    rest = second.update_batch(t[cut:], z[cut:], output_times=out[out > t[cut - 1]])
+    for key in ("position", "covariance", "velocity", "flag"):
+        np.testing.assert_array_equal(rest[key], expected[key][out > t[cut - 1]])
+    camera = build_cameras(include_rgb=False)[0].camera
+    uv = project_points(camera, truth[-1])
+    for f in (whole, second):
+        f.update_pixel(t[-1] + 0.01, camera, uv)
+    np.testing.assert_array_equal(second.x, whole.x)
+    np.testing.assert_array_equal(second.P, whole.P)
+    assert second.state() == whole.state()
 
 
 def test_gate_rejects_a_gross_outlier():
@@ -265,10 +293,10 @@ def test_gate_rejects_a_gross_outlier():
     np.testing.assert_allclose(f.mahalanobis(t_next, [good, outlier]),
                                [f.mahalanobis(t_next, good), f.mahalanobis(t_next, outlier)])
     assert not f.update_position(t_next, outlier)
-    assert f.status == "predicted"
+    assert f.track_state == "predicted"
     assert np.linalg.norm(f.position - good) < 5.0
     assert f.update_position(t_next + FRAME_S, linear_truth([t_next + FRAME_S])[0])
-    assert f.status == "measured"
+    assert f.track_state == "measured"
     # The same for one camera's pixel: 30 px off is far outside 0.2 px noise.
     camera = build_cameras(include_rgb=False)[0].camera
     t_pixel = t_next + 1.5 * FRAME_S
@@ -297,7 +325,7 @@ def test_process_noise_and_two_models_on_the_climber(climber):
     def score(params):
         errors, rejected = [], 0
         for m in range(4):
-            result = run_filter(t, z[:, m], output_times=out, params=params)
+            result = MarkerFilter(params).update_batch(t, z[:, m], output_times=out)
             errors.append(result["position"][30:] - truth_out[30:, m])
             rejected += int((~result["accepted"]).sum())
         errors = np.stack(errors)
@@ -357,7 +385,7 @@ def platform_observations(duration_s, phases, noise_px, seed):
     frames : list of dicts, one per camera frame (camera, start, mid, t, uv)
     positions : callable, the truth
     """
-    params = SimParams()
+    params = SimParameters()
     positions = build_scene("platform-horizontal", params).positions
     sims = build_cameras(params, include_rgb=False)
     exposure = params.camera.exposure_s
@@ -413,9 +441,12 @@ def scaat_and_paired_rms(noise_px=0.2, seed=RNG_SEED, duration_s=6.0):
     t0 = 0.2
     x0 = positions(np.array([t0]))[0, 0] + np.random.default_rng(seed).normal(0.0, 2.0, 3)
     params = KalmanParameters(pixel_noise_px=noise_px)
-    scaat = run_scaat(times, [s.camera for s in sims], camera_index, uv, t0, x0,
-                      output_times=grid, params=params)
-    scaat_own = run_scaat(times, [s.camera for s in sims], camera_index, uv, t0, x0, params=params)
+    cameras = [s.camera for s in sims]
+    filters = [MarkerFilter(params), MarkerFilter(params)]
+    for f in filters:
+        f.initialize(t0, x0)
+    scaat = filters[0].update_pixel_batch(times, cameras, camera_index, uv, output_times=grid)
+    scaat_own = filters[1].update_pixel_batch(times, cameras, camera_index, uv)
     late = scaat_own["t"] >= 0.5
     result = {"scaat": rms(scaat["position"] - truth),
               "scaat_own": rms(scaat_own["position"][late] - positions(scaat_own["t"][late])[:, 0]),
@@ -425,8 +456,8 @@ def scaat_and_paired_rms(noise_px=0.2, seed=RNG_SEED, duration_s=6.0):
     paired, paired_own = [], []
     for sigma in (1.0, 3.0, 10.0):  # the paired points' noise is unknown: give it its best R
         p = replace(params, position_noise_mm=sigma)
-        paired.append(rms(run_filter(pt, pz, output_times=grid, params=p)["position"] - truth))
-        own = run_filter(pt, pz, output_times=pt, params=p)
+        paired.append(rms(MarkerFilter(p).update_batch(pt, pz, output_times=grid)["position"] - truth))
+        own = MarkerFilter(p).update_batch(pt, pz, output_times=pt)
         paired_own.append(rms(own["position"][pt >= 0.5] - positions(pt[pt >= 0.5])[:, 0]))
     result["paired"], result["paired_own"] = min(paired), min(paired_own)
     return result
@@ -467,10 +498,16 @@ def test_bad_input_raises_value_errors_naming_the_argument():
     with pytest.raises(ValueError, match="camera"):
         f.update_pixel(1.1, "left-high", (1.0, 2.0))
     with pytest.raises(ValueError, match="measurements"):
-        run_filter([0.0, 0.1], np.zeros((3, 3)))
+        MarkerFilter().update_batch([0.0, 0.1], np.zeros((3, 3)))
     with pytest.raises(ValueError, match="all NaN"):
-        run_filter([0.0, 0.1], [[0.0, 0.0, 1.0], [np.nan, 0.0, 1.0]])
+        MarkerFilter().update_batch([0.0, 0.1], [[0.0, 0.0, 1.0], [np.nan, 0.0, 1.0]])
     with pytest.raises(ValueError, match="times"):
-        run_filter([0.1, 0.0], np.zeros((2, 3)))
+        MarkerFilter().update_batch([0.1, 0.0], np.zeros((2, 3)))
     with pytest.raises(ValueError, match="params"):
         MarkerFilter(params={"max_prediction_s": 1.0})
+    with pytest.raises(ValueError, match="not initialised"):
+        camera = build_cameras(include_rgb=False)[0].camera
+        MarkerFilter().update_pixel_batch([0.1], [camera], [0], [[1.0, 2.0]])
+    with pytest.raises(ValueError, match="mu"):
+        MarkerFilter().from_state({"t": None, "t_measured": None, "last_measured_position": None,
+                                   "models": []})

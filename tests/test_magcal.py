@@ -9,8 +9,8 @@ import pytest
 from vreelab.inertial import (
     MagAccumulator,
     MagCalibration,
-    calibration_from_json,
     fit_magnetometer,
+    mag_calibration_from_json,
 )
 from vreelab.sim.imu import imu_scene, simulate_imu, tumbling_motion
 from vreelab.sim.params import ImuModel
@@ -40,7 +40,7 @@ def test_recovers_hard_and_soft_iron(tumble):
 
 def _noise(rec):
     """The magnetometer noise of a recording: measured field minus the true field in the sensor frame."""
-    from vreelab.inertial import quat_conjugate, quat_rotate
+    from vreelab.rotations import quat_conjugate, quat_rotate
 
     return rec.mag - quat_rotate(quat_conjugate(rec.truth), rec.earth_field)
 
@@ -72,7 +72,7 @@ def test_accumulator_feeds_blocks_from_any_source(tumble):
 
 def test_json_and_header_round_trip(tumble):
     c = fit_magnetometer(tumble.mag_raw).calibration
-    back = calibration_from_json(c.to_json(), "MAG.json")
+    back = mag_calibration_from_json(c.to_json(), "MAG.json")
     np.testing.assert_allclose(back.soft_iron, c.soft_iron)
     np.testing.assert_allclose(back.hard_iron, c.hard_iron)
     header = c.c_header()
@@ -83,21 +83,21 @@ def test_json_and_header_round_trip(tumble):
     for broken, match in [({**data, "version": 2}, "version"), (missing, "hard_iron: missing"),
                           ({**data, "soft_iron": [[1, 0, 0], [0, 1, 0]]}, "soft_iron")]:
         with pytest.raises(ValueError, match=match):
-            calibration_from_json(json.dumps(broken), "MAG.json")
+            mag_calibration_from_json(json.dumps(broken), "MAG.json")
     text = c.to_json().replace(str(data["hard_iron"][0]), "NaN", 1)
     with pytest.raises(ValueError, match=r"MAG\.json: hard_iron"):
-        calibration_from_json(text, "MAG.json")
+        mag_calibration_from_json(text, "MAG.json")
     with pytest.raises(ValueError, match="hard_iron"):
         MagCalibration([np.nan, 0, 0], np.eye(3), 48.0)
     with pytest.raises(ValueError, match="not JSON"):
-        calibration_from_json("{", "MAG.json")
+        mag_calibration_from_json("{", "MAG.json")
     assert replace(ImuModel(), hard_iron_ut=0.0).hard_iron_ut == 0.0
 
 
 def test_json_checks_types_and_plausibility(tumble):
     c = fit_magnetometer(tumble.mag_raw).calibration
     data = json.loads(c.to_json())
-    good = calibration_from_json(json.dumps(data), "MAG.json")
+    good = mag_calibration_from_json(json.dumps(data), "MAG.json")
     np.testing.assert_allclose(good.apply(tumble.mag_raw[:5]), c.apply(tumble.mag_raw[:5]))
     skew = np.array(data["soft_iron"])
     skew[0, 1] += 0.01
@@ -122,15 +122,15 @@ def test_json_checks_types_and_plausibility(tumble):
     ]
     for broken, match in cases:
         with pytest.raises(ValueError, match=match) as info:
-            calibration_from_json(json.dumps(broken), "MAG.json")
+            mag_calibration_from_json(json.dumps(broken), "MAG.json")
         assert str(info.value).startswith("MAG.json: "), broken
     # Without the optional fields it loads; a symmetric matrix within rounding is accepted.
     minimal = {"version": 1, "hard_iron": [1, 2, 3], "soft_iron": [[1, 1e-12, 0], [0, 1, 0], [0, 0, 1]],
                "field_uT": 48}
-    loaded = calibration_from_json(json.dumps(minimal), "MAG.json")
+    loaded = mag_calibration_from_json(json.dumps(minimal), "MAG.json")
     assert loaded.field_ut == 48.0 and loaded.quality == {}
     with pytest.raises(ValueError, match=r"MAG\.json: not JSON"):
-        calibration_from_json("[" * 100_000 + "]" * 100_000, "MAG.json")
+        mag_calibration_from_json("[" * 100_000 + "]" * 100_000, "MAG.json")
 
 
 @pytest.mark.parametrize("value", [0.0, 37.5])

@@ -4,16 +4,8 @@ import cv2
 import numpy as np
 import pytest
 
-from vreelab.camera import Camera, load_cameras, save_cameras
-from vreelab.optical import (
-    apply_mask,
-    combine_masks,
-    interference_mask,
-    load_mask,
-    mask_for_camera,
-    roi_mask,
-    save_mask,
-)
+from vreelab.camera import Camera, load_cameras, load_mask, mask_for_camera, save_cameras, save_mask
+from vreelab.optical import apply_mask, combine_masks, interference_mask, roi_mask
 from vreelab.sources.frame import Frame
 from vreelab.sources.simulator import SimulatedWall
 

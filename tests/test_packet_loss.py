@@ -5,6 +5,8 @@ import pandas as pd
 import pytest
 from scripts import load_script
 
+from vreelab.experiments import loss_over_time, total_loss_over_time
+
 
 @pytest.fixture(scope="module")
 def tables(tmp_path_factory):
@@ -56,12 +58,15 @@ def test_relay_counts_match_its_log(tables):
 
 
 def test_loss_over_time_ends_at_the_receiver_count(tables):
-    module = load_script("packet_loss")
-    over_time = module.loss_over_time(tables["relay_arrivals"])
+    over_time = loss_over_time(tables["relay_arrivals"])
     final = over_time.groupby("stream")["lost"].last()
     relay = tables["relay"].set_index("stream")
     pd.testing.assert_series_equal(final.sort_index(), relay["lost"].sort_index(), check_names=False,
                                    check_dtype=False)
+    total = total_loss_over_time(over_time)
+    assert len(total) == len(over_time)
+    assert (total["arrival_us"].diff().dropna() >= 0).all()
+    assert total["lost"].iloc[-1] == relay["lost"].sum()
 
 
 def test_tables_written(tables):

@@ -7,37 +7,14 @@ import pytest
 from vreelab.camera import exposure_time
 from vreelab.cli import main
 from vreelab.datasets import data_path
+from vreelab.experiments import track_scene
 from vreelab.optical import (
     AllocationParameters,
-    AsyncTracker,
     KalmanParameters,
-    LimbAllocator,
-    PairedTracker,
     SingleMarkerAllocator,
-    interference_mask,
     pair_frames,
 )
 from vreelab.sources.simulator import SimulatedWall
-
-
-def scene_frames(scene, seconds, seed):
-    wall = SimulatedWall(scene, seconds=seconds, seed=seed)
-    empty = SimulatedWall("empty", seconds=1.0, seed=seed)
-    masks = {c.name: interference_mask(empty.frames([c.name])) for c in empty.ir_cameras}
-    return wall, masks, list(wall.frames()), [c for c in wall.cameras if c.role == "ir"]
-
-
-def errors(wall, outputs, settle_s=0.5):
-    t = np.array([o.t for o in outputs])
-    positions = np.array([o.positions for o in outputs])
-    truth = wall.marker_positions(t)
-    keep = t > settle_s
-    return np.linalg.norm(positions[keep] - truth[keep], axis=2), positions[keep]
-
-
-@pytest.fixture(scope="module")
-def platform():
-    return scene_frames("platform-horizontal", 3.0, 1)
 
 
 def single_marker():
@@ -46,40 +23,68 @@ def single_marker():
     return SingleMarkerAllocator(AllocationParameters(kalman=kalman))
 
 
+@pytest.fixture(scope="module")
+def platform():
+    return {tracker: track_scene("platform-horizontal", 3.0, seed=1, tracker=tracker,
+                                 allocator=single_marker()) for tracker in ("async", "paired")}
+
+
 def test_async_tracking_of_the_platform_beats_the_thesis_pairing(platform):
-    wall, masks, frames, cameras = platform
-    scaat = AsyncTracker(cameras, masks=masks, allocator=single_marker()).run(iter(frames))
-    paired = PairedTracker(cameras, masks=masks, allocator=single_marker()).run(iter(frames))
-    e_scaat, _ = errors(wall, scaat)
-    e_paired, _ = errors(wall, [o for o in paired if o.flags[0] == "M"])
-    rms_scaat = float(np.sqrt(np.nanmean(e_scaat**2)))
-    rms_paired = float(np.sqrt(np.nanmean(e_paired**2)))
-    assert np.isfinite(e_scaat).mean() > 0.95
-    assert rms_scaat < 3.0  # 1 m/s, unsynchronised cameras (phases within a frame period)
-    assert rms_scaat < rms_paired
+    marker = platform["async"]["names"][0]
+    scaat = platform["async"]["limbs"][marker]
+    paired = platform["paired"]["limbs"][marker]
+    assert scaat["tracked_fraction"] > 0.95
+    assert scaat["error"]["rms_mm"] < 3.0  # 1 m/s, unsynchronised cameras (phases within a frame period)
+    assert scaat["error"]["rms_mm"] < paired["measured_error"]["rms_mm"]
+    # The statistics are those of the outputs against the truth at their times.
+    run = platform["async"]
+    keep = run["settled"]
+    e = np.linalg.norm(run["positions"][keep, 0] - run["truth"][keep, 0], axis=1)
+    np.testing.assert_allclose(scaat["error"]["rms_mm"], np.sqrt(np.nanmean(e**2)))
+    wall = SimulatedWall("platform-horizontal", seconds=3.0, seed=1)
+    np.testing.assert_allclose(run["truth"], wall.marker_positions(run["t"]))
 
 
 def test_paired_tracker_doubles_the_rate_with_midframe_predictions(platform):
-    _, masks, frames, cameras = platform
-    outputs = PairedTracker(cameras, masks=masks, allocator=single_marker()).run(iter(frames))
-    flags = [o.flags[0] for o in outputs[10:]]
+    run = platform["paired"]
+    flags = list(run["flags"][10:, 0])
     assert set(flags[1::2]) == {"P"}  # every second output is the mid-frame prediction
     assert flags[::2].count("M") > 0.95 * len(flags[::2])
-    t = np.array([o.t for o in outputs])
+    t = run["t"]
     assert np.all(np.diff(t[1::2] - t[0::2]) < 0.02)
-    rate = (len(outputs) - 1) / (t[-1] - t[0])
+    rate = (len(t) - 1) / (t[-1] - t[0])
     assert 50 < rate < 70  # frame sets at about 30 Hz, outputs at about 60 Hz
+    measured = run["limbs"][run["names"][0]]["rate_hz"]
+    assert measured == pytest.approx(np.sum(run["flags"][:, 0] == "M") / 3.0)
+    assert 25 < measured < 35
 
 
 def test_async_tracker_keeps_the_climbers_four_limbs_apart():
-    wall, masks, frames, cameras = scene_frames("climber", 6.0, 1)
-    outputs = AsyncTracker(cameras, masks=masks, allocator=LimbAllocator()).run(iter(frames))
-    e, positions = errors(wall, outputs, settle_s=1.0)
-    tracked = np.isfinite(positions[..., 0])
+    run = track_scene("climber", 6.0, seed=1, settle_s=1.0)
+    keep = run["settled"]
+    e = np.linalg.norm(run["positions"][keep] - run["truth"][keep], axis=2)
+    tracked = np.isfinite(run["positions"][keep][..., 0])
     assert tracked.mean() > 0.9
     # A swapped or misallocated limb would be off by hundreds of mm.
     assert np.nanpercentile(e, 99) < 30.0
     assert np.sqrt(np.nanmean(e**2)) < 5.0
+    assert set(run["stages_ms"]) >= {"blobs", "kalman"}
+    for k, limb in enumerate(run["names"]):
+        figures = run["limbs"][limb]
+        np.testing.assert_allclose(figures["tracked_fraction"], tracked[:, k].mean())
+        assert figures["error"]["rms_mm"] < 5.0
+
+
+def test_track_scene_reports_progress_in_frames():
+    calls = []
+    run = track_scene("platform-vertical", 0.3, seed=2, tracker="paired", allocator=single_marker(),
+                      progress=lambda done, total: calls.append((done, total)))
+    total = calls[-1][1]
+    assert calls == [(k, total) for k in range(1, total + 1)]
+    assert total > 30  # four cameras at about 30 fps for 0.3 s
+    assert len(run["t"]) > 0
+    with pytest.raises(ValueError, match="tracker"):
+        track_scene("climber", 0.2, tracker="scaat")
 
 
 def test_exposure_time_follows_the_rolling_shutter():

@@ -34,7 +34,7 @@ def test_recording_round_trip_keeps_frames_timestamps_and_truth(platform_recordi
     truth = wall.truth(first["camera"], int(first["index"]))
     assert first["exposure_start_s"] == pytest.approx(truth.exposure_start_s, abs=1e-9)
     t = np.random.default_rng(0).uniform(0, 0.39, 50)
-    np.testing.assert_allclose(recording.marker_truth(t), wall.marker_positions(t), atol=0.01)
+    np.testing.assert_allclose(recording.marker_positions(t), wall.marker_positions(t), atol=0.01)
 
 
 def test_broken_recordings_name_the_file_and_field(platform_recording, tmp_path):

@@ -5,13 +5,13 @@ import pytest
 
 from vreelab import calibration
 from vreelab.camera import Camera, project_points
-from vreelab.sim.params import SimParams
+from vreelab.sim.params import SimParameters
 from vreelab.sim.render import IRRenderer
 from vreelab.sim.timing import frame_schedule
 from vreelab.sim.wall import IR_CAMERA_NAMES, build_cameras
 from vreelab.sources.simulator import SimulatedWall
 
-QUIET = replace(SimParams(), noise=replace(SimParams().noise, background_dn=0.0, read_noise_dn=0.0,
+QUIET = replace(SimParameters(), noise=replace(SimParameters().noise, background_dn=0.0, read_noise_dn=0.0,
                                             shot_noise_dn=0.0))
 
 
@@ -133,12 +133,12 @@ def test_frames_come_in_exposure_order_with_truth():
     assert starts == sorted(starts)
     assert {f.camera for f in frames} == set(IR_CAMERA_NAMES)
     truth = wall.truth(frames[0].camera, frames[0].index)
-    assert truth.line_time_s == pytest.approx(SimParams().camera.line_time_s)
+    assert truth.line_time_s == pytest.approx(SimParameters().camera.line_time_s)
     assert truth.visible.tolist() == [True]
 
 
 def test_unsynchronised_cameras_have_their_own_phase_and_crowded_hosts_fluctuate():
-    params = SimParams()
+    params = SimParameters()
     rng = np.random.default_rng(0)
     period = params.camera.frame_period_s
     two = [frame_schedule(60.0, params, rng, cameras_on_host=2) for _ in range(4)]
@@ -188,7 +188,7 @@ def test_camera_file_of_the_simulation_is_the_truth(tmp_path):
     assert [c.image_size for c in loaded[:4]] == [(1080, 1920)] * 4
     assert loaded[4].image_size == (1920, 1080) and loaded[4].role == "rgb"
     # RGB camera at 1.4 m above the floor, IR cameras 2 m apart per rig.
-    floor = SimParams().layout.wall_y_mm[0]
+    floor = SimParameters().layout.wall_y_mm[0]
     assert loaded[4].center[1] - floor == pytest.approx(1400.0)
     assert loaded[0].center[1] - loaded[1].center[1] == pytest.approx(2000.0)
     # Diagonal field of view 78 degrees at 1920 x 1080.

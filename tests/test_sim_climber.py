@@ -3,8 +3,8 @@ from itertools import pairwise
 import numpy as np
 import pytest
 
+from vreelab.conventions import LIMBS
 from vreelab.sim.climber import (
-    MARKER_NAMES,
     BodyDimensions,
     Climber,
     MotionParameters,
@@ -53,7 +53,10 @@ def select(solids, names):
 
 # ---------------------------------------------------------------- dimensions
 def test_marker_order_is_the_stream_order():
-    assert MARKER_NAMES == ("left_hand", "left_foot", "right_hand", "right_foot")
+    assert LIMBS == ("left_hand", "left_foot", "right_hand", "right_foot")
+    markers = Climber(duration_s=2.0).marker_positions(0.0)
+    assert markers[0, 0] < markers[2, 0] and markers[1, 0] < markers[3, 0]  # left at smaller x
+    assert min(markers[0, 1], markers[2, 1]) > max(markers[1, 1], markers[3, 1])  # hands above feet
 
 
 def test_segment_lengths_scale_with_stature_and_can_be_overridden():

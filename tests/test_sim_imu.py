@@ -6,7 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from vreelab.inertial import quat_conjugate, quat_rotate
+from vreelab.rotations import quat_conjugate, quat_rotate
 from vreelab.sim.imu import (
     IMU_SCENES,
     MagneticDisturbance,
@@ -17,14 +17,14 @@ from vreelab.sim.imu import (
     tumbling_motion,
     wall_to_enu,
 )
-from vreelab.sim.params import ImuModel, SimParams
+from vreelab.sim.params import ImuModel, SimParameters
 
 
 def test_earth_field_of_vienna():
     field = earth_field()
     assert math.isclose(np.linalg.norm(field), 48.0)
     assert math.isclose(math.degrees(math.atan2(-field[2], field[1])), 64.0)
-    assert SimParams().imu == ImuModel()
+    assert SimParameters().imu == ImuModel()
 
 
 def test_resting_noise_and_bias_follow_the_model():

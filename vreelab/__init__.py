@@ -43,7 +43,7 @@ _NAMES = {
     "AsyncTracker": "optical", "TrackerParameters": "optical",
     "HandPoseEstimator": "hand", "HandPoseParameters": "hand", "HandPose": "hand",
     "estimate_hand_pose": "hand", "hand_window": "hand", "segment_skin": "hand", "SkinModel": "hand",
-    "MahonyFilter": "inertial", "OrientationFilter": "inertial", "fit_magnetometer": "inertial",
+    "MahonyFilter": "inertial", "ComplementaryFilter": "inertial", "fit_magnetometer": "inertial",
     "MagCalibration": "inertial", "Alignment": "inertial",
     "encode": "net", "decode": "net", "Receiver": "net", "Transmitter": "net",
     "Frame": "sources", "read_recording": "sources", "SimulatedWall": "sources",

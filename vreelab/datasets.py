@@ -1,4 +1,4 @@
-"""Where the small real data sets that tests, notebooks and the demo use are found.
+"""Where the small real data sets that tests, notebooks and the demo use are found, and their readers.
 
 They ship in the repository's ``data/`` folder (each with its licence and
 attribution); ``VREELAB_DATA`` points elsewhere if set.
@@ -37,7 +37,7 @@ def luo3cam_cameras(folder=None):
 
     Returns
     -------
-    list of vreelab.geometry.Camera
+    list of vreelab.camera.Camera
         ``camera_0``, ``camera_1``, ``camera_2``, 640 x 480.
     """
     import json
@@ -94,7 +94,6 @@ def hand_photos(folder=None) -> list[dict]:
     except (OSError, KeyError, ValueError, TypeError, csv.Error) as exc:
         raise ValueError(f"{labels}: cannot read the hand labels ({exc})") from None
     return photos
-
 
 
 def photo_window(box, side_px: int = 480) -> tuple[int, int, int, int]:

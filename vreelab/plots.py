@@ -98,6 +98,13 @@ def show_bgr(ax, image, title=None):
     return ax
 
 
+def show_board_views(axes, images, views, titles, pattern_size=None):
+    """Each image with its detected board corners (:func:`draw_corners`), one per axes."""
+    for ax, image, view, title in zip(axes, images, views, titles, strict=True):
+        show_bgr(ax, draw_corners(image, view, pattern_size), title)
+    return axes
+
+
 def _short(name: str) -> str:
     return name.rsplit(".", 1)[0]
 
@@ -274,6 +281,20 @@ def plot_hand_features(axes, window_bgr, pose, title=None):
     return axes
 
 
+def plot_ycbcr_windows(axes, windows, titles):
+    """:func:`plot_ycbcr_channels` of each window on one row of ``axes`` (R, 4)."""
+    for row, window, title in zip(axes, windows, titles, strict=True):
+        plot_ycbcr_channels(row, window, title=title)
+    return axes
+
+
+def plot_hand_poses(axes, windows, poses, titles):
+    """:func:`plot_hand_features` of each window and its pose on one row of ``axes`` (R, 4)."""
+    for row, window, pose, title in zip(axes, windows, poses, titles, strict=True):
+        plot_hand_features(row, window, pose, title=title)
+    return axes
+
+
 def plot_opening_width(ax, t, truth, estimates, ylabel="opening width (px)"):
     """Opening width over time: the truth (line) and estimates (dots, NaN where no hand)."""
     ax.plot(t, truth, "k-", lw=1.5, label="truth")
@@ -312,7 +333,7 @@ def plot_skin_tone_study(axes, table, tones_srgb):
 # ---------------------------------------------------------------- orientation (thesis 6.2.3)
 def plot_rest_deviation(ax, t, q, title=None):
     """A resting tracker's deviation per axis from its mean orientation, deg (thesis Fig. 6.8)."""
-    from .inertial import rest_deviation
+    from .metrics import rest_deviation
 
     deviation = np.degrees(rest_deviation(q))
     for axis, color in zip("xyz", ("tab:red", "tab:green", "tab:blue"), strict=True):
@@ -324,9 +345,16 @@ def plot_rest_deviation(ax, t, q, title=None):
         ax.set_title(title)
 
 
+def plot_rest_deviations(axes, t, estimates: dict, titles):
+    """:func:`plot_rest_deviation` of each estimate (name -> (N, 4) quaternions) on its own axes."""
+    for ax, q, title in zip(axes, estimates.values(), titles, strict=True):
+        plot_rest_deviation(ax, t, q, title)
+    return axes
+
+
 def plot_heading(ax, t, estimates: dict, truth=None, title=None):
     """Heading (deg, from north towards east) of sensor-to-ENU orientations (thesis Fig. 6.10)."""
-    from .inertial import quat_rotate
+    from .rotations import quat_rotate
 
     def heading(q):
         x = quat_rotate(q, [1.0, 0.0, 0.0])
@@ -345,7 +373,7 @@ def plot_heading(ax, t, estimates: dict, truth=None, title=None):
 
 def plot_orientation_error(ax, t, estimates: dict, truth, title=None):
     """Total orientation error against truth over time, deg."""
-    from .inertial import orientation_errors
+    from .metrics import orientation_errors
 
     for name, q in estimates.items():
         ax.plot(t, np.degrees(orientation_errors(q, truth)[0]), lw=0.9, label=name)
@@ -369,3 +397,306 @@ def plot_mag_cloud(ax, raw, calibrated, field_ut=None, every=3):
     ax.set_ylabel("y (uT)")
     ax.set_zlabel("z (uT)")
     ax.legend(fontsize="small")
+
+
+# ---------------------------------------------------------------- the real IR frames' noise fit
+def plot_spot_profile(ax, rho, values, radius_px, psf_sigma_px, level_dn, max_radius_px=12.0,
+                      data_label="real pixels", model_label=None):
+    """A spot's pixels against their distance from its centre, with the simulator's profile
+    (:func:`vreelab.sim.markers.spot_profile`, clipped to 8 bits).
+
+    Parameters
+    ----------
+    rho, values : array_like of shape (N,)
+        Distance, px, and grey level, DN (:func:`vreelab.experiments.ir_noise.radial_profile`).
+    radius_px, psf_sigma_px, level_dn : float
+        The drawn profile's disc radius and PSF, px, and level, DN.
+    """
+    from .sim.markers import spot_profile
+
+    ax.plot(rho, values, ".", ms=3, alpha=0.5, label=data_label)
+    r = np.linspace(0, max_radius_px, 200)
+    ax.plot(r, np.clip(spot_profile(r, radius_px, psf_sigma_px, level_dn), 0, 255), label=model_label)
+    ax.set_xlabel("distance from the spot centre (px)")
+    ax.set_ylabel("grey level (DN)")
+    ax.legend(fontsize=8)
+    return ax
+
+
+def plot_level_fractions(ax, fractions: dict):
+    """Bars of the fraction of pixels per grey level, side by side, log scale.
+
+    ``fractions`` maps a label to the fractions at levels 0, 1, ...
+    (:func:`vreelab.experiments.ir_noise.level_fractions`).
+    """
+    width = 0.8 / len(fractions)
+    for k, (label, values) in enumerate(fractions.items()):
+        levels = np.arange(len(values))
+        ax.bar(levels + (k - (len(fractions) - 1) / 2) * width, values, width=width, label=label)
+    ax.set_yscale("log")
+    ax.set_xlabel("grey level (DN)")
+    ax.set_ylabel("fraction of pixels")
+    ax.legend(fontsize=8)
+    return ax
+
+
+# ---------------------------------------------------------------- optical tracking (thesis 5.2.1, 6.1, 6.2)
+def plot_masked_blobs(axes, cameras, frames: dict, masks: dict, blobs: dict, masked_dn=60):
+    """One IR frame per camera with its masked pixels grey and its blobs circled.
+
+    Parameters
+    ----------
+    axes : sequence of matplotlib Axes, one per camera
+    cameras : sequence of Camera
+    frames, masks, blobs : dict of camera name -> Frame, bool mask (True: used), Blobs
+    masked_dn : int
+        Grey level drawn for the masked pixels.
+    """
+    from .optical import apply_mask
+
+    for ax, cam in zip(axes, cameras, strict=True):
+        shown = apply_mask(frames[cam.name].image, masks[cam.name])
+        shown[~masks[cam.name]] = masked_dn
+        ax.imshow(shown, cmap="gray", vmin=0, vmax=255)
+        xy = blobs[cam.name].xy
+        ax.plot(xy[:, 0], xy[:, 1], "o", mfc="none", mec="lime", ms=12)
+        ax.set_title(f"{cam.name}: {len(xy)} blobs (grey: masked)", fontsize=9)
+        ax.set_axis_off()
+    return axes
+
+
+def plot_epipolar_lines(ax, image_b, camera_a, camera_b, xy_a, xy_b=None, points=None, depth_mm=3000.0):
+    """Epipolar lines of camera a's blobs in camera b's image, with b's blobs (circles) and
+    3-D points reprojected into b (crosses).
+
+    Each line is traced in b's normalised coordinates and mapped back through b's
+    distortion, so it bends as the image does.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    image_b : ndarray of shape (H, W), uint8
+    camera_a, camera_b : Camera
+        With poses.
+    xy_a : array_like of shape (Na, 2), px
+        Blobs of camera a.
+    xy_b : array_like of shape (Nb, 2), px, optional
+    points : array_like of shape (M, 3), mm, optional
+    depth_mm : float
+        Distance along b's rays at which the line's points are projected.
+    """
+    from .camera import project_points, undistort_points
+
+    a, b = camera_a, camera_b
+    ax.imshow(image_b, cmap="gray", vmin=0, vmax=255)
+    R = b.R @ a.R.T
+    t = b.t - R @ a.t
+    E = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) @ R
+    for xy in undistort_points(a, np.asarray(xy_a, float).reshape(-1, 2)):
+        line = E @ np.append(xy, 1.0)  # in b's normalised coordinates: l . (x, y, 1) = 0
+        xs = np.linspace(-0.6, 0.6, 200)
+        ys = -(line[0] * xs + line[2]) / line[1]
+        rays = np.column_stack([xs, ys, np.ones_like(xs)]) @ b.R  # in world directions
+        uv = project_points(b, b.center + depth_mm * rays)
+        ax.plot(uv[:, 0], uv[:, 1], lw=0.8)
+    if xy_b is not None:
+        xy_b = np.asarray(xy_b, float).reshape(-1, 2)
+        ax.plot(xy_b[:, 0], xy_b[:, 1], "o", mfc="none", mec="lime", ms=10)
+    if points is not None:
+        reprojected = project_points(b, points)
+        ax.plot(reprojected[:, 0], reprojected[:, 1], "x", color="red", ms=8)
+    ax.set_xlim(0, b.image_size[0])
+    ax.set_ylim(b.image_size[1], 0)
+    ax.set_title(f"epipolar lines of {a.name}'s blobs in {b.name}", fontsize=9)
+    return ax
+
+
+def plot_resting_deviations(axes, runs: dict, rig: str = "left", bins=40):
+    """Histograms of a resting marker's deviation from the truth per axis, one row per run.
+
+    Parameters
+    ----------
+    axes : ndarray of shape (R, 3) of matplotlib Axes
+    runs : dict of centroid name -> result of :func:`vreelab.experiments.resting_marker`
+    rig : str
+    """
+    for row, (centroid, run) in enumerate(runs.items()):
+        points = run[rig]["points"]
+        for k, axis in enumerate("xyz"):
+            axes[row, k].hist(points[:, k] - run["truth"][k], bins=bins)
+            axes[row, k].set_title(f"{centroid} centroids, {axis} ({rig} rig)", fontsize=9)
+            axes[row, k].set_xlabel("deviation from truth (mm)")
+    return axes
+
+
+def plot_platform_paths(axes, results):
+    """The measured positions of both trackers of rotating-platform runs (after the settling
+    time), one panel per run: seen from above for the horizontal platform, from the front for
+    the vertical one.
+
+    ``results`` are results of :func:`vreelab.experiments.rotating_platform`, one per axes.
+    """
+    from .experiments.optical import TRACKERS, measured_path
+
+    for ax, result in zip(axes, results, strict=True):
+        horizontal = result["scene"].endswith("horizontal")
+        i, j = (0, 2) if horizontal else (0, 1)
+        for tracker, label in TRACKERS.items():
+            p = measured_path(result[tracker])
+            ax.plot(p[:, i], p[:, j], ".", ms=2, label=label)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel("z (mm)" if horizontal else "y (mm)")
+        ax.set_title(result["scene"])
+        ax.legend(fontsize=8)
+    return axes
+
+
+# ---------------------------------------------------------------- network (thesis 6.4.2)
+#: Message types of the streams, in the order the network figures show them.
+MESSAGE_KINDS = ("Pos", "Quat", "Hand", "Pose")
+
+
+def plot_latency_histograms(axes, runs: dict, bins: dict):
+    """Histograms of every datagram's latency, one row per run and one panel per message type.
+
+    Parameters
+    ----------
+    axes : ndarray of shape (R, 4) of matplotlib Axes
+    runs : dict of link name -> result of :func:`vreelab.experiments.run_streams`
+    bins : dict of link name -> bin edges, ms (latencies above the last edge go in the last bin)
+    """
+    from .net import PORTS, STREAM_PORTS
+
+    for row, (name, run) in enumerate(runs.items()):
+        arrivals = run["arrivals"]
+        latency_ms = (arrivals["arrival_us"] - arrivals["t_us"]) / 1000.0
+        for ax, kind in zip(axes[row], MESSAGE_KINDS, strict=True):
+            for stream in run["ports"]:
+                if PORTS[STREAM_PORTS[stream]][1] != kind:
+                    continue
+                chosen = arrivals["stream"] == stream
+                ax.hist(latency_ms[chosen].clip(upper=bins[name][-1]), bins=bins[name], histtype="step",
+                        label=stream)
+            ax.set_yscale("log")
+            ax.set_title(f"{kind}, {name} link", fontsize=10)
+            ax.set_xlabel("latency (ms)")
+            ax.legend(fontsize=7)
+        axes[row, 0].set_ylabel("datagrams")
+    return axes
+
+
+def plot_loss_over_time(axes, over_time: dict, total: dict, start_us: dict):
+    """The receiver's cumulative lost count per stream (thin, coloured by message type) and of all
+    streams together (thick), over the time since the link's start, one panel per link.
+
+    Parameters
+    ----------
+    axes : sequence of matplotlib Axes, one per link
+    over_time : dict of link name -> DataFrame of :func:`vreelab.experiments.loss_over_time`
+    total : dict of link name -> DataFrame of :func:`vreelab.experiments.total_loss_over_time`
+    start_us : dict of link name -> the time axis' origin, us
+    """
+    from .net import PORTS, STREAM_PORTS
+
+    colours = dict(zip(MESSAGE_KINDS, ["C0", "C1", "C2", "C3"], strict=True))
+    for ax, name in zip(axes, over_time, strict=True):
+        start, labelled = start_us[name], set()
+        for stream, group in over_time[name].groupby("stream", sort=False):
+            kind = PORTS[STREAM_PORTS[stream]][1]
+            ax.step((group["arrival_us"] - start) * 1e-6, group["lost"], where="post", color=colours[kind],
+                    alpha=0.5, lw=1, label=None if kind in labelled else f"{kind} streams")
+            labelled.add(kind)
+        ax.step((total[name]["arrival_us"] - start) * 1e-6, total[name]["lost"], where="post", color="k",
+                lw=2, label="all streams")
+        ax.set_title(f"cumulative lost, {name} link", fontsize=10)
+        ax.set_xlabel("time (s)")
+        ax.yaxis.get_major_locator().set_params(integer=True)
+    return axes
+
+
+# ---------------------------------------------------------------- the simulated wall
+def plot_marker_crops(axes, wall, frames, truths, positions, half_px: int = 25):
+    """Each camera's frame cropped around the first marker it sees, titled with the markers the
+    body hides from it and those outside its image (``half_px`` from the border or beyond).
+
+    Parameters
+    ----------
+    axes : sequence of matplotlib Axes, one per IR camera of ``wall``
+    wall : vreelab.sources.simulator.SimulatedWall
+    frames, truths : sequences of Frame and FrameTruth, one per IR camera, in ``wall.ir_cameras`` order
+    positions : ndarray of shape (M, 3)
+        The markers at the frames' time, mm.
+    """
+    from .camera import project_points
+
+    names = wall.marker_names
+    for ax, frame, truth, sim_camera in zip(axes, frames, truths, wall.ir_cameras, strict=True):
+        uv = project_points(sim_camera.camera, positions)
+        width, height = sim_camera.camera.image_size
+        in_view = (uv[:, 0] > half_px) & (uv[:, 0] < width - half_px) \
+            & (uv[:, 1] > half_px) & (uv[:, 1] < height - half_px)
+        hidden = [n for n, vis in zip(names, truth.visible, strict=True) if not vis]
+        outside = [n for n, ok in zip(names, in_view, strict=True) if not ok]
+        shown = np.flatnonzero(truth.visible & in_view)
+        ax.imshow(frame.image, cmap="gray", vmin=0, vmax=255)
+        if len(shown):
+            u, v = np.round(uv[shown[0]]).astype(int)
+            ax.set_xlim(u - half_px, u + half_px)
+            ax.set_ylim(v + half_px, v - half_px)
+        label = names[shown[0]] if len(shown) else "no marker in view"
+        ax.set_title(f"{label}; hidden: {', '.join(hidden) or 'none'}; "
+                     f"outside: {', '.join(outside) or 'none'}", fontsize=7)
+    return axes
+
+
+def plot_marker_paths(ax, paths, names, title="marker paths, front view"):
+    """Front view (x-y) of marker paths (T, M, 3) mm, one line per marker name."""
+    for m, name in enumerate(names):
+        ax.plot(paths[:, m, 0], paths[:, m, 1], lw=1, label=name)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    return ax
+
+
+def plot_marker_speeds(ax, times, velocities, names):
+    """Speed of each marker over time: ``velocities`` (T, M, 3) mm/s at ``times`` (T,) s, in m/s."""
+    for m, name in enumerate(names):
+        ax.plot(times, np.linalg.norm(velocities[:, m], axis=1) / 1000, lw=0.8, label=name)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("speed (m/s)")
+    ax.legend(fontsize=8)
+    return ax
+
+
+def plot_exposure_phases(ax, schedules: dict, frames: int = 6):
+    """The exposure starts of each camera's first ``frames`` frames, one row per camera (ms).
+
+    ``schedules`` maps a camera name to its :class:`vreelab.sim.timing.FrameSchedule`.
+    """
+    names = list(schedules)
+    for row, name in enumerate(names):
+        starts = schedules[name].exposure_start_s[:frames]
+        ax.plot(starts * 1000, np.full(len(starts), row), "|", ms=20, label=name)
+    ax.set_yticks(range(len(names)), names)
+    ax.set_xlabel("exposure start of the first frames (ms)")
+    return ax
+
+
+def plot_delivery_intervals(ax, intervals: dict, bins=None):
+    """Histograms of the intervals between delivered frames (log scale), one per host load.
+
+    ``intervals`` is :func:`vreelab.experiments.delivery_intervals`' result; ``bins`` (ms)
+    default to 1 ms from 20 to 89 ms.
+    """
+    bins = np.arange(20, 90, 1.0) if bins is None else bins
+    for hosts, entry in intervals.items():
+        ax.hist(entry["intervals_ms"], bins=bins, histtype="step",
+                label=f"{hosts} webcams on the host ({entry['dropped_percent']:.1f} % dropped)")
+    ax.set_xlabel("interval between delivered frames (ms)")
+    ax.set_yscale("log")
+    ax.legend(fontsize=8)
+    return ax

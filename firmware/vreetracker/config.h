@@ -22,7 +22,7 @@
 #ifndef VREE_RATE_HZ
 #define VREE_RATE_HZ 100
 #endif
-/* 0: our orientation filter (vreelab.ahrs.OrientationFilter); 1: the thesis' Mahony filter. */
+/* 0: the complementary filter (vreelab.inertial.ComplementaryFilter); 1: the thesis' Mahony filter. */
 #ifndef VREE_FILTER_MAHONY
 #define VREE_FILTER_MAHONY 0
 #endif

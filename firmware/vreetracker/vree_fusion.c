@@ -1,8 +1,8 @@
 /* Portable orientation-filter core (see vree_fusion.h). Every expression follows
- * vreelab/ahrs.py in the same order of operations, so that single-precision results agree with
- * the Python float32 mode to rounding. Python compares float32 values with Python floats in
- * float32 (NumPy 2 promotion), and float(x) with Python floats in double; the constants below
- * are rounded to give the same answers. */
+ * vreelab/inertial/ (complementary.py, mahony.py) in the same order of operations, so that
+ * single-precision results agree with the Python float32 mode to rounding. Python compares
+ * float32 values with Python floats in float32 (NumPy 2 promotion), and float(x) with Python
+ * floats in double; the constants below are rounded to give the same answers. */
 #include "vree_fusion.h"
 
 #include <math.h>
@@ -128,7 +128,7 @@ static int finite_q(const float q[4])
 static float pmin(float a, float b) { return b < a ? b : a; }
 static float pmax(float a, float b) { return b > a ? b : a; }
 
-/* OrientationFilter._valid: 1 and the values in out, or 0 (counted). */
+/* ComplementaryFilter._valid: 1 and the values in out, or 0 (counted). */
 static int valid3(vf_filter *f, const float *v, float limit_ceil, int invalid, int saturated, float out[3])
 {
     if (!v) return 0;
@@ -144,7 +144,7 @@ static int valid3(vf_filter *f, const float *v, float limit_ceil, int invalid, i
     return 1;
 }
 
-/* v' = q v q* (OrientationFilter._rotate). */
+/* v' = q v q* (ComplementaryFilter._rotate). */
 static void rotate(const float q[4], float x, float y, float z, float out[3])
 {
     const float w = q[0], a = q[1], b = q[2], c = q[3];
@@ -168,7 +168,7 @@ static void normalized(const float q[4], float out[4])
     out[0] = q[0] * recip; out[1] = q[1] * recip; out[2] = q[2] * recip; out[3] = q[3] * recip;
 }
 
-/* Apply the world-frame correction c to q and to the low-pass states (OrientationFilter._turn). */
+/* Apply the world-frame correction c to q and to the low-pass states (ComplementaryFilter._turn). */
 static void turn(vf_filter *f, const float c[4])
 {
     const float w = c[0], a = c[1], b = c[2], d = c[3];
@@ -275,7 +275,7 @@ static void start_mag(vf_filter *f, const float m[3])
     f->mag_started = 1;
 }
 
-/* Scalar TRIAD in single precision (OrientationFilter._from_vectors): rows of the sensor-to-ENU
+/* Scalar TRIAD in single precision (ComplementaryFilter._from_vectors): rows of the sensor-to-ENU
  * matrix are east = mag x up, north = up x east, up; then Shepperd's method. */
 static void from_vectors(const float a[3], const float *m, float q_out[4])
 {
@@ -331,7 +331,7 @@ static void start(vf_filter *f, const float a[3], const float *m)
     f->started = 1;
 }
 
-/* Still since the start: restart from the averaged samples (OrientationFilter._restart). */
+/* Still since the start: restart from the averaged samples (ComplementaryFilter._restart). */
 static void restart(vf_filter *f, const float rest_gyr[3])
 {
     const float acc[3] = {f->rest_acc[0], f->rest_acc[1], f->rest_acc[2]};
@@ -348,7 +348,7 @@ static void restart(vf_filter *f, const float rest_gyr[3])
     f->restarted = 1;
 }
 
-/* Bias from a world-frame correction (rx, ry, rz), rad (OrientationFilter._learn_bias). */
+/* Bias from a world-frame correction (rx, ry, rz), rad (ComplementaryFilter._learn_bias). */
 static void learn_bias(vf_filter *f, float rx, float ry, float rz)
 {
     const vf_constants *K = &f->k;
@@ -587,7 +587,7 @@ void vf_update(vf_filter *f, const float *gyr, const float *acc, const float *ma
         }
     }
     if (!finite_q(f->q)) {
-        /* Keep the previous orientation (OrientationFilter.update does the same). */
+        /* Keep the previous orientation (ComplementaryFilter.update does the same). */
         f->skipped[VF_SKIP_Q_NONFINITE]++;
         f->q[0] = previous[0]; f->q[1] = previous[1]; f->q[2] = previous[2]; f->q[3] = previous[3];
     }

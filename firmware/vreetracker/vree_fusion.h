@@ -1,6 +1,6 @@
 /* Portable orientation-filter core of the VreeTracker (thesis 4.5, 5.2.3).
  *
- * A line-by-line port of vreelab.ahrs.OrientationFilter (and the thesis' MahonyFilter) in
+ * A line-by-line port of vreelab.inertial.ComplementaryFilter (and the thesis' MahonyFilter) in
  * single precision, with fixed-size state and no allocation. C99; compiles as C++ too. Only
  * <math.h> and <stdint.h>: it builds with the ESP8266's C library and on a PC.
  *
@@ -16,17 +16,17 @@
 extern "C" {
 #endif
 
-/* Why a sample (or one sensor of it) was not used; the order of vreelab.ahrs.SKIP_REASONS. */
+/* Why a sample (or one sensor of it) was not used; the order of vreelab.inertial.SKIP_REASONS. */
 enum vf_skip_reason {
     VF_SKIP_DT_INVALID, VF_SKIP_DT_JUMP, VF_SKIP_GYR_INVALID, VF_SKIP_GYR_SATURATED,
     VF_SKIP_ACC_INVALID, VF_SKIP_ACC_SATURATED, VF_SKIP_ACC_REJECTED, VF_SKIP_MAG_INVALID,
     VF_SKIP_MAG_SATURATED, VF_SKIP_MAG_DISTURBED, VF_SKIP_Q_NONFINITE, VF_SKIP_COUNT
 };
 
-/* vreelab.ahrs.MIN_NORM_SQ: a vector with a smaller squared norm has no usable direction. */
+/* vreelab.inertial.MIN_NORM_SQ: a vector with a smaller squared norm has no usable direction. */
 #define VF_MIN_NORM_SQ 1e-12f
 
-/* The parameters of vreelab.ahrs.FilterParameters (same names and units, same defaults). */
+/* The parameters of vreelab.inertial.ComplementaryParameters (same names and units, same defaults). */
 typedef struct {
     double tau_acc_s, tau_mag_s;
     double bias_clip_rad_s, tau_bias_rest_s, tau_bias_motion_slow_s, tau_bias_motion_fast_s, bias_forget_s;
@@ -66,7 +66,7 @@ typedef struct {
     uint32_t skipped[VF_SKIP_COUNT];
 } vf_filter;
 
-/* The defaults of vreelab.ahrs.FilterParameters. */
+/* The defaults of vreelab.inertial.ComplementaryParameters. */
 void vf_default_params(vf_params *params);
 /* Start a filter (params NULL: the defaults). The next valid sample sets the orientation. */
 void vf_init(vf_filter *f, const vf_params *params);
@@ -78,8 +78,8 @@ void vf_update(vf_filter *f, const float *gyr, const float *acc, const float *ma
 void vf_quaternion(const vf_filter *f, float q_out[4]);
 int vf_at_rest(const vf_filter *f);
 
-/* The thesis' Mahony filter as in Adafruit's AHRS library (vreelab.ahrs.MahonyFilter). */
-/* Why the Mahony filter skipped a sample (or one sensor of it); vreelab.ahrs.MAHONY_SKIP_REASONS. */
+/* The thesis' Mahony filter as in Adafruit's AHRS library (vreelab.inertial.MahonyFilter). */
+/* Why the Mahony filter skipped a sample (or one sensor of it); vreelab.inertial.MAHONY_SKIP_REASONS. */
 enum vf_mahony_skip_reason {
     VF_MAHONY_SKIP_DT_INVALID, VF_MAHONY_SKIP_GYR_INVALID, VF_MAHONY_SKIP_ACC_INVALID,
     VF_MAHONY_SKIP_MAG_INVALID, VF_MAHONY_SKIP_Q_NONFINITE, VF_MAHONY_SKIP_COUNT
@@ -99,7 +99,7 @@ void vf_mahony_update(vf_mahony *m, const float gyr[3], const float acc[3], cons
 void vf_mahony_quaternion(const vf_mahony *m, float q_out[4]);
 
 /* Sensor-to-ENU quaternion from one accelerometer and (optional) magnetometer sample, in double
- * (vreelab.ahrs.orientation_from_vectors; runs once at the start). Returns 0 if acc is unusable. */
+ * (vreelab.rotations.orientation_from_vectors; runs once at the start). Returns 0 if acc is unusable. */
 int vf_orientation_from_vectors(const float acc[3], const float *mag, double q_out[4]);
 
 /* Hamilton product p * q (w, x, y, z). */

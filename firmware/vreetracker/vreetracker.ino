@@ -70,7 +70,7 @@ static int read_tracker_id()
 static bool start_sensors()
 {
     if (!accelmag.begin() || !gyro.begin()) return false;
-    // The ranges the filter's saturation checks assume (vreelab.ahrs.FilterParameters).
+    // The ranges the filter's saturation checks assume (vreelab.inertial.ComplementaryParameters).
     accelmag.setAccelRange(ACCEL_RANGE_8G);
     accelmag.setSensorMode(HYBRID_MODE);
     accelmag.setOutputDataRate(ODR_400HZ);  // 200 Hz per sensor in hybrid mode, above VREE_RATE_HZ

@@ -1,26 +1,32 @@
-"""Calibration boards, intrinsics, stereo and rig poses, wall-board extrinsics."""
+"""Camera calibration: boards, intrinsics, rig and stereo poses, wall-board extrinsics
+(thesis 3.1.2, 4.3.2, 5.1.1, 5.2.1).
 
-from .calibration import (
+* :mod:`~vreelab.calibration.boards`: the intrinsic checkerboard and the ChArUco wall board
+  that defines the world frame, and their detection with sub-pixel corners;
+* :mod:`~vreelab.calibration.intrinsics`: Zhang's method with the thesis' removal of views
+  with a high mean reprojection error;
+* :mod:`~vreelab.calibration.rig`: the relative poses of two or more cameras (the stereo
+  calibration of one rig among them);
+* :mod:`~vreelab.calibration.extrinsics`: each camera's pose in the world frame from one
+  view of the wall board.
+
+Every result is a :class:`vreelab.camera.Camera`, written to the one camera file.
+"""
+
+from .boards import (
     OPENCV_SUBPIX_WINDOW,
-    THESIS_MAX_VIEW_ERROR_PX,
     BoardView,
-    CalibrationRound,
     Checkerboard,
-    ExtrinsicCalibration,
-    IntrinsicCalibration,
-    RigCalibration,
-    StereoCalibration,
     WallBoard,
     board_to_world,
-    calibrate_extrinsics,
-    calibrate_intrinsics,
-    calibrate_rig,
-    calibrate_stereo,
     corner_spacing,
     detect_checkerboard,
     detect_checkerboard_views,
     detect_wall_board,
 )
+from .extrinsics import ExtrinsicCalibration, calibrate_extrinsics
+from .intrinsics import THESIS_MAX_VIEW_ERROR_PX, CalibrationRound, IntrinsicCalibration, calibrate_intrinsics
+from .rig import RigCalibration, StereoCalibration, calibrate_rig, calibrate_stereo
 
 __all__ = [
     "OPENCV_SUBPIX_WINDOW",

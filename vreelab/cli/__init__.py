@@ -1,5 +1,90 @@
-"""The command line: one thin module per command."""
+"""``python -m vreelab ...``: the toolkit's command line, one thin module per command.
 
-from .cli import main
+Each command module parses its arguments (``add_parser``), calls the library and prints
+(``run``); no algorithm or experiment procedure is written here. Every command prints a
+readable summary, or with ``--json`` one JSON object on stdout (logs, warnings and the
+progress of long commands go to stderr). Bad input gives one line on stderr naming the file
+or field and exit code 2, never a traceback; a bug gives one line and exit code 3.
 
-__all__ = ["main"]
+==========================================================  ==========================================
+command                                                     does
+==========================================================  ==========================================
+``demo``                                                    calibration of the real 9x6 stereo set,
+                                                            then tracking of the simulated climber
+``calibrate intrinsics IMAGES... --out CAM.json``           Zhang calibration (thesis 5.1.1)
+``calibrate stereo --left ... --right ... --out CAMS.json``  both intrinsics and the relative pose
+``calibrate extrinsics --cameras CAMS.json IMAGE...``       world pose per camera from the wall board
+``locate --cameras CAMS.json IMAGE...``                     blobs, correspondence, triangulation
+``handpose IMAGE [--box xmin,ymin,xmax,ymax]``              opening width in a window (thesis 5.2.2)
+``orient IN.npz --rate HZ --out OUT.npy``                   sensor-to-ENU quaternions (thesis 5.2.3)
+``magcal (--listen HOST:PORT --seconds S | RAW.csv)``       hard/soft-iron fit (thesis 5.1.2)
+``receive --bind HOST --seconds S``                         the game-engine stand-in, ports 2000-2014
+``sim SCENE --out DIR``                                     a recording of the simulated wall
+==========================================================  ==========================================
+
+Modules: ``calibrate``, ``locate``, ``handpose``, ``orient``, ``magcal``, ``receive``, ``sim``,
+``demo``; ``_common`` (exit codes, :class:`CommandError`, JSON printing, argument types),
+``_output`` (files written all or none), ``_progress`` (the progress display on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from .. import __version__
+from . import calibrate, demo, handpose, locate, magcal, orient, receive, sim
+from ._common import EXIT_BAD_INPUT, EXIT_INTERNAL, CommandError, print_json
+
+__all__ = ["build_parser", "main"]
+
+# The order of ``--help``.
+_COMMANDS = (demo, sim, locate, receive, handpose, calibrate, orient, magcal)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of every command; each parsed command carries its ``run(args)``."""
+    parser = argparse.ArgumentParser(
+        prog="python -m vreelab",
+        description="vreelab: hybrid optical + inertial motion capture for a VR climbing wall.",
+    )
+    parser.add_argument("--version", action="version", version=f"vreelab {__version__}",
+                        help="print the version and exit")
+    commands = parser.add_subparsers(title="commands", metavar="COMMAND")
+    for command in _COMMANDS:
+        command.add_parser(commands)
+    return parser
+
+
+def main(argv=None) -> int:
+    """Run one command; returns the exit code (0, or 2 for bad input, 3 for a bug)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not hasattr(args, "run"):
+        parser.print_help()
+        return EXIT_BAD_INPUT
+    try:
+        result, text = args.run(args)
+    except CommandError as exc:
+        if exc.result is not None and args.json:
+            print_json(exc.result)
+        print(f"vreelab: error: {exc}", file=sys.stderr)
+        return exc.code
+    except (ValueError, OSError) as exc:
+        print(f"vreelab: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except MemoryError:
+        print("vreelab: error: not enough memory for this input", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Exception as exc:  # a bug: one line, and the traceback only when asked for
+        if os.environ.get("VREELAB_DEBUG"):
+            raise
+        print(f"vreelab: internal error: {type(exc).__name__}: {exc} (set VREELAB_DEBUG=1 for the "
+              f"traceback)", file=sys.stderr)
+        return EXIT_INTERNAL
+    if args.json:
+        print_json(result)
+    else:
+        print(text)
+    return 0

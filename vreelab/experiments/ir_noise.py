@@ -39,6 +39,16 @@ near-white, saturated in every channel, so red brings nothing for the spot eithe
 ``evaluation/fit_ir_noise.py`` measures the same spot sizes (edge radius within
 0.04 px), a slightly higher spot residual (11.1 against 10.9 DN) and the same
 triangulation error (1.57 px) with red as with luma.
+
+The analysis of the 15 frames (:func:`fit_real_frames`, run by ``evaluation/fit_ir_noise.py``)
+fits every frame's background and spot, one PSF shared by all frames, triangulates the spot
+centres and compares the grey rules and censoring levels.
+
+The spot-centre guesses come from :func:`find_spots`, not from
+:func:`vreelab.optical.detect_blobs`: :func:`fit_spot` cuts its patch around the rounded guess
+and bounds the centre by it, and ``detect_blobs`` neither merges a spot that the masked overlay
+dot cuts in two nor weights the same pixels, so its guesses would move some patches and with
+them the fitted radius, PSF and level (see :func:`find_spots`).
 """
 
 from __future__ import annotations
@@ -47,10 +57,14 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import pandas as pd
 from scipy.optimize import least_squares, minimize, minimize_scalar
 from scipy.special import erfcinv, log_ndtr
 
+from ..camera import triangulate_points
+from ..datasets import data_path, luo3cam_cameras
 from ..sim.markers import spot_profile
+from ..sources.images import read_image
 
 #: Green excess G - max(R, B) above which a pixel was drawn by the overlay, DN. The IR
 #: frames are near-grey (the excess stays below about 8 DN off the overlay, JPEG chroma
@@ -294,6 +308,15 @@ def find_spots(gray, exclude=None, threshold_dn: float = 128, min_area_px: int =
     closer than ``merge_px`` are one (the overlay's dot, masked, leaves a hole that
     can cut a small spot in pieces). Each blob's centre is the intensity-weighted
     mean of its pixels, and blobs are ordered by their summed grey level.
+
+    This is not the tracker's :func:`vreelab.optical.detect_blobs`, which keeps the two
+    pieces of a cut spot apart and weights a fringe around each blob. On luo-3cam (same
+    threshold and mask) its centres differ from these by up to 0.28 px (0.16 px with its
+    unweighted centroid), which moves :func:`fit_spot`'s patch, cut around the rounded guess,
+    by a pixel in two or three frames; one frame gets two spots instead of one, and at 20 DN
+    seven frames get more blobs. ``evaluation/fit_ir_noise.py`` would then report other fits
+    (free fits' radius up to 2.3 px and level up to 1e5 DN apart along their valley, the
+    shared fits' radius up to 0.09 px), so this finder stays.
 
     Parameters
     ----------
@@ -669,3 +692,278 @@ def fit_shared_psf(gray_frames, center_guesses, excludes=None, patch_radius: int
     result = minimize_scalar(objective, bounds=(lo, hi), method="bounded", options={"xatol": 1e-3})
     sigma = float(result.x) if result.fun <= values[k] else float(grid[k])
     return sigma, fits_at(sigma)
+
+
+# ---------------------------------------------------------------- the real frames (data/ir/luo-3cam)
+#: The real set: three webcams, five frame sets.
+REAL_CAMERAS = (0, 1, 2)
+REAL_IMAGES = (0, 1, 2, 3, 4)
+#: Blobs above this (luma, DN) are kept out of the background: the marker and, in
+#: camera_0/image_2, a faint ambient IR source (peak about 110 DN).
+BLOB_THRESHOLD_DN = 20
+#: Radius around each blob kept out of the background, px: the flare of the nearest,
+#: brightest spot (camera_1/image_4) reaches about 60 px.
+BLOB_CLEARANCE_PX = 64
+
+
+def background_exclusion(gray, overlay, centers, clearance_px: float) -> np.ndarray:
+    """The overlay and the discs of ``clearance_px`` around ``centers`` (N, 2) px, widened to the
+    JPEG blocks they touch (:func:`jpeg_block_mask`): the pixels that do not show the background.
+
+    Returns
+    -------
+    ndarray of shape (H, W), bool
+    """
+    return jpeg_block_mask(overlay | disc_mask(gray.shape, centers, clearance_px))
+
+
+def load_real_frames(folder=None) -> list[dict]:
+    """The 15 frames of ``data/ir/luo-3cam`` with their grey image, overlay and spots.
+
+    Returns
+    -------
+    list of dict
+        Per frame, camera by camera: ``camera``, ``image`` (numbers), ``path``, ``bgr`` (H, W, 3)
+        uint8, ``gray`` (H, W) uint8 (:func:`reduce_to_gray`), ``overlay`` (H, W) bool,
+        ``spots`` (N, 2) px (:func:`find_spots` outside the overlay, brightest first),
+        ``n_blobs`` (blobs above :data:`BLOB_THRESHOLD_DN`) and ``background_exclude`` (H, W)
+        bool (:func:`background_exclusion` around them).
+    """
+    folder = data_path("ir", "luo-3cam") if folder is None else folder
+    frames = []
+    for c in REAL_CAMERAS:
+        for i in REAL_IMAGES:
+            path = folder / f"camera_{c}" / f"image_{i}.jpg"
+            bgr = read_image(path)
+            if bgr.ndim != 3:
+                raise ValueError(f"{path}: expected a colour JPEG")
+            gray = reduce_to_gray(bgr)
+            overlay = overlay_mask(bgr)
+            spots = find_spots(gray, overlay)
+            if len(spots) == 0:
+                raise ValueError(f"camera_{c}/image_{i}.jpg: no spot above 128 DN outside the overlay")
+            blobs = find_spots(gray, overlay, threshold_dn=BLOB_THRESHOLD_DN)
+            exclude = background_exclusion(gray, overlay, blobs, BLOB_CLEARANCE_PX)
+            frames.append({"camera": c, "image": i, "path": path, "bgr": bgr, "gray": gray,
+                           "overlay": overlay, "spots": spots, "n_blobs": len(blobs),
+                           "background_exclude": exclude})
+    return frames
+
+
+def physical_radius_mm(radius_px, distance_mm, focal_px):
+    """Sphere radius whose image radius is ``radius_px`` at ``distance_mm`` (the inverse of
+    :func:`vreelab.sim.markers.apparent_radius_px`), mm."""
+    return distance_mm * np.sin(np.arctan(np.asarray(radius_px, float) / focal_px))
+
+
+def spread(values) -> dict:
+    """Median, quartiles, min and max of the finite values, and their count ``n``."""
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"median": np.nan, "p25": np.nan, "p75": np.nan, "min": np.nan, "max": np.nan, "n": 0}
+    p25, median, p75 = np.percentile(v, [25, 50, 75])
+    return {"median": float(median), "p25": float(p25), "p75": float(p75),
+            "min": float(v.min()), "max": float(v.max()), "n": int(v.size)}
+
+
+def nonzero_blocks(gray, exclude, block_px: int = JPEG_BLOCK_PX) -> tuple[int, int]:
+    """Non-zero background pixels and the number of JPEG blocks they fall in."""
+    rows, cols = np.nonzero((gray > 0) & ~exclude)
+    blocks = set(zip((rows // block_px).tolist(), (cols // block_px).tolist(), strict=True))
+    return int(rows.size), len(blocks)
+
+
+def censor_sensitivity(frames, levels, known=None) -> pd.DataFrame:
+    """The shared-PSF spot fit with different censoring levels: what the saturation rule decides.
+
+    Parameters
+    ----------
+    frames : list of dict of :func:`load_real_frames`
+    levels : sequence of float, DN
+    known : dict of level -> ``(sigma, fits)`` of :func:`fit_shared_psf` already computed, optional
+
+    Returns
+    -------
+    pandas.DataFrame
+        Per level: ``censor_dn``, ``psf_sigma_px`` and the medians over the frames of
+        ``radius_px``, ``edge_radius_px``, ``level_dn``, ``saturated_fraction``, ``rms_residual_dn``.
+    """
+    known = known or {}
+    rows = []
+    for level in levels:
+        sigma, fits = known.get(level) or fit_shared_psf(
+            [f["gray"] for f in frames], [f["spots"][0] for f in frames], [f["overlay"] for f in frames],
+            censor_dn=level)
+        rows.append({"censor_dn": level, "psf_sigma_px": sigma}
+                    | {name: spread([getattr(fit, name) for fit in fits])["median"]
+                       for name in ("radius_px", "edge_radius_px", "level_dn", "saturated_fraction",
+                                    "rms_residual_dn")})
+    return pd.DataFrame(rows)
+
+
+def compare_gray_rules(frames, cameras, rules) -> pd.DataFrame:
+    """The same fits on each grey rule: how much overlay survives, spot residual, 3-D consistency.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Per rule: ``overlay_text_peak_dn`` (the brightest overlay pixel away from the spot),
+        the medians over the frames of ``spot_rms_residual_dn``, ``edge_radius_px`` and
+        ``background_zero_fraction``, and the triangulation's mean ``reprojection_error_px``
+        from the rule's spot centres.
+    """
+    rows = []
+    for rule in rules:
+        text_peak, rms, edge, zeros = [], [], [], []
+        uv = np.full((len(REAL_CAMERAS), len(REAL_IMAGES), 2), np.nan)
+        for frame in frames:
+            gray = reduce_to_gray(frame["bgr"], rule)
+            overlay = frame["overlay"]
+            guess = find_spots(gray, overlay)[0]
+            fit = fit_spot(gray, guess, overlay)
+            text = overlay & ~disc_mask(gray.shape, [fit.center], 2 * fit.edge_radius_px)
+            text_peak.append(float(gray[text].max()))
+            rms.append(fit.rms_residual_dn)
+            edge.append(fit.edge_radius_px)
+            zeros.append(fit_background(gray, frame["background_exclude"]).zero_fraction)
+            uv[frame["camera"], frame["image"]] = fit.center
+        seen = np.all(np.isfinite(uv), axis=(0, 2))
+        triangulation = triangulate_points(cameras, uv[:, seen])
+        rows.append({
+            "rule": rule,
+            "overlay_text_peak_dn": float(np.max(text_peak)),
+            "spot_rms_residual_dn": float(np.median(rms)),
+            "edge_radius_px": float(np.median(edge)),
+            "background_zero_fraction": float(np.median(zeros)),
+            "reprojection_error_px": float(np.nanmean(triangulation.errors_px)),
+        })
+    return pd.DataFrame(rows)
+
+
+#: The columns of :func:`fit_real_frames`' table summarised over the frames.
+SUMMARY_COLUMNS = (
+    "background_level_dn", "read_noise_dn", "zero_fraction", "above_10_fraction",
+    "radius_px", "psf_sigma_px", "level_dn", "edge_radius_px", "saturated_fraction",
+    "rms_residual_dn", "shared_radius_px", "shared_level_dn", "shared_edge_radius_px",
+    "shared_saturated_fraction", "distance_mm", "sphere_radius_mm", "sphere_radius_from_edge_mm",
+    "reprojection_error_px",
+)
+
+
+def fit_real_frames(per_camera: bool = True, rules=GRAY_RULES,
+                    censor_levels=(200, CENSOR_DN, 240, 255)) -> dict:
+    """Fit the background and the marker spot of every real frame (``data/ir/luo-3cam``).
+
+    For each of the 15 frames: the background (:func:`fit_background`, outside
+    :func:`background_exclusion` around the overlay and every blob), the spot with every
+    parameter free (:func:`fit_spot`) and with one PSF shared by all frames
+    (:func:`fit_shared_psf`; with ``per_camera`` also one per camera), the marker triangulated
+    from the shared fits' centres with the set's calibration, its distance from each camera and
+    the implied physical radius of the marker; then the grey ``rules`` compared
+    (:func:`compare_gray_rules`) and the shared fit at each of ``censor_levels``
+    (:func:`censor_sensitivity`).
+
+    Returns
+    -------
+    dict
+        ``table`` (DataFrame, one row per frame), ``gray_rules`` and ``censoring`` (DataFrames),
+        and ``summary``: :func:`spread` of each of :data:`SUMMARY_COLUMNS`,
+        ``pooled_background`` (the fit over all frames), ``shared_psf_sigma_px``,
+        ``shared_psf_sigma_px_per_camera`` (camera -> px; empty without ``per_camera``),
+        ``frames``, ``spots_per_frame``, and the two comparisons as lists of records.
+    """
+    cameras = luo3cam_cameras()
+    frames = load_real_frames()
+    free = [fit_spot(f["gray"], f["spots"][0], f["overlay"]) for f in frames]
+    backgrounds = [fit_background(f["gray"], f["background_exclude"]) for f in frames]
+    pooled = fit_background(np.stack([f["gray"] for f in frames]),
+                            np.stack([f["background_exclude"] for f in frames]))
+    shared_sigma, shared = fit_shared_psf([f["gray"] for f in frames], [f["spots"][0] for f in frames],
+                                          [f["overlay"] for f in frames])
+    per_camera_sigma = {}
+    if per_camera:
+        for c in REAL_CAMERAS:
+            chosen = [f for f in frames if f["camera"] == c]
+            per_camera_sigma[c], _ = fit_shared_psf([f["gray"] for f in chosen],
+                                                    [f["spots"][0] for f in chosen],
+                                                    [f["overlay"] for f in chosen])
+
+    uv = np.full((len(REAL_CAMERAS), len(REAL_IMAGES), 2), np.nan)
+    for frame, fit in zip(frames, shared, strict=True):
+        uv[frame["camera"], frame["image"]] = fit.center
+    triangulation = triangulate_points(cameras, uv)
+
+    rows = []
+    for frame, fit, fit_shared, background in zip(frames, free, shared, backgrounds, strict=True):
+        c, i = frame["camera"], frame["image"]
+        camera = cameras[c]
+        focal = float(np.mean([camera.K[0, 0], camera.K[1, 1]]))
+        distance = float(np.linalg.norm(triangulation.points[i] - camera.center))
+        nonzero = nonzero_blocks(frame["gray"], frame["background_exclude"])
+        rows.append({
+            "camera": c, "image": i, "n_spots": len(frame["spots"]), "n_blobs_20dn": frame["n_blobs"],
+            "x_px": fit_shared.center[0], "y_px": fit_shared.center[1],
+            "reprojection_error_px": float(triangulation.errors_px[c, i]),
+            "background_level_dn": background.level_dn, "read_noise_dn": background.read_noise_dn,
+            "zero_fraction": background.zero_fraction, "above_10_fraction": background.above_10_fraction,
+            "background_pixels": background.n_pixels,
+            "background_nonzero_pixels": nonzero[0], "background_nonzero_blocks": nonzero[1],
+            "radius_px": fit.radius_px, "radius_stderr_px": fit.stderr[2],
+            "psf_sigma_px": fit.psf_sigma_px, "psf_sigma_stderr_px": fit.stderr[3],
+            "level_dn": fit.level_dn, "level_stderr_dn": fit.stderr[4],
+            "edge_radius_px": fit.edge_radius_px, "saturated_fraction": fit.saturated_fraction,
+            "spot_background_dn": fit.background_dn, "rms_residual_dn": fit.rms_residual_dn,
+            "spot_pixels": fit.n_pixels,
+            "shared_radius_px": fit_shared.radius_px, "shared_level_dn": fit_shared.level_dn,
+            "shared_edge_radius_px": fit_shared.edge_radius_px,
+            "shared_saturated_fraction": fit_shared.saturated_fraction,
+            "shared_rms_residual_dn": fit_shared.rms_residual_dn,
+            "distance_mm": distance, "focal_px": focal,
+            "sphere_radius_mm": physical_radius_mm(fit_shared.radius_px, distance, focal),
+            "sphere_radius_from_edge_mm": physical_radius_mm(fit_shared.edge_radius_px, distance, focal),
+        })
+    table = pd.DataFrame(rows)
+    gray_rules = compare_gray_rules(frames, cameras, rules)
+    censoring = censor_sensitivity(frames, censor_levels, {CENSOR_DN: (shared_sigma, shared)})
+
+    summary = {name: spread(table[name]) for name in SUMMARY_COLUMNS}
+    summary["pooled_background"] = {
+        "level_dn": pooled.level_dn, "read_noise_dn": pooled.read_noise_dn,
+        "margin_sigma": pooled.margin_sigma, "zero_fraction": pooled.zero_fraction,
+        "above_10_fraction": pooled.above_10_fraction, "n_pixels": pooled.n_pixels,
+    }
+    summary["shared_psf_sigma_px"] = shared_sigma
+    summary["shared_psf_sigma_px_per_camera"] = per_camera_sigma
+    summary["frames"] = len(frames)
+    summary["spots_per_frame"] = [int(n) for n in table["n_spots"]]
+    summary["gray_rules"] = gray_rules.to_dict(orient="records")
+    summary["censor_sensitivity"] = censoring.to_dict(orient="records")
+    return {"table": table, "gray_rules": gray_rules, "censoring": censoring, "summary": summary}
+
+
+def radial_profile(gray, center, max_radius_px: float, exclude=None) -> tuple[np.ndarray, np.ndarray]:
+    """The pixels within ``max_radius_px`` of ``center`` (x, y) px as distance and grey level.
+
+    Returns
+    -------
+    rho : ndarray of shape (N,), px
+        Distance of each pixel centre from ``center``.
+    values : ndarray of shape (N,), DN
+        Its grey level; pixels in ``exclude`` (H, W) bool are left out.
+    """
+    gray = np.asarray(gray)
+    rows, cols = np.indices(gray.shape)
+    rho = np.hypot(cols - center[0], rows - center[1])
+    near = rho < max_radius_px
+    if exclude is not None:
+        near &= ~np.asarray(exclude, bool)
+    return rho[near], gray[near]
+
+
+def level_fractions(gray, keep=None, levels: int = 12) -> np.ndarray:
+    """Fraction of the (kept) pixels at each grey level 0 .. ``levels`` - 1, (levels,)."""
+    gray = np.asarray(gray)
+    values = gray[keep] if keep is not None else gray
+    count = keep.sum() if keep is not None else gray.size
+    return np.bincount(values.ravel(), minlength=256)[:levels] / count

@@ -1,31 +1,15 @@
-"""Inertial orientation."""
+"""The inertial component: the orientation of each 9-DoF tracker (thesis 4.5, 5.1.2, 5.2.3, 6.2.3).
 
-from .ahrs import (
-    GRAVITY,
-    MAHONY_SKIP_REASONS,
-    MIN_NORM_SQ,
-    SKIP_REASONS,
-    FilterParameters,
-    MahonyFilter,
-    MahonyParameters,
-    OrientationFilter,
-    orientation_errors,
-    orientation_from_vectors,
-    quat_conjugate,
-    quat_from_matrix,
-    quat_from_rotvec,
-    quat_mean,
-    quat_multiply,
-    quat_normalize,
-    quat_rotate,
-    quat_to_matrix,
-    rest_deviation,
-    rest_jitter,
-    rotvec_from_quat,
-)
+``mahony`` (the thesis' filter, Adafruit's Mahony AHRS), ``complementary`` (a complementary
+filter with gyroscope-bias estimation and a gated magnetometer heading), ``magcal`` (hard- and
+soft-iron calibration of the magnetometer, thesis 3.2.3, Fig. 3.9) and ``alignment`` (ENU to
+the wall frame and each tracker's mounting on its limb). Quaternion helpers are in
+:mod:`vreelab.rotations`, the orientation error metrics in :mod:`vreelab.metrics`.
+"""
+
+from ._sample import MIN_NORM_SQ
 from .alignment import (
     ALIGNMENT_VERSION,
-    LIMBS,
     T_POSE,
     Alignment,
     alignment_from_json,
@@ -33,28 +17,38 @@ from .alignment import (
     mount_rotation_from_tpose,
     wall_rotation_from_edge,
 )
+from .complementary import (
+    GRAVITY,
+    SKIP_REASONS,
+    ComplementaryFilter,
+    ComplementaryParameters,
+)
 from .magcal import (
-    CALIBRATION_VERSION,
     FIELD_RANGE_UT,
     GAP_REGIONS,
+    MAG_CALIBRATION_VERSION,
     MAX_HARD_IRON_UT,
     MAX_SOFT_IRON_CONDITION,
     MagAccumulator,
     MagCalibration,
     MagCalParameters,
     MagFit,
-    calibration_from_json,
     fit_magnetometer,
+    mag_calibration_from_json,
     sphere_coverage,
+)
+from .mahony import (
+    MAHONY_SKIP_REASONS,
+    MahonyFilter,
+    MahonyParameters,
 )
 
 __all__ = [
     "ALIGNMENT_VERSION",
-    "CALIBRATION_VERSION",
     "FIELD_RANGE_UT",
     "GAP_REGIONS",
     "GRAVITY",
-    "LIMBS",
+    "MAG_CALIBRATION_VERSION",
     "MAHONY_SKIP_REASONS",
     "MAX_HARD_IRON_UT",
     "MAX_SOFT_IRON_CONDITION",
@@ -62,32 +56,19 @@ __all__ = [
     "SKIP_REASONS",
     "T_POSE",
     "Alignment",
-    "FilterParameters",
+    "ComplementaryFilter",
+    "ComplementaryParameters",
     "MagAccumulator",
     "MagCalParameters",
     "MagCalibration",
     "MagFit",
     "MahonyFilter",
     "MahonyParameters",
-    "OrientationFilter",
     "alignment_from_json",
-    "calibration_from_json",
     "fit_magnetometer",
     "limb_orientations",
+    "mag_calibration_from_json",
     "mount_rotation_from_tpose",
-    "orientation_errors",
-    "orientation_from_vectors",
-    "quat_conjugate",
-    "quat_from_matrix",
-    "quat_from_rotvec",
-    "quat_mean",
-    "quat_multiply",
-    "quat_normalize",
-    "quat_rotate",
-    "quat_to_matrix",
-    "rest_deviation",
-    "rest_jitter",
-    "rotvec_from_quat",
     "sphere_coverage",
     "wall_rotation_from_edge",
 ]

@@ -35,10 +35,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .ahrs import quat_conjugate, quat_from_matrix, quat_mean, quat_multiply, quat_normalize, quat_to_matrix
+from ..conventions import LIMBS
+from ..rotations import (
+    quat_conjugate,
+    quat_from_matrix,
+    quat_mean,
+    quat_multiply,
+    quat_normalize,
+    quat_to_matrix,
+)
 
 ALIGNMENT_VERSION = 1
-LIMBS = ("left_hand", "left_foot", "right_hand", "right_foot")
 
 
 def _limb_quat(x, z):
@@ -120,12 +127,17 @@ class Alignment:
             raise ValueError(f"limb: no sensor-to-limb rotation stored for {limb!r}")
         return limb_orientations(q_sensor_to_enu, self.enu_to_wall, self.sensor_to_limb[limb])
 
-    def to_json(self) -> str:
+    def to_dict(self) -> dict:
+        """The alignment as plain JSON data (the file's content)."""
         mounts = {k: v.tolist() for k, v in self.sensor_to_limb.items()}
-        return json.dumps({"version": ALIGNMENT_VERSION, "kind": "alignment",
-                           "convention": "limb_to_wall = enu_to_wall * q_sensor_to_enu "
-                                         "* conj(sensor_to_limb); quaternions w x y z",
-                           "enu_to_wall": self.enu_to_wall.tolist(), "sensor_to_limb": mounts}, indent=2)
+        return {"version": ALIGNMENT_VERSION, "kind": "alignment",
+                "convention": "limb_to_wall = enu_to_wall * q_sensor_to_enu "
+                              "* conj(sensor_to_limb); quaternions w x y z",
+                "enu_to_wall": self.enu_to_wall.tolist(), "sensor_to_limb": mounts}
+
+    def to_json(self) -> str:
+        """The alignment file's text, :meth:`to_dict` as indented JSON."""
+        return json.dumps(self.to_dict(), indent=2)
 
 
 def _unit_quat(q, name):

@@ -12,14 +12,14 @@ whose shape gives the soft-iron correction, in the design's convention
 
 with ``soft_iron`` symmetric and scaled so that the calibrated field keeps the
 ellipsoid's geometric-mean radius (``field_ut``). The quality figures follow
-the ones MotionCal shows (our definitions below); the fit is refused, with a
+the ones MotionCal shows (defined below); the fit is refused, with a
 reason, when the samples cannot determine it: too few, turned in one plane
 only, too many gaps on the sphere, not an ellipsoid, or a field strength
 outside what the Earth has (about 22 to 67 uT).
 
 :func:`fit_magnetometer` works on an array; :class:`MagAccumulator` collects
 (N, 3) blocks from any source (a file, the UDP ``Raw:`` stream) and fits them.
-Files: :meth:`MagCalibration.to_json` / :func:`calibration_from_json` (versioned,
+Files: :meth:`MagCalibration.to_json` / :func:`mag_calibration_from_json` (versioned,
 validated) and :meth:`MagCalibration.c_header` for the firmware.
 """
 
@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-CALIBRATION_VERSION = 1
+MAG_CALIBRATION_VERSION = 1
 #: Plausible strength of the Earth's field, uT (about 22 at the weakest, 67 at the strongest).
 FIELD_RANGE_UT = (22.0, 67.0)
 GAP_REGIONS = 100  # MotionCal divides the sphere into 100 regions
@@ -39,7 +39,7 @@ GAP_REGIONS = 100  # MotionCal divides the sphere into 100 regions
 
 @dataclass(frozen=True)
 class MagCalParameters:
-    """Acceptance limits of the fit (ours; MotionCal shows the same figures without a rule)."""
+    """Acceptance limits of the fit (vreelab's; MotionCal shows the same figures without a rule)."""
 
     min_samples: int = 100
     max_gap_percent: float = 25.0  # empty regions of the sphere
@@ -89,12 +89,15 @@ class MagCalibration:
         return (np.asarray(m_raw, float) - self.hard_iron) @ self.soft_iron.T
 
     def to_dict(self) -> dict:
-        return {"version": CALIBRATION_VERSION, "kind": "magnetometer", "units": "uT",
+        """The calibration as plain JSON data (the file's content)."""
+        return {"version": MAG_CALIBRATION_VERSION, "kind": "magnetometer", "units": "uT",
                 "convention": "m_cal = soft_iron @ (m_raw - hard_iron)",
                 "hard_iron": self.hard_iron.tolist(), "soft_iron": self.soft_iron.tolist(),
                 "field_uT": float(self.field_ut), "quality": dict(self.quality)}
 
     def to_json(self) -> str:
+        """The calibration file's text (:meth:`to_dict` as indented JSON); :func:`mag_calibration_from_json`
+        reads it."""
         return json.dumps(self.to_dict(), indent=2)
 
     def c_header(self, guard: str = "VREELAB_MAG_CALIBRATION_H") -> str:
@@ -104,7 +107,7 @@ class MagCalibration:
             text = f"{float(v):.9g}"
             return (text if any(c in text for c in ".en") else text + ".0") + "f"
         rows = ",\n    ".join("{" + ", ".join(f(v) for v in row) + "}" for row in self.soft_iron)
-        return (f"/* Magnetometer calibration (vreelab magcal, version {CALIBRATION_VERSION}).\n"
+        return (f"/* Magnetometer calibration (vreelab magcal, version {MAG_CALIBRATION_VERSION}).\n"
                 " * m_cal = MAG_SOFT_IRON * (m_raw - MAG_HARD_IRON), uT. */\n"
                 f"#ifndef {guard}\n#define {guard}\n\n"
                 f"static const float MAG_HARD_IRON[3] = {{{', '.join(f(v) for v in self.hard_iron)}}};\n"
@@ -144,10 +147,10 @@ def _real_array(value, shape, source, key, what):
     return values
 
 
-def calibration_from_json(text: str, source: str = "calibration") -> MagCalibration:
+def mag_calibration_from_json(text: str, source: str = "calibration") -> MagCalibration:
     """Parse and validate a calibration written by :meth:`MagCalibration.to_json`.
 
-    Checks: ``version`` the integer :data:`CALIBRATION_VERSION`; ``kind``, if present,
+    Checks: ``version`` the integer :data:`MAG_CALIBRATION_VERSION`; ``kind``, if present,
     "magnetometer"; ``hard_iron`` 3 finite numbers of size below :data:`MAX_HARD_IRON_UT`;
     ``soft_iron`` a finite 3 x 3 matrix, symmetric (1e-6 relative), positive definite, condition
     number below :data:`MAX_SOFT_IRON_CONDITION`; ``field_uT`` a finite positive number;
@@ -167,8 +170,9 @@ def calibration_from_json(text: str, source: str = "calibration") -> MagCalibrat
     if not isinstance(data, dict):
         raise ValueError(f"{source}: expected a JSON object")
     version = data.get("version")
-    if not (isinstance(version, int) and not isinstance(version, bool) and version == CALIBRATION_VERSION):
-        raise ValueError(f"{source}: version: expected {CALIBRATION_VERSION}, got {version!r}")
+    if not (isinstance(version, int) and not isinstance(version, bool)
+            and version == MAG_CALIBRATION_VERSION):
+        raise ValueError(f"{source}: version: expected {MAG_CALIBRATION_VERSION}, got {version!r}")
     if "kind" in data and data["kind"] != "magnetometer":
         raise ValueError(f"{source}: kind: expected 'magnetometer', got {data['kind']!r}")
     for key in ("hard_iron", "soft_iron", "field_uT"):
@@ -253,18 +257,20 @@ def _quality(calibrated, strength) -> dict:
             "samples": len(calibrated)}
 
 
-def fit_magnetometer(samples, params: MagCalParameters = MagCalParameters()) -> MagFit:
+def fit_magnetometer(samples, params: MagCalParameters | None = None) -> MagFit:
     """Fit hard and soft iron to raw magnetometer samples.
 
     Parameters
     ----------
     samples : array_like of shape (N, 3), uT, raw; rows with non-finite values are left out
-    params : MagCalParameters
+    params : MagCalParameters, optional
+        Default: the defaults of :class:`MagCalParameters`.
 
     Returns
     -------
     MagFit
     """
+    params = MagCalParameters() if params is None else params
     m = np.asarray(samples, float)
     if m.ndim != 2 or m.shape[1] != 3:
         raise ValueError(f"samples: expected shape (N, 3), got {m.shape}")
@@ -332,14 +338,15 @@ class MagAccumulator:
     Parameters
     ----------
     max_samples : int, the newest samples kept
-    params : MagCalParameters
+    params : MagCalParameters, optional
+        Default: the defaults of :class:`MagCalParameters`.
     """
 
-    def __init__(self, max_samples: int = 20000, params: MagCalParameters = MagCalParameters()):
+    def __init__(self, max_samples: int = 20000, params: MagCalParameters | None = None):
         if max_samples < 1:
             raise ValueError(f"max_samples: expected at least 1, got {max_samples}")
         self.max_samples = int(max_samples)
-        self.params = params
+        self.params = MagCalParameters() if params is None else params
         self._buffer = np.empty((self.max_samples, 3))
         self._count = 0  # samples held
         self._next = 0

@@ -9,7 +9,8 @@ latency of each result is measured from the RGB frame's capture time.
 
 The worker does no maths: it calls a ``process(frame, marker)`` function, for
 example :func:`hand_pose_stage` (window selection and
-:class:`vreelab.handpose.HandPoseEstimator`).
+:class:`vreelab.hand.HandPoseEstimator`). Frames are :class:`vreelab.sources.Frame`: an RGB
+frame, or the window of it that was read out (``origin``).
 """
 
 from __future__ import annotations
@@ -19,9 +20,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
-
 from ..hand import HandPoseEstimator, HandPoseParameters, cut_window, hand_window
+from ..sources import Frame
 
 
 class LatestValue:
@@ -60,24 +60,6 @@ class LatestValue:
 
 
 @dataclass(frozen=True)
-class RgbFrame:
-    """An RGB frame (or the part of it that was read out) with its capture time.
-
-    Attributes
-    ----------
-    image : ndarray of shape (H, W, 3), uint8 BGR
-    timestamp_s : float
-        Capture time, s, on the worker's clock (monotonic).
-    origin : tuple of int
-        Image coordinates of ``image[0, 0]`` in the camera's full frame, px (0, 0 for a full frame).
-    """
-
-    image: np.ndarray
-    timestamp_s: float
-    origin: tuple = (0, 0)
-
-
-@dataclass(frozen=True)
 class LiveResult:
     """One result of the worker: what ``process`` returned, the frame's capture time and the latency (s)."""
 
@@ -92,7 +74,8 @@ class HandPoseWorker:
     Parameters
     ----------
     process : callable
-        ``process(frame: RgbFrame, marker)`` -> a result (e.g. a HandPose).
+        ``process(frame: Frame, marker)`` -> a result (e.g. a HandPose); ``frame.timestamp_s``
+        is on ``clock``.
     on_result : callable, optional
         Called in the worker thread with each :class:`LiveResult`.
     clock : callable
@@ -118,7 +101,7 @@ class HandPoseWorker:
         """Frames replaced by a newer one before the worker took them."""
         return self.frames.dropped
 
-    def submit_frame(self, frame: RgbFrame) -> None:
+    def submit_frame(self, frame: Frame) -> None:
         self.frames.put(frame)
 
     def submit_marker(self, marker) -> None:
@@ -189,7 +172,7 @@ def hand_pose_stage(camera, estimator: HandPoseEstimator | None = None,
     Returns
     -------
     callable
-        ``process(frame: RgbFrame, marker_mm)`` -> HandPose (no hand when there is no marker
+        ``process(frame: Frame, marker_mm)`` -> HandPose (no hand when there is no marker
         yet or its window misses the frame).
     """
     from ..hand import HandPose
@@ -197,7 +180,7 @@ def hand_pose_stage(camera, estimator: HandPoseEstimator | None = None,
     estimator = estimator or HandPoseEstimator(params)
     params = estimator.params
 
-    def process(frame: RgbFrame, marker_mm):
+    def process(frame: Frame, marker_mm):
         # A bad frame (no marker, a NaN marker or one behind the camera, a window that misses
         # the frame or is too small for the estimator) holds no hand.
         if marker_mm is None:

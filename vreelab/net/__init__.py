@@ -1,25 +1,16 @@
-"""The wire protocol and the network."""
+"""The network: the wire protocol, transmitters, the receiver and its statistics, a lossy link
+(thesis 5.2.1 "Data Transmission", 5.3, 6.4.2).
 
-from .net import (
-    DEFAULT_BIND,
-    DEFAULT_PORTS,
-    LATENCY_SAMPLES,
-    MAX_DROPOUT,
-    MAX_MISORDER,
-    RECEIVE_BUFFER_BYTES,
-    TURN_BUDGET,
-    LinkModel,
-    PortStatistics,
-    Receiver,
-    Relay,
-    RelayLog,
-    SequenceCounter,
-    Transmitter,
-    find_free_base,
-    now_us,
-)
+* :mod:`~vreelab.net.protocol`: the ASCII messages (``Raw:``, ``Quat:``, ``Pos:``, ``Hand:``,
+  ``Pose:``) and the port table, one stream per UDP port;
+* :mod:`~vreelab.net.transmitter`: one stream each, numbered and timestamped;
+* :mod:`~vreelab.net.receiver`: the game-engine stand-in on every port at once, counting
+  what arrived, what was lost, duplicated, reordered or malformed, rate and latency;
+* :mod:`~vreelab.net.relay`: a seeded lossy, delaying, reordering UDP relay (a WiFi link);
+* :mod:`~vreelab.net.raw`: the ``Raw:`` stream collected for magnetometer calibration.
+"""
+
 from .protocol import (
-    FLAGS,
     MAX_DATAGRAM_BYTES,
     MESSAGE_TYPES,
     PORTS,
@@ -28,6 +19,7 @@ from .protocol import (
     STREAM_PORTS,
     T_US_LIMIT,
     UNIT_TOLERANCE,
+    WIRE_FLAGS,
     Hand,
     Pos,
     Pose,
@@ -41,11 +33,25 @@ from .protocol import (
     port_of,
     to_unity,
 )
+from .raw import collect_raw
+from .receiver import (
+    DEFAULT_PORTS,
+    LATENCY_SAMPLES,
+    MAX_DROPOUT,
+    MAX_MISORDER,
+    RECEIVE_BUFFER_BYTES,
+    TURN_BUDGET,
+    PortStatistics,
+    Receiver,
+    SequenceCounter,
+    find_free_base,
+)
+from .relay import LinkModel, Relay, RelayLog
+from .transmitter import DEFAULT_BIND, Transmitter, now_us
 
 __all__ = [
     "DEFAULT_BIND",
     "DEFAULT_PORTS",
-    "FLAGS",
     "LATENCY_SAMPLES",
     "MAX_DATAGRAM_BYTES",
     "MAX_DROPOUT",
@@ -59,6 +65,7 @@ __all__ = [
     "TURN_BUDGET",
     "T_US_LIMIT",
     "UNIT_TOLERANCE",
+    "WIRE_FLAGS",
     "Hand",
     "LinkModel",
     "PortStatistics",
@@ -72,6 +79,7 @@ __all__ = [
     "RelayLog",
     "SequenceCounter",
     "Transmitter",
+    "collect_raw",
     "decode",
     "encode",
     "find_free_base",

@@ -11,7 +11,8 @@ count loss, duplicates and reordering and measure latency (``docs/protocol.md``)
 (2005-2008), ``Hand:<seq>,<t_us>,<width_px>,<openness>,<confidence>;`` (2009-2010) and
 ``Pose:<seq>,<t_us>,<x>,<y>,<z>,<w>,<x>,<y>,<z>,<flag>;`` (2011-2014).
 
-Numbers are plain decimal ASCII (no exponent, no ``nan``/``inf``), written as the shortest
+The port table and the flags are :mod:`vreelab.conventions`' (``PORTS``, ``STREAM_PORTS``,
+``WIRE_FLAGS``). Numbers are plain decimal ASCII (no exponent, no ``nan``/``inf``), written as the shortest
 decimal that reads back to the same double, so :func:`decode` inverts :func:`encode` exactly.
 Decoding is strict (one trailing line ending is tolerated, for senders that print lines):
 anything else raises :class:`ProtocolError` with one reason from :data:`REASONS`.
@@ -25,6 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..conventions import FLAGS, MEASURED, PORTS, STREAM_PORTS, WIRE_FLAGS
+
 #: Largest datagram, bytes (design: "at most 256 bytes").
 MAX_DATAGRAM_BYTES = 256
 #: Sequence numbers are unsigned 32-bit and wrap.
@@ -34,7 +37,6 @@ T_US_LIMIT = 2 ** 64
 #: A ``Quat:`` or ``Pose:`` quaternion may differ from unit norm by this much (a sender printing
 #: six decimals is off by about 1e-6).
 UNIT_TOLERANCE = 1e-3
-FLAGS = ("M", "P")
 
 #: Why a datagram was rejected (the receiver counts each under one of these).
 REASONS = (
@@ -86,12 +88,12 @@ class Quat:
 
 @dataclass(frozen=True)
 class Pos:
-    """Optical position of a marker, world mm; ``flag`` "M" measured or "P" predicted."""
+    """Optical position of a marker, world mm; ``flag`` "M" measured or "P" predicted (:data:`WIRE_FLAGS`)."""
 
     seq: int
     t_us: int
     xyz: tuple
-    flag: str = "M"
+    flag: str = FLAGS[MEASURED]
 
 
 @dataclass(frozen=True)
@@ -113,21 +115,11 @@ class Pose:
     t_us: int
     xyz: tuple
     q: tuple
-    flag: str = "M"
+    flag: str = FLAGS[MEASURED]
 
 
 MESSAGE_TYPES = {"Raw": Raw, "Quat": Quat, "Pos": Pos, "Hand": Hand, "Pose": Pose}
 _FIELD_COUNT = {"Raw": 11, "Quat": 6, "Pos": 6, "Hand": 5, "Pose": 10}
-_LIMBS = ("left_hand", "left_foot", "right_hand", "right_foot")
-
-#: The port table: port -> (stream name, message type name).
-PORTS = {2000: ("raw", "Raw")}
-PORTS.update({2001 + k: (f"quat/{limb}", "Quat") for k, limb in enumerate(_LIMBS)})
-PORTS.update({2005 + k: (f"pos/{limb}", "Pos") for k, limb in enumerate(_LIMBS)})
-PORTS.update({2009: ("hand/left", "Hand"), 2010: ("hand/right", "Hand")})
-PORTS.update({2011 + k: (f"pose/{limb}", "Pose") for k, limb in enumerate(_LIMBS)})
-#: stream name -> port.
-STREAM_PORTS = {stream: port for port, (stream, _) in PORTS.items()}
 
 
 def port_of(stream: str) -> int:
@@ -218,8 +210,8 @@ def _check_ranges(message, error):
         raise error("range", detail) if error is ProtocolError else error(detail)
 
     flag = getattr(message, "flag", None)
-    if flag is not None and flag not in FLAGS:
-        fail(f"flag: expected one of {FLAGS}, got {flag!r}")
+    if flag is not None and flag not in WIRE_FLAGS:
+        fail(f"flag: expected one of {WIRE_FLAGS}, got {flag!r}")
     q = getattr(message, "q", None)
     if q is not None:
         w, x, y, z = q
@@ -246,7 +238,8 @@ _NON_FINITE = re.compile(r"[-+]?(?:nan|inf|infinity)\Z", re.IGNORECASE)
 _NUMBER = r"(-?[0-9]+(?:\.[0-9]+)?)"
 # Per type name (bytes): the pattern of a valid message and the name.
 _FAST = {kind.encode(): (re.compile((f"{kind}:([0-9]+),([0-9]+)" + ("," + _NUMBER) * (count - 2 - flagged)
-                                     + (",([MP])" if flagged else "") + ";").encode() + rb"\Z"), kind)
+                                     + (f",([{''.join(WIRE_FLAGS)}])" if flagged else "") + ";").encode()
+                                    + rb"\Z"), kind)
          for kind, count, flagged in (("Raw", 11, 0), ("Quat", 6, 0), ("Pos", 6, 1), ("Hand", 5, 0),
                                       ("Pose", 10, 1))}
 _PORT_TYPES = {port: kind for port, (_, kind) in PORTS.items()}
@@ -331,8 +324,8 @@ def _diagnose(data: bytes, port: int | None):
     flagged = kind in ("Pos", "Pose")
     for k, field in enumerate(fields[2:-1] if flagged else fields[2:]):
         _decimal(field, k + 2)
-    if flagged and fields[-1] not in FLAGS:
-        raise ProtocolError("range", f"flag: expected one of {FLAGS}, got {fields[-1][:8]!r}")
+    if flagged and fields[-1] not in WIRE_FLAGS:
+        raise ProtocolError("range", f"flag: expected one of {WIRE_FLAGS}, got {fields[-1][:8]!r}")
     raise ProtocolError("syntax", f"{kind}: not a valid message")
 
 

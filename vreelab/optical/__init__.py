@@ -1,12 +1,17 @@
-"""The optical position tracker."""
+"""The optical component: IR marker positions from the IR cameras (thesis 4.3, 5.2.1, Fig. 4.4).
+
+One module per stage of the tracking pipeline: ``masks`` (region of interest and IR
+interference), ``blobs`` (marker detection, compiled kernels in ``_blob_kernels``),
+``correspondence`` (epipolar matching and triangulation), ``allocation`` (which point is which
+limb), ``kalman`` (predictive filtering of each marker) and ``tracker`` (the stages composed:
+frame sets paired by timestamp as in the thesis, or asynchronous single-camera updates).
+"""
 
 from .allocation import (
-    LIMBS,
-    STATES,
     Allocation,
     AllocationParameters,
     LimbAllocator,
-    PointFilter,
+    NearestPointAllocator,
     SingleMarkerAllocator,
     check_points,
     labels_of,
@@ -29,16 +34,12 @@ from .correspondence import (
     epipolar_distance_px,
 )
 from .kalman import (
-    FLAGS,
     MODELS,
-    STATUSES,
     KalmanParameters,
     MarkerFilter,
     gate_distance,
     midframe_times,
     process_noise,
-    run_filter,
-    run_scaat,
     transition_matrix,
 )
 from .masks import (
@@ -47,38 +48,28 @@ from .masks import (
     apply_mask,
     combine_masks,
     interference_mask,
-    load_mask,
-    mask_for_camera,
     roi_mask,
-    save_mask,
 )
 from .tracker import (
-    STAGES,
     AsyncTracker,
     PairedTracker,
     StageTimer,
     TrackerParameters,
     TrackOutput,
     detect_all,
-    exposure_time,
     locate_frame_set,
     pair_frames,
 )
 
 __all__ = [
     "CENTROIDS",
-    "FLAGS",
     "FRINGE_PX",
     "INTERFERENCE_DILATE_PX",
     "INTERFERENCE_THRESHOLD_DN",
-    "LIMBS",
     "MAX_AREA_PX",
     "MAX_BRIGHT_FRACTION",
     "MIN_AREA_PX",
     "MODELS",
-    "STAGES",
-    "STATES",
-    "STATUSES",
     "THRESHOLD_DN",
     "WINDOW_RADIUS_PX",
     "Allocation",
@@ -90,8 +81,8 @@ __all__ = [
     "KalmanParameters",
     "LimbAllocator",
     "MarkerFilter",
+    "NearestPointAllocator",
     "PairedTracker",
-    "PointFilter",
     "SingleMarkerAllocator",
     "StageTimer",
     "TrackOutput",
@@ -103,19 +94,13 @@ __all__ = [
     "detect_all",
     "detect_blobs",
     "epipolar_distance_px",
-    "exposure_time",
     "gate_distance",
     "interference_mask",
     "labels_of",
-    "load_mask",
     "locate_frame_set",
-    "mask_for_camera",
     "midframe_times",
     "pair_frames",
     "process_noise",
     "roi_mask",
-    "run_filter",
-    "run_scaat",
-    "save_mask",
     "transition_matrix",
 ]

@@ -1,10 +1,10 @@
-"""Compiled inner loops of :mod:`vreelab.blobs` (numba).
+"""Compiled inner loops of :mod:`vreelab.optical.blobs` (numba).
 
 Blob detection is the thesis' bottleneck (6 of 7.5 ms per frame, thesis 6.3.2). Its work
 after the one pass over the frame is a few thousand pixels in small boxes; written as numpy or
 OpenCV calls per box, the per-call overhead (microseconds each) cost more than the pass itself.
 These loops do that work in one call each, with the same definitions as the array code they
-replace (see :func:`vreelab.blobs.detect_blobs`).
+replace (see :func:`vreelab.optical.detect_blobs`).
 """
 
 from __future__ import annotations

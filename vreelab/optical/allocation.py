@@ -7,14 +7,14 @@ relates to the hand and the lower point corresponds to the foot. [...] In
 subsequent iterations, the point filter compares the new 3D points to their
 last known positions. If the distance between the old and the new point falls
 below a tolerance threshold, the 3D point can be allocated and the stored
-value is updated." :class:`PointFilter` is that rule, for both sides at once
+value is updated." :class:`NearestPointAllocator` is that rule, for both sides at once
 (left and right told apart by x, as each of the thesis' rigs only saw its
 own side).
 
-:class:`LimbAllocator` is ours. The thesis' rule fails where a marker moves
+:class:`LimbAllocator` goes beyond the thesis. The thesis' rule fails where a marker moves
 more than the tolerance between frames, where two markers come close, and
 where a hidden marker reappears away from where it vanished. The allocator
-keeps one :class:`~vreelab.kalman.MarkerFilter` per limb and assigns the
+keeps one :class:`~vreelab.optical.MarkerFilter` per limb and assigns the
 points to the limbs' predictions by gated Mahalanobis distance with the
 Hungarian method (``scipy.optimize.linear_sum_assignment``, global nearest
 neighbour: Bar-Shalom, Willett & Tian, "Tracking and Data Fusion", 2011); a
@@ -22,6 +22,9 @@ limb that is lost (hidden for longer than the filter predicts) is
 re-identified when it reappears by body constraints (hands above feet, the
 left hand left of the right hand and the left foot left of the right foot),
 then by the nearest last known position.
+
+Each allocator runs per frame (``update``) and over a recording (``update_batch``) on the same
+code, and saves and restores its state (``state``, ``from_state``).
 
 Conventions: mm, s; world x to the right, y up, z out of the wall. The climber
 faces the wall, so their left limbs are at smaller x (DESIGN.md).
@@ -36,11 +39,8 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from .kalman import KalmanParameters, MarkerFilter
-
-#: The limbs in the order of the position streams (``pos/left_hand``, ...), as ``sim.climber.MARKER_NAMES``.
-LIMBS: tuple[str, ...] = ("left_hand", "left_foot", "right_hand", "right_foot")
-STATES = ("measured", "predicted", "lost")
+from ..conventions import LIMBS, LOST, PREDICTED
+from .kalman import KalmanParameters, MarkerFilter, _check_state, _check_time
 
 _HANDS = (0, 2)
 _FEET = (1, 3)
@@ -55,7 +55,7 @@ _INFEASIBLE = 1e9
 
 @dataclass(frozen=True)
 class AllocationParameters:
-    """Tolerances and re-identification rules of :class:`PointFilter` and :class:`LimbAllocator`.
+    """Tolerances and re-identification rules of :class:`NearestPointAllocator` and :class:`LimbAllocator`.
 
     Attributes
     ----------
@@ -113,19 +113,20 @@ class Allocation:
     Attributes
     ----------
     limb : str
-        A name of :data:`LIMBS`.
+        A name of :data:`vreelab.conventions.LIMBS` (``"marker"`` for :class:`SingleMarkerAllocator`).
     position : ndarray of shape (3,)
         Filtered position, mm; NaN when lost.
-    state : str
-        ``"measured"`` (a point of this frame was allocated), ``"predicted"``
-        (no point; the filter's prediction) or ``"lost"``.
+    track_state : str
+        A track state of :data:`vreelab.conventions.TRACK_STATES`: ``"measured"`` (a point of
+        this frame was allocated), ``"predicted"`` (no point; the filter's prediction) or
+        ``"lost"``.
     point_index : int
         Index of the allocated point in the frame's points, -1 if none.
     """
 
     limb: str
     position: np.ndarray
-    state: str
+    track_state: str
     point_index: int
 
 
@@ -141,20 +142,18 @@ def check_points(points, name: str = "points") -> np.ndarray:
     return array
 
 
-def _check_time(t, last, name: str = "t") -> float:
-    try:
-        t = float(t)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a time in s, got {t!r}") from None
-    if not math.isfinite(t):
-        raise ValueError(f"{name} must be a finite time in s, got {t!r}")
+def _check_frame_time(t, last, name: str = "t") -> float:
+    t = _check_time(t, name)
     if last is not None and t < last:
         raise ValueError(f"{name} = {t!r} s is earlier than the previous frame's {last!r} s")
     return t
 
 
 def labels_of(allocations, n_points: int) -> np.ndarray:
-    """Limb index (into :data:`LIMBS`) of each of a frame's points (n_points,), -1 where unallocated."""
+    """Limb index (into :data:`vreelab.conventions.LIMBS`) of each of a frame's points (n_points,).
+
+    -1 where a point is not allocated.
+    """
     labels = np.full(n_points, -1)
     for limb, a in enumerate(allocations):
         if a.point_index >= 0:
@@ -187,7 +186,7 @@ def _initial_labels(points: np.ndarray) -> np.ndarray:
     return labels
 
 
-class PointFilter:
+class NearestPointAllocator:
     """The thesis' point filter (5.2.1): last known positions and a tolerance, no prediction.
 
     The first frame that shows all four markers initialises it: the upper two
@@ -200,12 +199,14 @@ class PointFilter:
 
     Parameters
     ----------
-    params : AllocationParameters
+    params : AllocationParameters, optional
+        Of which only ``tolerance_mm`` is used (None: the defaults).
 
     Attributes
     ----------
     positions : ndarray of shape (4, 3)
-        Last known position of each limb of :data:`LIMBS`, mm (NaN before the first detection).
+        Last known position of each limb of :data:`vreelab.conventions.LIMBS`, mm (NaN before
+        the first detection).
     """
 
     def __init__(self, params: AllocationParameters | None = None):
@@ -233,9 +234,9 @@ class PointFilter:
         Returns
         -------
         ndarray of int, shape (N,)
-            Index into :data:`LIMBS` of each point, -1 where it is not allocated.
+            Index into :data:`vreelab.conventions.LIMBS` of each point, -1 where it is not allocated.
         """
-        self.t = _check_time(t, self.t)
+        self.t = _check_frame_time(t, self.t)
         points = check_points(points)
         labels = np.full(len(points), -1)
         if not self.initialized:
@@ -256,21 +257,29 @@ class PointFilter:
             self.positions[labels[k]] = points[k]
         return labels
 
-    def batch(self, times, points_per_frame) -> dict:
-        """Run :meth:`update` over a recording.
-
-        Parameters
-        ----------
-        times : array_like of shape (T,)
-            s, non-decreasing.
-        points_per_frame : sequence of T arrays of shape (N_k, 3)
-            mm.
+    def state(self) -> dict:
+        """The allocator's state as plain numbers (JSON-able); :meth:`from_state` restores it.
 
         Returns
         -------
         dict
-            ``labels``: list of T int arrays (N_k,); ``position`` (T, 4, 3) mm,
-            the stored positions after each frame.
+            ``t`` (s or None) and ``positions``: per limb its last known position (3,) mm,
+            or None before the first detection.
+        """
+        return {"t": self.t, "positions": [[float(v) for v in p] if np.all(np.isfinite(p)) else None
+                                           for p in self.positions]}
+
+    def from_state(self, state: dict) -> NearestPointAllocator:
+        """Continue from a state of :meth:`state`; returns self."""
+        _check_state(state, "NearestPointAllocator", ("t", "positions"))
+        self.positions = np.array([np.full(3, np.nan) if p is None else p for p in state["positions"]], float)
+        self.t = None if state["t"] is None else float(state["t"])
+        return self
+
+    def update_batch(self, times, points_per_frame) -> dict:
+        """:meth:`update` over a recording: ``times`` (T,) s, non-decreasing, and one (N_k, 3) mm
+        array of points per time. Returns ``t`` (T,) s, ``labels`` (T int arrays (N_k,)) and
+        ``position`` (T, 4, 3) mm, the stored positions after each frame.
         """
         times, points_per_frame = _check_batch(times, points_per_frame)
         labels, positions = [], np.empty((len(times), len(LIMBS), 3))
@@ -292,7 +301,7 @@ def _check_batch(times, points_per_frame):
 
 
 class LimbAllocator:
-    """Allocation of triangulated points to limbs with one Kalman filter per limb (ours).
+    """Allocation of triangulated points to limbs with one Kalman filter per limb.
 
     Each frame:
 
@@ -318,12 +327,13 @@ class LimbAllocator:
 
     Parameters
     ----------
-    params : AllocationParameters
+    params : AllocationParameters, optional
+        The re-identification rules and every limb's Kalman parameters (None: the defaults).
 
     Attributes
     ----------
     filters : list of MarkerFilter
-        One per limb of :data:`LIMBS`.
+        One per limb of :data:`vreelab.conventions.LIMBS`.
     """
 
     def __init__(self, params: AllocationParameters | None = None):
@@ -348,15 +358,15 @@ class LimbAllocator:
         Returns
         -------
         tuple of Allocation
-            One per limb, in the order of :data:`LIMBS`.
+            One per limb, in the order of :data:`vreelab.conventions.LIMBS`.
         """
-        t = _check_time(t, self.t)
+        t = _check_frame_time(t, self.t)
         points = check_points(points)
         previous_t, self.t = self.t, t
         assigned = self._assign_tracked(t, points)
         free = [k for k in range(len(points)) if k not in assigned.values()]
         lost = [limb for limb, f in enumerate(self.filters)
-                if limb not in assigned and f.status_at(t) == "lost"]
+                if limb not in assigned and f.track_state_at(t) == LOST]
         candidates = {}
         if len(lost) == len(LIMBS):
             if len(points) == len(LIMBS):  # a (re)start: the thesis' first-detection rule
@@ -370,21 +380,21 @@ class LimbAllocator:
                 f.update_position(t, points[assigned[limb]], gate=False)
             elif f.initialized:
                 f.predict(t)
-            out.append(Allocation(LIMBS[limb], f.position, f.status, assigned.get(limb, -1)))
+            out.append(Allocation(LIMBS[limb], f.position, f.track_state, assigned.get(limb, -1)))
         return tuple(out)
 
     def peek(self, t: float) -> tuple[Allocation, ...]:
         """The limbs' predictions at ``t`` s (the mid-frame output) without changing anything."""
-        t = _check_time(t, self.t)
+        t = _check_frame_time(t, self.t)
         out = []
         for limb, f in enumerate(self.filters):
-            state = f.status_at(t)
             position = f.peek(t)[0] if f.initialized else np.full(3, np.nan)
-            out.append(Allocation(LIMBS[limb], position, "lost" if state == "lost" else "predicted", -1))
+            track_state = LOST if f.track_state_at(t) == LOST else PREDICTED
+            out.append(Allocation(LIMBS[limb], position, track_state, -1))
         return tuple(out)
 
     def _assign_tracked(self, t: float, points: np.ndarray) -> dict[int, int]:
-        tracked = [limb for limb, f in enumerate(self.filters) if f.status_at(t) != "lost"]
+        tracked = [limb for limb, f in enumerate(self.filters) if f.track_state_at(t) != LOST]
         if not tracked or len(points) == 0:
             return {}
         gate = self.params.kalman.gate(3)
@@ -403,7 +413,7 @@ class LimbAllocator:
         for limb, f in enumerate(self.filters):
             if limb in assigned:
                 known[limb] = points[assigned[limb]]
-            elif f.status_at(t) != "lost":
+            elif f.track_state_at(t) != LOST:
                 known[limb] = f.peek(t)[0]
         return known
 
@@ -460,7 +470,33 @@ class LimbAllocator:
         # Where equally good hypotheses disagree, the point waits for a later frame.
         return {limb: k for limb, k in best[0].items() if all(h.get(limb) == k for h in best[1:])}
 
-    def batch(self, times, points_per_frame) -> dict:
+    def state(self) -> dict:
+        """The allocator's state as plain numbers (JSON-able); :meth:`from_state` restores it.
+
+        Returns
+        -------
+        dict
+            ``t`` (s or None), ``filters`` (per limb :meth:`MarkerFilter.state`) and ``pending``
+            (re-identifications waiting for confirmation: limb index as a string -> ``t`` s,
+            ``point`` (3,) mm, ``frames``).
+        """
+        return {"t": self.t, "filters": [f.state() for f in self.filters],
+                "pending": {str(limb): {"t": float(t), "point": [float(v) for v in point], "frames": int(n)}
+                            for limb, (t, point, n) in self._pending.items()}}
+
+    def from_state(self, state: dict) -> LimbAllocator:
+        """Continue from a state of :meth:`state`; returns self."""
+        _check_state(state, "LimbAllocator", ("t", "filters", "pending"))
+        if not isinstance(state["filters"], list) or len(state["filters"]) != len(self.filters):
+            raise ValueError(f"state: filters: expected one per limb ({len(self.filters)})")
+        for f, saved in zip(self.filters, state["filters"], strict=True):
+            f.from_state(saved)
+        self.t = None if state["t"] is None else float(state["t"])
+        self._pending = {int(limb): (float(p["t"]), np.array(p["point"], float), int(p["frames"]))
+                         for limb, p in state["pending"].items()}
+        return self
+
+    def update_batch(self, times, points_per_frame) -> dict:
         """Run :meth:`update` over a recording.
 
         Parameters
@@ -474,31 +510,37 @@ class LimbAllocator:
         -------
         dict
             ``t`` (T,) s; ``position`` (T, 4, 3) mm (NaN where lost);
-            ``state`` (T, 4) str; ``point_index`` (T, 4) int (-1: none);
+            ``track_state`` (T, 4) str; ``point_index`` (T, 4) int (-1: none);
             ``labels``: list of T int arrays (N_k,), the limb of each point
-            (index into :data:`LIMBS`, -1 unallocated).
+            (index into :data:`vreelab.conventions.LIMBS`, -1 unallocated).
         """
         times, points_per_frame = _check_batch(times, points_per_frame)
         n = len(times)
         position = np.full((n, len(LIMBS), 3), np.nan)
-        state = np.empty((n, len(LIMBS)), dtype="<U9")
+        track_state = np.empty((n, len(LIMBS)), dtype="<U9")
         point_index = np.full((n, len(LIMBS)), -1)
         labels = []
         for k, (t, points) in enumerate(zip(times, points_per_frame, strict=True)):
             allocations = self.update(t, points)
             for limb, a in enumerate(allocations):
-                position[k, limb], state[k, limb], point_index[k, limb] = a.position, a.state, a.point_index
+                position[k, limb], track_state[k, limb], point_index[k, limb] = \
+                    a.position, a.track_state, a.point_index
             labels.append(labels_of(allocations, len(points)))
-        return {"t": times, "position": position, "state": state, "point_index": point_index,
+        return {"t": times, "position": position, "track_state": track_state, "point_index": point_index,
                 "labels": labels}
 
 
 class SingleMarkerAllocator:
     """One marker, no limbs: the experiments with a single marker (resting marker, platform).
 
-    The same interface as :class:`LimbAllocator` (``update``, ``peek``, ``filters``,
-    ``params``, ``t``): the point nearest the prediction within the gate is the
-    marker; while it is lost, the brightest candidate is simply the first point.
+    The same interface as :class:`LimbAllocator` (``update``, ``peek``, ``state``,
+    ``from_state``, ``filters``, ``params``, ``t``): the point nearest the prediction within
+    the gate is the marker; while it is lost, the brightest candidate is simply the first point.
+
+    Parameters
+    ----------
+    params : AllocationParameters, optional
+        Default: the defaults of :class:`AllocationParameters`.
     """
 
     def __init__(self, params: AllocationParameters | None = None):
@@ -506,14 +548,28 @@ class SingleMarkerAllocator:
         self.filters = [MarkerFilter(self.params.kalman)]
         self.t: float | None = None
 
+    def state(self) -> dict:
+        """The allocator's state as plain numbers (JSON-able): ``t`` and ``filters`` (one
+        :meth:`MarkerFilter.state`); :meth:`from_state` restores it."""
+        return {"t": self.t, "filters": [f.state() for f in self.filters]}
+
+    def from_state(self, state: dict) -> SingleMarkerAllocator:
+        """Continue from a state of :meth:`state`; returns self."""
+        _check_state(state, "SingleMarkerAllocator", ("t", "filters"))
+        if not isinstance(state["filters"], list) or len(state["filters"]) != 1:
+            raise ValueError("state: filters: expected one filter")
+        self.filters[0].from_state(state["filters"][0])
+        self.t = None if state["t"] is None else float(state["t"])
+        return self
+
     def update(self, t: float, points) -> tuple[Allocation, ...]:
-        t = _check_time(t, self.t)
+        t = _check_frame_time(t, self.t)
         points = check_points(points)
         self.t = t
         f = self.filters[0]
         chosen = -1
         if len(points):
-            if f.status_at(t) == "lost":
+            if f.track_state_at(t) == LOST:
                 chosen = 0
             else:
                 distance = f.mahalanobis(t, points)
@@ -524,11 +580,10 @@ class SingleMarkerAllocator:
             f.update_position(t, points[chosen], gate=False)
         elif f.initialized:
             f.predict(t)
-        return (Allocation("marker", f.position, f.status, chosen),)
+        return (Allocation("marker", f.position, f.track_state, chosen),)
 
     def peek(self, t: float) -> tuple[Allocation, ...]:
-        t = _check_time(t, self.t)
+        t = _check_frame_time(t, self.t)
         f = self.filters[0]
-        state = f.status_at(t)
         position = f.peek(t)[0] if f.initialized else np.full(3, np.nan)
-        return (Allocation("marker", position, "lost" if state == "lost" else "predicted", -1),)
+        return (Allocation("marker", position, LOST if f.track_state_at(t) == LOST else PREDICTED, -1),)

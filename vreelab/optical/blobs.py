@@ -2,7 +2,7 @@
 
 The thesis' *Marker Detector* binarises each IR frame "at a very low threshold",
 drops what the calibration mask removes (ROI and static interference, thesis
-5.2.1 "Calibration Stage", :mod:`vreelab.masks`), and takes the centroid of
+5.2.1 "Calibration Stage", :mod:`vreelab.optical.masks`), and takes the centroid of
 every remaining blob. Two findings of the thesis shape this module:
 
 * blob detection took 6 of the 7.5 ms per frame (thesis 6.3.2), so detection
@@ -10,7 +10,7 @@ every remaining blob. Two findings of the thesis shape this module:
   that hold anything bright, the bands' bright columns cut them into small boxes,
   and only the boxes, packed side by side into one small canvas, are labelled and
   measured; the whole frame is never labelled. The loops over the boxes are compiled
-  (:mod:`vreelab._blob_kernels`, numba): as numpy or OpenCV calls per box their call
+  (:mod:`vreelab.optical._blob_kernels`, numba): as numpy or OpenCV calls per box their call
   overhead cost more than the pass over the frame. On a 1080 x 1920 frame with four
   markers and three interference spots this costs about 2.5 bare ``cv2.threshold`` calls
   (the pass itself about 0.6) and is more than 100 times faster than thresholding and
@@ -21,7 +21,7 @@ every remaining blob. Two findings of the thesis shape this module:
   thesis' rounded variant so the notebooks can show the difference.
 
 Pixel coordinates: x is the column and y the row, with pixel centres at integer
-coordinates (OpenCV's and :func:`vreelab.geometry.project_points`' convention).
+coordinates (OpenCV's and :func:`vreelab.camera.project_points`' convention).
 """
 
 from __future__ import annotations
@@ -155,7 +155,7 @@ def detect_blobs(
     threshold_dn : float
         Foreground is grey > ``threshold_dn``, DN.
     mask : ndarray of shape (H, W), bool, optional
-        True where a pixel may be used (:mod:`vreelab.masks`: ROI and interference mask).
+        True where a pixel may be used (:mod:`vreelab.optical.masks`: ROI and interference mask).
         Masked pixels take no part in a blob, its fringe or its background.
     min_area_px, max_area_px : int
         Size limits of a kept blob, px above the threshold.

@@ -71,8 +71,14 @@ class Correspondences:
     def __len__(self) -> int:
         return len(self.points)
 
-    def to_json(self) -> list:
-        """The design's ``locate`` JSON: per point ``xyz``, ``reprojection_error_px``, ``cameras``."""
+    def to_records(self) -> list[dict]:
+        """One plain record per point, as the design's ``locate`` JSON has them.
+
+        Returns
+        -------
+        list of dict
+            ``xyz`` (mm, world), ``reprojection_error_px`` (one per camera used), ``cameras`` (names).
+        """
         out = []
         for point, index, errors in zip(self.points, self.blob_index, self.errors_px, strict=True):
             used = index >= 0

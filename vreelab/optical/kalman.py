@@ -15,7 +15,7 @@ between two camera frames doubles the 30 fps of the IR cameras to the 60 Hz of
   camera at that camera's own exposure time (SCAAT, "single constraint at a
   time": Welch & Bishop, "SCAAT: Incremental Tracking with Incomplete
   Information", SIGGRAPH 1997), an extended Kalman update linearised with
-  :func:`vreelab.geometry.project_points_jacobian`. Unsynchronised webcams with
+  :func:`vreelab.camera.project_points_jacobian`. Unsynchronised webcams with
   rolling shutters then need no pairing of frames by timestamp.
 
 Model. The state is position and velocity in 3-D, ``x = (x, y, z, vx, vy, vz)``
@@ -40,8 +40,11 @@ the mid-frame prediction. So two such models, "hold" (small q) and "move"
 Bar-Shalom et al. 2001, ch. 11) with a Markov switch between them whose rates
 are per second, so it too works for any dt. Each model is a filterpy
 :class:`~filterpy.kalman.KalmanFilter`; the output is their
-probability-weighted combination. What the two models and the decay gain over
-one constant-velocity filter is measured in tests/test_kalman.py.
+probability-weighted combination.
+
+Per sample (``update_position``, ``update_pixel``, ``predict``) and over a recording
+(``update_batch``, ``update_pixel_batch``) on the same code; :meth:`MarkerFilter.state` and
+:meth:`MarkerFilter.from_state` save and restore the filter.
 
 Units: mm, s, px. Times are on one clock (the capture timestamps after clock
 offsets are removed) and must not run backwards.
@@ -59,10 +62,8 @@ from filterpy.kalman import KalmanFilter
 from scipy.stats import chi2
 
 from ..camera import Camera, project_points_jacobian
+from ..conventions import FLAGS, LOST, MEASURED, PREDICTED
 
-STATUSES = ("measured", "predicted", "lost")
-#: Output flags of :func:`run_filter`: measured, predicted (mid-frame or occlusion), lost (no value).
-FLAGS = ("M", "P", "L")
 #: The models of the IMM, in the order of :attr:`MarkerFilter.mu`.
 MODELS = ("hold", "move")
 
@@ -82,31 +83,23 @@ class KalmanParameters:
         acceleration a sustained over a frame period T = 1/30 s asks for
         q ~ a^2 T. The simulated climber's hands reach 250-600 mm at peak
         speeds of up to 2 m/s along minimum-jerk paths (``sim.climber``),
-        which peak at 11-38 m/s^2 (p99 of the hands: 12-22 m/s^2): a of
-        10-20 m/s^2 gives 3e6-1.3e7 mm^2/s^3. Measured on the climber (30 Hz,
-        1 mm noise, 60 s): at 3e6 and below the gate rejects good
-        measurements of fast reaches and the filter falls behind by up to
-        250 mm; from 5e6 to 5e7 the errors barely change (1.03-1.05 mm at the
-        frames, 1.64-1.71 mm mid-frame); 1e7 keeps a factor of two from the
-        cliff (``test_process_noise_and_two_models_on_the_climber``).
+        which peak at 11-38 m/s^2: a of 10-20 m/s^2 gives 3e6-1.3e7
+        mm^2/s^3. The upper end: with too small a q the gate rejects good
+        measurements of fast reaches and the filter falls behind, while a
+        larger q changes the errors on the simulated climber little.
     hold_acceleration_psd_mm2_s3 : float
         q of the "hold" model, mm^2/s^3: a limb on a hold sways with the body,
         a few mm at about 1 Hz (assumed), a ~ 0.1-0.3 m/s^2, q ~ a^2 T:
-        3e2-3e3. (The simulated climber does not sway; there 1e2 would do
-        slightly better.)
+        3e2-3e3.
     velocity_time_constant_s : float
         tau of the velocity's decay in both models, s; ``math.inf`` for
         constant velocity. A minimum-jerk reach seen at its peak speed v stops
         after another v T / 3.75 (T its duration, 0.25-1.4 s on the simulated
         wall): tau = T / 3.75, 0.07-0.37 s, about 0.15 s for a typical reach.
-        Measured on the simulated climber: 0.5 s into an occlusion that
-        starts during a reach the prediction is off by 160-175 mm rms against
-        515-655 mm with constant velocity (holding the last value: 160-210
-        mm); the 30 Hz and mid-frame errors shrink too, 1.15 -> 1.0 and
-        1.9 -> 1.7 mm (``test_velocity_decay_predicts_reaches_through_occlusions``).
-        Steady motion is followed less well (a straight line at 0.9 m/s:
-        1.8 mm against 1.1 mm; the platform's circle at 1 m/s: 4 % worse
-        mid-frame, 10 % with SCAAT): use ``math.inf`` for such experiments.
+        A reach hidden by an occlusion is then predicted far better than with
+        constant velocity; steady motion (a straight line, the rotating
+        platform's circle) is followed a little less well: use ``math.inf``
+        for such experiments.
     mean_hold_s, mean_move_s : float
         Mean time a limb stays in each model, s, the rates of the Markov
         switch (1 / mean). Three points of contact: one limb moves at a time,
@@ -250,6 +243,16 @@ def _check_covariance(value, n: int, name: str) -> np.ndarray:
     return value
 
 
+def _check_state(state, kind: str, keys) -> dict:
+    """A state saved by ``kind.state()``: a dict with every key, or ValueError naming the missing one."""
+    if not isinstance(state, dict):
+        raise ValueError(f"state: expected the dict of {kind}.state(), got {type(state).__name__}")
+    for key in keys:
+        if key not in state:
+            raise ValueError(f"state: {key}: missing (not a {kind} state)")
+    return state
+
+
 def _combine(mu, xs, Ps):
     """Moment-matched mean (6,) and covariance (6, 6) of a Gaussian mixture with weights mu."""
     x = np.einsum("j,ji->i", mu, xs)
@@ -276,7 +279,8 @@ class MarkerFilter:
 
     Parameters
     ----------
-    params : KalmanParameters
+    params : KalmanParameters, optional
+        Default: the defaults of :class:`KalmanParameters`.
 
     Attributes
     ----------
@@ -329,37 +333,38 @@ class MarkerFilter:
     @property
     def position(self) -> np.ndarray:
         """Position (3,) mm at :attr:`t`; NaN when lost."""
-        return np.full(3, np.nan) if self.status == "lost" else self.x[:3]
+        return np.full(3, np.nan) if self.track_state == LOST else self.x[:3]
 
     @property
     def velocity(self) -> np.ndarray:
         """Velocity (3,) mm/s at :attr:`t`; NaN when lost."""
-        return np.full(3, np.nan) if self.status == "lost" else self.x[3:]
+        return np.full(3, np.nan) if self.track_state == LOST else self.x[3:]
 
     @property
-    def status(self) -> str:
-        """``"measured"`` (a measurement was accepted at :attr:`t`), ``"predicted"`` or ``"lost"``.
+    def track_state(self) -> str:
+        """A track state of :data:`vreelab.conventions.TRACK_STATES` at :attr:`t`.
 
-        Lost: never initialised, or more than ``max_prediction_s`` since the
-        last accepted measurement.
+        ``"measured"`` (a measurement was accepted at :attr:`t`), ``"predicted"`` or ``"lost"``
+        (never initialised, or more than ``max_prediction_s`` since the last accepted
+        measurement).
         """
-        return self.status_at(self.t)
+        return self.track_state_at(self.t)
 
-    def status_at(self, t: float | None) -> str:
-        """The status the filter would have after predicting to ``t`` (s)."""
+    def track_state_at(self, t: float | None) -> str:
+        """The track state the filter would have after predicting to ``t`` (s)."""
         if self.t_measured is None or t is None:
-            return "lost"
+            return LOST
         age = t - self.t_measured
         if age > self.params.max_prediction_s:
-            return "lost"
-        return "measured" if abs(age) <= _TIME_EPSILON_S else "predicted"
+            return LOST
+        return MEASURED if abs(age) <= _TIME_EPSILON_S else PREDICTED
 
     def initialize(self, t: float, position, covariance=None) -> None:
         """Start (or restart) the filter at ``position`` (3,) mm at time ``t`` s, at rest.
 
         ``covariance`` (3, 3) mm^2 of the position defaults to the 3-D
         measurement noise; each velocity component gets ``initial_speed_mm_s``.
-        Counts as a measurement (status "measured").
+        Counts as a measurement (track state "measured").
         """
         t = _check_time(t)
         position = _check_vector(position, 3, "position")
@@ -419,13 +424,13 @@ class MarkerFilter:
         t = _check_time(t)
         dt = self._dt(t)
         if dt > 0.0:
-            if self.status_at(t) != "lost":
+            if self.track_state_at(t) != LOST:
                 xs, Ps, self.mu = self._propagate(dt)
                 for kf, x, P in zip(self.models, xs, Ps, strict=True):
                     kf.x, kf.P = x[:, None], P
             self.t = t
         x, P = _combine(self.mu, *self._stack())
-        return self._output(x[:3], P[:3, :3], self.status)
+        return self._output(x[:3], P[:3, :3], self.track_state)
 
     def peek(self, t: float):
         """The prediction at ``t`` s without changing the filter (the thesis' mid-frame value).
@@ -435,11 +440,11 @@ class MarkerFilter:
         """
         t = _check_time(t)
         x, P = self._propagated(t)
-        return self._output(x[:3], P[:3, :3], self.status_at(t))
+        return self._output(x[:3], P[:3, :3], self.track_state_at(t))
 
     @staticmethod
-    def _output(position, covariance, status):
-        if status == "lost":
+    def _output(position, covariance, track_state):
+        if track_state == LOST:
             return np.full(3, np.nan), np.full((3, 3), np.nan)
         return np.array(position, float), np.array(covariance, float)
 
@@ -494,7 +499,7 @@ class MarkerFilter:
         """
         t = _check_time(t)
         z, single, R = self._check_points(z, R)
-        if self.status_at(t) == "lost":
+        if self.track_state_at(t) == LOST:
             d = np.full(len(z), np.inf)
         else:
             y, S, _ = self._points_innovations(t, z, R)
@@ -509,7 +514,7 @@ class MarkerFilter:
         """
         t = _check_time(t)
         z, single, R = self._check_points(z, R)
-        if self.status_at(t) == "lost":
+        if self.track_state_at(t) == LOST:
             out = np.full(len(z), -np.inf)
         else:
             y, S, mu = self._points_innovations(t, z, R)
@@ -527,7 +532,7 @@ class MarkerFilter:
         """
         t = _check_time(t)
         uv = _check_vector(uv, 2, "uv")
-        if self.status_at(t) == "lost":
+        if self.track_state_at(t) == LOST:
             return math.inf
         xs, Ps, _ = self._model_predictions(t)
         return self._pixel_distance(xs, Ps, camera, uv, R_px)
@@ -569,6 +574,7 @@ class MarkerFilter:
         R : array_like of shape (3, 3), optional
             Covariance of ``z``, mm^2 (default ``position_noise_mm`` on each axis).
         gate : bool
+            Apply the chi-square gate (False: always use ``z``).
 
         Returns
         -------
@@ -580,7 +586,7 @@ class MarkerFilter:
         R = self.models[0].R if R is None else _check_covariance(R, 3, "R")
         if self.t is not None:
             self._dt(t)  # times must not run backwards, lost or not
-        if self.status_at(t) == "lost":
+        if self.track_state_at(t) == LOST:
             self.initialize(t, z, R)
             return True
         self.predict(t)
@@ -600,7 +606,7 @@ class MarkerFilter:
 
         An extended Kalman update: the measurement function is the camera's
         projection (with distortion), linearised at each model's predicted
-        position with :func:`~vreelab.geometry.project_points_jacobian`. ``t``
+        position with :func:`~vreelab.camera.project_points_jacobian`. ``t``
         is the time this pixel was exposed: the frame's exposure start plus the
         rolling shutter's delay of the marker's line (plus half the exposure).
 
@@ -630,7 +636,7 @@ class MarkerFilter:
         if self.t is None:
             raise ValueError("the filter is not initialised: call initialize(t, position) first")
         self.predict(t)
-        if self.status == "lost":
+        if self.track_state == LOST:
             return False
         if gate and self._pixel_distance(*self._stack(), camera, uv, R_px) > self.params.gate(2):
             return False
@@ -658,6 +664,194 @@ class MarkerFilter:
         self.t_measured = t
         self.last_measured_position = self.x[:3]
 
+
+    # --------------------------------------------------------- batch
+    def update_batch(self, times, measurements, output_times=None, covariances=None,
+                     gate: bool = True) -> dict:
+        """Filter a recording of the marker's triangulated positions (:meth:`update_position` per row).
+
+        The first measurement initialises the filter (as does the first after
+        the marker was lost).
+
+        Parameters
+        ----------
+        times : array_like of shape (T,)
+            Capture times of the frames, s, non-decreasing (the real timestamps).
+        measurements : array_like of shape (T, 3)
+            Triangulated positions, mm; a row of NaN where the marker was not seen.
+        output_times : array_like of shape (M,), optional
+            Where to report the estimate, s, sorted; default
+            ``midframe_times(times)`` (the thesis' doubled rate).
+        covariances : array_like of shape (T, 3, 3), optional
+            Per-measurement covariance, mm^2.
+        gate : bool
+            Apply the chi-square gate.
+
+        Returns
+        -------
+        dict
+            ``t`` (M,) s; ``position`` (M, 3) mm; ``velocity`` (M, 3) mm/s;
+            ``covariance`` (M, 3, 3) mm^2; ``flag`` (M,) str, the flag of the
+            track state (:data:`vreelab.conventions.FLAGS`): ``"M"`` where a
+            measurement was taken at that time, ``"P"`` where the value is a
+            prediction, ``"L"`` where the marker is lost (position NaN; the wire
+            protocol sends nothing); ``accepted`` (T,) bool, which measurements
+            passed the gate.
+        """
+        times = np.asarray(times, dtype=float)
+        if times.ndim != 1 or not np.all(np.isfinite(times)):
+            raise ValueError(f"times must be a 1-D array of finite times, got shape {times.shape}")
+        if np.any(np.diff(times) < 0):
+            raise ValueError("times must be non-decreasing")
+        z = np.asarray(measurements, dtype=float)
+        if z.shape != (len(times), 3):
+            raise ValueError(f"measurements must have shape ({len(times)}, 3), got {z.shape}")
+        seen = np.all(np.isfinite(z), axis=1)
+        if np.any(~seen & np.any(np.isfinite(z), axis=1)):
+            raise ValueError("measurements: a row must be all finite or all NaN")
+        if covariances is not None:
+            covariances = np.asarray(covariances, dtype=float)
+            if covariances.shape != (len(times), 3, 3):
+                raise ValueError(f"covariances must have shape ({len(times)}, 3, 3), got {covariances.shape}")
+        if output_times is None:
+            output_times = midframe_times(np.unique(times))
+
+        def update(k):
+            R = None if covariances is None else covariances[k]
+            return lambda f: f.update_position(times[k], z[k], R, gate=gate)
+
+        return self._run_selected(times, seen, update, output_times)
+
+    def update_pixel_batch(self, times, cameras, camera_index, uv, output_times=None,
+                           gate: bool = True) -> dict:
+        """Filter the marker's 2-D observations, one camera at a time at its own time (SCAAT).
+
+        :meth:`update_pixel` per observation. The filter must be initialised
+        (:meth:`initialize`, e.g. from a triangulated point of the first
+        frames); observations up to its time :attr:`t` are skipped.
+
+        Parameters
+        ----------
+        times : array_like of shape (K,)
+            Exposure time of each observation, s (frame exposure start plus the
+            rolling shutter's line delay), non-decreasing.
+        cameras : sequence of Camera, length C
+        camera_index : array_like of int, shape (K,)
+            Which camera made each observation.
+        uv : array_like of shape (K, 2)
+            Distorted pixel coordinates.
+        output_times : array_like of shape (M,), optional
+            Default: the filter's time, then the observation times after it.
+        gate : bool
+
+        Returns
+        -------
+        dict
+            As :meth:`update_batch`, ``accepted`` (K,) per observation.
+        """
+        times = np.asarray(times, dtype=float)
+        if times.ndim != 1 or not np.all(np.isfinite(times)):
+            raise ValueError(f"times must be a 1-D array of finite times, got shape {times.shape}")
+        if np.any(np.diff(times) < 0):
+            raise ValueError("times must be non-decreasing (sort the observations by time)")
+        cameras = list(cameras)
+        camera_index = np.asarray(camera_index)
+        if camera_index.shape != times.shape or not np.issubdtype(camera_index.dtype, np.integer) \
+                or np.any((camera_index < 0) | (camera_index >= len(cameras))):
+            raise ValueError(f"camera_index must be {len(times)} integers in [0, {len(cameras)})")
+        uv = np.asarray(uv, dtype=float)
+        if uv.shape != (len(times), 2) or not np.all(np.isfinite(uv)):
+            raise ValueError(f"uv must be finite pixels of shape ({len(times)}, 2), got {uv.shape}")
+        if self.t is None:
+            raise ValueError("the filter is not initialised: call initialize(t, position) first")
+        keep = times > self.t
+        if output_times is None:
+            output_times = np.concatenate([[self.t], times[keep]])
+
+        def update(k):
+            return lambda f: f.update_pixel(times[k], cameras[camera_index[k]], uv[k], gate=gate)
+
+        return self._run_selected(times, keep, update, output_times)
+
+    def _run_selected(self, times, selected, update, output_times) -> dict:
+        """:meth:`_run_events` over the samples ``selected`` (bool (N,)); ``accepted`` for all N."""
+        events = [(times[k], update(k)) for k in np.flatnonzero(selected)]
+        result = self._run_events(events, output_times)
+        accepted = np.zeros(len(times), bool)
+        accepted[selected] = result["accepted"]
+        result["accepted"] = accepted
+        return result
+
+    def _run_events(self, events, output_times) -> dict:
+        """Run ``events`` (sorted (time, update(filter) -> bool)) and sample the filter at ``output_times``.
+
+        Causal: an output at time t sees every event at a time <= t.
+        """
+        output_times = np.asarray(output_times, dtype=float)
+        if output_times.ndim != 1 or not np.all(np.isfinite(output_times)):
+            raise ValueError("output_times must be a 1-D array of finite times")
+        if np.any(np.diff(output_times) < 0):
+            raise ValueError("output_times must be sorted")
+        m = len(output_times)
+        position = np.full((m, 3), np.nan)
+        covariance = np.full((m, 3, 3), np.nan)
+        velocity = np.full((m, 3), np.nan)
+        flag = np.full(m, FLAGS[LOST])
+        accepted = np.zeros(len(events), bool)
+        k = 0
+        for j, t_out in enumerate(output_times):
+            while k < len(events) and events[k][0] <= t_out + _TIME_EPSILON_S:
+                accepted[k] = events[k][1](self)
+                k += 1
+            if not self.initialized or t_out < self.t - _TIME_EPSILON_S:
+                continue
+            track_state = self.track_state_at(t_out)
+            if track_state == LOST:
+                continue
+            x, P = self._propagated(t_out)
+            position[j], covariance[j], velocity[j] = x[:3], P[:3, :3], x[3:]
+            flag[j] = FLAGS[track_state]
+        # Events after the last output still say whether they pass the gate.
+        for rest in range(k, len(events)):
+            accepted[rest] = events[rest][1](self)
+        return {"t": output_times.copy(), "position": position, "covariance": covariance,
+                "velocity": velocity, "flag": flag, "accepted": accepted}
+
+    # ------------------------------------------------------------ save and restore
+    def state(self) -> dict:
+        """The filter's state as plain numbers (JSON-able); :meth:`from_state` restores it.
+
+        Returns
+        -------
+        dict
+            ``t``, ``t_measured`` (s or None), ``last_measured_position`` ((3,) mm or None),
+            ``mu`` (2,), and per model of :data:`MODELS` its ``x`` (6,) and ``P`` (6, 6).
+        """
+        last = self.last_measured_position
+        return {"t": self.t, "t_measured": self.t_measured,
+                "last_measured_position": None if last is None else [float(v) for v in last],
+                "mu": [float(v) for v in self.mu],
+                "models": [{"x": [float(v) for v in kf.x[:, 0]], "P": np.asarray(kf.P, float).tolist()}
+                           for kf in self.models]}
+
+    def from_state(self, state: dict) -> MarkerFilter:
+        """Continue from a state of :meth:`state`; returns self.
+
+        The parameters stay this filter's own, so ``MarkerFilter(params).from_state(saved)``
+        continues exactly where the saved filter stopped.
+        """
+        _check_state(state, "MarkerFilter", ("t", "t_measured", "last_measured_position", "mu", "models"))
+        if not isinstance(state["models"], list) or len(state["models"]) != len(self.models):
+            raise ValueError(f"state: models: expected {len(self.models)} models ({', '.join(MODELS)})")
+        for kf, model in zip(self.models, state["models"], strict=True):
+            kf.x = np.array(model["x"], float)[:, None]
+            kf.P = np.array(model["P"], float)
+        self.mu = np.array(state["mu"], float)
+        self.t = None if state["t"] is None else float(state["t"])
+        self.t_measured = None if state["t_measured"] is None else float(state["t_measured"])
+        last = state["last_measured_position"]
+        self.last_measured_position = None if last is None else np.array(last, float)
+        return self
 
 # ------------------------------------------------------------------ batch
 def midframe_times(frame_times, period_s: float | None = None) -> np.ndarray:
@@ -699,166 +893,3 @@ def midframe_times(frame_times, period_s: float | None = None) -> np.ndarray:
         n = max(1, round(gap / (0.5 * period_s)) - 1)
         out.append(t0 + gap * np.arange(1, n + 2) / (n + 1))
     return np.concatenate(out)
-
-
-def _run(events, output_times, make_filter, start=None):
-    """Run ``events`` (sorted (time, update(filter) -> bool)) and sample the filter at ``output_times``.
-
-    Causal: an output at time t sees every event at a time <= t.
-    """
-    output_times = np.asarray(output_times, dtype=float)
-    if output_times.ndim != 1 or not np.all(np.isfinite(output_times)):
-        raise ValueError("output_times must be a 1-D array of finite times")
-    if np.any(np.diff(output_times) < 0):
-        raise ValueError("output_times must be sorted")
-    f = make_filter()
-    if start is not None:
-        f.initialize(*start)
-    m = len(output_times)
-    position = np.full((m, 3), np.nan)
-    covariance = np.full((m, 3, 3), np.nan)
-    velocity = np.full((m, 3), np.nan)
-    flag = np.full(m, "L")
-    accepted = np.zeros(len(events), bool)
-    k = 0
-    for j, t_out in enumerate(output_times):
-        while k < len(events) and events[k][0] <= t_out + _TIME_EPSILON_S:
-            accepted[k] = events[k][1](f)
-            k += 1
-        if not f.initialized or t_out < f.t - _TIME_EPSILON_S:
-            continue
-        status = f.status_at(t_out)
-        if status == "lost":
-            continue
-        x, P = f._propagated(t_out)
-        position[j], covariance[j], velocity[j] = x[:3], P[:3, :3], x[3:]
-        flag[j] = "M" if status == "measured" else "P"
-    for rest in range(k, len(events)):  # events after the last output still say whether they pass the gate
-        accepted[rest] = events[rest][1](f)
-    return {"t": output_times.copy(), "position": position, "covariance": covariance,
-            "velocity": velocity, "flag": flag, "accepted": accepted}
-
-
-def run_filter(times, measurements, output_times=None, params: KalmanParameters | None = None,
-               covariances=None, gate: bool = True) -> dict:
-    """Filter a recording of one marker's triangulated positions with :class:`MarkerFilter`.
-
-    The first measurement initialises the filter (as does the first after
-    the marker was lost).
-
-    Parameters
-    ----------
-    times : array_like of shape (T,)
-        Capture times of the frames, s, non-decreasing (the real timestamps).
-    measurements : array_like of shape (T, 3)
-        Triangulated positions, mm; a row of NaN where the marker was not seen.
-    output_times : array_like of shape (M,), optional
-        Where to report the estimate, s, sorted; default
-        ``midframe_times(times)`` (the thesis' doubled rate).
-    params : KalmanParameters, optional
-    covariances : array_like of shape (T, 3, 3), optional
-        Per-measurement covariance, mm^2.
-    gate : bool
-        Apply the chi-square gate.
-
-    Returns
-    -------
-    dict
-        ``t`` (M,) s; ``position`` (M, 3) mm; ``velocity`` (M, 3) mm/s;
-        ``covariance`` (M, 3, 3) mm^2; ``flag`` (M,) str, ``"M"`` where a
-        measurement was taken at that time, ``"P"`` where the value is a
-        prediction, ``"L"`` where the marker is lost (position NaN; the wire
-        protocol sends nothing); ``accepted`` (T,) bool, which measurements
-        passed the gate.
-    """
-    times = np.asarray(times, dtype=float)
-    if times.ndim != 1 or not np.all(np.isfinite(times)):
-        raise ValueError(f"times must be a 1-D array of finite times, got shape {times.shape}")
-    if np.any(np.diff(times) < 0):
-        raise ValueError("times must be non-decreasing")
-    z = np.asarray(measurements, dtype=float)
-    if z.shape != (len(times), 3):
-        raise ValueError(f"measurements must have shape ({len(times)}, 3), got {z.shape}")
-    seen = np.all(np.isfinite(z), axis=1)
-    if np.any(~seen & np.any(np.isfinite(z), axis=1)):
-        raise ValueError("measurements: a row must be all finite or all NaN")
-    if covariances is not None:
-        covariances = np.asarray(covariances, dtype=float)
-        if covariances.shape != (len(times), 3, 3):
-            raise ValueError(f"covariances must have shape ({len(times)}, 3, 3), got {covariances.shape}")
-    if output_times is None:
-        output_times = midframe_times(np.unique(times))
-    params = KalmanParameters() if params is None else params
-
-    def update(k):
-        R = None if covariances is None else covariances[k]
-        return lambda f: f.update_position(times[k], z[k], R, gate=gate)
-
-    events = [(times[k], update(k)) for k in np.flatnonzero(seen)]
-    result = _run(events, output_times, lambda: MarkerFilter(params))
-    accepted = np.zeros(len(times), bool)
-    accepted[seen] = result["accepted"]
-    result["accepted"] = accepted
-    return result
-
-
-def run_scaat(times, cameras, camera_index, uv, initial_time: float, initial_position,
-              output_times=None, params: KalmanParameters | None = None, initial_covariance=None,
-              gate: bool = True) -> dict:
-    """Filter one marker's 2-D observations, one camera at a time at its own time (SCAAT).
-
-    Parameters
-    ----------
-    times : array_like of shape (K,)
-        Exposure time of each observation, s (frame exposure start plus the
-        rolling shutter's line delay), non-decreasing.
-    cameras : sequence of Camera, length C
-    camera_index : array_like of int, shape (K,)
-        Which camera made each observation.
-    uv : array_like of shape (K, 2)
-        Distorted pixel coordinates.
-    initial_time : float
-        s; observations before it are skipped.
-    initial_position : array_like of shape (3,)
-        mm, e.g. a triangulated point of the first frames.
-    output_times : array_like of shape (M,), optional
-        Default: the observation times from ``initial_time`` on.
-    params : KalmanParameters, optional
-    initial_covariance : array_like of shape (3, 3), optional
-        mm^2.
-    gate : bool
-
-    Returns
-    -------
-    dict
-        As :func:`run_filter`, ``accepted`` (K,) per observation.
-    """
-    times = np.asarray(times, dtype=float)
-    if times.ndim != 1 or not np.all(np.isfinite(times)):
-        raise ValueError(f"times must be a 1-D array of finite times, got shape {times.shape}")
-    if np.any(np.diff(times) < 0):
-        raise ValueError("times must be non-decreasing (sort the observations by time)")
-    cameras = list(cameras)
-    camera_index = np.asarray(camera_index)
-    if camera_index.shape != times.shape or not np.issubdtype(camera_index.dtype, np.integer) \
-            or np.any((camera_index < 0) | (camera_index >= len(cameras))):
-        raise ValueError(f"camera_index must be {len(times)} integers in [0, {len(cameras)})")
-    uv = np.asarray(uv, dtype=float)
-    if uv.shape != (len(times), 2) or not np.all(np.isfinite(uv)):
-        raise ValueError(f"uv must be finite pixels of shape ({len(times)}, 2), got {uv.shape}")
-    initial_time = _check_time(initial_time, "initial_time")
-    params = KalmanParameters() if params is None else params
-    keep = times > initial_time
-    if output_times is None:
-        output_times = np.concatenate([[initial_time], times[keep]])
-
-    def update(k):
-        return lambda f: f.update_pixel(times[k], cameras[camera_index[k]], uv[k], gate=gate)
-
-    events = [(times[k], update(k)) for k in np.flatnonzero(keep)]
-    result = _run(events, output_times, lambda: MarkerFilter(params),
-                  start=(initial_time, initial_position, initial_covariance))
-    accepted = np.zeros(len(times), bool)
-    accepted[keep] = result["accepted"]
-    result["accepted"] = accepted
-    return result

@@ -7,26 +7,20 @@ tracking area is recorded for several seconds to find static ambient IR sources
 slightly and summed over the frames, and the result inverted, so the interferences
 are black spots on a white canvas. The two combine into one filter mask per camera
 (Fig. 5.21) that the *Tracking Stage* applies before blob detection
-(:func:`vreelab.blobs.detect_blobs` takes it as ``mask``).
+(:func:`vreelab.optical.detect_blobs` takes it as ``mask``).
 
 A mask here is a bool array of shape (H, W), True where a pixel may be used. On
-disk it is a PNG (0 = masked, 255 = usable) next to the camera file, named in the
-camera's entry by the extra field ``"mask"`` (e.g. ``"mask": "left-high.png"``;
-design: "Masks ... are stored as PNG (one per camera) next to the camera file,
-referenced from it by name").
+disk it is a PNG next to the camera file (:func:`vreelab.camera.save_mask`,
+:func:`vreelab.camera.load_mask`, :func:`vreelab.camera.mask_for_camera`).
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import cv2
 import numpy as np
 
-from ..sources.images import decode_image_file
-
 #: Grey level above which a pixel of an empty-area frame counts as interference, DN: half the
-#: blob detector's threshold (:data:`vreelab.blobs.THRESHOLD_DN`), so that the mask also
+#: blob detector's threshold (:data:`vreelab.optical.THRESHOLD_DN`), so that the mask also
 #: covers the dim rim of a source and the dim phase of a flickering lamp.
 INTERFERENCE_THRESHOLD_DN = 32
 #: Dilation radius of the detected interference, px (thesis 5.2.1: "dilated slightly").
@@ -192,98 +186,6 @@ def apply_mask(image, mask) -> np.ndarray:
     out = image.copy()
     out[~mask] = 0
     return out
-
-
-def save_mask(path, mask) -> None:
-    """Write a mask as a PNG, 255 where usable and 0 where masked.
-
-    Raises
-    ------
-    ValueError
-        For a mask that is not a 2-D bool array, a file name not ending in ``.png``, or a
-        file that cannot be written (naming the file).
-    """
-    path = Path(path)
-    mask = _check_mask(mask, "mask")
-    if path.suffix.lower() != ".png":
-        raise ValueError(f"{path}: a mask file must be a .png")
-    ok, encoded = cv2.imencode(".png", np.where(mask, 255, 0).astype(np.uint8))
-    if not ok:
-        raise ValueError(f"{path}: could not encode the mask")
-    try:
-        path.write_bytes(encoded.tobytes())
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot write mask file ({exc.strerror or exc})") from None
-
-
-def load_mask(path, image_size=None) -> np.ndarray:
-    """Read a mask PNG written by :func:`save_mask`.
-
-    Parameters
-    ----------
-    path : str or Path
-    image_size : tuple of int, optional
-        Expected (width, height), px (a camera's ``image_size``).
-
-    Returns
-    -------
-    ndarray of shape (H, W), bool
-        True where usable (255 in the file).
-
-    Raises
-    ------
-    ValueError
-        Naming the file when it is missing or unreadable, not a single-channel 8-bit image,
-        holds values other than 0 and 255, or has another size than ``image_size``.
-    """
-    path = Path(path)
-    image = decode_image_file(path, "mask")
-    if image.dtype != np.uint8:
-        raise ValueError(f"{path}: expected an 8-bit mask, got {image.dtype}")
-    if image.ndim == 3:
-        if not np.all(image == image[:, :, :1]):
-            raise ValueError(f"{path}: expected a grey mask, got {image.shape[2]} different channels")
-        image = image[:, :, 0]
-    values = np.unique(image)
-    if not np.all(np.isin(values, (0, 255))):
-        extra = [int(v) for v in values if v not in (0, 255)][:5]
-        raise ValueError(f"{path}: not a binary mask (values other than 0 and 255: {extra})")
-    if image_size is not None:
-        width, height = _check_image_size(image_size)
-        if image.shape != (height, width):
-            raise ValueError(f"{path}: mask is {image.shape[1]} x {image.shape[0]} px, expected "
-                             f"{width} x {height} (the camera's image_size)")
-    return image == 255
-
-
-def mask_for_camera(camera, cameras_file_path):
-    """The mask a camera's entry names in its camera file, or None if it names none.
-
-    Parameters
-    ----------
-    camera : Camera
-        A camera loaded from the file (:func:`vreelab.geometry.load_cameras`); its
-        ``extra["mask"]`` is a file name relative to the camera file's folder.
-    cameras_file_path : str or Path
-        The camera file.
-
-    Returns
-    -------
-    ndarray of shape (H, W), bool, or None
-
-    Raises
-    ------
-    ValueError
-        When the field is not a non-empty file name, or the mask file is missing, malformed
-        or of another size than the camera's ``image_size``.
-    """
-    name = camera.extra.get("mask")
-    if name is None:
-        return None
-    if not isinstance(name, str) or not name.strip():
-        raise ValueError(f"{cameras_file_path}: camera {camera.name!r}: mask: expected a file name, "
-                         f"got {name!r}")
-    return load_mask(Path(cameras_file_path).parent / name, camera.image_size)
 
 
 # --- checks ----------------------------------------------------------------------------------

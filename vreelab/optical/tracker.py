@@ -17,7 +17,8 @@ two trackers over the same stages:
 
 This module holds no maths of its own and no sockets or threads: it calls the
 stage functions and times them (thesis 6.3.2 reports per-stage latency). The
-live loop (sources, network) is built on it.
+live loop (sources, network) is built on it. Both trackers save and restore their
+tracking state (``state``, ``from_state``) for replay and restarts.
 """
 
 from __future__ import annotations
@@ -30,11 +31,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..camera import exposure_start, exposure_time, frame_time, project_points
+from ..conventions import FLAGS, LOST, MEASURED
 from .blobs import detect_blobs
 from .correspondence import CorrespondenceParameters, correspond
-
-#: Stage names, in pipeline order.
-STAGES = ("blobs", "correspondence", "allocation", "kalman")
+from .kalman import _check_state
 
 
 class StageTimer:
@@ -146,9 +146,10 @@ class TrackOutput:
     t : float
         s, on the timestamp clock.
     positions : ndarray of shape (4, 3)
-        mm, NaN where lost; in the order of :data:`vreelab.allocation.LIMBS`.
+        mm, NaN where lost; in the order of :data:`vreelab.conventions.LIMBS`.
     flags : tuple of str
-        ``"M"`` measured, ``"P"`` predicted, ``"L"`` lost, per limb.
+        The flag of each limb's track state (:data:`vreelab.conventions.FLAGS`): ``"M"``
+        measured, ``"P"`` predicted, ``"L"`` lost.
     """
 
     t: float
@@ -156,12 +157,9 @@ class TrackOutput:
     flags: tuple
 
 
-_FLAG = {"measured": "M", "predicted": "P", "lost": "L"}
-
-
 def _output(t, allocations):
     return TrackOutput(float(t), np.array([a.position for a in allocations]),
-                       tuple(_FLAG[a.state] for a in allocations))
+                       tuple(FLAGS[a.track_state] for a in allocations))
 
 
 class PairedTracker:
@@ -173,7 +171,7 @@ class PairedTracker:
     masks : dict of camera name to bool mask, optional
     params : TrackerParameters, optional
     allocator : LimbAllocator, optional
-        Default: :class:`vreelab.allocation.LimbAllocator` with its defaults.
+        Default: :class:`vreelab.optical.LimbAllocator` with its defaults.
     """
 
     def __init__(self, cameras, masks=None, params=None, allocator=None):
@@ -209,6 +207,20 @@ class PairedTracker:
         with self.timer.time("kalman"):
             mid = self.allocator.peek(t + 0.5 * min(period, 2.0 / 30.0))
         return [_output(t, allocations), _output(t + 0.5 * min(period, 2.0 / 30.0), mid)]
+
+    def state(self) -> dict:
+        """The tracking state as plain numbers (JSON-able): ``allocator`` (its ``state()``) and
+        ``last_t``, the time of the last frame set, s (None before the first);
+        :meth:`from_state` restores it."""
+        return {"allocator": self.allocator.state(), "last_t": self._last_t}
+
+    def from_state(self, state: dict) -> PairedTracker:
+        """Continue from a state of :meth:`state` (into a tracker with the same kind of allocator);
+        returns self."""
+        _check_state(state, "PairedTracker", ("allocator", "last_t"))
+        self.allocator.from_state(state["allocator"])
+        self._last_t = None if state["last_t"] is None else float(state["last_t"])
+        return self
 
     def run(self, frames):
         """All outputs of a time-ordered frame stream (frames paired by :func:`pair_frames`)."""
@@ -311,6 +323,33 @@ class AsyncTracker:
         """The limbs' predicted positions at ``t`` (any output rate, e.g. 60 Hz)."""
         return _output(t, self.allocator.peek(max(t, self.allocator.t or t)))
 
+    def state(self) -> dict:
+        """The tracking state as plain numbers (JSON-able); :meth:`from_state` restores it.
+
+        Returns
+        -------
+        dict
+            ``allocator`` (its ``state()``); ``pending``, the observations held back for time
+            order, each ``[t, camera, [u, v], [camera, frame index]]``; ``pool``, the blobs
+            that fit no limb, each ``[t, camera, [u, v]]``; ``now``, the time reached, s (or None).
+        """
+        return {"allocator": self.allocator.state(),
+                "pending": [[float(t), name, [float(v) for v in uv], [key[0], int(key[1])]]
+                            for t, name, uv, key in self._pending],
+                "pool": [[float(t), name, [float(v) for v in uv]] for t, name, uv in self._pool],
+                "now": None if self._now is None else float(self._now)}
+
+    def from_state(self, state: dict) -> AsyncTracker:
+        """Continue from a state of :meth:`state` (into a tracker with the same cameras and kind of
+        allocator); returns self."""
+        _check_state(state, "AsyncTracker", ("allocator", "pending", "pool", "now"))
+        self.allocator.from_state(state["allocator"])
+        self._pending = [(float(t), name, np.array(uv, float), (key[0], int(key[1])))
+                         for t, name, uv, key in state["pending"]]
+        self._pool = [(float(t), name, np.array(uv, float)) for t, name, uv in state["pool"]]
+        self._now = None if state["now"] is None else float(state["now"])
+        return self
+
     # --- internals ---------------------------------------------------------------
 
     def _process(self, due):
@@ -326,7 +365,7 @@ class AsyncTracker:
                 distances = [math.inf] * len(self.allocator.filters)
                 for limb, f in enumerate(self.allocator.filters):
                     if (key, limb) not in near:
-                        live = f.initialized and f.status_at(t) != "lost"
+                        live = f.initialized and f.track_state_at(t) != LOST
                         near[(key, limb)] = project_points(camera, f.peek(t)[0]) if live else None
                     predicted = near[(key, limb)]
                     if predicted is None or not np.all(np.isfinite(predicted)) \
@@ -349,7 +388,7 @@ class AsyncTracker:
 
     def _measured_output(self, t, limb):
         out = self.allocator.peek(t)
-        flags = tuple("M" if k == limb else a.state[0].upper() for k, a in enumerate(out))
+        flags = tuple(FLAGS[MEASURED] if k == limb else FLAGS[a.track_state] for k, a in enumerate(out))
         return TrackOutput(float(t), np.array([a.position for a in out]), flags)
 
     def _start_tracks(self, now):

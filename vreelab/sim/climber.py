@@ -31,7 +31,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-MARKER_NAMES: tuple[str, ...] = ("left_hand", "left_foot", "right_hand", "right_foot")
+from ..conventions import LIMBS
 
 _HANDS = (0, 2)
 _FEET = (1, 3)
@@ -72,7 +72,7 @@ class BodyDimensions:
     heel, facing outwards and back towards the cameras. On top of the instep
     (``foot_marker_from_toe=0.45, foot_marker_direction=(0.5, 0.87, 0.0)``) the
     shin and knee would hide it from the cameras behind the climber much of
-    the time (from its own side's high camera 60-80% of a default plan).
+    the time (most of a default plan, from its own side's high camera).
     """
 
     stature_mm: float = 1750.0  # assumed: an adult of average height
@@ -250,7 +250,7 @@ class Move:
         front of the torso to a hold on the other side), ``"step"`` (a foot to
         a new foothold) or ``"shift"`` (the pelvis moves, all limbs hold on).
     limb : str
-        A name of ``MARKER_NAMES``, or ``"pelvis"`` for a shift.
+        A name of :data:`vreelab.conventions.LIMBS`, or ``"pelvis"`` for a shift.
     start_s, end_s : float
         s.
     distance_mm : float
@@ -345,8 +345,10 @@ class Climber:
 
     Parameters
     ----------
-    dimensions : BodyDimensions
-    motion : MotionParameters
+    dimensions : BodyDimensions, optional
+        Default: the defaults of :class:`BodyDimensions`.
+    motion : MotionParameters, optional
+        Default: the defaults of :class:`MotionParameters`.
     duration_s : float
         Length of the plan, s; before 0 the climber holds the first pose,
         after the plan's end the last one.
@@ -359,8 +361,10 @@ class Climber:
         The moves in time order.
     """
 
-    def __init__(self, dimensions: BodyDimensions = BodyDimensions(),
-                 motion: MotionParameters = MotionParameters(), duration_s: float = 60.0, seed: int = 0):
+    def __init__(self, dimensions: BodyDimensions | None = None, motion: MotionParameters | None = None,
+                 duration_s: float = 60.0, seed: int = 0):
+        dimensions = BodyDimensions() if dimensions is None else dimensions
+        motion = MotionParameters() if motion is None else motion
         if not isinstance(dimensions, BodyDimensions):
             raise ValueError("dimensions must be a BodyDimensions")
         if not isinstance(motion, MotionParameters):
@@ -617,7 +621,7 @@ class Climber:
             path_speed = np.max(np.linalg.norm(np.diff(path, axis=0), axis=-1)) * (len(path) - 1)
             duration = max(path_speed / speed, m.min_move_duration_s)
             self._limbs[i].add(t, t + duration, c1, lift)
-            plan.append(Move(kind, MARKER_NAMES[i], float(t), float(t + duration), distance,
+            plan.append(Move(kind, LIMBS[i], float(t), float(t + duration), distance,
                              float(path_speed / duration)))
             contacts_next = self._contacts_now.copy()
             contacts_next[i] = c1
@@ -679,7 +683,7 @@ class Climber:
         Returns
         -------
         ndarray of shape (4, 3) for a scalar t, else (T, 4, 3), mm, world frame,
-        markers in ``MARKER_NAMES`` order.
+        markers in :data:`vreelab.conventions.LIMBS` order.
         """
         times = np.asarray(t, float)
         if times.ndim > 1:

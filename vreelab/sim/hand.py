@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from ..camera import Camera, project_points, world_to_camera
-from .params import SimParams
+from .params import SimParameters
 
 #: Labels of the rendered parts (0 is the wall).
 WALL, SKIN, SLEEVE, BAND, TRACKER, MARKER = range(6)
@@ -124,7 +124,7 @@ def _rotate(v, axis, angle):
     return v * c + np.cross(axis, v) * s + np.outer(v @ axis, axis).reshape(v.shape) * (1 - c)
 
 
-def hand_parts(state: HandState, params: SimParams | None = None):
+def hand_parts(state: HandState, params: SimParameters | None = None):
     """The 3-D parts of one hand: capsules, the palm's outline and the fingertips.
 
     Returns
@@ -135,7 +135,7 @@ def hand_parts(state: HandState, params: SimParams | None = None):
     fingertips : ndarray of shape (5, 3)
         Thumb, index, middle, ring, little, mm.
     """
-    hp = (params or SimParams()).hand
+    hp = (params or SimParameters()).hand
     y = _unit(state.hand_axis)
     z = _unit(state.dorsal - (state.dorsal @ y) * y)
     side = 1.0 if state.side == "left" else -1.0
@@ -202,16 +202,16 @@ class HandRenderer:
     ----------
     camera : Camera
         The RGB camera (true model, with pose).
-    params : SimParams, optional
+    params : SimParameters, optional
     seed : int
         Fixes the wall's holds and the noise stream.
     """
 
-    def __init__(self, camera: Camera, params: SimParams | None = None, seed: int = 0):
+    def __init__(self, camera: Camera, params: SimParameters | None = None, seed: int = 0):
         if not camera.has_pose:
             raise ValueError(f"camera {camera.name!r}: needs a pose to render the hand")
         self.camera = camera
-        self.params = params or SimParams()
+        self.params = params or SimParameters()
         streams = np.random.SeedSequence(seed).spawn(2)
         self._noise_rng = np.random.default_rng(streams[1])
         self.holds = _random_holds(self.params, np.random.default_rng(streams[0]))
@@ -377,7 +377,7 @@ def _line_kernel(shift):
     return kernel / kernel.sum()
 
 
-def _random_holds(params: SimParams, rng: np.random.Generator):
+def _random_holds(params: SimParameters, rng: np.random.Generator):
     """Holds on the wall plane z = 0: centres (N, 3) mm, radii (N,) mm, colour indices (N,)."""
     layout, hp = params.layout, params.hand
     (x0, x1), (y0, y1) = layout.wall_x_mm, layout.wall_y_mm

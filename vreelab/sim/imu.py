@@ -27,11 +27,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..inertial import quat_conjugate, quat_from_matrix, quat_from_rotvec, quat_multiply, quat_rotate
+from ..conventions import LIMBS
+from ..inertial import GRAVITY
+from ..rotations import quat_conjugate, quat_from_matrix, quat_from_rotvec, quat_multiply, quat_rotate
 from .params import ImuModel
 
 IMU_SCENES = ("resting-tracker", "rotating-tracker", "climber")
-GRAVITY = 9.80665
 
 
 @dataclass(frozen=True)
@@ -224,14 +225,14 @@ def rotating_motion(rate_rad_s: float = math.pi / 2, radius_m: float = 0.15, spi
 def limb_frames(climber, t, model: ImuModel | None = None):
     """Orientation (T, 4, 4) of each limb frame to ENU and positions (T, 4, 3), m, ENU, at times t.
 
-    Limb frames (in ``MARKER_NAMES`` order): hands: x along the forearm (elbow to wrist), z the
-    back of the wrist (where the tracker sits), y = z x x; feet: x the foot's direction (heel to
-    toe), z up from the sole, y = z x x.
+    Limb frames (in :data:`vreelab.conventions.LIMBS` order): hands: x along the forearm (elbow
+    to wrist), z the back of the wrist (where the tracker sits), y = z x x; feet: x the foot's
+    direction (heel to toe), z up from the sole, y = z x x.
     """
     joints, markers = climber._pose(*climber._state(np.asarray(t, float)))
     w2e = wall_to_enu(model)
     quats, positions = [], []
-    for i, name in enumerate(("left_hand", "left_foot", "right_hand", "right_foot")):
+    for i, name in enumerate(LIMBS):
         side = name.split("_")[0]
         if name.endswith("hand"):
             x = _unit(joints[f"{side}_wrist"] - joints[f"{side}_elbow"])
@@ -291,12 +292,12 @@ def imu_scene(name: str, seconds: float = 10.0, model: ImuModel | None = None, s
         return [simulate_imu(_delayed(rotating_motion(), still_s), seconds, model, disturbances=disturbances,
                              name=name, rng=rng)]
     if name == "climber":
-        from .climber import MARKER_NAMES, Climber
+        from .climber import Climber
 
         climber = Climber(duration_s=max(seconds - still_s, 1.0), seed=seed)
         motions = climber_motions(climber, climber_mounts(seed), model)
         return [simulate_imu(_delayed(m, still_s), seconds, model, disturbances=disturbances, name=limb,
-                             rng=rng) for m, limb in zip(motions, MARKER_NAMES, strict=True)]
+                             rng=rng) for m, limb in zip(motions, LIMBS, strict=True)]
     raise ValueError(f"name: unknown IMU scene {name!r} (known: {', '.join(IMU_SCENES)})")
 
 

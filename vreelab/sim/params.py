@@ -6,7 +6,7 @@ or "assumed" where nothing better is known (then it is a parameter a study
 should vary). Units: mm, s, px, grey levels (DN) of 8-bit frames.
 
 Use :func:`dataclasses.replace` for variants, e.g. the design's half and
-double noise (``SimParams().with_noise_scale(2.0)``).
+double noise (``SimParameters().with_noise_scale(2.0)``).
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ class SensorNoise:
 
     Fitted to the real IR webcam frames of ``data/ir/luo-3cam`` where stated
     (640x480 webcams with an IR filter; ``evaluation/fit_ir_noise.py``, a censored,
-    quantised normal fit of :mod:`vreelab.sim.ir_fit`): their background is black,
+    quantised normal fit of :mod:`vreelab.experiments.ir_noise`): their background is black,
     99.98 % of the pixels exactly 0. Only the ratio (0.5 - level) / noise = 3.6 is
     pinned down by such data; level and noise separately are not.
     """
@@ -254,7 +254,7 @@ class ImuModel:
 
 
 @dataclass(frozen=True)
-class SimParams:
+class SimParameters:
     """All parameters of the simulated wall."""
 
     camera: CameraModel = field(default_factory=CameraModel)
@@ -271,6 +271,6 @@ class SimParams:
     hand: HandImaging = field(default_factory=HandImaging)
     imu: ImuModel = field(default_factory=ImuModel)
 
-    def with_noise_scale(self, factor: float) -> SimParams:
+    def with_noise_scale(self, factor: float) -> SimParameters:
         """The same world with the sensor noise scaled (the design's half/double-noise check)."""
         return replace(self, noise=self.noise.scaled(factor))

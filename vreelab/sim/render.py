@@ -27,7 +27,7 @@ import numpy as np
 
 from ..camera import project_points
 from .markers import apparent_radius_px, spot_profile
-from .params import SimParams
+from .params import SimParameters
 from .wall import SimCamera
 
 _BANK_PAD = 48
@@ -49,13 +49,13 @@ class IRRenderer:
     Parameters
     ----------
     sim_camera : SimCamera
-    params : SimParams
+    params : SimParameters
     seed : int
         Seeds the noise bank, the per-frame offsets and the shot noise.
     interference : sequence of StaticSpot
     """
 
-    def __init__(self, sim_camera: SimCamera, params: SimParams, seed: int, interference=()):
+    def __init__(self, sim_camera: SimCamera, params: SimParameters, seed: int, interference=()):
         self.sim_camera = sim_camera
         self.camera = sim_camera.camera
         self.params = params
@@ -208,7 +208,7 @@ class IRRenderer:
         region[...] = values.astype(np.uint8)
 
 
-def random_interference(sim_camera: SimCamera, params: SimParams, rng: np.random.Generator,
+def random_interference(sim_camera: SimCamera, params: SimParameters, rng: np.random.Generator,
                         flickering: bool = True):
     """Static ambient IR spots at fixed places in one camera's image (one may flicker)."""
     settings = params.interference

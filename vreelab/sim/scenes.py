@@ -28,13 +28,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .params import SimParams
+from ..conventions import LIMBS
+from .params import SimParameters
 
 SCENES = ("resting-marker", "platform-horizontal", "platform-vertical", "climber",
           "checkerboard", "wall-board", "empty", "hand")
-
-#: The resting marker of thesis 6.2.2 by default (``SimParams.resting_marker_mm``).
-RESTING_MARKER_MM = SimParams().resting_marker_mm
 
 
 @dataclass(frozen=True, eq=False)
@@ -67,10 +65,10 @@ class Scene:
     hands: Callable | None = None
 
 
-def build_scene(name: str, params: SimParams | None = None, seconds: float = 10.0,
+def build_scene(name: str, params: SimParameters | None = None, seconds: float = 10.0,
                 seed: int = 0) -> Scene:
     """The scene called ``name`` (one of :data:`SCENES`)."""
-    params = params or SimParams()
+    params = params or SimParameters()
     if name == "resting-marker":
         point = np.asarray(params.resting_marker_mm, float)
         if point.shape != (3,) or not np.all(np.isfinite(point)):
@@ -81,7 +79,7 @@ def build_scene(name: str, params: SimParams | None = None, seconds: float = 10.
         return Scene(name, "markers", ("marker",),
                      _platform(params, vertical=name.endswith("vertical")))
     if name == "climber":
-        from .climber import MARKER_NAMES, Climber, occluded
+        from .climber import Climber, occluded
 
         climber = Climber(duration_s=max(float(seconds), 1.0), seed=seed)
 
@@ -91,7 +89,7 @@ def build_scene(name: str, params: SimParams | None = None, seconds: float = 10.
 
         from .hand import climber_hands
 
-        return Scene(name, "markers", tuple(MARKER_NAMES), climber.marker_positions, occlusion,
+        return Scene(name, "markers", LIMBS, climber.marker_positions, occlusion,
                      climber, hands=lambda t: climber_hands(climber, float(t)))
     if name in ("checkerboard", "wall-board"):
         return Scene(name, "board")
@@ -123,7 +121,7 @@ def _constant(points):
     return positions
 
 
-def _platform(params: SimParams, vertical: bool):
+def _platform(params: SimParameters, vertical: bool):
     platform = params.platform
     center = np.asarray(platform.center_mm, float)
     omega = platform.speed_mm_s / platform.radius_mm
@@ -138,7 +136,7 @@ def _platform(params: SimParams, vertical: bool):
     return positions
 
 
-def checkerboard_poses(sim_camera, params: SimParams, n: int, rng: np.random.Generator):
+def checkerboard_poses(sim_camera, params: SimParameters, n: int, rng: np.random.Generator):
     """Poses (R, t) board -> world of the intrinsic board held in front of one camera.
 
     The board faces the camera at a random distance and tilt, placed so that it

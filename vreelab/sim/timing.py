@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import SimParams
+from .params import SimParameters
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,7 +40,7 @@ class FrameSchedule:
 
 def frame_schedule(
     duration_s: float,
-    params: SimParams,
+    params: SimParameters,
     rng: np.random.Generator,
     cameras_on_host: int = 2,
     synchronised: bool = False,
@@ -50,7 +50,7 @@ def frame_schedule(
     Parameters
     ----------
     duration_s : float
-    params : SimParams
+    params : SimParameters
     rng : numpy Generator
         Draws phase, rate error, offset, jitter and drops.
     cameras_on_host : int

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..camera import Camera, look_at
-from .params import SimParams
+from .params import SimParameters
 
 #: Camera names, in the order the simulator lists them: per rig high, low, then RGB.
 IR_CAMERA_NAMES = ("left-high", "left-low", "right-high", "right-low")
@@ -54,12 +54,12 @@ class SimCamera:
         return self.camera.image_size[0] - 1 - np.asarray(cols)
 
 
-def build_cameras(params: SimParams | None = None, seed: int = 0, include_rgb: bool = True):
+def build_cameras(params: SimParameters | None = None, seed: int = 0, include_rgb: bool = True):
     """The true cameras of both rigs.
 
     Parameters
     ----------
-    params : SimParams, optional
+    params : SimParameters, optional
     seed : int
         Draws each unit's deviations of principal point and distortion.
     include_rgb : bool
@@ -70,7 +70,7 @@ def build_cameras(params: SimParams | None = None, seed: int = 0, include_rgb: b
     list of SimCamera
         In the order of ``IR_CAMERA_NAMES`` then ``RGB_CAMERA_NAMES``.
     """
-    params = params or SimParams()
+    params = params or SimParameters()
     model, layout = params.camera, params.layout
     rng = np.random.default_rng(seed)
     aim = np.asarray(layout.aim_mm, float)

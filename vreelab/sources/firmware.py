@@ -3,7 +3,8 @@ the Python reference of the firmware's sample loop, the samples file its host bu
 and the builds (host build of the sketch, vector harness, ESP8266 cross-compile of the core).
 
 The firmware's fusion core (``firmware/vreetracker/vree_fusion.c``) is a single-precision port
-of :class:`vreelab.ahrs.OrientationFilter` (and of the thesis' :class:`vreelab.ahrs.MahonyFilter`);
+of :class:`vreelab.inertial.ComplementaryFilter` (and of the thesis'
+:class:`vreelab.inertial.MahonyFilter`);
 the two agree by test vectors (``firmware/vectors/``) that this module writes and reads.
 
 Vector file (little-endian): 8 bytes ``VFVEC001``, uint32 rows, uint32 columns (14), then per
@@ -24,7 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..inertial import MAHONY_SKIP_REASONS, SKIP_REASONS, FilterParameters, MahonyFilter, OrientationFilter
+from ..inertial import (
+    MAHONY_SKIP_REASONS,
+    SKIP_REASONS,
+    ComplementaryFilter,
+    ComplementaryParameters,
+    MahonyFilter,
+)
 
 #: The firmware folder of this source tree.
 FIRMWARE_DIR = Path(__file__).resolve().parents[2] / "firmware"
@@ -66,28 +73,34 @@ def read_vectors(path) -> dict:
             "q": table[:, 10:14]}
 
 
-def reference_quaternions(dt, gyr, acc, mag, filter: str = "ours"):
+def reference_quaternions(dt, gyr, acc, mag, filter: str = "complementary"):
     """The Python float32 reference over vector inputs (a (0, 0, 0) magnetometer row: no magnetometer;
     dt = :data:`RESET_DT`: reset, then the sample with dt 0.01 s).
+
+    Parameters
+    ----------
+    filter : "complementary" (:class:`vreelab.inertial.ComplementaryFilter`) or "mahony"
 
     Returns
     -------
     q : ndarray of shape (N, 4), w x y z sensor to ENU
-    skipped : dict, :data:`vreelab.ahrs.SKIP_REASONS` (Mahony: ``MAHONY_SKIP_REASONS``) -> count over
-        all sessions
+    skipped : dict, :data:`vreelab.inertial.SKIP_REASONS` (Mahony: ``MAHONY_SKIP_REASONS``) -> count
+        over all sessions
     """
-    if filter not in ("ours", "mahony"):
-        raise ValueError(f"filter: expected 'ours' or 'mahony', got {filter!r}")
-    f = OrientationFilter(FilterParameters(), dtype="float32") if filter == "ours" else \
-        MahonyFilter(dtype="float32")
+    if filter not in ("complementary", "mahony"):
+        raise ValueError(f"filter: expected 'complementary' or 'mahony', got {filter!r}")
+    if filter == "complementary":
+        f = ComplementaryFilter(ComplementaryParameters(), dtype="float32")
+    else:
+        f = MahonyFilter(dtype="float32")
     out = np.empty((len(dt), 4))
-    total = dict.fromkeys(SKIP_REASONS if filter == "ours" else MAHONY_SKIP_REASONS, 0)
+    total = dict.fromkeys(SKIP_REASONS if filter == "complementary" else MAHONY_SKIP_REASONS, 0)
     for i in range(len(dt)):
         step = dt[i]
         if step == RESET_DT:
             for reason in total:
                 total[reason] += f.skipped[reason]
-            f.reset() if filter == "ours" else f.__init__(f.params, f.dtype)
+            f.reset()
             step = np.float32(0.01)
         m = mag[i]
         m = None if (m[0] == 0 and m[1] == 0 and m[2] == 0) else m
@@ -147,7 +160,7 @@ def firmware_reference(samples: dict, hard_iron=(0.0, 0.0, 0.0), soft_iron=None,
     t_us = samples["t_us"]
     h = np.asarray(hard_iron, np.float32)
     s = np.asarray(np.eye(3) if soft_iron is None else soft_iron, np.float32)
-    f = OrientationFilter(FilterParameters(), dtype="float32")
+    f = ComplementaryFilter(ComplementaryParameters(), dtype="float32")
     q = np.full((len(t_us), 4), np.nan)
     sendable = np.zeros(len(t_us), bool)
     errors = set(int(i) for i in read_errors)

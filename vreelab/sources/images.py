@@ -17,12 +17,9 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".pp
 
 
 def read_gray(path) -> np.ndarray:
-    """One image file as a grey uint8 array of shape (H, W).
+    """One image file as a grey uint8 array of shape (H, W) (colour by BT.601 luma, OpenCV's rule).
 
-    Raises
-    ------
-    ValueError
-        Naming the file when it is missing or not a readable image.
+    Errors as for :func:`read_image`.
     """
     image = read_image(path)
     if image.ndim == 3:
@@ -45,7 +42,7 @@ def read_image(path) -> np.ndarray:
     return np.ascontiguousarray(image)
 
 
-def decode_image_file(path, what: str = "image") -> np.ndarray:
+def decode_image_file(path) -> np.ndarray:
     """An image file decoded as stored (any depth and channel count), no conversion.
 
     Raises
@@ -55,9 +52,9 @@ def decode_image_file(path, what: str = "image") -> np.ndarray:
     """
     path = Path(path)
     if path.is_dir():
-        raise ValueError(f"{path}: is a folder, not an {what} file")
+        raise ValueError(f"{path}: is a folder, not an image file")
     if not path.is_file():
-        raise ValueError(f"{path}: no such {what} file")
+        raise ValueError(f"{path}: no such image file")
     data = np.fromfile(path, dtype=np.uint8)
     try:
         image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None

@@ -100,6 +100,29 @@ def _read_csv(path: Path):
     return {"acc": table[:, 1:4], "gyr": table[:, 4:7], "mag": table[:, 7:10]}, t
 
 
+def sample_intervals(t, rate_hz: float, count: int) -> np.ndarray:
+    """The time step before each sample, s, for a filter's ``dt``.
+
+    Parameters
+    ----------
+    t : ndarray of shape (N,), s, or None
+        The samples' times, as :func:`read_imu_file` returns them (None: the file has none).
+    rate_hz : float
+        The nominal sample rate: every step of a file without times, and the first step
+        of one with times (before the first sample there is no difference to take).
+    count : int
+        N, the number of samples (used when ``t`` is None).
+
+    Returns
+    -------
+    ndarray of shape (N,), s
+    """
+    nominal = 1.0 / rate_hz
+    if t is None:
+        return np.full(count, nominal)
+    return np.diff(t, prepend=t[0] - nominal)
+
+
 def write_imu_csv(path, t, acc, gyr, mag) -> None:
     """Write samples in the design's CSV format (t s, acc m/s^2, gyr rad/s, mag uT)."""
     table = np.column_stack([t, acc, gyr, mag])

@@ -74,8 +74,14 @@ class RecordingWriter:
         self.close()
 
 
-def record_simulation(wall, folder, truth_rate_hz: float = 1000.0) -> dict:
-    """Write a :class:`vreelab.sim.source.SimulatedWall` session as a recording.
+def record_simulation(wall, folder, truth_rate_hz: float = 1000.0, progress=None) -> dict:
+    """Write a :class:`vreelab.sources.SimulatedWall` session as a recording.
+
+    Parameters
+    ----------
+    progress : callable, optional
+        ``progress(done, total)``, called after each frame is written (``total``: the
+        delivered frames of the session); the caller decides how to show it.
 
     Returns
     -------
@@ -94,10 +100,13 @@ def record_simulation(wall, folder, truth_rate_hz: float = 1000.0) -> dict:
         "params": dataclasses.asdict(wall.params),
     }
     per_camera: dict[str, int] = {}
+    total = sum(int(np.count_nonzero(s.delivered)) for s in wall.schedules.values())
     with RecordingWriter(folder, wall.cameras, meta) as writer:
         for frame in wall.frames():
             writer.add(frame)
             per_camera[frame.camera] = per_camera.get(frame.camera, 0) + 1
+            if progress is not None:
+                progress(writer.count, total)
     truth_dir = folder / "truth"
     truth_dir.mkdir(exist_ok=True)
     rows = []
@@ -171,7 +180,7 @@ class Recording:
                 continue
             yield Frame(row.camera, int(row.index), float(row.timestamp_s), image)
 
-    def marker_truth(self, t) -> np.ndarray:
+    def marker_positions(self, t) -> np.ndarray:
         """True marker positions at times ``t`` (T,), (T, M, 3) mm, linearly interpolated."""
         if self.truth_markers is None:
             raise ValueError(f"{self.folder}: a live recording has no ground truth")

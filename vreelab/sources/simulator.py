@@ -14,7 +14,7 @@ import numpy as np
 from ..calibration import Checkerboard, WallBoard
 from ..camera import SensorTiming
 from ..sim.boards import checkerboard_texture, render_texture, wall_board_texture
-from ..sim.params import SimParams
+from ..sim.params import SimParameters
 from ..sim.render import IRRenderer, random_interference
 from ..sim.scenes import build_scene, checkerboard_poses
 from ..sim.timing import FrameSchedule, frame_schedule
@@ -65,7 +65,7 @@ class SimulatedWall:
     seconds : float
         Duration (board scenes: one board pose per second; ``wall-board`` one frame).
     seed : int
-    params : SimParams, optional
+    params : SimParameters, optional
     include_rgb : bool
         Put the RGB cameras in the camera list (their frames come with the hand-pose issue;
         this source renders IR frames only).
@@ -76,11 +76,11 @@ class SimulatedWall:
     """
 
     def __init__(self, scene: str = "climber", seconds: float = 10.0, seed: int = 0,
-                 params: SimParams | None = None, include_rgb: bool = False,
+                 params: SimParameters | None = None, include_rgb: bool = False,
                  synchronised: bool = False, cameras_on_host: int = 2):
         if not np.isfinite(seconds) or seconds <= 0:
             raise ValueError(f"seconds: expected a positive duration, got {seconds}")
-        self.params = params or SimParams()
+        self.params = params or SimParameters()
         self.seconds = float(seconds)
         self.seed = int(seed)
         self.scene = build_scene(scene, self.params, seconds, seed)

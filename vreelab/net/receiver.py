@@ -1,58 +1,33 @@
-"""UDP transmitters, the game-engine receiver, its loss and latency statistics, and a lossy link
-(thesis 5.2.1 "Data Transmission", 5.3, 6.3.2, 6.4.2).
+"""The game-engine receiver and its loss and latency statistics (thesis 5.3, 6.3.2, 6.4.2).
 
-The thesis streams every tracked quantity to Unity on its own UDP port and receives the ten
-streams with one thread each; it measured 0 of 36,000 packets lost over WiFi (6.4.2) and a WiFi
-round trip of about 7 ms (6.3.2). Here:
-
-* :class:`Transmitter`: one stream; numbers its messages (``seq``) and stamps them with the
-  measurement time;
-* :class:`Receiver`: all ports at once in one thread (a selector; each ready port gets a bounded
-  number of datagrams per turn, so a flood on one port cannot starve the others); keeps each
-  stream's newest message (a latest-value store, so a slow consumer never builds a queue) and
-  calls an optional callback; counts per port what arrived, what was lost, duplicated,
-  reordered or malformed (by reason), the rate, the latency from the message's timestamp and
-  the inter-arrival jitter. It decodes ASCII and nothing else;
-* :class:`Relay` with a :class:`LinkModel`: a seeded UDP relay that drops, delays, jitters and
-  reorders datagrams and logs what it did, the stand-in for a WiFi link where the kernel has no
-  ``netem``.
-
-Times are microseconds of ``CLOCK_MONOTONIC`` (:func:`now_us`), the clock the design names for
-``t_us`` on a PC, so latency on one host is measured against the sender's own clock.
+The thesis receives its ten streams with one thread each; it measured 0 of 36,000 packets
+lost over WiFi (6.4.2) and a WiFi round trip of about 7 ms (6.3.2). :class:`Receiver`
+listens on all ports at once in one thread (a selector; each ready port gets a bounded
+number of datagrams per turn, so a flood on one port cannot starve the others); keeps each
+stream's newest message (a latest-value store, so a slow consumer never builds a queue) and
+calls an optional callback; counts per port (:class:`PortStatistics`) what arrived, what was
+lost, duplicated or reordered (:class:`SequenceCounter`) or malformed (by reason), the rate,
+the latency from the message's timestamp and the inter-arrival jitter. It decodes ASCII and
+nothing else.
 """
 
 from __future__ import annotations
 
 import copy
-import heapq
 import ipaddress
-import math
 import random
 import selectors
 import socket
 import threading
-import time
 from collections import Counter, deque
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from .protocol import (
-    MAX_DATAGRAM_BYTES,
-    MESSAGE_TYPES,
-    PORTS,
-    REASONS,
-    SEQ_MODULUS,
-    ProtocolError,
-    decode,
-    encode,
-    port_of,
-)
+from .protocol import MAX_DATAGRAM_BYTES, PORTS, SEQ_MODULUS, ProtocolError, decode, port_of
+from .transmitter import DEFAULT_BIND, now_us
 
 #: The receiver's ports (design: 2000-2014).
 DEFAULT_PORTS = tuple(sorted(PORTS))
-#: The receiver binds here unless asked otherwise (only this host can send to it).
-DEFAULT_BIND = "127.0.0.1"
 #: Datagrams read from one port per turn of the receive loop.
 TURN_BUDGET = 64
 #: Kernel receive buffer asked for per port, bytes (bursts of a few hundred datagrams).
@@ -64,11 +39,6 @@ MAX_MISORDER = 100
 MAX_DROPOUT = 3000
 #: Latencies kept per port for the percentiles (the newest ones).
 LATENCY_SAMPLES = 200_000
-
-
-def now_us() -> int:
-    """Microseconds of the monotonic clock (``CLOCK_MONOTONIC`` on Linux)."""
-    return time.monotonic_ns() // 1000
 
 
 def find_free_base(count: int = 15, low: int = 20000, high: int = 60000) -> int:
@@ -261,7 +231,7 @@ class Receiver:
         Address to bind, default ``127.0.0.1`` (this host only); ``"0.0.0.0"`` listens on every
         interface and must be asked for.
     ports : iterable of int
-        The design's ports to listen for (:data:`vreelab.protocol.PORTS`), default all of
+        The design's ports to listen for (:data:`vreelab.net.PORTS`), default all of
         2000-2014.
     base_port : int
         Where port 2000 is bound; the others follow at the same offsets (default 2000: the
@@ -468,249 +438,3 @@ class Receiver:
                 self.on_message(port, message, arrival_us)
             except Exception:  # a consumer's bug must not stop the receiver
                 self.callback_errors += 1
-
-
-# --- transmitters --------------------------------------------------------------------------------
-
-class Transmitter:
-    """One stream to a receiver: numbers and timestamps its messages.
-
-    Parameters
-    ----------
-    stream : str
-        A stream name of :data:`vreelab.protocol.PORTS` (``"pos/left_hand"``); fixes the port
-        and the message type.
-    host : str
-        The receiver's address.
-    port : int, optional
-        Override the stream's port (e.g. to send through a :class:`Relay`).
-    decimals : int, optional
-        Round every number to this many decimals (a sensor's resolution); default exact,
-        where a message of many long numbers may not fit a datagram (then it is skipped).
-
-    Every call of :meth:`send` takes the next sequence number, also when the message cannot
-    be sent (a non-finite value, a socket error): the receiver then sees the gap, and
-    ``skipped`` counts why.
-    """
-
-    def __init__(self, stream: str, host: str = DEFAULT_BIND, port: int | None = None, sock=None,
-                 decimals: int | None = None):
-        self.stream = stream
-        self.decimals = decimals
-        self.port = port_of(stream) if port is None else int(port)
-        self.message_type = MESSAGE_TYPES[PORTS[port_of(stream)][1]]
-        self.address = (host, self.port)
-        self.seq = 0
-        self.sent = 0
-        self.skipped = Counter()
-        self._own_socket = sock is None
-        self._sock = sock or socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-
-    def send(self, t_us: int | None = None, **fields) -> int | None:
-        """Send one message with the next sequence number; returns it, or None if skipped.
-
-        ``fields`` are the message's fields without ``seq`` and ``t_us`` (``xyz=..., flag="M"``
-        for ``Pos``); ``t_us`` defaults to now (:func:`now_us`).
-        """
-        seq = self.seq
-        self.seq = (self.seq + 1) % SEQ_MODULUS
-        try:
-            message = self.message_type(seq=seq, t_us=now_us() if t_us is None else int(t_us), **fields)
-            data = encode(message, self.decimals)
-        except (TypeError, ValueError) as error:
-            self.skipped[f"invalid: {str(error).split(':')[0]}"] += 1
-            return None
-        try:
-            self._sock.sendto(data, self.address)
-        except OSError as error:
-            self.skipped[f"socket: {error.strerror or error}"] += 1
-            return None
-        self.sent += 1
-        return seq
-
-    def close(self):
-        if self._own_socket:
-            self._sock.close()
-
-
-# --- a lossy link --------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class LinkModel:
-    """What the :class:`Relay` does to each datagram, independently and seeded.
-
-    Dropped with probability ``loss``; otherwise delayed by ``delay_s`` plus the absolute value
-    of a normal jitter of standard deviation ``jitter_s``; with probability ``reorder`` held an
-    extra ``reorder_delay_s``, so that later datagrams overtake it. Datagrams leave in order of
-    their release times. Defaults: 1 % loss, the thesis' 3.5 ms one way (half its 7 ms WiFi
-    round trip, 6.3.2), 1 ms jitter, 1 % of datagrams held 40 ms (more than the 17 ms between
-    two datagrams of a 60 Hz stream).
-    """
-
-    loss: float = 0.01
-    delay_s: float = 0.0035
-    jitter_s: float = 0.001
-    reorder: float = 0.01
-    reorder_delay_s: float = 0.04
-    seed: int = 0
-
-    def __post_init__(self):
-        for name in ("loss", "reorder"):
-            value = getattr(self, name)
-            if not 0 <= value <= 1:
-                raise ValueError(f"{name}: expected a probability in [0, 1], got {value}")
-        for name in ("delay_s", "jitter_s", "reorder_delay_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}: expected a time >= 0, got {value}")
-
-
-@dataclass
-class RelayLog:
-    """What the relay did, per port: sequence numbers dropped, and forwarded in leaving order."""
-
-    dropped: dict = field(default_factory=dict)
-    forwarded: dict = field(default_factory=dict)
-    unparsed: int = 0  # datagrams without a readable sequence number (forwarded as they are)
-
-    def expected(self, port: int) -> dict:
-        """What a receiver should count on ``port`` from this log: received, lost, reordered.
-
-        Drops after the last forwarded datagram cannot be seen by a receiver and are not lost.
-        """
-        order = self.forwarded.get(port, [])
-        counter = SequenceCounter()
-        for seq in order:
-            counter.add(seq)
-        return {"received": counter.received, "lost": counter.lost, "reordered": counter.reordered,
-                "dropped": len(self.dropped.get(port, []))}
-
-
-class Relay:
-    """A seeded UDP relay between senders and a receiver: listens on ``listen_ports`` and forwards
-    each datagram to the same-index port of ``forward_ports`` on ``forward_host``, by a
-    :class:`LinkModel`. Runs in a thread (:meth:`start`, :meth:`close`) or in the caller's
-    (:meth:`run`); :attr:`log` records every decision."""
-
-    def __init__(self, model: LinkModel, listen_ports, forward_ports, bind: str = DEFAULT_BIND,
-                 forward_host: str = DEFAULT_BIND):
-        self.model = model
-        listen_ports, forward_ports = tuple(listen_ports), tuple(forward_ports)
-        if len(listen_ports) != len(forward_ports):
-            raise ValueError("forward_ports: expected one per listen port")
-        self.routes = dict(zip(listen_ports, forward_ports, strict=True))
-        self.forward_host = forward_host
-        self.log = RelayLog()
-        # One generator per port: each stream's fate does not depend on how the streams interleave.
-        self._rng = dict(zip(listen_ports, (np.random.default_rng(s) for s in
-                                            np.random.SeedSequence(model.seed).spawn(len(listen_ports))),
-                             strict=True))
-        self._selector = selectors.DefaultSelector()
-        self._sockets = []
-        try:
-            for port in listen_ports:
-                sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                self._sockets.append(sock)
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
-                sock.bind((bind, port))
-                sock.setblocking(False)
-                self._selector.register(sock, selectors.EVENT_READ, port)
-        except OSError:
-            for sock in self._sockets:
-                sock.close()
-            self._selector.close()
-            raise
-        self._out = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._queue = []  # (release_us, order, forward port, data, seq)
-        self._order = 0
-        self._stop = threading.Event()
-        self._thread = None
-
-    def start(self) -> Relay:
-        self._thread = threading.Thread(target=self.run, name="vreelab-relay", daemon=True)
-        self._thread.start()
-        return self
-
-    def close(self, flush: bool = True):
-        """Stop; with ``flush``, first take what waits in the sockets and send what is still
-        held (each after its delay)."""
-        if self._stop.is_set() and not self._sockets:
-            return
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-        if flush:
-            for sock in self._sockets:
-                self._read(sock, self._selector.get_key(sock).data, budget=None)
-            while self._queue:
-                self._release(wait=True)
-        for sock in self._sockets:
-            sock.close()
-        self._sockets = []
-        self._out.close()
-        self._selector.close()
-
-    def run(self, seconds: float | None = None):
-        end = None if seconds is None else time.monotonic() + seconds
-        while not self._stop.is_set() and (end is None or time.monotonic() < end):
-            timeout = 0.05
-            if self._queue:
-                timeout = max(0.0, min(timeout, (self._queue[0][0] - now_us()) * 1e-6))
-            for key, _ in self._selector.select(timeout=timeout):
-                self._read(key.fileobj, key.data, TURN_BUDGET)
-            while self._queue and self._queue[0][0] <= now_us():
-                self._release()
-
-    def _read(self, sock, port: int, budget: int | None):
-        count = 0
-        while budget is None or count < budget:
-            try:
-                data = sock.recv(65536)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                return  # e.g. a queued ICMP error: the next read goes on
-            self._accept(port, data)
-            count += 1
-
-    def _accept(self, port: int, data: bytes):
-        model = self.model
-        forward = self.routes[port]
-        seq = _peek_seq(data)
-        if seq is None:
-            self.log.unparsed += 1
-        rng = self._rng[port]
-        drop, jitter, hold = rng.random(), rng.normal(), rng.random()
-        if drop < model.loss:
-            self.log.dropped.setdefault(forward, []).append(seq)
-            return
-        delay = model.delay_s + abs(jitter) * model.jitter_s + (model.reorder_delay_s if hold < model.reorder
-                                                                 else 0.0)
-        heapq.heappush(self._queue, (now_us() + int(delay * 1e6), self._order, forward, data, seq))
-        self._order += 1
-
-    def _release(self, wait: bool = False):
-        release_us, _, forward, data, seq = heapq.heappop(self._queue)
-        if wait and release_us > now_us():
-            time.sleep((release_us - now_us()) * 1e-6)
-        try:
-            self._out.sendto(data, (self.forward_host, forward))
-        except OSError:
-            self.log.dropped.setdefault(forward, []).append(seq)
-            return
-        if seq is not None:
-            self.log.forwarded.setdefault(forward, []).append(seq)
-
-
-def _peek_seq(data: bytes) -> int | None:
-    """The sequence number of a datagram, without decoding the rest; None if unreadable."""
-    _, colon, rest = data.partition(b":")
-    text = rest.split(b",", 1)[0]
-    if colon and text.isdigit() and len(text) <= 10:
-        value = int(text)
-        return value if value < SEQ_MODULUS else None
-    return None
-
-
-__all__ = ["DEFAULT_BIND", "DEFAULT_PORTS", "REASONS", "LinkModel", "PortStatistics", "Receiver", "Relay",
-           "RelayLog", "SequenceCounter", "Transmitter", "find_free_base", "now_us"]

@@ -1,5 +1,4 @@
-"""Orientation filters against truth: analytic cases, the simulated IMU, the real BROAD recordings."""
-
+import json
 import math
 from dataclasses import replace
 
@@ -8,22 +7,13 @@ import pytest
 
 from vreelab.inertial import (
     SKIP_REASONS,
-    FilterParameters,
+    ComplementaryFilter,
+    ComplementaryParameters,
     MahonyFilter,
     MahonyParameters,
-    OrientationFilter,
-    orientation_errors,
-    orientation_from_vectors,
-    quat_conjugate,
-    quat_from_rotvec,
-    quat_mean,
-    quat_multiply,
-    quat_normalize,
-    quat_rotate,
-    quat_to_matrix,
-    rest_jitter,
-    rotvec_from_quat,
 )
+from vreelab.metrics import orientation_errors, rest_jitter
+from vreelab.rotations import orientation_from_vectors, quat_conjugate, quat_from_rotvec, quat_rotate
 from vreelab.sim.imu import MagneticDisturbance, earth_field, imu_scene
 from vreelab.sim.params import ImuModel
 
@@ -32,30 +22,11 @@ def rms_deg(q, truth):
     return float(np.degrees(np.sqrt(np.mean(orientation_errors(q, truth)[0] ** 2))))
 
 
-def test_quaternion_helpers_agree_with_matrices():
-    rng = np.random.default_rng(0)
-    q = quat_normalize(rng.normal(size=(50, 4)))
-    v = rng.normal(size=(50, 3))
-    np.testing.assert_allclose(quat_rotate(q, v), np.einsum("nij,nj->ni", quat_to_matrix(q), v), atol=1e-12)
-    r = rng.uniform(-2, 2, (50, 3))
-    np.testing.assert_allclose(rotvec_from_quat(quat_from_rotvec(r)), r, atol=1e-12)
-    identity = np.tile([1.0, 0, 0, 0], (50, 1))
-    np.testing.assert_allclose(quat_multiply(q, quat_conjugate(q)), identity, atol=1e-12)
-    # The mean of rotations spread symmetrically about one rotation is that rotation.
-    centre = quat_from_rotvec([0.3, -0.2, 1.0])
-    spread = quat_from_rotvec(np.array([[0.1, 0, 0], [-0.1, 0, 0], [0, 0.05, 0], [0, -0.05, 0]]))
-    np.testing.assert_allclose(quat_mean(quat_multiply(centre, spread)), centre, atol=1e-9)
-
-
-def test_orientation_from_one_sample_is_exact():
+def test_the_first_sample_starts_the_filter_exactly():
     truth = quat_from_rotvec([0.4, -0.3, 2.0])
     acc = quat_rotate(quat_conjugate(truth), [0, 0, 9.81])
     mag = quat_rotate(quat_conjugate(truth), earth_field())
-    np.testing.assert_allclose(orientation_from_vectors(acc, mag), truth, atol=1e-12)
-    # The filter's first sample starts there too.
-    np.testing.assert_allclose(OrientationFilter().update([0, 0, 0], acc, mag, 0.01), truth, atol=1e-12)
-    first = MahonyFilter(MahonyParameters(start="first-sample")).update([0, 0, 0], acc, mag, 0.01)
-    np.testing.assert_allclose(first, truth, atol=1e-12)
+    np.testing.assert_allclose(ComplementaryFilter().update([0, 0, 0], acc, mag, 0.01), truth, atol=1e-12)
 
 
 def test_float32_start_agrees_with_the_reference_start():
@@ -65,14 +36,14 @@ def test_float32_start_agrees_with_the_reference_start():
         if i % 10 == 0:
             mag = acc * 3.0  # field along gravity: no heading, an arbitrary but proper one
         for m in (mag, None):
-            first = OrientationFilter(dtype="float32").update([0, 0, 0], acc, m, 0.01)
+            first = ComplementaryFilter(dtype="float32").update([0, 0, 0], acc, m, 0.01)
             np.testing.assert_allclose(first, orientation_from_vectors(acc, m), atol=1e-5)
 
 
 def test_bias_learned_at_rest_and_rest_jitter_small():
     model = replace(ImuModel(), acc_bias_m_s2=0.0)  # an accelerometer offset tilts any filter's estimate
     rec = imu_scene("resting-tracker", 30.0, model, seed=3)[0]
-    filt = OrientationFilter()
+    filt = ComplementaryFilter()
     q = filt.update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
     np.testing.assert_allclose(filt.bias, rec.gyr_bias[-1], atol=math.radians(0.05))
     assert filt.at_rest
@@ -87,12 +58,12 @@ def test_bias_learned_at_rest_and_rest_jitter_small():
 
 def test_rotating_tracker_and_bias_in_motion():
     rec = imu_scene("rotating-tracker", 60.0, seed=1, still_s=0.0)[0]  # no rest: bias only from motion
-    filt = OrientationFilter()
+    filt = ComplementaryFilter()
     filt.update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
     # The vertical bias (about the turning axis) is observable only through the magnetometer.
     assert abs(filt.bias[2] - rec.gyr_bias[-1, 2]) < 0.3 * abs(rec.gyr_bias[-1, 2])
     rested = imu_scene("rotating-tracker", 30.0, seed=1, still_s=5.0)[0]
-    q = OrientationFilter().update_batch(rested.gyr, rested.acc, rested.mag, rested.dt)
+    q = ComplementaryFilter().update_batch(rested.gyr, rested.acc, rested.mag, rested.dt)
     assert rms_deg(q[len(q) // 2:], rested.truth[len(q) // 2:]) < 1.5
 
 
@@ -100,11 +71,11 @@ def test_magnetic_disturbance_is_rejected():
     disturbance = MagneticDisturbance(12.0, 8.0, (25.0, 0.0, 10.0))
     rec = imu_scene("rotating-tracker", 30.0, seed=2, disturbances=(disturbance,))[0]
     during = slice(int(12.5 * 75), 21 * 75)
-    ours = OrientationFilter()
-    q = ours.update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
-    off = replace(FilterParameters(), mag_norm_tolerance=10.0, mag_dip_tolerance_rad=10.0)
-    q_off = OrientationFilter(off).update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
-    assert ours.skipped["mag_disturbed"] > 7.5 * 75
+    filt = ComplementaryFilter()
+    q = filt.update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
+    off = replace(ComplementaryParameters(), mag_norm_tolerance=10.0, mag_dip_tolerance_rad=10.0)
+    q_off = ComplementaryFilter(off).update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
+    assert filt.skipped["mag_disturbed"] > 7.5 * 75
     assert rms_deg(q[during], rec.truth[during]) < 1.5
     assert rms_deg(q_off[during], rec.truth[during]) > 2 * rms_deg(q[during], rec.truth[during])
 
@@ -114,10 +85,10 @@ def test_shocks_are_rejected():
     acc = rec.acc.copy()
     hits = np.arange(10 * 75, 15 * 75, 40)
     acc[hits] += [60.0, 0.0, 0.0]  # taps of about 6 g sideways
-    filt = OrientationFilter()
+    filt = ComplementaryFilter()
     q = filt.update_batch(rec.gyr, acc, rec.mag, rec.dt)
-    clean = OrientationFilter().update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
-    accept_all = OrientationFilter(replace(FilterParameters(), acc_reject_m_s2=1e3))
+    clean = ComplementaryFilter().update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
+    accept_all = ComplementaryFilter(replace(ComplementaryParameters(), acc_reject_m_s2=1e3))
     q_all = accept_all.update_batch(rec.gyr, acc, rec.mag, rec.dt)
     assert filt.skipped["acc_rejected"] == len(hits)
     assert accept_all.skipped["acc_rejected"] == 0
@@ -135,8 +106,8 @@ def test_real_sample_times():
     t = rec.t[keep]
     dt = np.diff(t, prepend=t[0] - 1 / 75)
     truth = rec.truth[keep]
-    q = OrientationFilter().update_batch(rec.gyr[keep], rec.acc[keep], rec.mag[keep], dt)
-    q_nominal = OrientationFilter().update_batch(rec.gyr[keep], rec.acc[keep], rec.mag[keep], 1 / 75)
+    q = ComplementaryFilter().update_batch(rec.gyr[keep], rec.acc[keep], rec.mag[keep], dt)
+    q_nominal = ComplementaryFilter().update_batch(rec.gyr[keep], rec.acc[keep], rec.mag[keep], 1 / 75)
     late = slice(len(t) // 2, None)
     assert rms_deg(q[late], truth[late]) < 1.5
     assert rms_deg(q_nominal[late], truth[late]) > 5.0
@@ -154,7 +125,7 @@ def test_bad_samples_are_skipped_and_counted():
     dt[400] = 0.0  # a repeated timestamp
     dt[401] = -0.01
     dt[500] = 2.0  # a gap in time
-    filt = OrientationFilter()
+    filt = ComplementaryFilter()
     q = filt.update_batch(gyr, acc, mag, dt)
     expected = {"gyr_invalid": 1, "gyr_saturated": 1, "acc_invalid": 1, "acc_saturated": 1, "mag_invalid": 1,
                 "mag_saturated": 1, "dt_invalid": 2, "dt_jump": 1}
@@ -166,7 +137,7 @@ def test_bad_samples_are_skipped_and_counted():
     late = slice(len(q) * 3 // 4, None)
     assert rms_deg(q[late], rec.truth[late]) < 1.5
     # All magnetometer samples bad (e.g. a non-finite calibration applied): 6-D, still unit quaternions.
-    f6 = OrientationFilter()
+    f6 = ComplementaryFilter()
     q6 = f6.update_batch(rec.gyr, rec.acc, np.full_like(mag, np.nan), rec.dt)
     assert f6.skipped["mag_invalid"] == len(q6)
     np.testing.assert_allclose(np.linalg.norm(q6, axis=1), 1.0, atol=1e-9)
@@ -174,25 +145,20 @@ def test_bad_samples_are_skipped_and_counted():
 
 def test_float32_arithmetic_follows_float64():
     rec = imu_scene("climber", 12.0, seed=7)[0]
-    f32 = OrientationFilter(dtype="float32")
+    f32 = ComplementaryFilter(dtype="float32")
     q32 = f32.update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
-    q64 = OrientationFilter().update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
+    q64 = ComplementaryFilter().update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
     assert all(isinstance(v, np.float32) for v in f32._q)
     assert np.max(np.abs(q32 - q64)) < 1e-3
-    m32 = MahonyFilter(dtype="float32").update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
-    m64 = MahonyFilter().update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
-    assert np.max(np.abs(m32 - m64)) < 1e-3
 
 
 def test_parameters_are_checked():
     with pytest.raises(ValueError, match="tau_acc_s"):
-        FilterParameters(tau_acc_s=-1.0)
+        ComplementaryParameters(tau_acc_s=-1.0)
     with pytest.raises(ValueError, match="dtype"):
-        OrientationFilter(dtype="float16")
-    with pytest.raises(ValueError, match="start"):
-        MahonyParameters(start="zero")
+        ComplementaryFilter(dtype="float16")
     with pytest.raises(ValueError, match="acc"):
-        OrientationFilter().update_batch(np.zeros((3, 3)), np.zeros((2, 3)), None, 0.01)
+        ComplementaryFilter().update_batch(np.zeros((3, 3)), np.zeros((2, 3)), None, 0.01)
 
 
 def test_broad_goals_on_the_shipped_trials():
@@ -201,18 +167,18 @@ def test_broad_goals_on_the_shipped_trials():
     from vreelab.datasets import BROAD_TRIALS, load_broad_trial
     from vreelab.experiments import broad_table
 
-    table = broad_table([load_broad_trial(name) for name in BROAD_TRIALS], methods=("ours", "vqf"))
-    ours = table[table["method"] == "ours"].set_index("trial")
+    table = broad_table([load_broad_trial(name) for name in BROAD_TRIALS], methods=("complementary", "vqf"))
+    filt = table[table["method"] == "complementary"].set_index("trial")
     vqf = table[table["method"] == "vqf"].set_index("trial")
-    assert len(ours) == len(BROAD_TRIALS) + 1
-    assert np.all(ours["ratio_to_vqf"] <= 1.25), ours["ratio_to_vqf"]
+    assert len(filt) == len(BROAD_TRIALS) + 1
+    assert np.all(filt["ratio_to_vqf"] <= 1.25), filt["ratio_to_vqf"]
     # VQF's own figures on these trials, as published for the benchmark (about 2-4 deg).
     assert 1.5 < vqf.loc["mean", "total_deg"] < 4.5
     for axis in "xyz":
-        assert ours.loc["mean", f"jitter_{axis}_deg"] <= vqf.loc["mean", f"jitter_{axis}_deg"]
+        assert filt.loc["mean", f"jitter_{axis}_deg"] <= vqf.loc["mean", f"jitter_{axis}_deg"]
     # Not slower to follow motion out of rest, and as accurate at rest.
-    assert ours.loc["mean", "onset_deg"] <= vqf.loc["mean", "onset_deg"]
-    assert ours.loc["mean", "rest_error_deg"] <= vqf.loc["mean", "rest_error_deg"]
+    assert filt.loc["mean", "onset_deg"] <= vqf.loc["mean", "onset_deg"]
+    assert filt.loc["mean", "rest_error_deg"] <= vqf.loc["mean", "rest_error_deg"]
 
 
 def test_broad_trial_loader_checks_its_input(tmp_path):
@@ -237,7 +203,7 @@ def test_tiny_samples_are_invalid_not_a_division_by_zero(dtype, tiny):
     acc[0] = tiny  # no usable start sample: the filter waits
     acc[[300, 301, 900]] = tiny
     mag[[400, 1200]] = -tiny
-    filt = OrientationFilter(dtype=dtype)
+    filt = ComplementaryFilter(dtype=dtype)
     with np.errstate(divide="raise", invalid="raise", over="raise"):  # no division by zero or NaN
         q = filt.update_batch(gyr, acc, mag, dt)
     assert filt.skipped["acc_invalid"] == 4 and filt.skipped["mag_invalid"] == 2
@@ -251,7 +217,7 @@ def test_tiny_samples_are_invalid_not_a_division_by_zero(dtype, tiny):
 
 def test_a_non_finite_update_keeps_the_previous_quaternion_and_is_counted():
     rec = imu_scene("rotating-tracker", 5.0, seed=6)[0]
-    filt = OrientationFilter()
+    filt = ComplementaryFilter()
     filt.update_batch(rec.gyr[:100], rec.acc[:100], rec.mag[:100], rec.dt[:100])
     before = filt.quaternion
     filt._normalized = lambda q: [math.nan] * 4  # an arithmetic failure inside the update
@@ -264,49 +230,31 @@ def test_a_non_finite_update_keeps_the_previous_quaternion_and_is_counted():
     assert rms_deg(q[-100:], rec.truth[-100:]) < 3.0
 
 
-@pytest.mark.parametrize("dtype, tiny", [("float64", 1e-200), ("float32", 1e-30)])
-def test_mahony_skips_and_counts_bad_samples(dtype, tiny):
-    rec = imu_scene("rotating-tracker", 30.0, seed=6)[0]
-    gyr, acc, mag, dt = rec.gyr.copy(), rec.acc.copy(), rec.mag.copy(), rec.dt.copy()
-    gyr[100, 1] = np.nan
-    gyr[101, 0] = np.inf
-    acc[200, 0] = np.nan
-    acc[201] = 0.0
-    acc[202] = tiny
-    mag[300, 2] = np.inf
-    mag[301] = tiny
-    dt[400] = 0.0
-    dt[401] = -0.01
-    dt[402] = np.nan
-    filt = MahonyFilter(MahonyParameters(kp=1.0, start="first-sample"), dtype=dtype)
-    with np.errstate(divide="raise", invalid="raise", over="raise"):
-        q = filt.update_batch(gyr, acc, mag, dt)
-    assert dict(filt.skipped) == {"dt_invalid": 3, "gyr_invalid": 2, "acc_invalid": 3, "mag_invalid": 2,
-                                  "q_nonfinite": 0}
-    assert np.all(np.isfinite(q))
-    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-5)
-    # A skipped sample leaves the orientation where it was.
-    np.testing.assert_array_equal(q[100], q[99])
-    np.testing.assert_array_equal(q[400], q[399])
-    clean = MahonyFilter(MahonyParameters(kp=1.0, start="first-sample"), dtype=dtype)
-    q_clean = clean.update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
-    late = slice(len(q) * 3 // 4, None)
-    assert rms_deg(q[late], rec.truth[late]) < rms_deg(q_clean[late], rec.truth[late]) + 0.5
-    # A start without a usable accelerometer sample waits for one.
-    f = MahonyFilter(MahonyParameters(start="first-sample"), dtype=dtype)
-    np.testing.assert_array_equal(f.update(rec.gyr[0], [tiny] * 3, rec.mag[0], 0.01),
-                                  MahonyFilter().quaternion)
-    assert f.skipped["acc_invalid"] == 1
-    q0 = f.update(rec.gyr[0], rec.acc[0], rec.mag[0], 0.01)
-    np.testing.assert_allclose(q0, orientation_from_vectors(rec.acc[0], rec.mag[0]) * np.sign(
-        q0 @ orientation_from_vectors(rec.acc[0], rec.mag[0])), atol=1e-5)
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_a_saved_state_continues_exactly(dtype):
+    """Save after a rest, a disturbance and motion; a fresh filter restored from the state (through
+    JSON) continues exactly as the uninterrupted filter does."""
+    disturbance = MagneticDisturbance(6.0, 3.0, (25.0, 0.0, 10.0))
+    rec = imu_scene("rotating-tracker", 14.0, seed=2, disturbances=(disturbance,))[0]
+    cut = int(8.0 * 75)
+    whole = ComplementaryFilter(dtype=dtype)
+    q_whole = whole.update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
+    first = ComplementaryFilter(dtype=dtype)
+    first.update_batch(rec.gyr[:cut], rec.acc[:cut], rec.mag[:cut], rec.dt[:cut])
+    assert first._restarted and first._mag_count > 0  # the state holds a rest and magnetometer corrections
+    saved = json.loads(json.dumps(first.state()))
+    second = ComplementaryFilter(dtype=dtype).from_state(saved)
+    np.testing.assert_array_equal(second.quaternion, q_whole[cut - 1])
+    q_rest = second.update_batch(rec.gyr[cut:], rec.acc[cut:], rec.mag[cut:], rec.dt[cut:])
+    np.testing.assert_array_equal(q_rest, q_whole[cut:])
+    assert second.skipped == whole.skipped
+    assert second.state() == whole.state()
 
 
-def test_mahony_keeps_the_previous_quaternion_when_an_update_overflows():
-    filt = MahonyFilter(dtype="float32")
-    filt.update([0.1, 0.0, 0.0], [0.0, 0.0, 9.81], None, 0.01)
-    before = filt.quaternion
-    with np.errstate(over="ignore", invalid="ignore"):
-        q = filt.update([3.0, 2.0, 1.0], [0.0, 0.0, 9.81], None, 1e38)  # finite but absurd
-    np.testing.assert_array_equal(q, before)
-    assert filt.skipped["q_nonfinite"] == 1
+def test_a_state_is_checked():
+    saved = ComplementaryFilter().state()
+    with pytest.raises(ValueError, match="dtype"):
+        ComplementaryFilter(dtype="float32").from_state(saved)
+    del saved["bias"]
+    with pytest.raises(ValueError, match="bias"):
+        ComplementaryFilter().from_state(saved)

@@ -1,447 +1,48 @@
-"""Orientation filters for the 9-DoF tracker (thesis 4.5, 5.1.2, 5.2.3, 6.2.3).
+"""A complementary orientation filter with gyroscope-bias estimation and a gated magnetometer heading.
 
-Two filters estimate the orientation of the tracker's IMU from gyroscope
-(rad/s), accelerometer (m/s^2) and magnetometer (uT) samples, both as a
-quaternion (w, x, y, z) from the sensor frame to East-North-Up:
+Rebuilds and extends the tracker's orientation filter (thesis 4.5, 5.2.3, evaluated in 6.2.3).
 
-* :class:`MahonyFilter`, the thesis' filter (thesis 5.2.3): Mahony's
-  nonlinear complementary filter as in Adafruit's AHRS library (Kp 0.5,
-  Ki 0, start at the identity), kept as the baseline;
-* :class:`OrientationFilter`, ours. It follows the ideas published for VQF
-  (D. Laidig, T. Seel, "VQF: Highly accurate IMU orientation estimation with
-  bias estimation and magnetic disturbance rejection", Information Fusion 91,
-  2023) and x-io's Fusion library (initialisation, rejection, recovery): the
-  accelerometer is low-pass filtered in the almost inertial frame of the
-  strapdown integration, so that accelerations average out before they tilt
-  the estimate; heading follows the magnetometer slowly and only while the
-  field's norm and dip agree with a learned reference; the gyroscope bias is
-  learned at rest and, more slowly, from the corrections in motion; the
-  first accelerometer/magnetometer samples give the start; every sample
-  carries its own time step. The code is our own.
+The orientation of the tracker's IMU from gyroscope (rad/s), accelerometer (m/s^2) and
+magnetometer (uT) samples, as a quaternion (w, x, y, z) from the sensor frame to
+East-North-Up; the thesis' filter, :class:`vreelab.inertial.MahonyFilter`, is the baseline.
+It follows the ideas published for VQF (D. Laidig, T. Seel, "VQF: Highly accurate IMU
+orientation estimation with bias estimation and magnetic disturbance rejection", Information
+Fusion 91, 2023) and x-io's Fusion library (initialisation, rejection, recovery): the
+accelerometer is low-pass filtered in the almost inertial frame of the strapdown integration,
+so that accelerations average out before they tilt the estimate; heading follows the
+magnetometer slowly and only while the field's norm and dip agree with a learned reference
+(the gate); the gyroscope bias is learned at rest and, more slowly, from the corrections in
+motion; the first accelerometer/magnetometer samples give the start; every sample carries its
+own time step. The code is vreelab's own.
 
-Both run per sample (``update(gyr, acc, mag, dt)``) and over arrays
-(``update_batch``) on the same code. The per-sample arithmetic is scalar
-(no arrays, no allocation, a few floats of state) so that it translates line
-by line to the tracker's C firmware, and it runs in ``float32``
-(``dtype="float32"``) so that the firmware can be checked against it.
-
-Also here: quaternion helpers over arrays and BROAD's error metric
-(Laidig et al., Data 6(7), 2021) and the design's per-axis jitter.
+It runs per sample (``update(gyr, acc, mag, dt)``) and over arrays (``update_batch``) on the
+same code. The per-sample arithmetic is scalar (no arrays, no allocation, a few floats of
+state) so that it translates line by line to the tracker's C firmware
+(``firmware/vreetracker/vree_fusion.c``), and it runs in ``float32`` (``dtype="float32"``) so
+that the firmware can be checked against it by shared test vectors.
 """
 
 from __future__ import annotations
 
 import math
-from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
 
+from ._sample import MIN_NORM_SQ, check_dtype, check_state, positive_dt, run_batch
+
 GRAVITY = 9.80665  # m/s^2, standard gravity
 _SQRT2 = math.sqrt(2.0)
 
-#: Reasons for which :class:`OrientationFilter` skips (part of) a sample.
+#: Reasons for which :class:`ComplementaryFilter` skips (part of) a sample.
 SKIP_REASONS = ("dt_invalid", "dt_jump", "gyr_invalid", "gyr_saturated", "acc_invalid",
                 "acc_saturated", "acc_rejected", "mag_invalid", "mag_saturated", "mag_disturbed",
                 "q_nonfinite")
-#: Reasons :class:`MahonyFilter` counts in its ``skipped``.
-MAHONY_SKIP_REASONS = ("dt_invalid", "gyr_invalid", "acc_invalid", "mag_invalid", "q_nonfinite")
-#: A vector whose squared norm (in the filter's arithmetic) is below this has no usable
-#: direction: it counts as invalid (normalising it could divide by zero).
-MIN_NORM_SQ = 1e-12
-
-
-# ------------------------------------------------------------------ quaternions (arrays)
-def quat_multiply(p, q):
-    """Hamilton product p * q of quaternions (w, x, y, z), shapes (..., 4) broadcast."""
-    p = np.asarray(p, float)
-    q = np.asarray(q, float)
-    pw, px, py, pz = np.moveaxis(p, -1, 0)
-    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
-    return np.stack([pw * qw - px * qx - py * qy - pz * qz,
-                     pw * qx + px * qw + py * qz - pz * qy,
-                     pw * qy - px * qz + py * qw + pz * qx,
-                     pw * qz + px * qy - py * qx + pz * qw], axis=-1)
-
-
-def quat_conjugate(q):
-    """Conjugate (the inverse of a unit quaternion), shape (..., 4)."""
-    return np.asarray(q, float) * np.array([1.0, -1.0, -1.0, -1.0])
-
-
-def quat_normalize(q):
-    """Unit quaternions with w >= 0 (the same rotation), shape (..., 4)."""
-    q = np.asarray(q, float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    return np.where(q[..., :1] < 0, -q, q)
-
-
-def quat_rotate(q, v):
-    """Rotate vectors v (..., 3) by unit quaternions q (..., 4): q * v * conj(q)."""
-    q = np.asarray(q, float)
-    v = np.asarray(v, float)
-    u = q[..., 1:]
-    t = 2.0 * np.cross(u, v)
-    return v + q[..., :1] * t + np.cross(u, t)
-
-
-def quat_from_rotvec(r):
-    """Quaternions (..., 4) from rotation vectors r (..., 3), rad."""
-    r = np.asarray(r, float)
-    angle = np.linalg.norm(r, axis=-1, keepdims=True)
-    half = 0.5 * angle
-    scale = np.where(angle > 1e-12, np.sin(half) / np.where(angle > 1e-12, angle, 1.0), 0.5)
-    return np.concatenate([np.cos(half), scale * r], axis=-1)
-
-
-def rotvec_from_quat(q):
-    """Rotation vectors (..., 3), rad, of quaternions (..., 4) (the shorter rotation)."""
-    q = quat_normalize(q)
-    s = np.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
-    angle = 2.0 * np.arctan2(s, q[..., :1])
-    scale = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
-    return scale * q[..., 1:]
-
-
-def quat_from_matrix(R):
-    """Unit quaternion (4,) of a rotation matrix R (3, 3) (Shepperd's method)."""
-    R = np.asarray(R, float)
-    trace = R[0, 0] + R[1, 1] + R[2, 2]
-    values = [trace, R[0, 0], R[1, 1], R[2, 2]]
-    i = int(np.argmax(values))
-    if i == 0:
-        s = 2.0 * math.sqrt(1.0 + trace)
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    elif i == 1:
-        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
-    elif i == 2:
-        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
-    else:
-        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
-    return quat_normalize(np.array(q))
-
-
-def quat_to_matrix(q):
-    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4)."""
-    q = np.asarray(q, float)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], axis=-2)
-
-
-def quat_mean(q):
-    """Mean rotation (4,) of quaternions (N, 4): the principal eigenvector of sum q q^T (Markley)."""
-    q = np.asarray(q, float)
-    if q.ndim != 2 or q.shape[1] != 4 or len(q) == 0:
-        raise ValueError(f"q: expected an (N, 4) array with N >= 1, got shape {q.shape}")
-    _, vectors = np.linalg.eigh(q.T @ q)
-    return quat_normalize(vectors[:, -1])
-
-
-def orientation_from_vectors(acc, mag=None):
-    """Sensor-to-ENU quaternion (4,) from one accelerometer and magnetometer sample.
-
-    The accelerometer at rest measures "up" in the sensor frame; the
-    magnetometer's component perpendicular to it points north. Without a
-    usable magnetometer sample the heading is chosen so that the sensor's
-    x axis points east (projected).
-
-    Parameters
-    ----------
-    acc : array_like of shape (3,), m/s^2
-    mag : array_like of shape (3,), uT, or None
-    """
-    up = np.asarray(acc, float)
-    norm = np.linalg.norm(up)
-    if not np.isfinite(norm) or norm == 0:
-        raise ValueError("acc: need a finite, non-zero accelerometer sample")
-    up = up / norm
-    east = None
-    if mag is not None:
-        east = np.cross(np.asarray(mag, float), up)
-        if not np.all(np.isfinite(east)) or np.linalg.norm(east) < 1e-6 * max(np.linalg.norm(mag), 1e-30):
-            east = None
-    if east is None:
-        # Heading undefined: take the sensor axis least aligned with up as the east direction.
-        axis = np.eye(3)[int(np.argmin(np.abs(up)))]
-        east = axis - up * (axis @ up)
-    east = east / np.linalg.norm(east)
-    north = np.cross(up, east)
-    return quat_from_matrix(np.stack([east, north, up]))
-
-
-# ------------------------------------------------------------------ metrics
-def orientation_errors(q_est, q_true):
-    """BROAD's orientation errors (Laidig et al. 2021), rad, each of shape (N,).
-
-    q_err = q_est * conj(q_true); total error 2 acos|w|, heading error
-    2 atan|z / w|, inclination error 2 acos sqrt(w^2 + z^2).
-
-    Parameters
-    ----------
-    q_est, q_true : array_like of shape (N, 4), (w, x, y, z), sensor to the same world frame
-
-    Returns
-    -------
-    total, heading, inclination : ndarray of shape (N,), rad (NaN where q_true is NaN)
-    """
-    e = quat_multiply(q_est, quat_conjugate(q_true))
-    w = np.abs(e[:, 0])
-    total = 2.0 * np.arccos(np.clip(w, 0.0, 1.0))
-    heading = 2.0 * np.arctan(np.abs(e[:, 3]) / np.maximum(w, 1e-300))
-    inclination = 2.0 * np.arccos(np.clip(np.sqrt(e[:, 0] ** 2 + e[:, 3] ** 2), 0.0, 1.0))
-    return total, heading, inclination
-
-
-def rest_deviation(q):
-    """Rotation vectors (N, 3), rad, of mean(q)^-1 * q: a resting tracker's deviation per axis.
-
-    Parameters
-    ----------
-    q : array_like of shape (N, 4), a resting tracker's orientations
-    """
-    q = np.asarray(q, float)
-    return rotvec_from_quat(quat_multiply(quat_conjugate(quat_mean(q)), q))
-
-
-def rest_jitter(q):
-    """Per-axis jitter (3,), rad: std of the rotation vector of mean(q)^-1 * q (the design's rule).
-
-    Parameters
-    ----------
-    q : array_like of shape (N, 4), a resting tracker's orientations
-    """
-    return rest_deviation(q).std(axis=0)
-
-
-# ------------------------------------------------------------------ filters
-def _check_dtype(dtype: str):
-    if dtype not in ("float32", "float64"):
-        raise ValueError(f"dtype: expected 'float32' or 'float64', got {dtype!r}")
-    return np.float32 if dtype == "float32" else float
-
-
-def _as_batch(gyr, acc, mag, dt):
-    gyr = np.asarray(gyr, float)
-    acc = np.asarray(acc, float)
-    if gyr.ndim != 2 or gyr.shape[1] != 3:
-        raise ValueError(f"gyr: expected shape (N, 3), got {gyr.shape}")
-    if acc.shape != gyr.shape:
-        raise ValueError(f"acc: expected shape {gyr.shape} like gyr, got {acc.shape}")
-    if mag is not None:
-        mag = np.asarray(mag, float)
-        if mag.shape != gyr.shape:
-            raise ValueError(f"mag: expected shape {gyr.shape} like gyr, got {mag.shape}")
-    dt = np.broadcast_to(np.asarray(dt, float), (len(gyr),))
-    return gyr, acc, mag, dt
-
-
-def _positive_dt(dt) -> float | None:
-    """A sample's time step as a float, or None when it is not a finite positive number."""
-    try:
-        value = float(dt)
-    except (TypeError, ValueError):
-        return None
-    return value if math.isfinite(value) and value > 0.0 else None
 
 
 @dataclass(frozen=True)
-class MahonyParameters:
-    """The thesis' Mahony filter as configured in Adafruit's AHRS library (``Adafruit_AHRS_Mahony``).
-
-    kp : proportional gain, 1/s (library default 0.5: ``twoKp = 2 * 0.5``)
-    ki : integral gain, 1/s^2 (library default 0)
-    start : "identity" (the library's start) or "first-sample" (the first accelerometer and
-        magnetometer sample, :func:`orientation_from_vectors`)
-    """
-
-    kp: float = 0.5
-    ki: float = 0.0
-    start: str = "identity"
-
-    def __post_init__(self):
-        if self.start not in ("identity", "first-sample"):
-            raise ValueError("MahonyParameters.start: expected 'identity' or 'first-sample', "
-                             f"got {self.start!r}")
-        for name in ("kp", "ki"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"MahonyParameters.{name}: expected a finite number >= 0, got {value!r}")
-
-
-class MahonyFilter:
-    """Mahony's complementary filter (Mahony et al. 2008), Adafruit AHRS variant, output in ENU.
-
-    The library's algorithm works in a North-West-Up earth frame (its field
-    reference has no y component); the output is turned to East-North-Up.
-    It starts at the identity, as the library does.
-
-    Parameters
-    ----------
-    params : MahonyParameters
-    dtype : "float64" or "float32", the arithmetic of the per-sample maths
-    """
-
-    def __init__(self, params: MahonyParameters = MahonyParameters(), dtype: str = "float64"):
-        self.params = params
-        self.dtype = dtype
-        self._t = _check_dtype(dtype)
-        t = self._t
-        self._q = [t(1.0), t(0.0), t(0.0), t(0.0)]  # sensor to NWU
-        self._integral = [t(0.0), t(0.0), t(0.0)]
-        self._started = params.start == "identity"
-        #: Count per reason in :data:`MAHONY_SKIP_REASONS` of samples (or a sensor of one) not used.
-        self.skipped = Counter(dict.fromkeys(MAHONY_SKIP_REASONS, 0))
-        self._acc_used = 0  # accelerometer samples used (start or correction)
-
-    @property
-    def used_accelerometer(self) -> bool:
-        """True once an accelerometer sample has started or corrected the filter."""
-        return self._acc_used > 0
-
-    @property
-    def quaternion(self) -> np.ndarray:
-        """Current orientation (4,), w x y z, sensor to ENU."""
-        w, x, y, z = (float(v) for v in self._q)
-        # ENU = rotation about z by +90 degrees of NWU: q_enu = (c, 0, 0, c) * q_nwu, c = sqrt(1/2).
-        c = math.sqrt(0.5)
-        return np.array([c * (w - z), c * (x - y), c * (y + x), c * (z + w)])
-
-    def update(self, gyr, acc, mag, dt: float) -> np.ndarray:
-        """One sample: gyr (3,) rad/s, acc (3,) m/s^2, mag (3,) uT or None, dt s. Returns (4,) ENU.
-
-        A non-positive or non-finite dt, or a non-finite gyroscope sample, skips the sample; a
-        non-finite or zero accelerometer sample skips the correction (gyroscope only); the
-        magnetometer is used only when finite and non-zero. Each is counted in ``skipped``;
-        an update whose result is not finite keeps the previous orientation (``q_nonfinite``).
-        """
-        t = self._t
-        sqrt = np.sqrt if t is np.float32 else math.sqrt
-        tiny = t(MIN_NORM_SQ)
-        dt_value = _positive_dt(dt)
-        if dt_value is None:
-            self.skipped["dt_invalid"] += 1
-            return self.quaternion
-        g = self._finite(gyr)
-        if g is None:
-            self.skipped["gyr_invalid"] += 1
-            return self.quaternion
-        a = self._finite(acc)
-        if a is not None:
-            n2 = a[0] * a[0] + a[1] * a[1] + a[2] * a[2]
-            if not (n2 >= tiny and math.isfinite(float(n2))):
-                a = None
-        if a is None:
-            self.skipped["acc_invalid"] += 1
-        m = None
-        if mag is not None:
-            m = self._finite(mag)
-            if m is not None:
-                n2 = m[0] * m[0] + m[1] * m[1] + m[2] * m[2]
-                if not (n2 >= tiny and math.isfinite(float(n2))):
-                    m = None
-            if m is None:
-                self.skipped["mag_invalid"] += 1
-        if not self._started:
-            if a is None:
-                return self.quaternion
-            q = orientation_from_vectors([float(v) for v in a], None if m is None else [float(v) for v in m])
-            # NWU = rotation about z by -90 degrees of ENU.
-            c = math.sqrt(0.5)
-            w, x, y, z = q
-            self._q = [t(c * (w + z)), t(c * (x + y)), t(c * (y - x)), t(c * (z - w))]
-            self._started = True
-            self._acc_used += 1
-            return self.quaternion
-        gx, gy, gz = g
-        use_mag = m is not None
-        dt = t(dt_value)
-        previous, previous_integral = list(self._q), list(self._integral)
-        q0, q1, q2, q3 = self._q
-        two_kp = t(2.0 * self.params.kp)
-        two_ki = t(2.0 * self.params.ki)
-        if a is not None:
-            self._acc_used += 1
-            ax, ay, az = a
-            recip = t(1.0) / sqrt(ax * ax + ay * ay + az * az)
-            ax, ay, az = ax * recip, ay * recip, az * recip
-            # Estimated direction of gravity (half).
-            hvx = q1 * q3 - q0 * q2
-            hvy = q0 * q1 + q2 * q3
-            hvz = q0 * q0 - t(0.5) + q3 * q3
-            hex_ = ay * hvz - az * hvy
-            hey = az * hvx - ax * hvz
-            hez = ax * hvy - ay * hvx
-            if use_mag:
-                mx, my, mz = m
-                recip = t(1.0) / sqrt(mx * mx + my * my + mz * mz)
-                mx, my, mz = mx * recip, my * recip, mz * recip
-                q0q1, q0q2, q0q3 = q0 * q1, q0 * q2, q0 * q3
-                q1q1, q1q2, q1q3 = q1 * q1, q1 * q2, q1 * q3
-                q2q2, q2q3, q3q3 = q2 * q2, q2 * q3, q3 * q3
-                hx = t(2.0) * (mx * (t(0.5) - q2q2 - q3q3) + my * (q1q2 - q0q3) + mz * (q1q3 + q0q2))
-                hy = t(2.0) * (mx * (q1q2 + q0q3) + my * (t(0.5) - q1q1 - q3q3) + mz * (q2q3 - q0q1))
-                bx = sqrt(hx * hx + hy * hy)
-                bz = t(2.0) * (mx * (q1q3 - q0q2) + my * (q2q3 + q0q1) + mz * (t(0.5) - q1q1 - q2q2))
-                hwx = bx * (t(0.5) - q2q2 - q3q3) + bz * (q1q3 - q0q2)
-                hwy = bx * (q1q2 - q0q3) + bz * (q0q1 + q2q3)
-                hwz = bx * (q0q2 + q1q3) + bz * (t(0.5) - q1q1 - q2q2)
-                hex_ += my * hwz - mz * hwy
-                hey += mz * hwx - mx * hwz
-                hez += mx * hwy - my * hwx
-            if two_ki > 0.0:
-                ix, iy, iz = self._integral
-                ix += two_ki * hex_ * dt
-                iy += two_ki * hey * dt
-                iz += two_ki * hez * dt
-                self._integral = [ix, iy, iz]
-                gx, gy, gz = gx + ix, gy + iy, gz + iz
-            gx, gy, gz = gx + two_kp * hex_, gy + two_kp * hey, gz + two_kp * hez
-        half = t(0.5) * dt
-        gx, gy, gz = gx * half, gy * half, gz * half
-        qa, qb, qc = q0, q1, q2
-        q0 = q0 + (-qb * gx - qc * gy - q3 * gz)
-        q1 = q1 + (qa * gx + qc * gz - q3 * gy)
-        q2 = q2 + (qa * gy - qb * gz + q3 * gx)
-        q3 = q3 + (qa * gz + qb * gy - qc * gx)
-        n2 = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
-        if n2 >= tiny and math.isfinite(float(n2)):  # else no unit quaternion (NaN, or an overflow)
-            recip = t(1.0) / sqrt(n2)
-            self._q = [q0 * recip, q1 * recip, q2 * recip, q3 * recip]
-        else:
-            self.skipped["q_nonfinite"] += 1
-            self._q, self._integral = previous, previous_integral
-        return self.quaternion
-
-    def _finite(self, v):
-        """The three components in the filter's arithmetic, or None if any is not finite."""
-        try:
-            x, y, z = (float(c) for c in v)
-        except (TypeError, ValueError):
-            return None
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
-            return None
-        t = self._t
-        return t(x), t(y), t(z)
-
-    def update_batch(self, gyr, acc, mag, dt) -> np.ndarray:
-        """All samples: gyr, acc, mag (N, 3) (mag may be None), dt s scalar or (N,). Returns (N, 4) ENU."""
-        gyr, acc, mag, dt = _as_batch(gyr, acc, mag, dt)
-        out = np.empty((len(gyr), 4))
-        for i in range(len(gyr)):
-            out[i] = self.update(gyr[i], acc[i], None if mag is None else mag[i], dt[i])
-        return out
-
-
-@dataclass(frozen=True)
-class FilterParameters:
-    """Parameters of :class:`OrientationFilter` (units in the names; sources in the comments).
+class ComplementaryParameters:
+    """Parameters of :class:`ComplementaryFilter` (units in the names; sources in the comments).
 
     Time constants follow VQF's published defaults where the idea is VQF's
     (Laidig & Seel 2023, Table 1: tauAcc 3 s, tauMag 9 s, rest thresholds
@@ -469,9 +70,9 @@ class FilterParameters:
     rest_min_s: float = 1.5  # rest lasts at least this long
     tau_rest_s: float = 0.5  # low-pass of the rest detector
     # Accelerations: samples whose norm departs from g by more than this are not used (shocks).
-    # BROAD trial 15 (fast translations): a 2 g threshold rejects 1294 samples and raises the
-    # error from 2.8 to 6.7 deg; the inertial-frame low-pass averages such accelerations out, so
-    # only shocks far beyond them are rejected.
+    # Not tighter: a 2 g threshold rejects the real accelerations of BROAD's fast-translation
+    # trial and raises its error; the inertial-frame low-pass averages such accelerations out,
+    # so only shocks far beyond them are rejected.
     acc_reject_m_s2: float = 4.0 * GRAVITY
     # Magnetic disturbances: norm and dip compared with a learned reference.
     mag_norm_tolerance: float = 0.1  # relative
@@ -482,10 +83,9 @@ class FilterParameters:
     mag_new_field_s: float = 20.0  # a steady new field this long becomes the reference
     mag_max_rejection_s: float = 60.0  # after this long disturbed, correct again at a reduced gain
     mag_rejection_factor: float = 0.5
-    # Heading gain at rest relative to 1 / tau_mag_s. 1: as in motion (VQF's time constant). On
-    # BROAD's four shipped trials 0.1 lowers the rest jitter about z from 0.23 to 0.10 deg but raises
-    # the error against the reference during rest from 0.94 to 1.24 deg (mean): the heading then
-    # follows the magnetometer ten times slower at rest.
+    # Heading gain at rest relative to 1 / tau_mag_s. 1: as in motion (VQF's time constant). A
+    # smaller factor lowers the rest jitter about z but raises the error against BROAD's reference
+    # during rest: the heading then follows the magnetometer that much slower at rest.
     mag_rest_factor: float = 1.0
     # Sample checks
     max_dt_s: float = 0.1  # a larger step is a time jump: no integration over it
@@ -496,11 +96,20 @@ class FilterParameters:
     def __post_init__(self):
         for name, value in self.__dict__.items():
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise ValueError(f"FilterParameters.{name}: expected a finite positive number, got {value!r}")
+                raise ValueError(f"ComplementaryParameters.{name}: expected a finite positive number, "
+                                 f"got {value!r}")
 
 
-class OrientationFilter:
-    """Our orientation filter: gyroscope strapdown with slow, disturbance-aware corrections.
+# The state of ComplementaryFilter (the attributes of reset() without their underscore), by kind.
+_STATE_VECTORS = ("q", "bias", "u", "y", "rest_gyr", "rest_acc", "rest_mag")
+_STATE_SCALARS = ("rest_time", "since_rest", "mag_norm", "mag_dip", "ref_norm", "ref_dip", "cand_norm",
+                  "cand_dip", "cand_time", "undisturbed_time", "disturbed_time")
+_STATE_COUNTS = ("rest_count", "mag_count", "acc_count")
+_STATE_FLAGS = ("started", "restarted", "still_since_start", "gyr_started", "mag_started")
+
+
+class ComplementaryFilter:
+    """A complementary filter: gyroscope strapdown, a bias estimate and slow, disturbance-aware corrections.
 
     Per sample:
 
@@ -523,11 +132,12 @@ class OrientationFilter:
        reference (at rest scaled by ``mag_rest_factor``, 1 by default).
 
     The first sample with a valid accelerometer (and magnetometer) sets the
-    orientation (:func:`orientation_from_vectors`).
+    orientation (:func:`vreelab.rotations.orientation_from_vectors`).
 
     Parameters
     ----------
-    params : FilterParameters
+    params : ComplementaryParameters, optional
+        Default: the defaults of :class:`ComplementaryParameters`.
     dtype : "float64" or "float32", the arithmetic of the per-sample maths
 
     Attributes
@@ -537,10 +147,10 @@ class OrientationFilter:
         a sample) not used.
     """
 
-    def __init__(self, params: FilterParameters = FilterParameters(), dtype: str = "float64"):
-        self.params = params
+    def __init__(self, params: ComplementaryParameters | None = None, dtype: str = "float64"):
+        self.params = ComplementaryParameters() if params is None else params
         self.dtype = dtype
-        self._t = _check_dtype(dtype)
+        self._t = check_dtype(dtype)
         self.reset()
 
     def reset(self) -> None:
@@ -574,6 +184,45 @@ class OrientationFilter:
         self._gyr_started = False
         self._mag_started = False
         self.skipped = dict.fromkeys(SKIP_REASONS, 0)
+
+    def state(self) -> dict:
+        """The filter's state as plain numbers (JSON-able); :meth:`from_state` restores it.
+
+        Returns
+        -------
+        dict
+            ``dtype``; ``q`` (4,) sensor to ENU, ``bias`` (3,) rad/s, the low-pass, rest and
+            magnetic-reference states of the steps of :meth:`update` (floats in the filter's
+            arithmetic, exactly), their counters and flags, and ``skipped`` (per reason).
+        """
+        out = {"dtype": self.dtype}
+        out.update({name: [float(v) for v in getattr(self, "_" + name)] for name in _STATE_VECTORS})
+        out.update({name: float(getattr(self, "_" + name)) for name in _STATE_SCALARS})
+        out.update({name: int(getattr(self, "_" + name)) for name in _STATE_COUNTS})
+        out.update({name: bool(getattr(self, "_" + name)) for name in _STATE_FLAGS})
+        out["skipped"] = {k: int(v) for k, v in self.skipped.items()}
+        return out
+
+    def from_state(self, state: dict) -> ComplementaryFilter:
+        """Continue from a state of :meth:`state` (of a filter with the same dtype); returns self.
+
+        The parameters stay this filter's own, so ``ComplementaryFilter(params).from_state(saved)``
+        continues exactly where the saved filter stopped.
+        """
+        check_state(state, "ComplementaryFilter", self.dtype,
+                    (*_STATE_VECTORS, *_STATE_SCALARS, *_STATE_COUNTS, *_STATE_FLAGS, "skipped"))
+        t = self._t
+        for name in _STATE_VECTORS:
+            setattr(self, "_" + name, [t(v) for v in state[name]])
+        for name in _STATE_SCALARS:
+            setattr(self, "_" + name, t(state[name]))
+        for name in _STATE_COUNTS:
+            setattr(self, "_" + name, int(state[name]))
+        for name in _STATE_FLAGS:
+            setattr(self, "_" + name, bool(state[name]))
+        self.skipped = dict.fromkeys(SKIP_REASONS, 0)
+        self.skipped.update({k: int(v) for k, v in state["skipped"].items()})
+        return self
 
     # ------------------------------------------------------------ state
     @property
@@ -652,7 +301,7 @@ class OrientationFilter:
         return [q[0] * recip, q[1] * recip, q[2] * recip, q[3] * recip]
 
     def _from_vectors(self, acc, mag):
-        """Scalar TRIAD (the same as :func:`orientation_from_vectors`) in the filter's arithmetic."""
+        """Scalar TRIAD in the filter's arithmetic (as :func:`vreelab.rotations.orientation_from_vectors`)."""
         t = self._t
         sqrt = np.sqrt if t is np.float32 else math.sqrt
         ax, ay, az = acc
@@ -719,7 +368,7 @@ class OrientationFilter:
         t = self._t
         sqrt, atan2, asin, cos, sin = ((np.sqrt, np.arctan2, np.arcsin, np.cos, np.sin) if t is np.float32
                                        else (math.sqrt, math.atan2, math.asin, math.cos, math.sin))
-        dt_value = _positive_dt(dt)
+        dt_value = positive_dt(dt)
         if dt_value is None:
             self.skipped["dt_invalid"] += 1
             return self.quaternion
@@ -949,8 +598,4 @@ class OrientationFilter:
         -------
         ndarray of shape (N, 4), w x y z, sensor to ENU.
         """
-        gyr, acc, mag, dt = _as_batch(gyr, acc, mag, dt)
-        out = np.empty((len(gyr), 4))
-        for i in range(len(gyr)):
-            out[i] = self.update(gyr[i], acc[i], None if mag is None else mag[i], dt[i])
-        return out
+        return run_batch(self.update, gyr, acc, mag, dt)

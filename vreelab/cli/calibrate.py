@@ -1,0 +1,201 @@
+"""``calibrate intrinsics | stereo | extrinsics``: camera calibration (thesis 5.1.1, 5.2.1)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .. import calibration
+from ..camera import Camera, load_cameras, save_cameras
+from ..sources.images import expand_image_paths, read_gray
+from ._common import CommandError, add_json, subpix_window, view_error_threshold
+
+
+def add_parser(subparsers) -> None:
+    about = "camera calibration: intrinsics, a stereo pair, world poses from the wall board"
+    kinds = subparsers.add_parser("calibrate", help=about, description=about).add_subparsers(
+        title="calibrations", metavar="KIND"
+    )
+
+    about = "Zhang calibration of one camera from checkerboard images"
+    intrinsics = kinds.add_parser("intrinsics", help=about, description=about)
+    intrinsics.add_argument("images", nargs="+", type=Path, help="checkerboard images or folders")
+    _add_board_options(intrinsics)
+    intrinsics.add_argument("--name", default="camera",
+                            help="camera name in the file (default: %(default)s)")
+    intrinsics.add_argument("--rig", default="", help="rig name in the file (default: none)")
+    intrinsics.add_argument("--role", default="ir", choices=("ir", "rgb"),
+                            help="what the camera sees, IR markers or the RGB hand view "
+                                 "(default: %(default)s)")
+    intrinsics.add_argument("--out", type=Path, required=True, help="camera file to write")
+    add_json(intrinsics)
+    intrinsics.set_defaults(run=run_intrinsics)
+
+    about = "intrinsics of two cameras and their relative pose from paired checkerboard images"
+    stereo = kinds.add_parser("stereo", help=about, description=about)
+    stereo.add_argument("--left", nargs="+", type=Path, required=True, help="left images or folder")
+    stereo.add_argument("--right", nargs="+", type=Path, required=True,
+                        help="right images or folder, paired with --left in order")
+    _add_board_options(stereo)
+    stereo.add_argument("--names", default="left,right",
+                        help="camera names, left first (default: %(default)s)")
+    stereo.add_argument("--rig", default="", help="rig name in the file (default: none)")
+    stereo.add_argument("--out", type=Path, required=True, help="camera file to write")
+    add_json(stereo)
+    stereo.set_defaults(run=run_stereo)
+
+    about = "world pose of each camera from one view of the wall's ChArUco board"
+    extrinsics = kinds.add_parser("extrinsics", help=about, description=about)
+    extrinsics.add_argument("--cameras", type=Path, required=True, help="camera file")
+    extrinsics.add_argument("images", nargs="+", type=Path,
+                            help="one image of the wall board per camera, in the file's order")
+    defaults = calibration.WallBoard()
+    extrinsics.add_argument("--board", default=f"{defaults.squares_x}x{defaults.squares_y}",
+                            help="squares of the board, across x down (default: %(default)s)")
+    extrinsics.add_argument("--square-mm", type=float, default=defaults.square_mm,
+                            help="side of a chessboard square, mm (default: %(default)s)")
+    extrinsics.add_argument("--marker-mm", type=float, default=defaults.marker_mm,
+                            help="side of an ArUco marker, mm (default: %(default)s)")
+    extrinsics.add_argument("--dictionary", default=defaults.dictionary,
+                            help="the markers' ArUco dictionary (default: %(default)s)")
+    extrinsics.add_argument("--out", type=Path,
+                            help="camera file to write (default: update the --cameras file)")
+    add_json(extrinsics)
+    extrinsics.set_defaults(run=run_extrinsics)
+
+
+def _add_board_options(parser) -> None:
+    parser.add_argument("--pattern", default="9x6",
+                        help="inner corners of the checkerboard, COLUMNSxROWS (default: %(default)s)")
+    parser.add_argument("--square-mm", type=float, default=25.0,
+                        help="side of a square, mm (default: %(default)s)")
+    parser.add_argument("--max-view-error", type=view_error_threshold,
+                        default=calibration.THESIS_MAX_VIEW_ERROR_PX,
+                        help="drop views whose mean error exceeds this many px and calibrate "
+                             "again (thesis 5.1.1; default: %(default)s); 0 or none keeps every view")
+    parser.add_argument("--subpix-window", type=subpix_window,
+                        default=calibration.OPENCV_SUBPIX_WINDOW,
+                        help="half size of the corner refinement window in px, or auto "
+                             "(default: %(default)s, OpenCV's)")
+
+
+def _load_views(items, board, window):
+    paths = expand_image_paths(items)
+    images = [read_gray(p) for p in paths]
+    sizes = {(im.shape[1], im.shape[0]) for im in images}
+    if len(sizes) > 1:
+        first = (images[0].shape[1], images[0].shape[0])
+        odd = next(p for p, im in zip(paths, images, strict=True)
+                   if (im.shape[1], im.shape[0]) != first)
+        raise ValueError(f"{odd}: image size differs from {paths[0]} ({first[0]}x{first[1]})")
+    views = calibration.detect_checkerboard_views(images, board, [p.name for p in paths], window)
+    return views, sizes.pop()
+
+
+def _report_not_found(result) -> None:
+    for name in result.not_found:
+        print(f"vreelab: warning: board not found in {name}", file=sys.stderr)
+
+
+def intrinsics_text(result) -> str:
+    """The readable summary of a one-camera calibration (also the demo's)."""
+    K = result.camera.K
+    lines = [
+        f"camera {result.camera.name}: {len(result.views)} views used, rms {result.rms:.4f} px",
+        f"  fx {K[0, 0]:.2f}  fy {K[1, 1]:.2f}  cx {K[0, 2]:.2f}  cy {K[1, 2]:.2f} px",
+        "  dist " + " ".join(f"{d:+.5f}" for d in result.camera.dist),
+    ]
+    if result.dropped:
+        lines.append(f"  dropped (mean error above threshold): {', '.join(result.dropped)}")
+    if result.not_found:
+        lines.append(f"  board not found: {', '.join(result.not_found)}")
+    worst = max(result.per_view_errors.items(), key=lambda kv: kv[1])
+    lines.append(f"  worst view {worst[0]}: {worst[1]:.3f} px mean")
+    return "\n".join(lines)
+
+
+def run_intrinsics(args):
+    board = calibration.Checkerboard.from_pattern(args.pattern, args.square_mm)
+    views, size = _load_views(args.images, board, args.subpix_window)
+    result = calibration.calibrate_intrinsics(views, size, max_view_error=args.max_view_error,
+                                              name=args.name, rig=args.rig, role=args.role)
+    _report_not_found(result)
+    save_cameras(args.out, [result.camera])
+    summary = result.summary() | {"out": str(args.out)}
+    return summary, intrinsics_text(result) + f"\nwrote {args.out}"
+
+
+def run_stereo(args):
+    board = calibration.Checkerboard.from_pattern(args.pattern, args.square_mm)
+    names = tuple(n.strip() for n in args.names.split(","))
+    if len(names) != 2 or not all(names) or names[0] == names[1]:
+        raise ValueError(f"--names: expected two different names such as left,right, got {args.names!r}")
+    left, left_size = _load_views(args.left, board, args.subpix_window)
+    right, right_size = _load_views(args.right, board, args.subpix_window)
+    if len(left) != len(right):
+        raise ValueError(f"--right: {len(right)} right images for {len(left)} left images")
+    result = calibration.calibrate_stereo(left, right, left_size, right_size,
+                                          max_view_error=args.max_view_error, names=names,
+                                          rig=args.rig)
+    _report_not_found(result.left)
+    _report_not_found(result.right)
+    save_cameras(args.out, result.cameras)
+    text = "\n".join([
+        intrinsics_text(result.left),
+        intrinsics_text(result.right),
+        f"stereo: {result.pairs} pairs, rms {result.rms:.4f} px, "
+        f"baseline {result.baseline_mm:.2f} mm",
+        f"wrote {args.out}",
+    ])
+    return result.summary() | {"out": str(args.out)}, text
+
+
+def run_extrinsics(args):
+    cameras = load_cameras(args.cameras)
+    if len(args.images) != len(cameras):
+        raise ValueError(
+            f"{args.cameras}: holds {len(cameras)} cameras, got {len(args.images)} images "
+            "(one per camera, in the file's order)"
+        )
+    try:
+        squares_x, squares_y = (int(v) for v in args.board.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--board: expected SQUARESxSQUARES such as 9x7, got {args.board!r}") from None
+    board = calibration.WallBoard(squares_x, squares_y, args.square_mm, args.marker_mm,
+                                  args.dictionary)
+    updated: list[Camera] = []
+    per_camera, failures = {}, []
+    for camera, path in zip(cameras, args.images, strict=True):
+        try:
+            image = read_gray(path)
+            result = calibration.calibrate_extrinsics(camera, image, board, image_name=str(path))
+        except ValueError as exc:
+            # The other cameras go on; this one keeps what the file had.
+            failures.append(str(exc))
+            per_camera[camera.name] = {"image": str(path), "error": str(exc)}
+            updated.append(camera)
+            continue
+        updated.append(result.camera)
+        per_camera[camera.name] = {
+            "image": str(path),
+            "reprojection_error_px": result.reprojection_error_px,
+            "corners": len(result.view.ids),
+            "center_mm": result.camera.center.tolist(),
+        }
+    out = args.out or args.cameras
+    if len(failures) < len(cameras):
+        save_cameras(out, updated)
+    summary = {"cameras": per_camera, "out": str(out) if len(failures) < len(cameras) else None}
+    lines = []
+    for name, entry in per_camera.items():
+        if "error" in entry:
+            lines.append(f"camera {name}: FAILED: {entry['error']}")
+        else:
+            x, y, z = entry["center_mm"]
+            lines.append(f"camera {name}: {entry['corners']} corners, reprojection "
+                         f"{entry['reprojection_error_px']:.3f} px, centre "
+                         f"({x:.0f}, {y:.0f}, {z:.0f}) mm")
+    if failures:
+        raise CommandError("; ".join(failures), result=summary)
+    lines.append(f"wrote {out}")
+    return summary, "\n".join(lines)

@@ -1,0 +1,74 @@
+"""``magcal``: magnetometer hard/soft-iron calibration from raw samples (thesis 5.1.2)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..net import STREAM_PORTS, collect_raw
+from ._common import CommandError, add_json, host_port, positive_seconds
+from ._output import write_all
+
+
+def add_parser(subparsers) -> None:
+    about = "magnetometer hard/soft-iron calibration from raw samples (thesis 5.1.2)"
+    parser = subparsers.add_parser("magcal", help=about, description=about)
+    parser.add_argument("input", type=Path, nargs="?", default=None,
+                        help="raw IMU file (CSV t,ax,...,mz or npz with mag); default: none, give --listen")
+    parser.add_argument("--listen", type=host_port, default=None, metavar="HOST:PORT",
+                        help=f"receive the tracker's Raw: stream (tracker ID 0, port "
+                             f"{STREAM_PORTS['raw']}) instead of reading a file (default: off)")
+    parser.add_argument("--seconds", type=positive_seconds, default=60.0,
+                        help="with --listen: how long to collect, s (default: %(default)s; rotate the "
+                             "tracker through every orientation meanwhile)")
+    parser.add_argument("--save-raw", type=Path, default=None,
+                        help="with --listen: also write the received samples as a raw IMU CSV "
+                             "(default: not written)")
+    parser.add_argument("--out", type=Path, required=True, help="calibration JSON to write")
+    parser.add_argument("--header", type=Path,
+                        help="also write the calibration as a C header for the firmware (default: none)")
+    add_json(parser)
+    parser.set_defaults(run=run)
+
+
+def run(args):
+    from ..inertial import fit_magnetometer
+    from ..sources.imu import read_imu_file, write_imu_csv
+
+    if (args.input is None) == (args.listen is None):
+        raise CommandError("magcal: give either a raw IMU file or --listen HOST:PORT")
+    stream = None
+    if args.listen is not None:
+        table, stream = collect_raw(*args.listen, args.seconds)
+        source = f"{args.listen[0]}:{args.listen[1]}"
+        if args.save_raw is not None:
+            try:
+                write_imu_csv(args.save_raw, table[:, 0], table[:, 1:4], table[:, 4:7], table[:, 7:10])
+            except OSError as exc:
+                raise ValueError(f"{args.save_raw}: cannot write the raw samples ({exc})") from None
+        if len(table) == 0:
+            raise CommandError(f"{source}: no Raw: message received in {args.seconds:g} s",
+                               result={"accepted": False, "stream": stream})
+        mag = table[:, 7:10]
+    else:
+        source = str(args.input)
+        mag = read_imu_file(args.input)["mag"]
+    fit = fit_magnetometer(mag)
+    result = {"accepted": fit.accepted, "refused": fit.refused, "samples": len(mag), **fit.quality}
+    if stream is not None:
+        result["stream"] = stream
+    if fit.calibration is not None:
+        result.update(fit.calibration.to_dict())
+    if not fit.accepted:
+        raise CommandError(f"{source}: calibration refused: {fit.refused}", result=result)
+    outputs = [(args.out, fit.calibration.to_json() + "\n")]
+    if args.header is not None:
+        outputs.insert(0, (args.header, fit.calibration.c_header()))
+    write_all(outputs)
+    q = fit.quality
+    text = (f"hard iron {np.round(fit.calibration.hard_iron, 2).tolist()} uT, field "
+            f"{fit.calibration.field_ut:.1f} uT; gaps {q['gaps_percent']:.0f} %, variance "
+            f"{q['variance_percent']:.2f} %, wobble {q['wobble_percent']:.2f} %, fit error "
+            f"{q['fit_error_percent']:.2f} %; written to {args.out}")
+    return result, text

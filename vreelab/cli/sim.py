@@ -1,0 +1,44 @@
+"""``sim``: record a scene of the simulated climbing wall (the simulator's recording format)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..sim.scenes import SCENES
+from ._common import add_json, positive_seconds
+from ._progress import Progress
+
+
+def add_parser(subparsers) -> None:
+    about = "record a scene of the simulated climbing wall"
+    parser = subparsers.add_parser("sim", help=about, description=about)
+    parser.add_argument("scene", choices=SCENES, help="the experiment scene")
+    parser.add_argument("--seconds", type=positive_seconds, default=2.0,
+                        help="duration, s (board scenes: one pose per second; default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the simulated session (default: %(default)s)")
+    parser.add_argument("--out", type=Path, required=True, help="recording folder to write")
+    parser.add_argument("--synchronised", action="store_true",
+                        help="ideal cameras: no phase offsets, jitter, clock offsets or drops "
+                             "(default: off, the webcams' own timing)")
+    parser.add_argument("--cameras-on-host", type=int, default=2,
+                        help="webcams per USB host; from 3 on the frame rate fluctuates, thesis Ch. 7 "
+                             "(default: %(default)s)")
+    add_json(parser)
+    parser.set_defaults(run=run)
+
+
+def run(args):
+    from ..sources.recording import record_simulation
+    from ..sources.simulator import SimulatedWall
+
+    if args.cameras_on_host < 1:
+        raise ValueError(f"--cameras-on-host: expected at least 1, got {args.cameras_on_host}")
+    wall = SimulatedWall(args.scene, seconds=args.seconds, seed=args.seed,
+                         synchronised=args.synchronised, cameras_on_host=args.cameras_on_host)
+    with Progress(f"sim {args.scene}", "frames") as progress:
+        summary = record_simulation(wall, args.out, progress=progress)
+    lines = [f"scene {args.scene}: {args.seconds:g} s, seed {args.seed}, recording in {args.out}"]
+    for name, count in summary["frames"].items():
+        lines.append(f"  {name}: {count} frames, {summary['dropped'][name]} dropped")
+    return summary, "\n".join(lines)

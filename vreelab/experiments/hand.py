@@ -1,0 +1,238 @@
+"""The hand-pose experiments (thesis 5.2.2, 6.5; Ch. 7 on skin tones).
+
+* a simulated hand that opens and closes, seen through hand-pose estimators, against the
+  renderer's truth (:func:`hand_session`, :func:`hand_session_table`);
+* the same per Monk Skin Tone, fixed thresholds against the self-calibrating skin model
+  (:func:`skin_tone_study`);
+* the labelled real photos of ``data/hands`` (:func:`photo_study`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pandas as pd
+
+from ..datasets import hand_photos, photo_window
+from ..hand import (
+    HandPoseEstimator,
+    SkinThresholds,
+    calibration_disc,
+    cut_window,
+    estimate_hand_pose,
+    hand_window,
+    seed_skin_model,
+)
+from ..sim.hand import HandMotion, HandRenderer
+from ..sim.params import SimParameters
+from ..sim.wall import build_cameras
+from ..sources.images import read_image
+
+
+def hand_session(estimators: dict, seconds: float = 4.0, fps: float = 30.0, tone: int = 3, seed: int = 0,
+                 motion=None, params=None, calibrate: bool = True) -> dict:
+    """A simulated hand that opens and closes, seen by the left RGB camera, through hand-pose estimators.
+
+    Every estimator sees the same rendered windows (thesis 5.2.2, 6.5): the window
+    around the projected wrist marker, sized by its distance. With ``calibrate``,
+    adaptive estimators first learn the skin from a calibration pose (the open
+    hand held upright at the start position; :func:`vreelab.hand.calibration_disc`).
+
+    Parameters
+    ----------
+    estimators : dict of str -> HandPoseEstimator
+    seconds, fps : float
+        Duration and frame rate of the sampled frames, s and Hz.
+    tone : int
+        Monk Skin Tone 1-10.
+    seed : int
+    motion : vreelab.sim.hand.HandMotion, optional
+        Default: the ``hand`` scene's motion.
+    params : SimParameters, optional
+
+    Returns
+    -------
+    dict
+        ``t`` (N,) s; ``truth``: ``opening_width_px``, ``openness``, ``palm_radius_px`` (N,);
+        per estimator name: ``opening_width_px``, ``openness``, ``confidence``, ``fingertips``
+        (count), ``found`` (bool), ``iou`` (segmentation against the truth mask) (N,).
+    """
+    params = params or SimParameters()
+    if not 1 <= int(tone) <= len(params.hand.skin_tones_srgb):
+        raise ValueError(f"tone: expected a Monk Skin Tone 1-10, got {tone}")
+    motion = replace(motion or HandMotion(), tone=int(tone))
+    camera = next(c.camera for c in build_cameras(params, seed) if c.name == "left-rgb")
+    renderer = HandRenderer(camera, params, seed)
+    if calibrate:
+        state = replace(motion.state(0.0), openness=1.0)
+        box, _, _ = hand_window(camera, state.marker_mm)
+        image, _ = renderer.render([state], box)
+        center, radius = calibration_disc(camera, state.marker_mm, box)
+        for estimator in estimators.values():
+            if estimator.adaptive:
+                estimator.calibrate(image, center, radius)
+    times = np.arange(round(seconds * fps)) / fps
+    truth = {k: np.full(len(times), np.nan) for k in ("opening_width_px", "openness", "palm_radius_px")}
+    keys = ("opening_width_px", "openness", "confidence", "fingertips", "iou")
+    out = {name: {k: np.full(len(times), np.nan) for k in keys} for name in estimators}
+    for name in estimators:
+        out[name]["found"] = np.zeros(len(times), bool)
+    for i, t in enumerate(times):
+        state = motion.state(float(t))
+        box, marker_px, palm_px = hand_window(camera, state.marker_mm)
+        image, (true,) = renderer.render([state], box)
+        truth["opening_width_px"][i] = true.opening_width_px
+        truth["openness"][i] = true.openness
+        truth["palm_radius_px"][i] = true.palm_radius_px
+        for name, estimator in estimators.items():
+            pose = estimator.update(image, marker_px, expected_palm_radius_px=palm_px)
+            row = out[name]
+            row["found"][i] = pose.found
+            row["confidence"][i] = pose.confidence
+            row["fingertips"][i] = len(pose.fingertips)
+            row["opening_width_px"][i] = pose.opening_width_px
+            row["openness"][i] = pose.openness
+            found = pose.mask > 0 if pose.found else np.zeros_like(true.mask)
+            row["iou"][i] = np.sum(found & true.mask) / max(1, np.sum(found | true.mask))
+    return {"t": times, "truth": truth, **out}
+
+
+def hand_windows(camera, renderer, motion, times) -> list[dict]:
+    """The window around the projected wrist marker (thesis 5.2.2) at each time, as the renderer
+    draws it, one after the other (the renderer's noise follows the order of the calls).
+
+    Parameters
+    ----------
+    camera : Camera
+        The RGB camera.
+    renderer : vreelab.sim.hand.HandRenderer
+    motion : vreelab.sim.hand.HandMotion
+    times : sequence of float, s
+
+    Returns
+    -------
+    list of dict
+        Per time: ``t``, ``state`` (the hand's), ``box`` (the window, px), ``image`` (the window,
+        BGR uint8), ``truth`` (the renderer's truth of the hand), ``marker_px`` (the projected
+        marker in the window, px) and ``palm_px`` (the expected palm radius, px).
+    """
+    out = []
+    for t in times:
+        state = motion.state(t)
+        box, marker_px, palm_px = hand_window(camera, state.marker_mm)
+        image, (truth,) = renderer.render([state], box)
+        out.append({"t": t, "state": state, "box": box, "image": image, "truth": truth,
+                    "marker_px": marker_px, "palm_px": palm_px})
+    return out
+
+
+def hand_session_table(run: dict, names) -> pd.DataFrame:
+    """The figures of a :func:`hand_session` per estimator.
+
+    Parameters
+    ----------
+    run : result of :func:`hand_session`
+    names : sequence of str
+        The estimators to report, in order.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Per estimator: ``frames``, ``hand found`` (fraction), the fraction of frames with at
+        least three fingertips (all, and those with true openness >= 0.5), the median and 90th
+        percentile of the opening-width error where a hand was found (px), and the median
+        openness error.
+    """
+    rows = []
+    open_frames = run["truth"]["openness"] >= 0.5
+    for name in names:
+        r = run[name]
+        error = np.abs(r["opening_width_px"] - run["truth"]["opening_width_px"])[r["found"]]
+        rows.append({"method": name, "frames": len(run["t"]), "hand found": r["found"].mean(),
+                     ">= 3 fingertips (all frames)": np.mean(r["fingertips"] >= 3),
+                     ">= 3 fingertips (openness >= 0.5)": np.mean(r["fingertips"][open_frames] >= 3),
+                     "width error px (median)": np.median(error),
+                     "width error px (90th pct)": np.percentile(error, 90),
+                     "openness error (median)":
+                         np.nanmedian(np.abs(r["openness"] - run["truth"]["openness"]))})
+    return pd.DataFrame(rows)
+
+
+def skin_tone_study(tones=range(1, 11), seconds: float = 4.0, fps: float = 6.0, seed: int = 0) -> list[dict]:
+    """Segmentation IoU and opening-width error per Monk Skin Tone: fixed thresholds against
+    the self-calibrating skin model, on the same frames (thesis 6.5, Ch. 7).
+
+    Returns
+    -------
+    list of dict
+        One row per tone and method: ``tone``, ``method`` (``"fixed"``, ``"self-calibrating"``),
+        ``iou_median``, ``iou_p10``, ``found_fraction``, ``width_error_px_median`` (median absolute
+        error where found), ``width_error_px_p90``, ``frames``.
+    """
+    rows = []
+    for tone in tones:
+        estimators = {"fixed": HandPoseEstimator(adaptive=False),
+                      "self-calibrating": HandPoseEstimator(adaptive=True)}
+        run = hand_session(estimators, seconds=seconds, fps=fps, tone=tone, seed=seed)
+        for name in estimators:
+            r, nan = run[name], float("nan")
+            error = np.abs(r["opening_width_px"] - run["truth"]["opening_width_px"])[r["found"]]
+            rows.append({"tone": int(tone), "method": name, "frames": len(run["t"]),
+                         "iou_median": float(np.median(r["iou"])),
+                         "iou_p10": float(np.percentile(r["iou"], 10)),
+                         "found_fraction": float(np.mean(r["found"])),
+                         "width_error_px_median": float(np.median(error)) if len(error) else nan,
+                         "width_error_px_p90": float(np.percentile(error, 90)) if len(error) else nan})
+    return rows
+
+
+def photo_study(window_px: int = 480) -> tuple[pd.DataFrame, list]:
+    """The labelled real hand photos (``data/hands``), each in a fixed window around its box,
+    with a skin model learned from the window and with the fixed thresholds.
+
+    Parameters
+    ----------
+    window_px : int
+        Side of the square window, px (:func:`vreelab.datasets.photo_window`).
+
+    Returns
+    -------
+    table : pandas.DataFrame
+        Per photo: ``photo``, ``class``, ``fingers``, ``openness (learned skin)``,
+        ``fingertips``, ``opening width px``, ``palm radius px`` (learned skin) and
+        ``openness (fixed thresholds)``.
+    results : list of (photo, window, pose)
+        The photo's record, its window (BGR uint8) and the pose with the learned skin.
+    """
+    rows, results = [], []
+    for photo in hand_photos():
+        window, valid = cut_window(read_image(photo["path"]), photo_window(photo["box"], window_px))
+        learned = estimate_hand_pose(window, seed_skin_model(window, prior=SkinThresholds()), valid=valid)
+        fixed = estimate_hand_pose(window, SkinThresholds(), valid=valid)
+        results.append((photo, window, learned))
+        rows.append({"photo": photo["path"].name, "class": photo["label"], "fingers": photo["fingers"],
+                     "openness (learned skin)": learned.openness, "fingertips": len(learned.fingertips),
+                     "opening width px": learned.opening_width_px, "palm radius px": learned.palm_radius_px,
+                     "openness (fixed thresholds)": fixed.openness})
+    return pd.DataFrame(rows), results
+
+
+def photo_separation(table: pd.DataFrame) -> list[dict]:
+    """Whether openness separates the open from the closed photos of :func:`photo_study`.
+
+    Returns
+    -------
+    list of dict
+        Per openness column: ``column``, the range over the open and over the closed photos,
+        ``separated`` (every open photo above every closed one) and ``missing`` (photos without
+        a hand), ``photos``.
+    """
+    rows = []
+    for column in ("openness (learned skin)", "openness (fixed thresholds)"):
+        o = table.set_index("class")[column]
+        rows.append({"column": column, "open_min": o["open"].min(), "open_max": o["open"].max(),
+                     "closed_min": o["closed"].min(), "closed_max": o["closed"].max(),
+                     "separated": bool(o["open"].min() > o["closed"].max()),
+                     "missing": int(o.isna().sum()), "photos": len(o)})
+    return rows

@@ -1,0 +1,307 @@
+"""The orientation experiments (thesis 5.2.3, 6.2.3, Fig. 6.8-6.10, 3.9).
+
+* the orientation filters compared on the same samples (:func:`estimate_orientations`): the
+  complementary filter (``"complementary"``: :class:`vreelab.inertial.ComplementaryFilter`), the
+  thesis' Mahony filter and the published ``vqf`` reference;
+* BROAD, real recordings with an optical reference (Laidig et al., Data 6(7), 2021): its
+  metric, the rest jitter and the table over trials (:func:`broad_table`), the noise of its
+  rest segments beside the simulator's datasheet model, the magnetometer fit on its recordings;
+* the simulated resting tracker (thesis Fig. 6.8) and the rotating tracker with a magnetic
+  disturbance (Fig. 6.10) at scaled sensor noise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pandas as pd
+
+from ..inertial import ComplementaryFilter, MahonyFilter, MahonyParameters, fit_magnetometer
+from ..metrics import orientation_errors, rest_jitter
+from ..sim.imu import MagneticDisturbance, imu_scene, noise_density
+from ..sim.params import ImuModel
+
+#: Orientation methods compared on BROAD: our complementary filter, the thesis' Mahony started from the
+#: first sample and from the identity (Adafruit's start), and the ``vqf`` package (9-D, defaults).
+ORIENTATION_METHODS = ("complementary", "mahony", "mahony-identity", "vqf")
+
+
+def estimate_orientations(gyr, acc, mag, dt, methods=ORIENTATION_METHODS, dtype: str = "float64") -> dict:
+    """Orientation estimates of each method over the same samples.
+
+    Parameters
+    ----------
+    gyr, acc, mag : array_like of shape (N, 3), rad/s, m/s^2, uT
+    dt : float, s (one sample period; ``vqf`` needs a fixed one)
+    methods : names from :data:`ORIENTATION_METHODS`
+    dtype : arithmetic of our filter and Mahony ("float64" or "float32")
+
+    Returns
+    -------
+    dict of name -> ndarray of shape (N, 4), w x y z, sensor to ENU.
+    """
+    out = {}
+    for name in methods:
+        if name == "complementary":
+            out[name] = ComplementaryFilter(dtype=dtype).update_batch(gyr, acc, mag, dt)
+        elif name == "mahony":
+            mahony = MahonyFilter(MahonyParameters(start="first-sample"), dtype)
+            out[name] = mahony.update_batch(gyr, acc, mag, dt)
+        elif name == "mahony-identity":
+            out[name] = MahonyFilter(MahonyParameters(), dtype).update_batch(gyr, acc, mag, dt)
+        elif name == "vqf":
+            from vqf import VQF  # the published reference (pinned in requirements.txt)
+
+            def contiguous(a):
+                return np.ascontiguousarray(a, dtype=float)
+
+            batch = VQF(float(dt)).updateBatch(contiguous(gyr), contiguous(acc), contiguous(mag))
+            out[name] = batch["quat9D"]
+        else:
+            raise ValueError(f"methods: unknown method {name!r} (known: {', '.join(ORIENTATION_METHODS)})")
+    return out
+
+
+def broad_rest_segments(movement, rate_hz: float, skip_start_s: float = 5.0, trim_s: float = 1.0,
+                        min_s: float = 5.0) -> list:
+    """BROAD's rest segments for the jitter figure: the runs where ``movement`` is false.
+
+    Each run loses ``trim_s`` at both ends (the mask's edges), the first
+    ``skip_start_s`` of the trial are left out (the filters' start), and what
+    is shorter than ``min_s`` is dropped.
+
+    Returns
+    -------
+    list of (start, stop) sample indices.
+    """
+    still = ~np.asarray(movement, bool)
+    edges = np.diff(np.r_[0, still.astype(int), 0])
+    trim, first, shortest = (round(v * rate_hz) for v in (trim_s, skip_start_s, min_s))
+    segments = []
+    for start, stop in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True):
+        start, stop = max(start + trim, first), stop - trim
+        if stop - start >= shortest:
+            segments.append((int(start), int(stop)))
+    return segments
+
+
+def broad_figures(trial: dict, estimate, onset_s: float = 5.0) -> dict:
+    """BROAD's metric and the rest jitter of one estimate of one trial.
+
+    Parameters
+    ----------
+    trial : dict of :func:`vreelab.datasets.load_broad_trial`
+    estimate : ndarray of shape (N, 4), w x y z, sensor to ENU
+    onset_s : the window after each start of movement for ``onset_deg``
+
+    Returns
+    -------
+    dict
+        ``total_deg``, ``heading_deg``, ``inclination_deg`` (RMS over the moving samples
+        with a reference, Laidig et al. 2021), ``onset_deg`` (RMS total error over the
+        first ``onset_s`` of each movement phase: how quickly a filter follows motion out
+        of rest), ``jitter_deg`` (3,) (per-axis jitter, the mean over the rest segments of
+        :func:`broad_rest_segments`), ``rest_error_deg`` (RMS total error over those rest
+        segments: the accuracy that a smoother rest can cost), ``rest_segments``.
+    """
+    index = trial["truth_index"]
+    truth = trial["truth"]
+    moving = trial["movement"][index] & np.all(np.isfinite(truth), axis=1)
+    errors = [np.degrees(e) for e in orientation_errors(estimate[index[moving]], truth[moving])]
+    rms = [float(np.sqrt(np.mean(e**2))) for e in errors]
+    rate = trial["rate_hz"]
+    starts = np.flatnonzero(np.diff(trial["movement"].astype(int)) == 1) + 1
+    near = np.zeros(len(trial["movement"]), bool)
+    for start in starts:
+        near[start:start + round(onset_s * rate)] = True
+    onset = near[index] & moving
+    total_onset = np.degrees(orientation_errors(estimate[index[onset]], truth[onset])[0])
+    segments = broad_rest_segments(trial["movement"], rate)
+    jitter = np.mean([np.degrees(rest_jitter(estimate[a:b])) for a, b in segments], axis=0)
+    resting = np.zeros(len(trial["movement"]), bool)
+    for a, b in segments:
+        resting[a:b] = True
+    rest = resting[index] & np.all(np.isfinite(truth), axis=1)
+    rest_error = np.degrees(orientation_errors(estimate[index[rest]], truth[rest])[0])
+    return {"total_deg": rms[0], "heading_deg": rms[1], "inclination_deg": rms[2],
+            "onset_deg": float(np.sqrt(np.mean(total_onset**2))) if len(total_onset) else float("nan"),
+            "rest_error_deg": float(np.sqrt(np.mean(rest_error**2))) if len(rest_error) else float("nan"),
+            "jitter_deg": jitter, "rest_segments": len(segments)}
+
+
+def broad_table(trials, methods=ORIENTATION_METHODS, dtype: str = "float64"):
+    """The BROAD table: one row per trial and method, and the mean over the trials.
+
+    Parameters
+    ----------
+    trials : iterable of dicts of :func:`vreelab.datasets.load_broad_trial`
+
+    Returns
+    -------
+    pandas.DataFrame with columns ``trial``, ``method``, ``total_deg``, ``heading_deg``,
+    ``inclination_deg``, ``onset_deg``, ``rest_error_deg``, ``jitter_x_deg``, ``jitter_y_deg``,
+    ``jitter_z_deg``, ``ratio_to_vqf`` (total error over VQF's on the same trial; NaN without ``vqf``).
+    """
+    rows = []
+    for trial in trials:
+        estimates = estimate_orientations(trial["gyr"], trial["acc"], trial["mag"], 1.0 / trial["rate_hz"],
+                                          methods, dtype)
+        for name, q in estimates.items():
+            figures = broad_figures(trial, q)
+            jitter = figures.pop("jitter_deg")
+            figures.pop("rest_segments")
+            rows.append({"trial": trial["name"], "method": name, **figures,
+                         "jitter_x_deg": jitter[0], "jitter_y_deg": jitter[1], "jitter_z_deg": jitter[2]})
+    table = pd.DataFrame(rows)
+    mean = table.groupby("method", sort=False).mean(numeric_only=True).reset_index()
+    mean.insert(0, "trial", "mean")
+    table = pd.concat([table, mean], ignore_index=True)
+    if "vqf" in set(table["method"]):
+        reference = table[table["method"] == "vqf"].set_index("trial")["total_deg"]
+        table["ratio_to_vqf"] = table["total_deg"] / table["trial"].map(reference)
+    else:
+        table["ratio_to_vqf"] = np.nan
+    return table
+
+
+def orientation_on_scene(scene: str, seconds: float, seed: int = 0, model=None, disturbances=(),
+                         noise_scale: float = 1.0) -> dict:
+    """Our filter and the thesis' Mahony filter on one simulated IMU scene, with the truth.
+
+    Parameters
+    ----------
+    scene : ``resting-tracker`` or ``rotating-tracker`` (:data:`vreelab.sim.imu.IMU_SCENES`)
+    model : vreelab.sim.params.ImuModel or None (the default model)
+    noise_scale : the noise densities scaled (the design's half/double-noise check)
+
+    Returns
+    -------
+    dict: ``t`` (N,), ``truth`` (N, 4), ``complementary``, ``mahony`` (N, 4) sensor to ENU, ``recording``.
+    """
+    model = (model or ImuModel()).scaled(noise_scale)
+    rec = imu_scene(scene, seconds, model, seed=seed, disturbances=disturbances)[0]
+    estimates = estimate_orientations(rec.gyr, rec.acc, rec.mag, 1.0 / model.rate_hz,
+                                      ("complementary", "mahony"))
+    return {"t": rec.t, "truth": rec.truth, **estimates, "recording": rec}
+
+
+def orientation_figures(run: dict, after_s: float = 0.0) -> dict:
+    """Per method of :func:`orientation_on_scene`: jitter (3,) deg and RMS error against truth, deg,
+    over the samples after ``after_s``."""
+    keep = run["t"] >= after_s
+    out = {}
+    for name in ("complementary", "mahony"):
+        q = run[name][keep]
+        total, heading, inclination = (np.degrees(np.sqrt(np.mean(e**2)))
+                                       for e in orientation_errors(q, run["truth"][keep]))
+        out[name] = {"jitter_deg": np.degrees(rest_jitter(q)), "error_deg": float(total),
+                     "heading_deg": float(heading), "inclination_deg": float(inclination)}
+    return out
+
+
+#: The rotating tracker's magnetic disturbance (thesis Fig. 6.10): 15-25 s, 25 uT east and
+#: 10 uT up, as a nearby device would add.
+ROTATING_DISTURBANCE = MagneticDisturbance(15.0, 10.0, (25.0, 0.0, 10.0))
+#: Gyroscope biases of the resting study: the FXAS21002C's typical zero-rate offset (the
+#: simulator's default model) and what is left of it after a bias estimate.
+REST_BIASES = (("datasheet bias", None), ("residual bias 0.1 deg/s", np.radians(0.1)))
+
+
+def resting_study(seconds: float, settle_s: float, seed: int = 1, scales=(0.5, 1.0, 2.0)):
+    """The simulated resting tracker (thesis Fig. 6.8): jitter and error of our filter and of
+    Mahony's, per gyroscope bias (:data:`REST_BIASES`) and noise scale.
+
+    Returns
+    -------
+    table : pandas.DataFrame
+        Per bias, scale and method: ``gyro bias``, ``noise``, ``method``, ``jitter x``,
+        ``jitter y``, ``jitter z`` and ``error vs truth`` (deg, after ``settle_s``).
+    runs : dict of (bias label, scale) -> result of :func:`orientation_on_scene`
+    """
+    rows, runs = [], {}
+    for label, bias in REST_BIASES:
+        model = ImuModel() if bias is None else replace(ImuModel(), gyr_bias_rad_s=bias)
+        for scale in scales:
+            run = orientation_on_scene("resting-tracker", seconds, seed=seed, model=model, noise_scale=scale)
+            runs[label, scale] = run
+            for method, f in orientation_figures(run, after_s=settle_s).items():
+                rows.append({"gyro bias": label, "noise": scale, "method": method,
+                             "jitter x": f["jitter_deg"][0], "jitter y": f["jitter_deg"][1],
+                             "jitter z": f["jitter_deg"][2], "error vs truth": f["error_deg"]})
+    return pd.DataFrame(rows), runs
+
+
+def rotating_study(seconds: float, settle_s: float, seed: int = 2, scales=(0.5, 1.0, 2.0),
+                   disturbance=ROTATING_DISTURBANCE):
+    """The simulated rotating tracker with a magnetic disturbance (thesis Fig. 6.10), per noise scale.
+
+    Returns
+    -------
+    table : pandas.DataFrame
+        Per scale and method: ``noise``, ``method``, ``error``, ``heading`` and ``inclination``
+        (RMS against the truth after ``settle_s``, deg).
+    runs : dict of scale -> result of :func:`orientation_on_scene`
+    """
+    rows, runs = [], {}
+    for scale in scales:
+        run = orientation_on_scene("rotating-tracker", seconds, seed=seed, disturbances=(disturbance,),
+                                   noise_scale=scale)
+        runs[scale] = run
+        for method, f in orientation_figures(run, after_s=settle_s).items():
+            rows.append({"noise": scale, "method": method, "error": f["error_deg"],
+                         "heading": f["heading_deg"], "inclination": f["inclination_deg"]})
+    return pd.DataFrame(rows), runs
+
+
+def rest_noise_table(trials, model=None) -> pd.DataFrame:
+    """White-noise densities of BROAD's rest segments beside the simulator's datasheet model.
+
+    Parameters
+    ----------
+    trials : iterable of dicts of :func:`vreelab.datasets.load_broad_trial`
+    model : ImuModel, optional
+
+    Returns
+    -------
+    pandas.DataFrame
+        Per trial and rest segment (:func:`broad_rest_segments`): ``trial`` (its number),
+        ``gyro (mdps/rtHz)``, ``acc (ug/rtHz)`` and ``mag (nT/rtHz)`` (mean over the axes of
+        :func:`vreelab.sim.imu.noise_density`); last the row ``datasheet (simulator)``.
+    """
+    model = model or ImuModel()
+    rows = []
+    for trial in trials:
+        rate = trial["rate_hz"]
+        for a, b in broad_rest_segments(trial["movement"], rate):
+            rows.append({"trial": trial["name"][:2],
+                         "gyro (mdps/rtHz)": np.degrees(noise_density(trial["gyr"][a:b], rate)).mean() * 1e3,
+                         "acc (ug/rtHz)": noise_density(trial["acc"][a:b], rate).mean() / 9.80665e-6,
+                         "mag (nT/rtHz)": noise_density(trial["mag"][a:b], rate).mean() * 1e3})
+    table = pd.DataFrame(rows)
+    table.loc["datasheet (simulator)"] = ["FXAS21002C / FXOS8700CQ",
+                                          np.degrees(model.gyr_noise_density) * 1e3,
+                                          model.acc_noise_density / 9.80665e-6,
+                                          model.mag_noise_density_ut * 1e3]
+    return table
+
+
+def magnetometer_table(trials) -> pd.DataFrame:
+    """The magnetometer fit (:func:`vreelab.inertial.fit_magnetometer`) on each BROAD trial.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Per trial: ``trial``, ``refused`` (the reason, or ``-``), the hard iron's magnitude and
+        the field (uT) where a calibration was made, and the fit's coverage figures (percent).
+    """
+    rows = []
+    for trial in trials:
+        result = fit_magnetometer(trial["mag"])
+        row = {"trial": trial["name"], "refused": result.refused or "-"}
+        if result.calibration is not None:
+            row.update({"hard iron |h| (uT)": np.linalg.norm(result.calibration.hard_iron),
+                        "field (uT)": result.calibration.field_ut})
+        row.update({k: v for k, v in result.quality.items() if k.endswith("percent")})
+        rows.append(row)
+    return pd.DataFrame(rows)
