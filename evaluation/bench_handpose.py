@@ -69,7 +69,7 @@ def rendered_windows(camera, motion, n, fps=30.0, margin=0, seed=0):
     renderer = HandRenderer(camera, seed=seed)
     frames = []
     for k in range(n):
-        state = motion.state(k / fps)
+        state = motion.at(k / fps)
         box, _, _ = hand_window(camera, state.marker_mm)
         region = (box[0] - margin, box[1] - margin, box[2] + margin, box[3] + margin)
         image, _ = renderer.render([state], region)
@@ -131,7 +131,7 @@ def live_session(cameras, motions, seconds, fps=30.0):
     workers = {}
     for side in motions:
         estimator = HandPoseEstimator()
-        state = replace(motions[side].state(0.0), openness=1.0)
+        state = replace(motions[side].at(0.0), openness=1.0)
         box, _, _ = hand_window(cameras[side], state.marker_mm)
         image, _ = HandRenderer(cameras[side], seed=0).render([state], box)
         estimator.calibrate(image, *calibration_disc(cameras[side], state.marker_mm, box))

@@ -231,7 +231,7 @@ def rgb_camera():
 
 def test_renderer_is_seeded_and_the_truth_follows_the_openness(rgb_camera):
     motion = HandMotion(tone=5)
-    state = motion.state(1.0)
+    state = motion.at(1.0)
     box, _, _ = hand_window(rgb_camera, state.marker_mm)
     a, (truth_a,) = HandRenderer(rgb_camera, seed=4).render([state], box)
     b, (truth_b,) = HandRenderer(rgb_camera, seed=4).render([state], box)
@@ -280,7 +280,7 @@ def test_hand_scene_and_climber_hands():
 
 
 def test_calibration_disc_lies_on_the_open_palm(rgb_camera):
-    state = replace(HandMotion(tone=8).state(0.0), openness=1.0)
+    state = replace(HandMotion(tone=8).at(0.0), openness=1.0)
     box, _, _ = hand_window(rgb_camera, state.marker_mm)
     _, (truth,) = HandRenderer(rgb_camera, seed=1).render([state], box)
     center, radius = calibration_disc(rgb_camera, state.marker_mm, box)
@@ -386,7 +386,7 @@ def test_worker_processes_the_newest_frame_and_drops_stale_ones():
 
 
 def test_live_stage_cuts_the_window_from_a_frame_region(rgb_camera):
-    state = HandMotion(tone=4).state(2.0)
+    state = HandMotion(tone=4).at(2.0)
     box, _, _ = hand_window(rgb_camera, state.marker_mm)
     region = (box[0] - 30, box[1] - 20, box[2] + 30, box[3] + 20)
     image, _ = HandRenderer(rgb_camera, seed=0).render([state], region)
@@ -413,7 +413,7 @@ def test_self_calibrating_model_keeps_the_lightest_and_darkest_tones(rgb_camera)
 
 
 def test_live_stage_gives_no_hand_for_bad_markers(rgb_camera):
-    state = HandMotion(tone=4).state(2.0)
+    state = HandMotion(tone=4).at(2.0)
     box, _, _ = hand_window(rgb_camera, state.marker_mm)
     image, _ = HandRenderer(rgb_camera, seed=0).render([state], box)
     process = hand_pose_stage(rgb_camera)
@@ -616,9 +616,9 @@ def test_hand_tone_is_a_monk_skin_tone(tone):
     with pytest.raises(ValueError, match="tone"):
         HandMotion(tone=tone)
     with pytest.raises(ValueError, match="tone"):
-        replace(HandMotion().state(0.0), tone=tone)
+        replace(HandMotion().at(0.0), tone=tone)
 
 
 def test_hand_openness_is_finite():
     with pytest.raises(ValueError, match="openness"):
-        replace(HandMotion().state(0.0), openness=float("nan"))
+        replace(HandMotion().at(0.0), openness=float("nan"))

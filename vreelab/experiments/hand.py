@@ -65,7 +65,7 @@ def hand_session(estimators: dict, seconds: float = 4.0, fps: float = 30.0, tone
     camera = next(c.camera for c in build_cameras(params, seed) if c.name == "left-rgb")
     renderer = HandRenderer(camera, params, seed)
     if calibrate:
-        state = replace(motion.state(0.0), openness=1.0)
+        state = replace(motion.at(0.0), openness=1.0)
         box, _, _ = hand_window(camera, state.marker_mm)
         image, _ = renderer.render([state], box)
         center, radius = calibration_disc(camera, state.marker_mm, box)
@@ -79,7 +79,7 @@ def hand_session(estimators: dict, seconds: float = 4.0, fps: float = 30.0, tone
     for name in estimators:
         out[name]["found"] = np.zeros(len(times), bool)
     for i, t in enumerate(times):
-        state = motion.state(float(t))
+        state = motion.at(float(t))
         box, marker_px, palm_px = hand_window(camera, state.marker_mm)
         image, (true,) = renderer.render([state], box)
         truth["opening_width_px"][i] = true.opening_width_px
@@ -119,7 +119,7 @@ def hand_windows(camera, renderer, motion, times) -> list[dict]:
     """
     out = []
     for t in times:
-        state = motion.state(t)
+        state = motion.at(t)
         box, marker_px, palm_px = hand_window(camera, state.marker_mm)
         image, (truth,) = renderer.render([state], box)
         out.append({"t": t, "state": state, "box": box, "image": image, "truth": truth,

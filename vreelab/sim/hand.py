@@ -425,7 +425,7 @@ class HandMotion:
     def __post_init__(self):
         _check_tone(self.tone)
 
-    def state(self, t: float) -> HandState:
+    def at(self, t: float) -> HandState:
         """The hand at time t, s."""
         w = 2 * np.pi / self.sway_period_s
         c = np.asarray(self.center_mm, float)

@@ -107,10 +107,10 @@ def _hand_scene(name):
 
     def positions(t):
         t = np.atleast_1d(np.asarray(t, float))
-        return np.stack([motion.state(float(ti)).marker_mm for ti in t])[:, None, :]
+        return np.stack([motion.at(float(ti)).marker_mm for ti in t])[:, None, :]
 
     return Scene(name, "markers", ("left_hand",), positions,
-                 hands=lambda t: {motion.side: motion.state(float(t))})
+                 hands=lambda t: {motion.side: motion.at(float(t))})
 
 
 def _constant(points):
