@@ -35,14 +35,13 @@ import scipy.ndimage as ndi
 from skimage.color import rgb2ycbcr
 from skimage.morphology import closing, disk, opening, skeletonize
 
+from vreelab.experiments import calibration_window, hand_windows
 from vreelab.hand import (
     HandPoseEstimator,
     HandPoseParameters,
     SkinThresholds,
-    calibration_disc,
     circular_mask,
     estimate_hand_pose,
-    hand_window,
     seed_skin_model,
 )
 from vreelab.hand.pose import _fingertips
@@ -64,17 +63,16 @@ def hand_at_distance(camera, side, tone, distance_mm=DISTANCE_MM):
     return replace(motion, center_mm=tuple(center))
 
 
-def rendered_windows(camera, motion, n, fps=30.0, margin=0, seed=0):
-    """n frames of one hand: (image, origin, marker_mm, window box) per frame."""
-    renderer = HandRenderer(camera, seed=seed)
-    frames = []
-    for k in range(n):
-        state = motion.at(k / fps)
-        box, _, _ = hand_window(camera, state.marker_mm)
-        region = (box[0] - margin, box[1] - margin, box[2] + margin, box[3] + margin)
-        image, _ = renderer.render([state], region)
-        frames.append((image, region[:2], state.marker_mm, box))
-    return frames
+def rendered_windows(camera, motion, n, fps=30.0, margin_px=0, seed=0):
+    """n frames of one hand at ``fps`` (:func:`vreelab.experiments.hand_windows`)."""
+    return hand_windows(camera, HandRenderer(camera, seed=seed), motion, [k / fps for k in range(n)],
+                        margin_px=margin_px)
+
+
+def calibrated_model(camera, motion, seed=0):
+    """The skin model learned from the calibration pose (:func:`vreelab.experiments.calibration_window`)."""
+    window = calibration_window(camera, HandRenderer(camera, seed=seed), motion)
+    return seed_skin_model(window["image"], window["center"], window["radius"])
 
 
 def plain_hand_pose(window_bgr, marker_px, thresholds=None, params=None):
@@ -126,15 +124,14 @@ def time_methods(methods, windows, repeats):
 def live_session(cameras, motions, seconds, fps=30.0):
     """Both hands in real time through one worker each; latencies (s) with their capture times."""
     cycle = round(HandMotion().period_s * fps)
-    frames = {side: rendered_windows(cameras[side], motions[side], cycle, fps, margin=40) for side in motions}
+    frames = {side: rendered_windows(cameras[side], motions[side], cycle, fps, margin_px=40)
+              for side in motions}
     results = {side: [] for side in motions}
     workers = {}
     for side in motions:
         estimator = HandPoseEstimator()
-        state = replace(motions[side].at(0.0), openness=1.0)
-        box, _, _ = hand_window(cameras[side], state.marker_mm)
-        image, _ = HandRenderer(cameras[side], seed=0).render([state], box)
-        estimator.calibrate(image, *calibration_disc(cameras[side], state.marker_mm, box))
+        window = calibration_window(cameras[side], HandRenderer(cameras[side], seed=0), motions[side])
+        estimator.calibrate(window["image"], window["center"], window["radius"])
         workers[side] = HandPoseWorker(hand_pose_stage(cameras[side], estimator),
                                        on_result=lambda r, side=side: results[side].append(
                                            (r.timestamp_s, r.latency_s, r.value.found)))
@@ -147,9 +144,10 @@ def live_session(cameras, motions, seconds, fps=30.0):
         if wait > 0:
             time.sleep(wait)
         for side, worker in workers.items():
-            image, origin, marker, _ = frames[side][k % cycle]
-            worker.submit_marker(marker)
-            worker.submit_frame(Frame(cameras[side].name, k, time.monotonic(), image, origin))
+            window = frames[side][k % cycle]
+            worker.submit_marker(window["state"].marker_mm)
+            worker.submit_frame(Frame(cameras[side].name, k, time.monotonic(), window["image"],
+                                      window["origin"]))
     time.sleep(0.2)
     for worker in workers.values():
         worker.stop()
@@ -168,9 +166,9 @@ def main(argv=None):
     cameras = {c.camera.name.split("-")[0]: c.camera for c in build_cameras(seed=0) if c.camera.role == "rgb"}
     motions = {side: hand_at_distance(cameras[side], side, tone=5) for side in ("left", "right")}
     frames = rendered_windows(cameras["left"], motions["left"], args.windows, fps=args.windows / 4.0)
-    windows = [(image, hand_window(cameras["left"], marker)[1]) for image, _, marker, _ in frames]
-    side_px = frames[0][0].shape[1]
-    model = seed_skin_model(frames[0][0], *calibration_disc(cameras["left"], frames[0][2], frames[0][3]))
+    windows = [(w["image"], w["marker_px"]) for w in frames]
+    side_px = frames[0]["image"].shape[1]
+    model = calibrated_model(cameras["left"], motions["left"])
     methods = {
         "vreelab, fixed thresholds": lambda w, m: estimate_hand_pose(w, SkinThresholds(), m),
         "vreelab, self-calibrating": lambda w, m: estimate_hand_pose(w, model, m, cut_at_wrist=True),

@@ -23,6 +23,7 @@ import cv2
 from bench_blobs import run_timing
 
 from vreelab.experiments import interference_masks
+from vreelab.live import StageTimer
 from vreelab.optical import AsyncTracker, LimbAllocator, PairedTracker
 from vreelab.sources.simulator import SimulatedWall
 
@@ -36,7 +37,7 @@ def bench_pipeline(seconds: float, seed: int = 1):
     print(f"\nWhole pipeline on {seconds:g} s of the climber ({len(frames)} frames of 4 cameras):")
     print(f"  {'tracker':24s} {'stage':16s} {'p50 ms':>8s} {'p99 ms':>8s}")
     for name, tracker_class in (("paired (thesis)", PairedTracker), ("asynchronous", AsyncTracker)):
-        tracker = tracker_class(cameras, masks=masks, allocator=LimbAllocator())
+        tracker = tracker_class(cameras, masks=masks, allocator=LimbAllocator(), timer=StageTimer())
         start = time.perf_counter()
         tracker.run(iter(frames))
         total_ms = 1000.0 * (time.perf_counter() - start)

@@ -1,6 +1,7 @@
 """Intrinsic calibration experiment (thesis 5.1.1, Fig. 5.8) on OpenCV's 9x6 stereo sample set.
 
-Runs the calibrations of ``notebooks/01_calibration.ipynb`` and writes, into ``--out``:
+Runs the calibrations of ``notebooks/01_calibration.ipynb``
+(:func:`vreelab.experiments.calibration_study`) and writes, into ``--out``:
 
 * ``calibration_reprojection_errors.png``: per-view mean reprojection errors of the left
   camera before and after dropping the views above 0.5 px (Fig. 5.8a, b);
@@ -22,17 +23,10 @@ import argparse
 import os
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from vreelab import calibration, plots
-from vreelab.experiments import (
-    SAMPLE_BOARD,
-    SAMPLE_IMAGE_SIZE,
-    STRICT_MAX_VIEW_ERROR_PX,
-    read_reference,
-    sample_views,
-)
+from vreelab.experiments import SAMPLE_BOARD, STRICT_MAX_VIEW_ERROR_PX, calibration_study
 
 DEFAULT_OUT = Path(__file__).resolve().parent / "results"
 
@@ -48,29 +42,14 @@ def main(argv=None) -> pd.DataFrame:
     args = parser.parse_args(argv)
     quick = os.environ.get("VREELAB_QUICK") == "1"
 
-    reference = read_reference()
-    K_ref = reference["K"]
-    left, right = sample_views("left"), sample_views("right")
-    names = [v.name for v in left]
-    if len(reference["per_view"]) != len(names):
-        raise ValueError(f"left_intrinsics.yml: {len(reference['per_view'])} per-view errors "
-                         f"for {len(names)} left images")
-
+    study = calibration_study(auto_window=not quick)
+    reference, K_ref = study["reference"], study["reference"]["K"]
+    names = [v.name for v in study["left"]]
     thesis_px = calibration.THESIS_MAX_VIEW_ERROR_PX
     strict_px = STRICT_MAX_VIEW_ERROR_PX
-    all_views = calibration.calibrate_intrinsics(left, SAMPLE_IMAGE_SIZE, max_view_error=None,
-                                                 name="left")
-    thesis_rule = calibration.calibrate_intrinsics(left, SAMPLE_IMAGE_SIZE, max_view_error=thesis_px,
-                                                   name="left")
-    strict_rule = calibration.calibrate_intrinsics(left, SAMPLE_IMAGE_SIZE, max_view_error=strict_px,
-                                                   name="left")
-    stereo_all = calibration.calibrate_stereo(left, right, SAMPLE_IMAGE_SIZE, max_view_error=None)
-    stereo_strict = calibration.calibrate_stereo(left, right, SAMPLE_IMAGE_SIZE,
-                                                 max_view_error=strict_px)
-
-    K = all_views.camera.K
-    fx_rel = 100 * (K[0, 0] - K_ref[0, 0]) / K_ref[0, 0]
-    pp_diff = float(np.hypot(K[0, 2] - K_ref[0, 2], K[1, 2] - K_ref[1, 2]))
+    all_views, thesis_rule, strict_rule = study["all_views"], study["thesis_rule"], study["strict_rule"]
+    stereo_all, stereo_strict = study["stereo_all"], study["stereo_strict"]
+    K, fx_rel, pp_diff = all_views.camera.K, study["fx_rel_pct"], study["pp_diff_px"]
 
     def above(threshold):
         # The reference lists per-view RMS errors in the order of its image list.
@@ -121,9 +100,7 @@ def main(argv=None) -> pd.DataFrame:
     ]
 
     if not quick:
-        auto = sample_views("left", subpix_window="auto")
-        auto_rule = calibration.calibrate_intrinsics(auto, SAMPLE_IMAGE_SIZE,
-                                                     max_view_error=strict_px, name="left")
+        auto_rule = study["auto_rule"]
         rows += [
             row("largest per-view error, auto window", "",
                 float(auto_rule.rounds[0].per_view_errors.max()),

@@ -377,3 +377,12 @@ def test_handpose_window_limits_are_the_hand_package_s_named_after_the_option(ca
         code, stdout, err = run(capsys, "handpose", path, f"--box={box}", "--json")
         assert code == 2 and stdout == "", box
         assert err.count("\n") == 1 and message in err, err
+
+
+def test_receive_shows_its_listening_time_as_progress_and_keeps_stdout_json(capsys):
+    from vreelab.net import find_free_base
+
+    code, out, err = run(capsys, "receive", "--seconds", "1.5", "--base-port", find_free_base(), "--json")
+    assert code == 0
+    assert json.loads(out)["seconds"] >= 1.5
+    assert err.splitlines() == ["receive:  50 % (1/2 s)", "receive: 100 % (2/2 s)"]

@@ -256,7 +256,7 @@ def _broken(tmp_path, mutate):
         (lambda d: d["cameras"][0].update(image_size=[1080]), "cameras[0].image_size"),
         (lambda d: d["cameras"][1].update(readout="diagonal"), "cameras[1].readout: expected one of"),
         (lambda d: d["cameras"][0].update(line_time_s="fast"), "cameras[0].line_time_s: expected a finite"),
-        (lambda d: d["cameras"][0].update(exposure_s=-0.01), "cameras[0].line_time_s and exposure_s"),
+        (lambda d: d["cameras"][0].update(exposure_s=-0.01), "cameras[0].exposure_s: must not be negative"),
     ],
 )
 def test_camera_file_errors_name_the_file_and_the_field(tmp_path, mutate, field):

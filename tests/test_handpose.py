@@ -11,7 +11,7 @@ import pytest
 from vreelab import datasets
 from vreelab.cli import main
 from vreelab.datasets import data_path
-from vreelab.experiments import hand_session
+from vreelab.experiments import calibration_window, hand_session
 from vreelab.hand import (
     HandPoseEstimator,
     HandPoseParameters,
@@ -280,10 +280,9 @@ def test_hand_scene_and_climber_hands():
 
 
 def test_calibration_disc_lies_on_the_open_palm(rgb_camera):
-    state = replace(HandMotion(tone=8).at(0.0), openness=1.0)
-    box, _, _ = hand_window(rgb_camera, state.marker_mm)
-    _, (truth,) = HandRenderer(rgb_camera, seed=1).render([state], box)
-    center, radius = calibration_disc(rgb_camera, state.marker_mm, box)
+    window = calibration_window(rgb_camera, HandRenderer(rgb_camera, seed=1), HandMotion(tone=8))
+    truth, (center, radius) = window["truth"], (window["center"], window["radius"])
+    assert window["state"].openness == 1.0 and truth.openness == 1.0
     disc = np.zeros(truth.mask.shape, np.uint8)
     cv2.circle(disc, (round(center[0]), round(center[1])), round(radius), 1, -1)
     assert truth.mask[disc > 0].mean() > 0.9
@@ -407,6 +406,93 @@ def test_self_calibrating_model_keeps_the_lightest_and_darkest_tones(rgb_camera)
         run = hand_session({"learned": HandPoseEstimator()}, seconds=4.0, fps=3.0, tone=tone, seed=0)
         assert np.all(run["learned"]["found"]), tone
         assert np.median(run["learned"]["iou"]) > 0.83, tone
+
+
+def hand_windows(camera, tone, frames, fps=2.5, seed=0):
+    """The calibration pose and ``frames`` windows of the simulated hand opening and closing:
+    (calibration window, palm disc centre px, radius px) and a list of (window, marker px, palm px)."""
+    motion = HandMotion(tone=tone)
+    renderer = HandRenderer(camera, seed=seed)
+    start = replace(motion.at(0.0), openness=1.0)
+    box, _, _ = hand_window(camera, start.marker_mm)
+    calibration = (renderer.render([start], box)[0], *calibration_disc(camera, start.marker_mm, box))
+    windows = []
+    for t in np.arange(frames) / fps:
+        state = motion.at(float(t))
+        box, marker_px, palm_px = hand_window(camera, state.marker_mm)
+        windows.append((renderer.render([state], box)[0], marker_px, palm_px))
+    return calibration, windows
+
+
+def test_estimator_restored_from_its_state_continues_like_an_uninterrupted_run(rgb_camera):
+    calibration, windows = hand_windows(rgb_camera, tone=2, frames=10)
+
+    def run(estimator, part):
+        return [estimator.update(w, m, expected_palm_radius_px=p) for w, m, p in part]
+
+    def assert_same(a, b):
+        for x, y in zip(a, b, strict=True):
+            assert x.found == y.found and x.openness == y.openness
+            assert x.opening_width_px == y.opening_width_px and x.palm_radius_px == y.palm_radius_px
+            np.testing.assert_array_equal(x.fingertips, y.fingertips)
+            np.testing.assert_array_equal(x.mask, y.mask)
+
+    whole = HandPoseEstimator()
+    whole.calibrate(*calibration)
+    truth = run(whole, windows)
+    assert all(p.found for p in truth)
+
+    first = HandPoseEstimator()
+    first.calibrate(*calibration)
+    assert_same(run(first, windows[:5]), truth[:5])
+    saved = json.loads(json.dumps(first.state()))
+    assert saved["model"]["confusers"] is not None  # the background colours are part of it
+    restored = HandPoseEstimator().from_state(saved)
+    assert_same(run(restored, windows[5:]), truth[5:])
+    assert restored.state() == whole.state()
+
+    # The comparison can fail: without the skin model, or without its confusers, the run differs.
+    for state in ({"model": None}, {"model": {**saved["model"], "confusers": None}}):
+        other = run(HandPoseEstimator().from_state(state), windows[5:])
+        with pytest.raises(AssertionError):
+            assert_same(other, truth[5:])
+    restored.reset()
+    assert restored.model is None and restored.state() == {"model": None}
+
+
+def test_bad_estimator_state_is_a_value_error_naming_the_key():
+    image, _, _ = synthetic_hand()
+    saved = HandPoseEstimator().from_state({"model": seed_skin_model(image, (120, 130), 20).state()}).state()
+    with pytest.raises(ValueError, match="model: missing"):
+        HandPoseEstimator().from_state({})
+    with pytest.raises(ValueError, match=r"HandPoseEstimator\.state"):
+        HandPoseEstimator().from_state([saved])
+    for key in ("mean", "cov", "confusers"):
+        broken = {k: v for k, v in saved["model"].items() if k != key}
+        with pytest.raises(ValueError, match=f"{key}: missing"):
+            HandPoseEstimator().from_state({"model": broken})
+    with pytest.raises(ValueError, match="cov: expected shape"):
+        HandPoseEstimator().from_state({"model": {**saved["model"], "cov": [1.0, 2.0, 3.0]}})
+    with pytest.raises(ValueError, match="confusers"):
+        HandPoseEstimator().from_state({"model": {**saved["model"], "confusers": [[0.0]]}})
+
+
+def test_skin_model_from_its_state_equals_it():
+    image, _, _ = synthetic_hand()
+    model = seed_skin_model(image, (120, 130), 20)
+    ycrcb = to_ycrcb(image)
+    # A background colour 3 standard deviations from the skin's Cr: inside the Gaussian, a confuser.
+    near = np.round(model.mean + np.array([0.0, 3 * np.sqrt(model.cov[1, 1]), 0.0])).astype(np.uint8)
+    confused = model.with_confusers(np.tile(near, (50, 1)), rate=1.0)
+    assert confused.confusers is not None
+    for m in (model, confused):
+        back = SkinModel.from_state(json.loads(json.dumps(m.state())))
+        np.testing.assert_array_equal(back.mean, m.mean)
+        np.testing.assert_array_equal(back.cov, m.cov)  # the floor is not added twice
+        np.testing.assert_array_equal(back.classify(ycrcb), m.classify(ycrcb))
+        assert (back.confusers is None) == (m.confusers is None)
+        if m.confusers is not None:
+            np.testing.assert_array_equal(back.confusers, m.confusers)
 
 
 # ---------------------------------------------------------------- robustness of the live component

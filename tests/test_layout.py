@@ -81,6 +81,45 @@ def test_algorithm_groups_never_import_the_runtime():
     assert not offending, "\n".join(offending)
 
 
+# The outside world an algorithm never touches (DESIGN: no sockets, cameras, threads, clocks,
+# printing or file reading). Allowed: the camera file's module.
+OUTSIDE = ("socket", "selectors", "threading", "multiprocessing", "subprocess", "time")
+OUTSIDE_CALLS = ("print", "open", "input")
+ALLOWED = {"vreelab/camera/files.py": {"read_text", "write_text", "write_bytes"}}
+
+
+def _outside_uses(path: Path, allowed=frozenset()):
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import | ast.ImportFrom):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
+            for name in names:
+                if name.split(".")[0] in OUTSIDE and name.split(".")[0] not in allowed:
+                    yield f"{node.lineno}: imports {name}"
+        elif isinstance(node, ast.Call):
+            f = node.func
+            name = f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) else ""
+            if (name in OUTSIDE_CALLS or name in ("read_text", "write_text", "read_bytes", "write_bytes")) \
+                    and name not in allowed:
+                yield f"{node.lineno}: calls {name}()"
+
+
+def test_algorithm_groups_do_no_input_output_threads_or_clocks():
+    offending = []
+    for path in _sources():
+        name = _module_name(path)
+        if (name.split(".")[1] if name.count(".") else "") not in ALGORITHMS:
+            continue
+        where = str(path.relative_to(ROOT))
+        offending += [f"{where}:{use}" for use in _outside_uses(path, ALLOWED.get(where, frozenset()))]
+    assert not offending, "\n".join(offending)
+
+
+def test_the_outside_world_check_sees_a_socket_and_a_print(tmp_path):
+    fake = tmp_path / "probe.py"
+    fake.write_text("import socket\nfrom time import sleep\nprint('x')\nopen('f')\n")
+    assert len(list(_outside_uses(fake))) == 4
+
+
 def test_the_import_walk_sees_a_forbidden_import(tmp_path):
     # the check above must be able to fail: a relative import of the runtime is found
     fake = tmp_path / "probe.py"

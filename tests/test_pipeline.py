@@ -7,7 +7,7 @@ import pytest
 from vreelab.camera import exposure_time
 from vreelab.cli import main
 from vreelab.datasets import data_path
-from vreelab.experiments import track_scene
+from vreelab.experiments import rotating_platform, track_scene
 from vreelab.optical import (
     AllocationParameters,
     KalmanParameters,
@@ -25,8 +25,7 @@ def single_marker():
 
 @pytest.fixture(scope="module")
 def platform():
-    return {tracker: track_scene("platform-horizontal", 3.0, seed=1, tracker=tracker,
-                                 allocator=single_marker()) for tracker in ("async", "paired")}
+    return rotating_platform("platform-horizontal", 3.0, seed=1)
 
 
 def test_async_tracking_of_the_platform_beats_the_thesis_pairing(platform):

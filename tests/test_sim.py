@@ -3,8 +3,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from vreelab import calibration
 from vreelab.camera import Camera, project_points
+from vreelab.experiments import simulated_calibration
 from vreelab.sim.params import SimParameters
 from vreelab.sim.render import IRRenderer
 from vreelab.sim.timing import frame_schedule
@@ -156,26 +156,16 @@ def test_unsynchronised_cameras_have_their_own_phase_and_crowded_hosts_fluctuate
     np.testing.assert_allclose(ideal.exposure_start_s, np.arange(30) * period)
 
 
-@pytest.fixture(scope="module")
-def checkerboard_wall():
-    return SimulatedWall("checkerboard", seconds=14, seed=8)
-
-
-def test_rendered_checkerboard_and_wall_board_recover_the_true_cameras(checkerboard_wall):
-    wall = checkerboard_wall
-    wall_board = SimulatedWall("wall-board", seed=8)
+def test_rendered_checkerboard_and_wall_board_recover_the_true_cameras():
+    runs = simulated_calibration(("left-high", "right-low"), n_poses=14, seed=8)
     for name in ("left-high", "right-low"):
-        truth = next(c for c in wall.cameras if c.name == name)
-        images = [wall.render_frame(name, i).image for i in range(14)]
-        views = calibration.detect_checkerboard_views(images, wall.checkerboard,
-                                                      [f"{name}-{i}" for i in range(14)],
-                                                      subpix_window="auto")
-        result = calibration.calibrate_intrinsics(views, truth.image_size, name=name)
-        np.testing.assert_allclose([result.camera.K[0, 0], result.camera.K[1, 1]],
-                                   [truth.K[0, 0], truth.K[1, 1]], rtol=5e-3)
-        board_image = wall_board.render_frame(name, 0).image
-        posed = calibration.calibrate_extrinsics(result.camera, board_image, wall_board.wall_board)
-        assert np.linalg.norm(posed.camera.center - truth.center) < 5.0
+        run = runs[name]
+        truth, camera = run["truth"], run["intrinsics"].camera
+        assert truth.name == name and len(run["views"]) == 14
+        np.testing.assert_allclose([camera.K[0, 0], camera.K[1, 1]], [truth.K[0, 0], truth.K[1, 1]],
+                                   rtol=5e-3)
+        assert np.linalg.norm(run["extrinsics"].camera.center - truth.center) < 5.0
+        np.testing.assert_allclose(run["figures"]["fx error (%)"], 100 * (camera.K[0, 0] / truth.K[0, 0] - 1))
 
 
 def test_camera_file_of_the_simulation_is_the_truth(tmp_path):

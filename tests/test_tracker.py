@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from vreelab.camera import frame_time
+from vreelab.live import StageTimer
 from vreelab.optical import AsyncTracker, PairedTracker, pair_frames
 from vreelab.sources import SimulatedWall
 
@@ -30,7 +31,9 @@ def test_both_trackers_continue_exactly_from_a_saved_state():
     by_name = {c.name: c for c in cameras}
     tolerance_s = PairedTracker(cameras).params.pairing_tolerance_s
     cut_s = 0.75
-    whole = {"async": AsyncTracker(cameras), "paired": PairedTracker(cameras)}
+    # The uninterrupted trackers are timed, the others not: timing the stages changes no result.
+    whole = {"async": AsyncTracker(cameras, timer=StageTimer()),
+             "paired": PairedTracker(cameras, timer=StageTimer())}
     split = {"async": AsyncTracker(cameras), "paired": PairedTracker(cameras)}
     outputs = {kind: {"whole": [], "split": []} for kind in whole}
     restarted = set()
@@ -59,6 +62,11 @@ def test_both_trackers_continue_exactly_from_a_saved_state():
     for kind, run in outputs.items():
         assert_same_outputs(run["split"], run["whole"])
         assert any("M" in o.flags for o in run["whole"] if o.t > cut_s + 0.1), kind  # tracked after the cut
+    stages = {"blobs", "correspondence", "allocation", "kalman"}
+    assert set(whole["paired"].timer.summary()) == stages == set(whole["async"].timer.summary())
+    n_sets = whole["paired"].timer.summary()["allocation"]["n"]
+    assert n_sets == whole["paired"].timer.summary()["blobs"]["n"] > 0
+    assert split["paired"].timer.summary() == {} == split["async"].timer.summary()
 
 
 def test_a_tracker_state_is_checked():

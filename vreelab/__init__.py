@@ -45,9 +45,8 @@ _NAMES = {
     "estimate_hand_pose": "hand", "hand_window": "hand", "segment_skin": "hand", "SkinModel": "hand",
     "MahonyFilter": "inertial", "ComplementaryFilter": "inertial", "fit_magnetometer": "inertial",
     "MagCalibration": "inertial", "Alignment": "inertial",
-    "encode": "net", "decode": "net", "Receiver": "net", "Transmitter": "net",
+    "encode": "net", "decode": "net",
     "Frame": "sources", "read_recording": "sources", "SimulatedWall": "sources",
-    "HandPoseWorker": "live",
     "LIMBS": "conventions",
 }
 

@@ -7,6 +7,11 @@ design's wire protocol (thesis 5.2.1 "Data Transmission", 5.3; ``docs/protocol.m
 
 #: The four tracked limbs, in the order of the tracker IDs 1-4 and of every per-limb array.
 LIMBS = ("left_hand", "left_foot", "right_hand", "right_foot")
+#: Indices into :data:`LIMBS` of the hands and of the feet.
+HAND_INDICES = tuple(i for i, limb in enumerate(LIMBS) if limb.endswith("_hand"))
+FOOT_INDICES = tuple(i for i, limb in enumerate(LIMBS) if limb.endswith("_foot"))
+#: The side of each limb of :data:`LIMBS`, "left" or "right".
+LIMB_SIDES = tuple(limb.partition("_")[0] for limb in LIMBS)
 #: The hands of the hand-pose streams (``hand/left``, ``hand/right``).
 HANDS = ("left", "right")
 
@@ -23,17 +28,21 @@ TRACK_STATES = (MEASURED, PREDICTED, LOST)
 #: The one-letter flag of each track state. ``Pos:`` and ``Pose:`` messages carry "M" or "P";
 #: "L" marks a lost limb in the trackers' output arrays and is never sent (a lost limb sends
 #: nothing).
-FLAGS = {MEASURED: "M", PREDICTED: "P", LOST: "L"}
+FLAGS = dict(zip(TRACK_STATES, ("M", "P", "L"), strict=True))
 #: The flags a ``Pos:`` or ``Pose:`` message may carry.
 WIRE_FLAGS = (FLAGS[MEASURED], FLAGS[PREDICTED])
+
+#: The first port of the wire protocol (the raw IMU stream); the others follow at fixed offsets,
+#: so shifting this one (``--base-port``) shifts the whole table.
+BASE_PORT = 2000
 
 #: The port table: port -> (stream name, message type). One stream per UDP port: raw IMU
 #: samples for the magnetometer calibration (tracker ID 0), each tracker's orientation, each
 #: limb's optical position, each hand's pose, each limb's fused pose.
-PORTS = {2000: ("raw", "Raw")}
-PORTS.update({2001 + k: (f"quat/{limb}", "Quat") for k, limb in enumerate(LIMBS)})
-PORTS.update({2005 + k: (f"pos/{limb}", "Pos") for k, limb in enumerate(LIMBS)})
-PORTS.update({2009 + k: (f"hand/{hand}", "Hand") for k, hand in enumerate(HANDS)})
-PORTS.update({2011 + k: (f"pose/{limb}", "Pose") for k, limb in enumerate(LIMBS)})
+PORTS = {BASE_PORT: ("raw", "Raw")}
+PORTS.update({BASE_PORT + 1 + k: (f"quat/{limb}", "Quat") for k, limb in enumerate(LIMBS)})
+PORTS.update({BASE_PORT + 5 + k: (f"pos/{limb}", "Pos") for k, limb in enumerate(LIMBS)})
+PORTS.update({BASE_PORT + 9 + k: (f"hand/{hand}", "Hand") for k, hand in enumerate(HANDS)})
+PORTS.update({BASE_PORT + 11 + k: (f"pose/{limb}", "Pose") for k, limb in enumerate(LIMBS)})
 #: stream name -> port.
 STREAM_PORTS = {stream: port for port, (stream, _) in PORTS.items()}

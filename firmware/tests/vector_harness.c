@@ -1,6 +1,6 @@
 /* Runs the fusion core over a test-vector file and compares with the expected quaternions.
  *
- * usage: vector_harness VECTORS.bin [ours|mahony]
+ * usage: vector_harness VECTORS.bin [complementary|mahony]
  *        vector_harness --params   (the core's default parameters as JSON)
  * File (little-endian): 8 bytes "VFVEC001", uint32 rows, uint32 columns (14), then rows of
  * float32: dt, gyr[3], acc[3], mag[3], q_expected[4]. A magnetometer sample of (0, 0, 0) means
@@ -42,7 +42,7 @@ int main(int argc, char **argv)
     vf_mahony m;
 
     if (argc < 2) {
-        fprintf(stderr, "usage: %s VECTORS.bin [ours|mahony]\n", argv[0]);
+        fprintf(stderr, "usage: %s VECTORS.bin [complementary|mahony]\n", argv[0]);
         return 2;
     }
     if (strcmp(argv[1], "--params") == 0) {
@@ -108,7 +108,7 @@ int main(int argc, char **argv)
     for (k = 0; k < VF_MAHONY_SKIP_COUNT; k++) mahony_skipped[k] += m.skipped[k];
     printf("{\"filter\": \"%s\", \"steps\": %u, \"max_abs_diff\": %.9g, \"worst_step\": %ld, "
            "\"worst_component\": %d, \"q_final\": [%.9g, %.9g, %.9g, %.9g], \"skipped\": {",
-           mahony ? "mahony" : "ours", rows, max_diff, worst, worst_component, (double)q[0], (double)q[1], (double)q[2],
+           mahony ? "mahony" : "complementary", rows, max_diff, worst, worst_component, (double)q[0], (double)q[1], (double)q[2],
            (double)q[3]);
     if (mahony)
         for (k = 0; k < VF_MAHONY_SKIP_COUNT; k++)

@@ -1,4 +1,4 @@
-/* Wire messages of the tracker (design "Wire protocol"; vreelab/protocol.py) and its 64-bit clock.
+/* Wire messages of the tracker (design "Wire protocol"; vreelab/net/protocol.py) and its 64-bit clock.
  *
  *   Quat:<seq>,<t_us>,<w>,<x>,<y>,<z>;                               ports base+1 .. base+4
  *   Raw:<seq>,<t_us>,<ax>,<ay>,<az>,<gx>,<gy>,<gz>,<mx>,<my>,<mz>;    port base+0 (tracker ID 0)

@@ -80,8 +80,8 @@ class WallBoard:
     dictionary (900 x 700 mm, printable on A0): at the rigs' distance of
     2.5-3.5 m a C920 (f about 1360 px) sees a square as 40-55 px, above the
     about 20 px square the design asks for. The board's size matters for the
-    world frame: on the simulated wall one view of a 560 x 400 mm board put
-    the camera centres 2-8 mm off (true intrinsics), this board 1-3 mm.
+    world frame: the larger the board in the image, the better one view fixes
+    each camera's pose (checked on the simulated wall against a 560 x 400 mm board).
 
     Attributes
     ----------

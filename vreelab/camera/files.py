@@ -233,7 +233,7 @@ def load_mask(path, image_size=None) -> np.ndarray:
         holds values other than 0 and 255, or has another size than ``image_size``.
     """
     path = Path(path)
-    image = _decode_mask_file(path)
+    image = decode_image_file(path, "mask")
     if image.dtype != np.uint8:
         raise ValueError(f"{path}: expected an 8-bit mask, got {image.dtype}")
     if image.ndim == 3:
@@ -282,20 +282,34 @@ def mask_for_camera(camera: Camera, cameras_file_path):
     return load_mask(Path(cameras_file_path).parent / name, camera.image_size)
 
 
-def _decode_mask_file(path: Path) -> np.ndarray:
-    """A mask file decoded as stored (any depth and channel count); ValueError naming the file."""
+def decode_image_file(path, what: str = "image") -> np.ndarray:
+    """An image file decoded as stored (any depth and channel count), no conversion.
+
+    Parameters
+    ----------
+    path : path-like
+    what : str
+        What the file should be, for the messages (``"image"``, ``"mask"``).
+
+    Raises
+    ------
+    ValueError
+        Naming the file when it is missing, a folder or not a readable image.
+    """
+    path = Path(path)
+    if path.is_dir():
+        article = "an" if what[:1] in "aeiou" else "a"
+        raise ValueError(f"{path}: is a folder, not {article} {what} file")
     if not path.is_file():
-        raise ValueError(f"{path}: is a folder, not a mask file" if path.is_dir()
-                         else f"{path}: no such mask file")
+        raise ValueError(f"{path}: no such {what} file")
     data = np.fromfile(path, dtype=np.uint8)
-    image, reason = None, ""
-    if data.size:
-        try:
-            image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
-        except cv2.error as exc:  # e.g. a header claiming more pixels than OpenCV decodes
-            reason = f" ({str(exc).strip().splitlines()[-1][:120]})"
+    try:
+        image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    except cv2.error as exc:  # e.g. a header claiming more pixels than OpenCV decodes
+        reason = str(exc).strip().splitlines()[-1][:120]
+        raise ValueError(f"{path}: not a readable image ({reason})") from None
     if image is None:
-        raise ValueError(f"{path}: not a readable image{reason}")
+        raise ValueError(f"{path}: not a readable image")
     return image
 
 

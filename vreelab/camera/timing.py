@@ -51,8 +51,9 @@ class SensorTiming:
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
                 raise ValueError(f"{name}: expected a finite number, got {value!r}")
             object.__setattr__(self, name, float(value))
-        if self.line_time_s < 0 or self.exposure_s < 0:
-            raise ValueError("line_time_s and exposure_s must not be negative")
+        for name in ("line_time_s", "exposure_s"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name}: must not be negative, got {getattr(self, name)!r}")
 
     def to_dict(self) -> dict:
         """The camera file's fields."""

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import math
 import sys
+import time
 
 
 class Progress:
@@ -62,3 +64,11 @@ class Progress:
             self.stream.flush()
             self._open = False
 
+
+def wait_with_progress(seconds: float, progress, step_s: float = 1.0) -> None:
+    """Sleep ``seconds``, reporting the elapsed whole steps through ``progress(done, total)``."""
+    total = max(1, math.ceil(seconds / step_s))
+    start = time.monotonic()
+    for done in range(1, total + 1):
+        time.sleep(max(0.0, min(done * step_s, seconds) - (time.monotonic() - start)))
+        progress(done, total)

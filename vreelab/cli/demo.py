@@ -8,9 +8,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .. import calibration, datasets
+from .. import calibration
 from ..camera import save_cameras
-from ..sources.images import read_gray
 from ._common import add_json, positive_seconds
 from ._progress import Progress
 from .calibrate import intrinsics_text
@@ -32,17 +31,10 @@ def add_parser(subparsers) -> None:
 
 def run(args):
     from .. import plots  # matplotlib only where a picture is drawn
+    from ..experiments import SAMPLE_IMAGE_SIZE, sample_views
 
-    folder = datasets.data_path("calibration", "opencv-9x6-stereo")
-    board = calibration.Checkerboard(9, 6, 25.0)
-    left_paths = sorted(folder.glob("left*.jpg"))
-    right_paths = sorted(folder.glob("right*.jpg"))
-    left = calibration.detect_checkerboard_views([read_gray(p) for p in left_paths], board,
-                                                 [p.name for p in left_paths])
-    right = calibration.detect_checkerboard_views([read_gray(p) for p in right_paths], board,
-                                                  [p.name for p in right_paths])
-    size = read_gray(left_paths[0]).shape[::-1]
-    result = calibration.calibrate_stereo(left, right, size, names=("left", "right"))
+    result = calibration.calibrate_stereo(sample_views("left"), sample_views("right"), SAMPLE_IMAGE_SIZE,
+                                          names=("left", "right"))
     args.out.mkdir(parents=True, exist_ok=True)
     cameras_file = args.out / "cameras.json"
     save_cameras(cameras_file, result.cameras)
@@ -75,7 +67,7 @@ def run(args):
 
 def _demo_tracking(args, plots, progress):
     """Track the simulated climber with the asynchronous tracker; errors against the truth."""
-    from ..experiments import track_scene
+    from ..experiments import POSITION_STREAMS, track_scene
 
     run = track_scene("climber", seconds=args.seconds, seed=args.seed, tracker="async", progress=progress)
     streams, lines = {}, []
@@ -83,7 +75,7 @@ def _demo_tracking(args, plots, progress):
         error = figures["error"]
         entry = {"rate_hz": figures["rate_hz"], "tracked_fraction": figures["tracked_fraction"],
                  "error_mm": {"rms": error["rms_mm"], "p95": error["p95_mm"]} if error else None}
-        streams[f"pos/{limb}"] = entry
+        streams[POSITION_STREAMS[limb]] = entry
         err = entry["error_mm"]
         lines.append(f"  {limb:11s} updates {entry['rate_hz']:6.1f} Hz (one per camera frame), tracked "
                      f"{100 * entry['tracked_fraction']:5.1f} %, error "

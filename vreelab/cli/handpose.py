@@ -43,8 +43,9 @@ def run(args):
                          f"{width}x{height} image's larger side and {MAX_BOX_PX} px)")
     try:
         window, valid = cut_window(image, box)
-    except ValueError as exc:  # the hand package names the box; here it is the option
-        raise ValueError(f"--{exc}") from None
+    except ValueError as exc:  # the hand package names the box or the window; here it is the option
+        message = str(exc)
+        raise ValueError(f"--{message}" if message.startswith("box:") else f"--box: {message}") from None
     if args.fixed_thresholds:
         skin = SkinThresholds()
     else:

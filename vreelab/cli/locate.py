@@ -32,7 +32,8 @@ def add_parser(subparsers) -> None:
 
 
 def run(args):
-    from ..optical import correspond, detect_blobs
+    from ..optical import TrackerParameters, detect_all, locate_frame_set
+    from ..sources import Frame
 
     cameras = load_cameras(args.cameras)
     if len(args.images) != len(cameras):
@@ -41,30 +42,31 @@ def run(args):
     missing_pose = [c.name for c in cameras if not c.has_pose]
     if missing_pose:
         raise ValueError(f"{args.cameras}: cameras {missing_pose} have no R, t (calibrate extrinsics first)")
-    options = {} if args.threshold is None else {"threshold_dn": args.threshold}
-    blobs, failures, per_camera = [], [], {}
-    for camera, path in zip(cameras, args.images, strict=True):
+    for name in ("epipolar_tolerance", "max_reprojection_error"):
+        value = getattr(args, name)
+        if not np.isfinite(value) or value <= 0:
+            raise ValueError(f"--{name.replace('_', '-')}: expected a positive number of px, got {value}")
+    params = TrackerParameters(
+        blob_options={} if args.threshold is None else {"threshold_dn": args.threshold},
+        correspondence=CorrespondenceParameters(epipolar_tolerance_px=args.epipolar_tolerance,
+                                                max_reprojection_error_px=args.max_reprojection_error))
+    blobs, failures, per_camera = {}, [], {}
+    for index, (camera, path) in enumerate(zip(cameras, args.images, strict=True)):
         try:
             image = read_gray(path)
             if (image.shape[1], image.shape[0]) != camera.image_size:
                 raise ValueError(f"{path}: image is {image.shape[1]}x{image.shape[0]}, camera "
                                  f"{camera.name!r} is {camera.image_size[0]}x{camera.image_size[1]}")
-            found = detect_blobs(image, mask=mask_for_camera(camera, args.cameras), **options)
+            frame = Frame(camera.name, index, 0.0, image)
+            mask = mask_for_camera(camera, args.cameras)
+            blobs.update(detect_all({camera.name: frame}, {camera.name: mask}, params))
         except ValueError as exc:
             # This camera contributes nothing; the others still locate.
             failures.append(str(exc))
-            blobs.append(np.zeros((0, 2)))
             per_camera[camera.name] = {"image": str(path), "error": str(exc)}
             continue
-        blobs.append(found.xy)
-        per_camera[camera.name] = {"image": str(path), "blobs": found.xy.tolist()}
-    for name in ("epipolar_tolerance", "max_reprojection_error"):
-        value = getattr(args, name)
-        if not np.isfinite(value) or value <= 0:
-            raise ValueError(f"--{name.replace('_', '-')}: expected a positive number of px, got {value}")
-    params = CorrespondenceParameters(epipolar_tolerance_px=args.epipolar_tolerance,
-                                      max_reprojection_error_px=args.max_reprojection_error)
-    result = correspond(cameras, blobs, params)
+        per_camera[camera.name] = {"image": str(path), "blobs": blobs[camera.name].xy.tolist()}
+    result = locate_frame_set(cameras, None, None, params, blobs=blobs)
     summary = {"points": result.to_records(), "cameras": per_camera}
     lines = [f"{len(result)} marker(s) located"]
     for point in summary["points"]:

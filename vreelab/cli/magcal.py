@@ -9,6 +9,7 @@ import numpy as np
 from ..net import STREAM_PORTS, collect_raw
 from ._common import CommandError, add_json, host_port, positive_seconds
 from ._output import write_all
+from ._progress import Progress, wait_with_progress
 
 
 def add_parser(subparsers) -> None:
@@ -40,7 +41,9 @@ def run(args):
         raise CommandError("magcal: give either a raw IMU file or --listen HOST:PORT")
     stream = None
     if args.listen is not None:
-        table, stream = collect_raw(*args.listen, args.seconds)
+        with Progress("magcal: listening", "s") as progress:
+            table, stream = collect_raw(*args.listen, args.seconds,
+                                        wait=lambda seconds: wait_with_progress(seconds, progress))
         source = f"{args.listen[0]}:{args.listen[1]}"
         if args.save_raw is not None:
             try:

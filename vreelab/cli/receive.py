@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-import time
-
+from ..conventions import BASE_PORT
 from ..net import DEFAULT_BIND, DEFAULT_PORTS, PORTS, Receiver
 from ._common import CommandError, add_json, port_range, positive_seconds
+from ._progress import Progress, wait_with_progress
 
 
 def add_parser(subparsers) -> None:
-    about = ("the game-engine stand-in: receive every stream on ports 2000-2014 and count loss, "
-             "reordering, malformed datagrams, rate and latency")
+    about = (f"the game-engine stand-in: receive every stream on ports {min(PORTS)}-{max(PORTS)} and count "
+             "loss, reordering, malformed datagrams, rate and latency")
     parser = subparsers.add_parser("receive", help=about, description=about)
     parser.add_argument("--bind", default=DEFAULT_BIND,
                         help="address to listen on (default: %(default)s, this host only; 0.0.0.0: all)")
@@ -19,8 +19,8 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--ports", type=port_range, default=None,
                         help=f"the protocol's ports to listen for, e.g. 2005-2008 "
                              f"(default: {min(PORTS)}-{max(PORTS)})")
-    parser.add_argument("--base-port", type=int, default=2000,
-                        help="bind port 2000's stream here and the others at the same offsets "
+    parser.add_argument("--base-port", type=int, default=BASE_PORT,
+                        help=f"bind port {BASE_PORT}'s stream here and the others at the same offsets "
                              "(default: %(default)s)")
     parser.add_argument("--allow", nargs="+", default=None, metavar="ADDRESS",
                         help="accept datagrams only from these sender addresses (default: any)")
@@ -34,9 +34,9 @@ def run(args):
     if not receiver.bound_ports:
         receiver.close()
         raise CommandError("; ".join(receiver.errors.values()))
-    with receiver:
+    with receiver, Progress("receive", "s") as progress:
         try:
-            time.sleep(args.seconds)
+            wait_with_progress(args.seconds, progress)
         except KeyboardInterrupt:
             pass
     result = receiver.summary()

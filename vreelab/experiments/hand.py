@@ -65,28 +65,23 @@ def hand_session(estimators: dict, seconds: float = 4.0, fps: float = 30.0, tone
     camera = next(c.camera for c in build_cameras(params, seed) if c.name == "left-rgb")
     renderer = HandRenderer(camera, params, seed)
     if calibrate:
-        state = replace(motion.at(0.0), openness=1.0)
-        box, _, _ = hand_window(camera, state.marker_mm)
-        image, _ = renderer.render([state], box)
-        center, radius = calibration_disc(camera, state.marker_mm, box)
+        window = calibration_window(camera, renderer, motion)
         for estimator in estimators.values():
             if estimator.adaptive:
-                estimator.calibrate(image, center, radius)
+                estimator.calibrate(window["image"], window["center"], window["radius"])
     times = np.arange(round(seconds * fps)) / fps
     truth = {k: np.full(len(times), np.nan) for k in ("opening_width_px", "openness", "palm_radius_px")}
     keys = ("opening_width_px", "openness", "confidence", "fingertips", "iou")
     out = {name: {k: np.full(len(times), np.nan) for k in keys} for name in estimators}
     for name in estimators:
         out[name]["found"] = np.zeros(len(times), bool)
-    for i, t in enumerate(times):
-        state = motion.at(float(t))
-        box, marker_px, palm_px = hand_window(camera, state.marker_mm)
-        image, (true,) = renderer.render([state], box)
+    for i, window in enumerate(_windows(camera, renderer, motion, [float(t) for t in times])):
+        image, true = window["image"], window["truth"]
         truth["opening_width_px"][i] = true.opening_width_px
         truth["openness"][i] = true.openness
         truth["palm_radius_px"][i] = true.palm_radius_px
         for name, estimator in estimators.items():
-            pose = estimator.update(image, marker_px, expected_palm_radius_px=palm_px)
+            pose = estimator.update(image, window["marker_px"], expected_palm_radius_px=window["palm_px"])
             row = out[name]
             row["found"][i] = pose.found
             row["confidence"][i] = pose.confidence
@@ -98,7 +93,27 @@ def hand_session(estimators: dict, seconds: float = 4.0, fps: float = 30.0, tone
     return {"t": times, "truth": truth, **out}
 
 
-def hand_windows(camera, renderer, motion, times) -> list[dict]:
+def calibration_window(camera, renderer, motion) -> dict:
+    """The calibration pose's window (thesis 5.2.2): the open hand held upright at the motion's start
+    position, as the renderer draws it, and the disc on its palm an adaptive estimator learns the
+    skin from (:func:`vreelab.hand.calibration_disc`); ``camera``, ``renderer`` and ``motion`` as
+    for :func:`hand_windows`.
+
+    Returns
+    -------
+    dict
+        ``state`` (the hand's), ``box`` (the window, px), ``image`` (the window, BGR uint8),
+        ``truth`` (the renderer's truth of the hand), ``center`` (2,) and ``radius`` of the disc,
+        px in the window.
+    """
+    state = replace(motion.at(0.0), openness=1.0)
+    box, _, _ = hand_window(camera, state.marker_mm)
+    image, (truth,) = renderer.render([state], box)
+    center, radius = calibration_disc(camera, state.marker_mm, box)
+    return {"state": state, "box": box, "image": image, "truth": truth, "center": center, "radius": radius}
+
+
+def hand_windows(camera, renderer, motion, times, margin_px: int = 0) -> list[dict]:
     """The window around the projected wrist marker (thesis 5.2.2) at each time, as the renderer
     draws it, one after the other (the renderer's noise follows the order of the calls).
 
@@ -109,22 +124,30 @@ def hand_windows(camera, renderer, motion, times) -> list[dict]:
     renderer : vreelab.sim.hand.HandRenderer
     motion : vreelab.sim.hand.HandMotion
     times : sequence of float, s
+    margin_px : int
+        The image drawn reaches this far beyond the window on every side, px (a camera frame's
+        region from which a live worker cuts its own window).
 
     Returns
     -------
     list of dict
-        Per time: ``t``, ``state`` (the hand's), ``box`` (the window, px), ``image`` (the window,
-        BGR uint8), ``truth`` (the renderer's truth of the hand), ``marker_px`` (the projected
-        marker in the window, px) and ``palm_px`` (the expected palm radius, px).
+        Per time: ``t``, ``state`` (the hand's), ``box`` (the window, px), ``image`` (the window
+        grown by ``margin_px``, BGR uint8), ``origin`` (the image's top-left corner in the camera
+        frame, px), ``truth`` (the renderer's truth of the hand), ``marker_px`` (the projected
+        marker in the image, px) and ``palm_px`` (the expected palm radius, px).
     """
-    out = []
+    return list(_windows(camera, renderer, motion, times, margin_px))
+
+
+def _windows(camera, renderer, motion, times, margin_px: int = 0):
+    """:func:`hand_windows` one at a time."""
     for t in times:
         state = motion.at(t)
         box, marker_px, palm_px = hand_window(camera, state.marker_mm)
-        image, (truth,) = renderer.render([state], box)
-        out.append({"t": t, "state": state, "box": box, "image": image, "truth": truth,
-                    "marker_px": marker_px, "palm_px": palm_px})
-    return out
+        region = (box[0] - margin_px, box[1] - margin_px, box[2] + margin_px, box[3] + margin_px)
+        image, (truth,) = renderer.render([state], region)
+        yield {"t": t, "state": state, "box": box, "image": image, "origin": region[:2], "truth": truth,
+               "marker_px": marker_px + margin_px, "palm_px": palm_px}
 
 
 def hand_session_table(run: dict, names) -> pd.DataFrame:

@@ -26,7 +26,7 @@ import time
 import numpy as np
 import pandas as pd
 
-from ..conventions import LIMBS
+from ..conventions import BASE_PORT, LIMBS
 from ..net import (
     PORTS,
     STREAM_PORTS,
@@ -41,10 +41,16 @@ from ..net import (
 
 #: Stream rates, Hz (thesis 6.3.1: 30 fps cameras give 60 Hz positions, the IMU 75 Hz
 #: orientations; hand poses at the RGB camera's 30 fps; fused poses at the position rate).
-RATES_HZ = {**{f"pos/{limb}": 60.0 for limb in LIMBS}, **{f"quat/{limb}": 75.0 for limb in LIMBS},
-            "hand/left": 30.0, "hand/right": 30.0, **{f"pose/{limb}": 60.0 for limb in LIMBS}}
+RATES_HZ = {stream: rate for kind, rate in (("Pos", 60.0), ("Quat", 75.0), ("Hand", 30.0), ("Pose", 60.0))
+            for stream, message in PORTS.values() if message == kind}
 RAW_RATE_HZ = 75.0
-THESIS_STREAM = "pos/left_hand"
+#: The raw IMU stream (tracker ID 0, the magnetometer calibration's).
+RAW_STREAM = PORTS[BASE_PORT][0]
+#: limb -> its optical position stream (``Pos`` messages), in the order of ``LIMBS``.
+POSITION_STREAMS = dict(zip(LIMBS, (stream for stream, message in PORTS.values() if message == "Pos"),
+                            strict=True))
+#: Thesis 6.4.2's stream: the position of the first limb.
+THESIS_STREAM = POSITION_STREAMS[LIMBS[0]]
 THESIS_RATE_HZ = 60.0
 #: Thesis 6.4.2: one 6DoF tracker, WiFi, 60 packets/s for ten minutes.
 THESIS_ROW = {"source": "thesis 6.4.2 (WiFi)", "stream": "one 6DoF tracker", "rate_hz": 60.0,
@@ -56,8 +62,9 @@ QUIET_S = 0.3
 
 
 def stream_rates(raw: bool = False) -> dict:
-    """Stream name -> rate (Hz) of the streams sent; with ``raw`` also port 2000's raw IMU stream."""
-    return ({"raw": RAW_RATE_HZ} if raw else {}) | RATES_HZ
+    """Stream name -> rate (Hz) of the streams sent; with ``raw`` also the raw IMU stream
+    (:data:`RAW_STREAM`, on the base port)."""
+    return ({RAW_STREAM: RAW_RATE_HZ} if raw else {}) | RATES_HZ
 
 
 def message_fields(stream: str, t_s: float) -> dict:
@@ -161,7 +168,7 @@ def open_relay(model: LinkModel, listen_base: int, design_ports, forward_ports) 
     for _ in range(1 if listen_base else 50):
         base = listen_base or random.randrange(30000, 32000, 20)
         try:
-            return Relay(model, [base + port - 2000 for port in design_ports], forward_ports)
+            return Relay(model, [base + port - BASE_PORT for port in design_ports], forward_ports)
         except OSError as error:
             failure = error
     raise ValueError(f"base_port: cannot bind the relay's ports: {failure}")

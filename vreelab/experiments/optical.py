@@ -23,6 +23,7 @@ import pandas as pd
 from ..camera import frame_time, load_cameras, triangulation_covariance
 from ..conventions import FLAGS, MEASURED
 from ..datasets import data_path
+from ..live import StageTimer
 from ..metrics import error_statistics, jitter_statistics
 from ..optical import (
     AllocationParameters,
@@ -32,14 +33,14 @@ from ..optical import (
     PairedTracker,
     SingleMarkerAllocator,
     TrackerParameters,
-    correspond,
     detect_all,
-    detect_blobs,
     interference_mask,
+    locate_frame_set,
     pair_frames,
 )
 from ..sim.params import SimParameters
 from ..sim.timing import frame_schedule
+from ..sources import Frame
 from ..sources.images import read_gray
 from ..sources.simulator import SimulatedWall
 
@@ -73,10 +74,10 @@ def resting_marker(seconds: float, seed: int = 0, params=None, centroid: str = "
                    position_mm=None) -> dict:
     """The resting-marker experiment (thesis 6.2.1 accuracy, 6.2.2 precision).
 
-    Every frame set (frames paired by time, the thesis' way) is located by each rig on its
-    own, as the thesis' two rigs did; each frame's blobs are detected once and serve both the
-    rig's correspondence and the centroid record. ``position_mm`` (3,) moves the marker
-    (default: ``SimParameters.resting_marker_mm``).
+    Every frame set (frames paired by timestamp, the thesis' way) is located by each rig on its
+    own (:func:`vreelab.optical.locate_frame_set` on the rig's cameras), as the thesis' two rigs
+    did; each frame's blobs are detected once and serve both rigs and the centroid record.
+    ``position_mm`` (3,) moves the marker (default: ``SimParameters.resting_marker_mm``).
 
     Returns
     -------
@@ -95,6 +96,9 @@ def resting_marker(seconds: float, seed: int = 0, params=None, centroid: str = "
     out = {rig: {"points": [], "t": []} for rig in rigs}
     blob_xy = {c.name: [] for c in cameras}
     by_name = {c.name: c for c in cameras}
+    # Paired by the raw timestamps, not by frame_time as PairedTracker.run: this experiment's
+    # figures (Fig. 6.3, the resting tables) were measured so, and by frame_time other frames
+    # meet in a set, which changes them.
     for frame_set in pair_frames(wall.frames(), list(by_name), tracker.pairing_tolerance_s):
         blobs = detect_all(frame_set, masks, tracker)
         for name, found in blobs.items():
@@ -104,8 +108,7 @@ def resting_marker(seconds: float, seed: int = 0, params=None, centroid: str = "
             present = [c.name for c in rig_cameras if c.name in frame_set]
             if len(present) < 2:
                 continue
-            located = correspond(rig_cameras, [blobs[c.name].xy if c.name in blobs else np.zeros((0, 2))
-                                               for c in rig_cameras], tracker.correspondence)
+            located = locate_frame_set(rig_cameras, frame_set, masks, tracker, blobs=blobs)
             times = [frame_time(by_name[n], frame_set[n].timestamp_s) for n in present]
             out[rig]["t"].append(float(np.mean(times)))
             out[rig]["points"].append(located.points[0] if len(located) else np.full(3, np.nan))
@@ -316,7 +319,7 @@ def track_scene(scene: str = "climber", seconds: float = 10.0, seed: int = 0, tr
         ``error`` (:func:`vreelab.metrics.error_statistics` of every settled position,
         measured or predicted; None without one) and ``measured_error`` (of the settled
         measured ones only), and ``stages_ms`` (the tracker's per-stage timing,
-        :meth:`vreelab.optical.StageTimer.summary`).
+        :meth:`vreelab.live.StageTimer.summary`).
     """
     if tracker not in TRACKERS:
         raise ValueError(f"tracker: expected one of {', '.join(TRACKERS)}, got {tracker!r}")
@@ -324,7 +327,7 @@ def track_scene(scene: str = "climber", seconds: float = 10.0, seed: int = 0, tr
     names = tuple(wall.marker_names)
     cameras = [c for c in wall.cameras if c.role == "ir"]
     kind = AsyncTracker if tracker == "async" else PairedTracker
-    runner = kind(cameras, masks=interference_masks(seed, params), allocator=allocator)
+    runner = kind(cameras, masks=interference_masks(seed, params), allocator=allocator, timer=StageTimer())
     frames = wall.frames()
     if progress is not None:
         total = sum(int(np.count_nonzero(wall.schedules[c.name].delivered)) for c in wall.ir_cameras)
@@ -474,14 +477,16 @@ def locate_real_frames(images=range(5), threshold_dn: float = REAL_IR_THRESHOLD_
     """
     folder = data_path("ir", "luo-3cam")
     cameras = load_cameras(folder / "cameras.json")
+    tracker = TrackerParameters(blob_options={"threshold_dn": threshold_dn}, correspondence=params)
     rows = []
     for image_index in images:
-        xy = [detect_blobs(read_gray(folder / f"camera_{c}" / f"image_{image_index}.jpg"),
-                           threshold_dn=threshold_dn).xy for c in range(len(cameras))]
-        located = correspond(cameras, xy, params)
+        frames = {c.name: Frame(c.name, image_index, 0.0,
+                                read_gray(folder / c.name / f"image_{image_index}.jpg")) for c in cameras}
+        blobs = detect_all(frames, {}, tracker)
+        located = locate_frame_set(cameras, frames, {}, tracker, blobs=blobs)
         for k in range(len(located)):
             used = located.blob_index[k] >= 0
-            rows.append({"image": image_index, "blobs per camera": [len(v) for v in xy],
+            rows.append({"image": image_index, "blobs per camera": [len(blobs[c.name]) for c in cameras],
                          "cameras used": int(used.sum()),
                          "x": located.points[k, 0], "y": located.points[k, 1], "z": located.points[k, 2],
                          "mean reprojection (px)": float(np.nanmean(located.errors_px[k]))})

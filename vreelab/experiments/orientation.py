@@ -22,8 +22,8 @@ from ..metrics import orientation_errors, rest_jitter
 from ..sim.imu import MagneticDisturbance, imu_scene, noise_density
 from ..sim.params import ImuModel
 
-#: Orientation methods compared on BROAD: our complementary filter, the thesis' Mahony started from the
-#: first sample and from the identity (Adafruit's start), and the ``vqf`` package (9-D, defaults).
+#: Orientation methods compared on BROAD: the complementary filter, the thesis' Mahony started from
+#: the first sample and from the identity (Adafruit's start), and the ``vqf`` package (9-D, defaults).
 ORIENTATION_METHODS = ("complementary", "mahony", "mahony-identity", "vqf")
 
 
@@ -35,7 +35,7 @@ def estimate_orientations(gyr, acc, mag, dt, methods=ORIENTATION_METHODS, dtype:
     gyr, acc, mag : array_like of shape (N, 3), rad/s, m/s^2, uT
     dt : float, s (one sample period; ``vqf`` needs a fixed one)
     methods : names from :data:`ORIENTATION_METHODS`
-    dtype : arithmetic of our filter and Mahony ("float64" or "float32")
+    dtype : arithmetic of the complementary filter and Mahony ("float64" or "float32")
 
     Returns
     -------
@@ -167,7 +167,7 @@ def broad_table(trials, methods=ORIENTATION_METHODS, dtype: str = "float64"):
 
 def orientation_on_scene(scene: str, seconds: float, seed: int = 0, model=None, disturbances=(),
                          noise_scale: float = 1.0) -> dict:
-    """Our filter and the thesis' Mahony filter on one simulated IMU scene, with the truth.
+    """The complementary filter and the thesis' Mahony filter on one simulated IMU scene, with the truth.
 
     Parameters
     ----------
@@ -209,8 +209,8 @@ REST_BIASES = (("datasheet bias", None), ("residual bias 0.1 deg/s", np.radians(
 
 
 def resting_study(seconds: float, settle_s: float, seed: int = 1, scales=(0.5, 1.0, 2.0)):
-    """The simulated resting tracker (thesis Fig. 6.8): jitter and error of our filter and of
-    Mahony's, per gyroscope bias (:data:`REST_BIASES`) and noise scale.
+    """The simulated resting tracker (thesis Fig. 6.8): jitter and error of the complementary
+    filter and of Mahony's, per gyroscope bias (:data:`REST_BIASES`) and noise scale.
 
     Returns
     -------

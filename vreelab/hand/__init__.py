@@ -15,11 +15,12 @@ The stages of the thesis' RGB tracker (Fig. 4.5), one module each:
 
 from .estimator import HandPoseEstimator
 from .parameters import HandPoseParameters
-from .pose import MAX_WINDOW_PX, HandPose, estimate_hand_pose, skeleton_endpoints
+from .pose import MAX_WINDOW_PX, HandPose, estimate_hand_pose, hand_component, skeleton_endpoints
 from .skin import (
     SkinModel,
     SkinModelParameters,
     SkinThresholds,
+    background_pixels,
     seed_pixels,
     seed_skin_model,
     segment_skin,
@@ -35,10 +36,12 @@ __all__ = [
     "SkinModel",
     "SkinModelParameters",
     "SkinThresholds",
+    "background_pixels",
     "calibration_disc",
     "circular_mask",
     "cut_window",
     "estimate_hand_pose",
+    "hand_component",
     "hand_window",
     "seed_pixels",
     "seed_skin_model",

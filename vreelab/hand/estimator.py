@@ -9,18 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._state import check_state
+from . import skin
 from .parameters import HandPoseParameters
-from .pose import HandPose, _hand_component, estimate_hand_pose
-from .skin import (
-    SkinModel,
-    SkinModelParameters,
-    SkinThresholds,
-    _background_pixels,
-    seed_pixels,
-    seed_skin_model,
-    segment_skin,
-    to_ycrcb,
-)
+from .pose import HandPose, estimate_hand_pose, hand_component
+from .skin import SkinModel, SkinModelParameters, SkinThresholds
 
 
 class HandPoseEstimator:
@@ -30,6 +23,7 @@ class HandPoseEstimator:
     thresholds find a confident hand seeds the model from its palm disc (the
     palm side of the marker, beyond the sweatband); from then on the model is
     used, and confident frames move it slowly (``SkinModelParameters.update_rate``).
+    :meth:`state` and :meth:`from_state` save and restore what it has learned.
 
     Parameters
     ----------
@@ -45,34 +39,65 @@ class HandPoseEstimator:
         self.skin_params = skin_params or SkinModelParameters()
         self.adaptive = adaptive
         self.thresholds = SkinThresholds()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the participant: back to the fixed thresholds until a model is learned."""
         self.model: SkinModel | None = None
+
+    def state(self) -> dict:
+        """What the estimator has learned, as plain numbers (JSON-able); :meth:`from_state` restores it.
+
+        Returns
+        -------
+        dict
+            ``model``: the skin model's :meth:`SkinModel.state`, or None before one is learned.
+        """
+        return {"model": None if self.model is None else self.model.state()}
+
+    def from_state(self, state: dict) -> HandPoseEstimator:
+        """Continue from a state of :meth:`state`; returns self.
+
+        The parameters stay this estimator's own, so
+        ``HandPoseEstimator(params, skin_params).from_state(saved)`` continues exactly where
+        the saved estimator (with the same parameters) stopped.
+
+        Raises
+        ------
+        ValueError
+            Naming the key that is missing or wrong.
+        """
+        check_state(state, "HandPoseEstimator", ("model",))
+        saved = state["model"]
+        self.model = None if saved is None else SkinModel.from_state(saved, self.skin_params)
+        return self
 
     def calibrate(self, window_bgr, palm_px, radius_px) -> SkinModel:
         """Learn the skin colour from a calibration pose: a disc on the palm, px; and the
         confusing background colours from the window outside the segment on the palm."""
-        self.model = seed_skin_model(window_bgr, palm_px, radius_px, self.skin_params)
-        ycrcb = to_ycrcb(window_bgr)
-        _raw, mask = segment_skin(ycrcb, self.model, params=self.params)
-        hand = _hand_component(mask, np.asarray(palm_px, float), 0.0)
+        self.model = skin.seed_skin_model(window_bgr, palm_px, radius_px, self.skin_params)
+        ycrcb = skin.to_ycrcb(window_bgr)
+        _raw, mask = skin.segment_skin(ycrcb, self.model, params=self.params)
+        hand = hand_component(mask, np.asarray(palm_px, float), 0.0)
         if hand is not None:
-            self.model = self.model.with_confusers(_background_pixels(ycrcb, hand, radius_px), rate=1.0)
+            self.model = self.model.with_confusers(skin.background_pixels(ycrcb, hand, radius_px), rate=1.0)
         return self.model
 
     def update(self, window_bgr, marker_px=None, valid=None,
                expected_palm_radius_px: float | None = None) -> HandPose:
         """The hand pose in the next window; moves the skin model on a confident frame."""
-        ycrcb = to_ycrcb(window_bgr)
-        skin = self.model if (self.adaptive and self.model is not None) else self.thresholds
-        pose = estimate_hand_pose(window_bgr, skin, marker_px, valid, expected_palm_radius_px,
+        ycrcb = skin.to_ycrcb(window_bgr)
+        classifier = self.model if (self.adaptive and self.model is not None) else self.thresholds
+        pose = estimate_hand_pose(window_bgr, classifier, marker_px, valid, expected_palm_radius_px,
                                   self.params, ycrcb=ycrcb, cut_at_wrist=self.adaptive)
         if self.adaptive and pose.found and pose.confidence >= self.skin_params.min_confidence:
-            pixels = seed_pixels(ycrcb, pose.palm_center, 0.7 * pose.palm_radius_px)
+            pixels = skin.seed_pixels(ycrcb, pose.palm_center, 0.7 * pose.palm_radius_px)
             if self.model is None:
                 self.model = SkinModel.fit(pixels, self.skin_params)
             else:
                 self.model = self.model.updated(pixels)
-            self.model = self.model.with_confusers(_background_pixels(ycrcb, pose.mask, pose.palm_radius_px,
-                                                                      valid))
+            background = skin.background_pixels(ycrcb, pose.mask, pose.palm_radius_px, valid)
+            self.model = self.model.with_confusers(background)
         return pose
 
     def update_batch(self, windows, markers_px=None, expected_palm_radius_px=None) -> list[HandPose]:

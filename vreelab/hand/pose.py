@@ -166,7 +166,7 @@ def estimate_hand_pose(window_bgr: np.ndarray, skin=None, marker_px=None, valid=
     # fills a window mostly outside the image is background too.
     side = _valid_side(valid, side)
     min_radius = params.min_palm_radius_fraction * side
-    component = _hand_component(mask, anchor, np.pi * min_radius ** 2)
+    component = hand_component(mask, anchor, np.pi * min_radius ** 2)
     if (component is not None and isinstance(skin, SkinModel)
             and _edge_fraction(component, valid) > params.max_edge_fraction):
         # The model also accepts the background that surrounds the hand: the circle's rim
@@ -174,7 +174,7 @@ def estimate_hand_pose(window_bgr: np.ndarray, skin=None, marker_px=None, valid=
         retry = skin.with_confusers(_border_pixels(ycrcb, valid, params.border_fraction))
         if retry is not skin:
             raw, mask = segment_skin(ycrcb, retry, valid, params)
-            component = _hand_component(mask, anchor, np.pi * min_radius ** 2)
+            component = hand_component(mask, anchor, np.pi * min_radius ** 2)
         if component is not None and _edge_fraction(component, valid) > params.max_edge_fraction:
             return HandPose(False, skin=raw, mask=component)
     if component is not None and _passes_through(component, valid):
@@ -269,8 +269,23 @@ def _estimate_scaled(window_bgr, skin, marker_px, valid, expected_palm_radius_px
                     back(pose.endpoints).reshape(-1, 2))
 
 
-def _hand_component(mask, anchor, min_area):
-    """The connected segment nearest ``anchor`` among those of at least ``min_area`` px."""
+def hand_component(mask, anchor, min_area):
+    """The connected segment nearest ``anchor`` among those of at least ``min_area`` px.
+
+    Parameters
+    ----------
+    mask : ndarray of shape (H, W), uint8 0/1
+        A skin segmentation (:func:`~vreelab.hand.skin.segment_skin`).
+    anchor : array_like of shape (2,)
+        x, y, window px: the marker, or a point on the palm.
+    min_area : float
+        Smallest segment that counts, px^2.
+
+    Returns
+    -------
+    ndarray of shape (H, W), uint8 0/1, or None
+        The segment (8-connected); None when no segment is large enough.
+    """
     # Labelling only the mask's bounding box gives the same segments at a fraction of the cost.
     bx, by, bw, bh = cv2.boundingRect(mask)
     if bw == 0:

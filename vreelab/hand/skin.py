@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from .._state import check_state
 from .parameters import HandPoseParameters
 from .window import _check_window, _circle, _valid_mask, circular_mask
 
@@ -133,9 +134,13 @@ class SkinModel:
             raise ValueError("mean, cov: expected finite numbers")
         self.mean = mean
         self.cov = 0.5 * (cov + cov.T) + self._floor()
+        self._tables()
+
+    def _tables(self):
+        """The lookup tables of :meth:`mahalanobis` and :meth:`classify`, from ``mean`` and ``cov``."""
         # Whitening: z = W (x - mean), |z| is the Mahalanobis distance.
         W = np.linalg.cholesky(np.linalg.inv(self.cov)).T
-        self._transform = np.hstack([W, -(W @ mean)[:, None]]).astype(np.float32)
+        self._transform = np.hstack([W, -(W @ self.mean)[:, None]]).astype(np.float32)
         self._lower, self._upper = self._luma_bounds()
 
     def _luma_bounds(self):
@@ -226,6 +231,48 @@ class SkinModel:
         counts /= counts.sum()
         density = counts if self.confusers is None else (1 - rate) * self.confusers + rate * counts
         return SkinModel(self.mean, self.cov - self._floor(), p, density)
+
+    def state(self) -> dict:
+        """The model as plain numbers (JSON-able); :meth:`from_state` rebuilds it.
+
+        Returns
+        -------
+        dict
+            ``mean`` (3,) Y, Cr, Cb, DN; ``cov`` (3, 3) DN^2, with the floor ``min_std``;
+            ``confusers`` (256, 256) density over (Cr, Cb), or None.
+        """
+        confusers = None if self.confusers is None else self.confusers.tolist()
+        return {"mean": self.mean.tolist(), "cov": self.cov.tolist(), "confusers": confusers}
+
+    @classmethod
+    def from_state(cls, state: dict, params: SkinModelParameters | None = None) -> SkinModel:
+        """The model of a :meth:`state`, equal to the saved one to the last bit.
+
+        A model is a value (:meth:`updated` and :meth:`with_confusers` return new ones),
+        so this builds a new model rather than changing one. The saved covariance already
+        holds the floor, so it is taken as it is (adding the floor again would move it).
+
+        Parameters
+        ----------
+        state : dict
+            Of :meth:`state`.
+        params : SkinModelParameters, optional
+            Those of the saved model, for updates that continue exactly where it stopped.
+
+        Raises
+        ------
+        ValueError
+            Naming the key that is missing or has the wrong shape.
+        """
+        check_state(state, "SkinModel", ("mean", "cov", "confusers"))
+        for key, shape in (("mean", (3,)), ("cov", (3, 3))):
+            if np.shape(state[key]) != shape:
+                raise ValueError(f"state: {key}: expected shape {shape}, got {np.shape(state[key])}")
+        # The constructor checks the numbers and the density; its floored covariance is replaced.
+        model = cls(state["mean"], state["cov"], params, state["confusers"])
+        model.cov = np.asarray(state["cov"], float).reshape(3, 3)
+        model._tables()
+        return model
 
     def mahalanobis(self, ycrcb) -> np.ndarray:
         """Mahalanobis distance to the model of (H, W, 3) or (N, 3) Y, Cr, Cb values."""
@@ -360,9 +407,26 @@ def _border_pixels(ycrcb, valid, width_fraction):
     return ycrcb[ring > 0]
 
 
-def _background_pixels(ycrcb, hand, palm_radius_px, valid=None):
-    """The pixels (N, 3) of the window's circle that are clearly not the hand: outside the
-    hand's segment grown by half a palm radius (its blurred, anti-aliased rim stays out)."""
+def background_pixels(ycrcb, hand, palm_radius_px, valid=None) -> np.ndarray:
+    """The pixels of the window's circle that are clearly not the hand, to learn the
+    confusing background colours from (:meth:`SkinModel.with_confusers`).
+
+    Parameters
+    ----------
+    ycrcb : ndarray of shape (H, W, 3), uint8
+        The window in OpenCV's Y, Cr, Cb order.
+    hand : ndarray of shape (H, W), uint8 0/1
+        The hand's segment; it is grown by half a palm radius, so that its blurred,
+        anti-aliased rim stays out.
+    palm_radius_px : float
+    valid : ndarray of shape (H, W), optional
+        Nonzero where the window lies inside the image.
+
+    Returns
+    -------
+    ndarray of shape (N, 3), uint8
+        Y, Cr, Cb.
+    """
     k = 2 * max(1, round(0.5 * palm_radius_px)) + 1
     grown = cv2.dilate(hand, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
     keep = (grown == 0) & (_circle(hand.shape[:2]) > 0)

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 
+from .._state import check_state
+
 #: A vector whose squared norm (in the filter's arithmetic) is below this has no usable
 #: direction: it counts as invalid (normalising it could divide by zero).
 MIN_NORM_SQ = 1e-12
@@ -43,7 +45,7 @@ def positive_dt(dt) -> float | None:
     return value if math.isfinite(value) and value > 0.0 else None
 
 
-def check_state(state, kind: str, dtype: str, keys) -> dict:
+def check_dtype_state(state, kind: str, dtype: str, keys) -> dict:
     """A state saved by ``kind.state()``: a dict with every key and the filter's ``dtype``.
 
     Raises
@@ -51,11 +53,7 @@ def check_state(state, kind: str, dtype: str, keys) -> dict:
     ValueError
         Naming the key that is missing, or the dtype that differs.
     """
-    if not isinstance(state, dict):
-        raise ValueError(f"state: expected the dict of {kind}.state(), got {type(state).__name__}")
-    for key in ("dtype", *keys):
-        if key not in state:
-            raise ValueError(f"state: {key}: missing (not a {kind} state)")
+    check_state(state, kind, ("dtype", *keys))
     if state["dtype"] != dtype:
         raise ValueError(f"state: dtype: saved by a {state['dtype']!r} filter, this one is {dtype!r}")
     return state

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._sample import MIN_NORM_SQ, check_dtype, check_state, positive_dt, run_batch
+from ._sample import MIN_NORM_SQ, check_dtype, check_dtype_state, positive_dt, run_batch
 
 GRAVITY = 9.80665  # m/s^2, standard gravity
 _SQRT2 = math.sqrt(2.0)
@@ -209,7 +209,7 @@ class ComplementaryFilter:
         The parameters stay this filter's own, so ``ComplementaryFilter(params).from_state(saved)``
         continues exactly where the saved filter stopped.
         """
-        check_state(state, "ComplementaryFilter", self.dtype,
+        check_dtype_state(state, "ComplementaryFilter", self.dtype,
                     (*_STATE_VECTORS, *_STATE_SCALARS, *_STATE_COUNTS, *_STATE_FLAGS, "skipped"))
         t = self._t
         for name in _STATE_VECTORS:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..rotations import orientation_from_vectors
-from ._sample import MIN_NORM_SQ, check_dtype, check_state, positive_dt, run_batch
+from ._sample import MIN_NORM_SQ, check_dtype, check_dtype_state, positive_dt, run_batch
 
 #: Reasons :class:`MahonyFilter` counts in its ``skipped``.
 MAHONY_SKIP_REASONS = ("dt_invalid", "gyr_invalid", "acc_invalid", "mag_invalid", "q_nonfinite")
@@ -106,7 +106,8 @@ class MahonyFilter:
         The parameters stay this filter's own, so ``MahonyFilter(params).from_state(saved)``
         continues exactly where the saved filter stopped.
         """
-        check_state(state, "MahonyFilter", self.dtype, ("q", "integral", "started", "acc_used", "skipped"))
+        keys = ("q", "integral", "started", "acc_used", "skipped")
+        check_dtype_state(state, "MahonyFilter", self.dtype, keys)
         t = self._t
         self._q = [t(v) for v in state["q"]]
         self._integral = [t(v) for v in state["integral"]]

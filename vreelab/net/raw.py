@@ -16,7 +16,7 @@ from .protocol import STREAM_PORTS
 from .receiver import Receiver
 
 
-def collect_raw(host: str, port: int, seconds: float) -> tuple[np.ndarray, dict]:
+def collect_raw(host: str, port: int, seconds: float, wait=time.sleep) -> tuple[np.ndarray, dict]:
     """The ``Raw:`` samples received on ``host:port`` during ``seconds``.
 
     Parameters
@@ -27,6 +27,9 @@ def collect_raw(host: str, port: int, seconds: float) -> tuple[np.ndarray, dict]
         Where the ``Raw:`` stream (the protocol's port 2000) is bound.
     seconds : float
         How long to listen, s.
+    wait : callable, optional
+        ``wait(seconds)`` returns when the listening time is over (default: :func:`time.sleep`;
+        a command passes one that shows its progress).
 
     Returns
     -------
@@ -52,7 +55,7 @@ def collect_raw(host: str, port: int, seconds: float) -> tuple[np.ndarray, dict]
         receiver.close()
         raise OSError("; ".join(receiver.errors.values()))
     with receiver:
-        time.sleep(seconds)
+        wait(seconds)
     with lock:
         table = np.array(rows, float).reshape(-1, 10)
     return table[np.argsort(table[:, 0], kind="stable")], receiver.summary()["ports"][str(port)]

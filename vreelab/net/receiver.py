@@ -23,6 +23,7 @@ from collections import Counter, deque
 
 import numpy as np
 
+from ..conventions import BASE_PORT
 from .protocol import MAX_DATAGRAM_BYTES, PORTS, SEQ_MODULUS, ProtocolError, decode, port_of
 from .transmitter import DEFAULT_BIND, now_us
 
@@ -41,7 +42,7 @@ MAX_DROPOUT = 3000
 LATENCY_SAMPLES = 200_000
 
 
-def find_free_base(count: int = 15, low: int = 20000, high: int = 60000) -> int:
+def find_free_base(count: int = len(PORTS), low: int = 20000, high: int = 60000) -> int:
     """A base port with ``count`` consecutive free UDP ports on 127.0.0.1 (probed by binding)."""
     rng = random.Random()
     for _ in range(100):
@@ -253,7 +254,7 @@ class Receiver:
     """
 
     def __init__(self, bind: str = DEFAULT_BIND, ports=DEFAULT_PORTS, allow=None, on_message=None,
-                 base_port: int = 2000):
+                 base_port: int = BASE_PORT):
         if not isinstance(bind, str) or not bind:
             raise ValueError(f"bind: expected an address such as 127.0.0.1 (0.0.0.0: every interface), "
                              f"got {bind!r}")
@@ -264,7 +265,7 @@ class Receiver:
         for port in design:
             if port not in PORTS:
                 raise ValueError(f"ports: {port} is not a port of the protocol ({min(PORTS)}-{max(PORTS)})")
-        offset = int(base_port) - 2000
+        offset = int(base_port) - BASE_PORT
         if not (0 < min(design) + offset and max(design) + offset < 65536):
             raise ValueError(f"base_port: {base_port} puts the ports outside 1-65535")
         if allow is not None:

@@ -53,7 +53,6 @@ from .masks import (
 from .tracker import (
     AsyncTracker,
     PairedTracker,
-    StageTimer,
     TrackerParameters,
     TrackOutput,
     detect_all,
@@ -84,7 +83,6 @@ __all__ = [
     "NearestPointAllocator",
     "PairedTracker",
     "SingleMarkerAllocator",
-    "StageTimer",
     "TrackOutput",
     "TrackerParameters",
     "apply_mask",

@@ -39,16 +39,15 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from ..conventions import LIMBS, LOST, PREDICTED
-from .kalman import KalmanParameters, MarkerFilter, _check_state, _check_time
+from .._state import check_state
+from ..conventions import FOOT_INDICES, HAND_INDICES, LIMBS, LOST, PREDICTED
+from .kalman import KalmanParameters, MarkerFilter, _check_time
 
-_HANDS = (0, 2)
-_FEET = (1, 3)
 # Body constraints (i, j, axis): limb i is below / left of limb j along the axis.
 # Hands above feet (axis y); left of right for the same kind of limb (axis x). A hand that
 # crosses in front of the torso breaks the left/right one, so it only decides between
 # hypotheses, it never forbids one.
-_BODY_ORDER = (*((f, h, 1) for h in _HANDS for f in _FEET), (0, 2, 0), (1, 3, 0))
+_BODY_ORDER = (*((f, h, 1) for h in HAND_INDICES for f in FOOT_INDICES), (0, 2, 0), (1, 3, 0))
 _MAX_REIDENTIFY_POINTS = 6  # hypotheses grow fast; the nearest points to the body are tried
 _INFEASIBLE = 1e9
 
@@ -180,7 +179,7 @@ def _initial_labels(points: np.ndarray) -> np.ndarray:
     """The thesis' first-detection rule for four points (4, 3): upper two are hands, left by x."""
     by_height = np.argsort(-points[:, 1], kind="stable")
     labels = np.empty(4, int)
-    for kind, pair in ((_HANDS, by_height[:2]), (_FEET, by_height[2:])):
+    for kind, pair in ((HAND_INDICES, by_height[:2]), (FOOT_INDICES, by_height[2:])):
         left, right = pair[np.argsort(points[pair, 0], kind="stable")]
         labels[left], labels[right] = kind[0], kind[1]
     return labels
@@ -271,7 +270,7 @@ class NearestPointAllocator:
 
     def from_state(self, state: dict) -> NearestPointAllocator:
         """Continue from a state of :meth:`state`; returns self."""
-        _check_state(state, "NearestPointAllocator", ("t", "positions"))
+        check_state(state, "NearestPointAllocator", ("t", "positions"))
         self.positions = np.array([np.full(3, np.nan) if p is None else p for p in state["positions"]], float)
         self.t = None if state["t"] is None else float(state["t"])
         return self
@@ -486,7 +485,7 @@ class LimbAllocator:
 
     def from_state(self, state: dict) -> LimbAllocator:
         """Continue from a state of :meth:`state`; returns self."""
-        _check_state(state, "LimbAllocator", ("t", "filters", "pending"))
+        check_state(state, "LimbAllocator", ("t", "filters", "pending"))
         if not isinstance(state["filters"], list) or len(state["filters"]) != len(self.filters):
             raise ValueError(f"state: filters: expected one per limb ({len(self.filters)})")
         for f, saved in zip(self.filters, state["filters"], strict=True):
@@ -555,7 +554,7 @@ class SingleMarkerAllocator:
 
     def from_state(self, state: dict) -> SingleMarkerAllocator:
         """Continue from a state of :meth:`state`; returns self."""
-        _check_state(state, "SingleMarkerAllocator", ("t", "filters"))
+        check_state(state, "SingleMarkerAllocator", ("t", "filters"))
         if not isinstance(state["filters"], list) or len(state["filters"]) != 1:
             raise ValueError("state: filters: expected one filter")
         self.filters[0].from_state(state["filters"][0])

@@ -11,10 +11,8 @@ every remaining blob. Two findings of the thesis shape this module:
   and only the boxes, packed side by side into one small canvas, are labelled and
   measured; the whole frame is never labelled. The loops over the boxes are compiled
   (:mod:`vreelab.optical._blob_kernels`, numba): as numpy or OpenCV calls per box their call
-  overhead cost more than the pass over the frame. On a 1080 x 1920 frame with four
-  markers and three interference spots this costs about 2.5 bare ``cv2.threshold`` calls
-  (the pass itself about 0.6) and is more than 100 times faster than thresholding and
-  labelling the frame (``evaluation/bench_blobs.py``);
+  overhead cost more than the pass over the frame. ``evaluation/bench_blobs.py`` measures
+  the cost against a bare ``cv2.threshold`` and against thresholding and labelling the frame;
 * the positions of a resting marker fell into 2-3 discrete values (thesis 6.2.2,
   Fig. 6.3), which the thesis blames on rounded centroids. The default centroid
   here is sub-pixel and intensity-weighted; ``centroid="integer"`` keeps the
@@ -199,22 +197,12 @@ def detect_blobs(
 
     Notes
     -----
-    Weights of the weighted centroid, measured on 100 resting markers at random image
-    positions and 1-4 m in the simulator's four IR cameras (truth: the projected centre),
-    RMS error in px at threshold 64 DN (``evaluation/bench_blobs.py --centroids``):
-
-    ==============================  ==========  =============  ====================
-    weights (fringe)                noise-free  default noise  background +15 DN
-    ==============================  ==========  =============  ====================
-    grey, no fringe                 0.033       0.037          0.035
-    grey - threshold (any fringe)   0.011       0.023          0.021
-    grey, 2 px fringe               0.0019      0.014          0.028
-    grey - local bg, 1 px fringe    0.0034      0.014          0.016
-    grey - local bg, 2 px (chosen)  0.0019      0.014          0.017
-    grey - local bg, 3 px fringe    0.0019      0.014          0.017
-    binary mean (unweighted)        0.100       0.104          0.096
-    rounded (thesis)                0.42        0.42           0.41
-    ==============================  ==========  =============  ====================
+    The weights of the weighted centroid (grey minus the local background, with a 2 px fringe
+    outside the threshold) were chosen by their RMS error against the projected centre of
+    simulated resting markers at random image positions and distances of 1-4 m, noise-free,
+    with the default noise and with a raised background, beside plain grey weights, other
+    fringes, the unweighted mean and the thesis' rounded centroid:
+    ``evaluation/bench_blobs.py --centroids`` prints that table.
 
     The fringe lets the blurred edge below the threshold take part (grey - threshold is
     zero there, so it cannot); 1 px is too little at higher thresholds (0.008 px at

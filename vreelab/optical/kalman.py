@@ -61,6 +61,7 @@ from filterpy.common import Q_continuous_white_noise
 from filterpy.kalman import KalmanFilter
 from scipy.stats import chi2
 
+from .._state import check_state
 from ..camera import Camera, project_points_jacobian
 from ..conventions import FLAGS, LOST, MEASURED, PREDICTED
 
@@ -241,16 +242,6 @@ def _check_covariance(value, n: int, name: str) -> np.ndarray:
     if not np.allclose(value, value.T) or np.any(np.linalg.eigvalsh(0.5 * (value + value.T)) <= 0):
         raise ValueError(f"{name} must be symmetric positive definite")
     return value
-
-
-def _check_state(state, kind: str, keys) -> dict:
-    """A state saved by ``kind.state()``: a dict with every key, or ValueError naming the missing one."""
-    if not isinstance(state, dict):
-        raise ValueError(f"state: expected the dict of {kind}.state(), got {type(state).__name__}")
-    for key in keys:
-        if key not in state:
-            raise ValueError(f"state: {key}: missing (not a {kind} state)")
-    return state
 
 
 def _combine(mu, xs, Ps):
@@ -840,7 +831,7 @@ class MarkerFilter:
         The parameters stay this filter's own, so ``MarkerFilter(params).from_state(saved)``
         continues exactly where the saved filter stopped.
         """
-        _check_state(state, "MarkerFilter", ("t", "t_measured", "last_measured_position", "mu", "models"))
+        check_state(state, "MarkerFilter", ("t", "t_measured", "last_measured_position", "mu", "models"))
         if not isinstance(state["models"], list) or len(state["models"]) != len(self.models):
             raise ValueError(f"state: models: expected {len(self.models)} models ({', '.join(MODELS)})")
         for kf, model in zip(self.models, state["models"], strict=True):

@@ -23,48 +23,28 @@ tracking state (``state``, ``from_state``) for replay and restarts.
 
 from __future__ import annotations
 
+import contextlib
 import math
-import time
 from collections import defaultdict
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._state import check_state
 from ..camera import exposure_start, exposure_time, frame_time, project_points
 from ..conventions import FLAGS, LOST, MEASURED
 from .blobs import detect_blobs
 from .correspondence import CorrespondenceParameters, correspond
-from .kalman import _check_state
 
 
-class StageTimer:
-    """Wall-clock time per stage, ms, for every processed frame (set)."""
-
-    def __init__(self):
-        self.samples = defaultdict(list)
+class _NoTiming:
+    """The stage hook of a tracker that nobody times: every stage runs as it is."""
 
     def time(self, stage: str):
-        return _Timed(self.samples[stage])
+        return contextlib.nullcontext()
 
     def summary(self) -> dict:
-        """Per stage ``{"p50": ms, "p99": ms, "n": count}``."""
-        out = {}
-        for stage, values in self.samples.items():
-            values = np.asarray(values)
-            out[stage] = {"p50": float(np.percentile(values, 50)),
-                          "p99": float(np.percentile(values, 99)), "n": len(values)}
-        return out
-
-
-class _Timed:
-    def __init__(self, sink):
-        self.sink = sink
-
-    def __enter__(self):
-        self.start = time.perf_counter()
-
-    def __exit__(self, *exc):
-        self.sink.append(1000.0 * (time.perf_counter() - self.start))
+        return {}
 
 
 def pair_frames(frames, camera_names, tolerance_s: float, time_of=None):
@@ -120,21 +100,38 @@ def detect_all(frames_by_camera: dict, masks: dict, params: TrackerParameters) -
             for name, frame in frames_by_camera.items()}
 
 
-def locate_frame_set(cameras, frames_by_camera: dict, masks: dict, params: TrackerParameters,
-                     timer: StageTimer | None = None):
-    """Blobs, correspondence and triangulation of one frame set (the ``locate`` command).
+def locate_frame_set(cameras, frames_by_camera: dict | None, masks: dict | None, params: TrackerParameters,
+                     timer=None, blobs: dict | None = None):
+    """Blobs, correspondence and triangulation of one frame set (the paired tracker's step, the
+    ``locate`` command, the resting marker's rigs).
+
+    Parameters
+    ----------
+    cameras : sequence of Camera
+        The cameras to locate with, with poses; a subset of the frame set's (one rig) is fine.
+    frames_by_camera : dict of camera name -> Frame, or None with ``blobs``
+    masks : dict of camera name -> bool mask, or None
+    params : TrackerParameters
+    timer : optional
+        Times the stages: ``timer.time(stage)`` is a context manager around each
+        (:class:`vreelab.live.StageTimer`); default: not timed.
+    blobs : dict of camera name -> Blobs, optional
+        The frames' blobs, already detected (:func:`detect_all`): detected once, the same blobs
+        serve several locates (each rig on its own) or records; then ``frames_by_camera`` and
+        ``masks`` are not used.
 
     Returns
     -------
     Correspondences
-        Over the cameras that delivered a frame (a camera without one contributes no blobs).
+        Over ``cameras``; a camera without a frame (or blobs) contributes no blobs.
     """
-    timer = timer or StageTimer()
-    with timer.time("blobs"):
-        found = detect_all(frames_by_camera, masks, params)
-    blobs = [found[c.name].xy if c.name in found else np.zeros((0, 2)) for c in cameras]
+    timer = timer or _NoTiming()
+    if blobs is None:
+        with timer.time("blobs"):
+            blobs = detect_all(frames_by_camera, masks or {}, params)
+    xy = [blobs[c.name].xy if c.name in blobs else np.zeros((0, 2)) for c in cameras]
     with timer.time("correspondence"):
-        return correspond(cameras, blobs, params.correspondence)
+        return correspond(cameras, xy, params.correspondence)
 
 
 @dataclass(frozen=True, eq=False)
@@ -172,16 +169,19 @@ class PairedTracker:
     params : TrackerParameters, optional
     allocator : LimbAllocator, optional
         Default: :class:`vreelab.optical.LimbAllocator` with its defaults.
+    timer : optional
+        Times the stages (``blobs``, ``correspondence``, ``allocation``, ``kalman``) of every
+        frame set: :class:`vreelab.live.StageTimer`; default: not timed.
     """
 
-    def __init__(self, cameras, masks=None, params=None, allocator=None):
+    def __init__(self, cameras, masks=None, params=None, allocator=None, timer=None):
         from .allocation import LimbAllocator
 
         self.cameras = list(cameras)
         self.masks = dict(masks or {})
         self.params = params or TrackerParameters()
         self.allocator = allocator or LimbAllocator()
-        self.timer = StageTimer()
+        self.timer = timer or _NoTiming()
         self._last_t = None
 
     def update(self, frame_set: dict):
@@ -217,7 +217,7 @@ class PairedTracker:
     def from_state(self, state: dict) -> PairedTracker:
         """Continue from a state of :meth:`state` (into a tracker with the same kind of allocator);
         returns self."""
-        _check_state(state, "PairedTracker", ("allocator", "last_t"))
+        check_state(state, "PairedTracker", ("allocator", "last_t"))
         self.allocator.from_state(state["allocator"])
         self._last_t = None if state["last_t"] is None else float(state["last_t"])
         return self
@@ -252,7 +252,7 @@ class AsyncTracker:
     cameras : sequence of Camera
         With poses and, for the timing, the camera file's ``timestamp_offset_s``,
         ``readout``, ``line_time_s``, ``exposure_s`` fields.
-    masks, params, allocator : as for :class:`PairedTracker`.
+    masks, params, allocator, timer : as for :class:`PairedTracker`.
     pool_window_s : float
         Blobs of different cameras this close in time may start a track together.
     reorder_margin_s : float
@@ -266,7 +266,7 @@ class AsyncTracker:
 
     def __init__(self, cameras, masks=None, params=None, allocator=None,
                  pool_window_s: float = 1.0 / 30.0, reorder_margin_s: float = 0.008,
-                 coarse_gate_px: float = 150.0):
+                 coarse_gate_px: float = 150.0, timer=None):
         from .allocation import LimbAllocator
 
         self.cameras = {c.name: c for c in cameras}
@@ -277,7 +277,7 @@ class AsyncTracker:
         self.pool_window_s = pool_window_s
         self.reorder_margin_s = reorder_margin_s
         self.coarse_gate_px = coarse_gate_px
-        self.timer = StageTimer()
+        self.timer = timer or _NoTiming()
         self._pending = []  # (t, camera name, uv (2,), frame key)
         self._pool = []  # unassigned observations: (t, camera name, uv)
         self._now = None
@@ -342,7 +342,7 @@ class AsyncTracker:
     def from_state(self, state: dict) -> AsyncTracker:
         """Continue from a state of :meth:`state` (into a tracker with the same cameras and kind of
         allocator); returns self."""
-        _check_state(state, "AsyncTracker", ("allocator", "pending", "pool", "now"))
+        check_state(state, "AsyncTracker", ("allocator", "pending", "pool", "now"))
         self.allocator.from_state(state["allocator"])
         self._pending = [(float(t), name, np.array(uv, float), (key[0], int(key[1])))
                          for t, name, uv, key in state["pending"]]

@@ -31,12 +31,10 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ..conventions import LIMBS
+from ..conventions import FOOT_INDICES, HAND_INDICES, LIMB_SIDES, LIMBS
 
-_HANDS = (0, 2)
-_FEET = (1, 3)
-_SIDE = (-1.0, -1.0, 1.0, 1.0)  # world x sign of each limb's side (the climber faces the wall)
-_SIDE_NAMES = ("left", "left", "right", "right")
+# World x sign of each limb's side (the climber faces the wall, so its left is the wall's -x).
+_SIDE = tuple(-1.0 if side == "left" else 1.0 for side in LIMB_SIDES)
 
 # Segment lengths and widths as fractions of stature H: Winter, "Biomechanics and Motor
 # Control of Human Movement", 4th ed. (2009), Fig. 4.1, after Drillis & Contini (1966).
@@ -381,18 +379,18 @@ class Climber:
         dims, m = self.dimensions, self.motion
         self._torso_z = m.torso_wall_distance_mm + dims.torso_radius_mm
         arm, leg = (dims.upper_arm_mm, dims.forearm_mm), (dims.thigh_mm, dims.shank_mm)
-        self._lengths = [arm if i in _HANDS else leg for i in range(4)]
+        self._lengths = [arm if i in HAND_INDICES else leg for i in range(4)]
         # Elbows drop down and out, knees turn out and away from the wall (assumed). The
         # elbow's pole has almost no depth so that it is never near parallel to an arm,
         # whose hand is always nearer the wall than its shoulder.
-        self._poles = [_normalize(np.array([0.8 * s, -0.6, 0.1]) if i in _HANDS
+        self._poles = [_normalize(np.array([0.8 * s, -0.6, 0.1]) if i in HAND_INDICES
                                   else np.array([0.7 * s, 0.1, 0.7])) for i, s in enumerate(_SIDE)]
         # The hand hangs from its grip: the wrist is half a hand length below and out from it (assumed).
         self._grip_to_wrist = 0.5 * dims.hand_mm * _normalize(np.array([0.0, -0.8, 0.6]))
         # Feet point into the wall, turned out by 15 degrees, toes 10 degrees up (assumed).
         turn, pitch = np.radians(15.0), np.radians(10.0)
         self._foot = {}
-        for i in _FEET:
+        for i in FOOT_INDICES:
             s = _SIDE[i]
             f = np.array([s * np.sin(turn) * np.cos(pitch), np.sin(pitch), -np.cos(turn) * np.cos(pitch)])
             up = _normalize(np.array([0.0, 1.0, 0.0]) - f[1] * f)
@@ -427,7 +425,7 @@ class Climber:
         right = np.array([np.cos(roll), np.sin(roll), 0.0])
         out = np.empty((4, 3))
         for i, s in enumerate(_SIDE):
-            if i in _HANDS:
+            if i in HAND_INDICES:
                 out[i] = dims.torso_length_mm * up + s * dims.shoulder_offset_mm * right
             else:
                 out[i] = s * dims.hip_offset_mm * right
@@ -435,7 +433,7 @@ class Climber:
 
     def _ik_target(self, i, contact):
         """Wrist (hands) or ankle (feet) wanted for a contact point (grip or toe) (..., 3)."""
-        return contact + (self._grip_to_wrist if i in _HANDS else self._foot[i]["ankle"])
+        return contact + (self._grip_to_wrist if i in HAND_INDICES else self._foot[i]["ankle"])
 
     def _pose(self, q, contacts):
         """All joints and markers for body states q (T, 3) and contacts (T, 4, 3)."""
@@ -445,9 +443,9 @@ class Climber:
         joints = {"pelvis": pelvis, "neck": neck, "head": neck + dims.neck_to_head_mm * up}
         markers = np.empty_like(contacts)
         for i, s in enumerate(_SIDE):
-            side = _SIDE_NAMES[i]
+            side = LIMB_SIDES[i]
             a, b = self._lengths[i]
-            if i in _HANDS:
+            if i in HAND_INDICES:
                 root = neck + s * dims.shoulder_offset_mm * right
                 elbow, wrist = _two_link(root, self._ik_target(i, contacts[:, i]), a, b, self._poles[i])
                 forearm = (wrist - elbow) / b
@@ -475,7 +473,7 @@ class Climber:
 
     def _roll_for(self, contacts):
         """Sideways lean of the torso towards where the hands are relative to the feet, rad."""
-        hands, feet = contacts[list(_HANDS)].mean(axis=0), contacts[list(_FEET)].mean(axis=0)
+        hands, feet = contacts[list(HAND_INDICES)].mean(axis=0), contacts[list(FOOT_INDICES)].mean(axis=0)
         lean = np.arctan2(hands[0] - feet[0], max(hands[1] - feet[1], 1.0))
         limit = self.motion.max_torso_roll_rad
         return -float(np.clip(0.5 * lean, -limit, limit))
@@ -513,7 +511,7 @@ class Climber:
 
     def _centred_xy(self, contacts):
         """Pelvis position between and below the hands and above the feet, mm (x, y)."""
-        hands, feet = contacts[list(_HANDS)].mean(axis=0), contacts[list(_FEET)].mean(axis=0)
+        hands, feet = contacts[list(HAND_INDICES)].mean(axis=0), contacts[list(FOOT_INDICES)].mean(axis=0)
         # Nominal gaps: grip 360 mm above the shoulders, toes 650 mm below the hips (see _nominal_contact).
         y = 0.5 * (hands[1] - self.dimensions.torso_length_mm - 360.0) + 0.5 * (feet[1] + 650.0)
         return np.array([0.5 * (hands[0] + feet[0]), y])
@@ -528,7 +526,7 @@ class Climber:
         n = np.hypot(v[0], v[1])
         limited = np.clip(n, low, high)
         out = contact.copy()
-        direction = v[:2] / n if n > 1e-9 else np.array([0.0, -1.0 if i in _FEET else 1.0])
+        direction = v[:2] / n if n > 1e-9 else np.array([0.0, -1.0 if i in FOOT_INDICES else 1.0])
         out[:2] += (limited - n) * direction
         return out
 
@@ -537,7 +535,7 @@ class Climber:
         dims, m = self.dimensions, self.motion
         s = _SIDE[i]
         x, y = q[0], q[1]
-        if i in _HANDS:
+        if i in HAND_INDICES:
             shoulder_y = y + dims.torso_length_mm
             if cross:
                 # Across the front of the torso to a hold on the other side, about shoulder high.
@@ -598,7 +596,7 @@ class Climber:
         def move(i, q_now, wanted, kind):
             nonlocal t
             c0 = self._contacts_now[i]
-            low, high = m.hand_reach_range_mm if i in _HANDS else m.foot_step_range_mm
+            low, high = m.hand_reach_range_mm if i in HAND_INDICES else m.foot_step_range_mm
             delta = wanted - c0
             n = np.hypot(delta[0], delta[1])
             if n < low:  # every move travels at least the shortest reach
@@ -611,9 +609,9 @@ class Climber:
             distance = float(np.linalg.norm(c1 - c0))
             if distance < 30.0:
                 return
-            lift_range = m.hand_lift_range_mm if i in _HANDS else m.foot_lift_range_mm
+            lift_range = m.hand_lift_range_mm if i in HAND_INDICES else m.foot_lift_range_mm
             lift = np.array([0.0, 0.0, rng.uniform(*lift_range)])
-            if i in _HANDS:
+            if i in HAND_INDICES:
                 speed = rng.uniform(m.min_hand_speed_mm_s, m.peak_hand_speed_mm_s)
             else:
                 speed = rng.uniform(*m.foot_speed_range_mm_s)
@@ -656,7 +654,7 @@ class Climber:
                 if cross and i == hands[1]:  # stay beyond the crossed hand
                     s = _SIDE[i]
                     wanted[0] = s * max(s * wanted[0], s * self._contacts_now[hands[0], 0] + 100.0)
-                move(i, q, wanted, "cross" if crossing else ("reach" if i in _HANDS else "step"))
+                move(i, q, wanted, "cross" if crossing else ("reach" if i in HAND_INDICES else "step"))
                 if k in (1, 3):  # after both hands, and after both feet, the body follows
                     q = shift(q, 0.5 * (xy_target + self._centred_xy(self._contacts_now)))
             if rng.random() < m.rest_probability:
@@ -735,8 +733,8 @@ class Climber:
         radius = [dims.torso_radius_mm, dims.torso_radius_mm]
         names = ["torso_left", "torso_right"]
         for i in range(4):
-            s = _SIDE_NAMES[i]
-            if i in _HANDS:
+            s = LIMB_SIDES[i]
+            if i in HAND_INDICES:
                 a += [j[f"{s}_shoulder"], j[f"{s}_elbow"], j[f"{s}_wrist"]]
                 b += [j[f"{s}_elbow"], j[f"{s}_wrist"], j[f"{s}_grip"]]
                 radius += [dims.upper_arm_radius_mm, dims.forearm_radius_mm, dims.hand_radius_mm]

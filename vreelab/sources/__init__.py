@@ -10,7 +10,7 @@ the Python reference of its sample loop and its builds (used as a module).
 """
 
 from .frame import Frame
-from .images import IMAGE_SUFFIXES, decode_image_file, expand_image_paths, read_gray, read_image
+from .images import IMAGE_SUFFIXES, expand_image_paths, read_gray, read_image
 from .imu import CSV_COLUMNS, read_imu_file, sample_intervals, write_imu_csv
 from .recording import RECORDING_VERSION, Recording, RecordingWriter, read_recording, record_simulation
 from .simulator import FrameTruth, SimulatedWall
@@ -24,7 +24,6 @@ __all__ = [
     "Recording",
     "RecordingWriter",
     "SimulatedWall",
-    "decode_image_file",
     "expand_image_paths",
     "read_gray",
     "read_image",

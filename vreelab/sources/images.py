@@ -13,6 +13,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..camera import decode_image_file
+
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm")
 
 
@@ -40,30 +42,6 @@ def read_image(path) -> np.ndarray:
     elif image.ndim == 3 and image.shape[2] == 1:
         image = image[:, :, 0]
     return np.ascontiguousarray(image)
-
-
-def decode_image_file(path) -> np.ndarray:
-    """An image file decoded as stored (any depth and channel count), no conversion.
-
-    Raises
-    ------
-    ValueError
-        Naming the file when it is missing or not a readable image.
-    """
-    path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"{path}: is a folder, not an image file")
-    if not path.is_file():
-        raise ValueError(f"{path}: no such image file")
-    data = np.fromfile(path, dtype=np.uint8)
-    try:
-        image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    except cv2.error as exc:  # e.g. a header claiming more pixels than OpenCV decodes
-        reason = str(exc).strip().splitlines()[-1][:120]
-        raise ValueError(f"{path}: not a readable image ({reason})") from None
-    if image is None:
-        raise ValueError(f"{path}: not a readable image")
-    return image
 
 
 def expand_image_paths(items) -> list[Path]:
