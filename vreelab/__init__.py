@@ -10,7 +10,7 @@ them; each subpackage holds one module per pipeline stage:
 ``inertial``     Mahony and the gated complementary filter, magnetometer calibration, alignment (5.2.3)
 ``net``          the wire protocol, transmitters, the receiver and its statistics, a lossy relay (5.3)
 ``sources``      frames and samples: image files, IMU files, recordings, the simulated wall
-``live``         the live loop's runtime parts (the hand-pose worker so far)
+``live``         the live loop's runtime parts (the hand-pose worker and the stage timer so far)
 ``experiments``  the thesis' experiments (Ch. 6) as functions
 ``sim``          the simulated climbing wall, hands and IMUs
 ``conventions``, ``rotations``, ``metrics``, ``plots``, ``datasets``, ``cli``
