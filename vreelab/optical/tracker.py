@@ -1,4 +1,4 @@
-"""The optical tracking pipeline: the stages of thesis Fig. 4.4 composed, each one timed.
+"""The optical tracking pipeline: the stages of thesis Fig. 4.4 composed.
 
 masks -> blobs -> correspondence -> triangulation -> allocation -> Kalman, as
 two trackers over the same stages:
@@ -15,8 +15,9 @@ two trackers over the same stages:
   near-simultaneous blobs only starts tracks (thesis Ch. 7: the webcams are
   not synchronised, and a hand at 2 m/s moves 10 mm in 5 ms).
 
-This module holds no maths of its own and no sockets or threads: it calls the
-stage functions and times them (thesis 6.3.2 reports per-stage latency). The
+This module holds no maths of its own and no sockets, threads or clocks: it calls the
+stage functions, each inside a timer hook that the caller may pass
+(:class:`vreelab.live.StageTimer`; thesis 6.3.2 reports per-stage latency). The
 live loop (sources, network) is built on it. Both trackers save and restore their
 tracking state (``state``, ``from_state``) for replay and restarts.
 """
