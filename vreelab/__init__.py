@@ -46,7 +46,7 @@ _NAMES = {
     "MahonyFilter": "inertial", "ComplementaryFilter": "inertial", "fit_magnetometer": "inertial",
     "MagCalibration": "inertial", "Alignment": "inertial",
     "encode": "net", "decode": "net",
-    "Frame": "sources", "read_recording": "sources", "SimulatedWall": "sources",
+    "Frame": "sources", "ImuSample": "sources", "read_recording": "sources", "SimulatedWall": "sources",
     "LIMBS": "conventions",
 }
 

@@ -9,7 +9,7 @@ reached). ``vreelab.sources.firmware`` is the tracker firmware's side: its share
 the Python reference of its sample loop and its builds (used as a module).
 """
 
-from .frame import Frame
+from .frame import Frame, ImuSample
 from .images import IMAGE_SUFFIXES, expand_image_paths, read_gray, read_image
 from .imu import CSV_COLUMNS, read_imu_file, sample_intervals, write_imu_csv
 from .recording import RECORDING_VERSION, Recording, RecordingWriter, read_recording, record_simulation
@@ -21,6 +21,7 @@ __all__ = [
     "RECORDING_VERSION",
     "Frame",
     "FrameTruth",
+    "ImuSample",
     "Recording",
     "RecordingWriter",
     "SimulatedWall",

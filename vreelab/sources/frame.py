@@ -1,4 +1,4 @@
-"""The frame: one camera image with its capture timestamp, as every source yields it (thesis 5.2).
+"""The events every source yields: a camera frame with its capture timestamp (thesis 5.2) and an IMU sample (5.2.3).
 
 The same event for every camera: an IR frame for the position tracker (thesis 5.2.1) and an
 RGB frame, or the window of it that was read out, for the hand-pose stage (5.2.2).
@@ -35,3 +35,31 @@ class Frame:
     timestamp_s: float
     image: np.ndarray
     origin: tuple = (0, 0)
+
+
+@dataclass(frozen=True, eq=False)
+class ImuSample:
+    """One sample of one inertial tracker (thesis 5.2.3), raw or already filtered.
+
+    Attributes
+    ----------
+    tracker : int
+        The tracker ID, 1-4 (left hand, left foot, right hand, right foot; the wire protocol's
+        ``Quat:`` port is base + ID); 0 is the magnetometer-calibration tracker.
+    timestamp_s : float
+        When the sample was taken, s, on the host's monotonic clock (a tracker's own clock
+        mapped to it).
+    acc : ndarray of shape (3,), m/s^2, or None
+    gyr : ndarray of shape (3,), rad/s, or None
+    mag : ndarray of shape (3,), uT, or None
+        Sensor axes, before any calibration; None in a sample that carries only a quaternion.
+    quaternion : ndarray of shape (4,), or None
+        (w, x, y, z) sensor to ENU, when the tracker sent its own orientation (``Quat:``).
+    """
+
+    tracker: int
+    timestamp_s: float
+    acc: np.ndarray | None = None
+    gyr: np.ndarray | None = None
+    mag: np.ndarray | None = None
+    quaternion: np.ndarray | None = None
