@@ -143,13 +143,52 @@ def read_samples(path) -> dict:
             "mag": columns("mx", "my", "mz")}
 
 
-def firmware_reference(samples: dict, hard_iron=(0.0, 0.0, 0.0), soft_iron=None, alignment=None,
-                       read_errors=(), rate_hz: float = 100.0):
-    """What the sketch computes for each sample, in Python float32 (the end-to-end check).
+class FirmwareTracker:
+    """One tracker's sample loop as the sketch runs it, sample by sample, in Python float32.
 
     Per sample read: the magnetometer calibration m = soft_iron @ (m_raw - hard_iron) in float32
     (the sketch's order of operations), dt from the 64-bit microsecond timestamps of the previous
-    sample read (the first sample: one period), the filter, then the alignment q_align * q.
+    sample read (the first sample: one period), the filter, then the alignment q_align * q. The
+    live loop runs it for simulated trackers (they send ``Quat:`` like the real ones);
+    :func:`firmware_reference` runs it over a samples file.
+
+    Parameters
+    ----------
+    hard_iron : (3,) uT
+    soft_iron : (3, 3), optional (default identity)
+    alignment : (4,) quaternion w x y z, optional
+    rate_hz : float
+        The sample rate, Hz (the first sample's dt).
+    """
+
+    def __init__(self, hard_iron=(0.0, 0.0, 0.0), soft_iron=None, alignment=None, rate_hz: float = 100.0):
+        self.hard_iron = np.asarray(hard_iron, np.float32)
+        self.soft_iron = np.asarray(np.eye(3) if soft_iron is None else soft_iron, np.float32)
+        self.alignment = None if alignment is None else np.asarray(alignment, np.float32)
+        self.rate_hz = float(rate_hz)
+        self.filter = ComplementaryFilter(ComplementaryParameters(), dtype="float32")
+        self._previous_us = None
+
+    def update(self, t_us: int, acc, gyr, mag) -> np.ndarray:
+        """The quaternion (4,) after one sample read at ``t_us`` (the tracker's microseconds);
+        ``acc`` m/s^2, ``gyr`` rad/s, ``mag`` uT, float32 sensor values (3,) each."""
+        s, d = self.soft_iron, np.asarray(mag, np.float32) - self.hard_iron
+        calibrated = [s[r, 0] * d[0] + s[r, 1] * d[1] + s[r, 2] * d[2] for r in range(3)]
+        if self._previous_us is None:
+            dt = np.float32(1.0 / self.rate_hz)
+        else:
+            dt = np.float32(np.float32(t_us - self._previous_us) * np.float32(1e-6))
+        self._previous_us = t_us
+        out = self.filter.update(np.asarray(gyr, np.float32), np.asarray(acc, np.float32), calibrated, dt)
+        if self.alignment is not None:
+            out = _quat_multiply32(self.alignment, out.astype(np.float32))
+        return out
+
+
+def firmware_reference(samples: dict, hard_iron=(0.0, 0.0, 0.0), soft_iron=None, alignment=None,
+                       read_errors=(), rate_hz: float = 100.0):
+    """What the sketch computes for each sample (:class:`FirmwareTracker`), the end-to-end check.
+
     Samples in ``read_errors`` (indices) fail to read: not filtered, no message.
 
     Returns
@@ -158,28 +197,14 @@ def firmware_reference(samples: dict, hard_iron=(0.0, 0.0, 0.0), soft_iron=None,
     sendable : ndarray of shape (N,), bool: read, every value finite (a message is due)
     """
     t_us = samples["t_us"]
-    h = np.asarray(hard_iron, np.float32)
-    s = np.asarray(np.eye(3) if soft_iron is None else soft_iron, np.float32)
-    f = ComplementaryFilter(ComplementaryParameters(), dtype="float32")
+    tracker = FirmwareTracker(hard_iron, soft_iron, alignment, rate_hz)
     q = np.full((len(t_us), 4), np.nan)
     sendable = np.zeros(len(t_us), bool)
     errors = set(int(i) for i in read_errors)
-    previous = None
-    one = np.float32(1e-6)
     for i in range(len(t_us)):
         if i in errors:
             continue
-        d = samples["mag"][i] - h
-        mag = [s[r, 0] * d[0] + s[r, 1] * d[1] + s[r, 2] * d[2] for r in range(3)]
-        if previous is None:
-            dt = np.float32(1.0 / rate_hz)
-        else:
-            dt = np.float32(np.float32(t_us[i] - previous) * one)
-        previous = t_us[i]
-        out = f.update(samples["gyr"][i], samples["acc"][i], mag, dt)
-        if alignment is not None:
-            out = _quat_multiply32(np.asarray(alignment, np.float32), out.astype(np.float32))
-        q[i] = out
+        q[i] = tracker.update(t_us[i], samples["acc"][i], samples["gyr"][i], samples["mag"][i])
         sendable[i] = bool(np.all(np.isfinite(samples["acc"][i])) and np.all(np.isfinite(samples["gyr"][i]))
                            and np.all(np.isfinite(samples["mag"][i])))
     return q, sendable
