@@ -9,6 +9,7 @@ reached). ``vreelab.sources.firmware`` is the tracker firmware's side: its share
 the Python reference of its sample loop and its builds (used as a module).
 """
 
+from .climb import SimulatedClimb
 from .frame import Frame, ImuSample
 from .images import IMAGE_SUFFIXES, expand_image_paths, read_gray, read_image
 from .imu import CSV_COLUMNS, read_imu_file, sample_intervals, write_imu_csv
@@ -24,6 +25,7 @@ __all__ = [
     "ImuSample",
     "Recording",
     "RecordingWriter",
+    "SimulatedClimb",
     "SimulatedWall",
     "expand_image_paths",
     "read_gray",

@@ -1,0 +1,324 @@
+"""One simulated climber as a live source: IR frames, RGB hand windows and IMU samples (thesis 5.2.1-5.2.3).
+
+:class:`SimulatedClimb` yields, in time order, every event the live loop receives from one
+climber on the simulated wall:
+
+* the four IR cameras' frames (thesis 5.2.1), exactly those of
+  ``SimulatedWall("climber", seconds, seed, params)``: the same images and timestamps, so its
+  truth (:meth:`SimulatedWall.truth`, the schedules) applies to them;
+* the two RGB cameras' frames of the hands (thesis 5.2.2). A real C920 delivers the whole
+  1920 x 1080 image; rendering that is far too slow, so each RGB frame yields one
+  :class:`Frame` per hand the camera sees: a *region* of the image, the hand-pose window
+  around the true wrist marker (:func:`vreelab.hand.hand_window`) grown by a margin
+  (``WINDOW_MARGIN_MM`` at the marker's distance), rendered with both hands in it, its
+  ``origin`` the region's corner in the full image. The two regions of one frame share
+  ``camera``, ``index`` and ``timestamp_s``. A hand hidden from the camera by the climber's
+  body (the IR markers' occlusion test, :func:`vreelab.sim.climber.occluded`, from the camera
+  centre) or out of the image gives no region. A consumer cuts its own window, around its
+  *tracked* marker, from the region; whatever of that window lies outside the region is
+  invalid pixels, as outside a real image;
+* the four inertial trackers' raw samples (thesis 5.2.3) at ``imu_rate_hz`` (the firmware's
+  default rate), each tracker with its own phase: :func:`vreelab.sim.imu.simulate_imu` of the
+  same climber, mounted with :func:`vreelab.sim.imu.climber_mounts`, with the simulator's
+  noise, bias, hard and soft iron.
+
+Timestamps are the simulation clock in seconds from 0 (cameras: the host's capture timestamp,
+with each camera's clock offset and jitter; trackers: the sampling instant). A camera can be
+unplugged for a while (``outages``): it then delivers nothing in that interval.
+
+Rendering costs tens of milliseconds per IR frame and RGB region, more than real time allows.
+Without :meth:`SimulatedClimb.prepare` the events are rendered when reached (lockstep runs,
+notebooks, tests); :meth:`~SimulatedClimb.prepare` renders the whole session ahead in worker
+processes into a compact form (per IR frame the noise bank's offset and the small patches the
+markers and interference spots change; per RGB region the JPEG bytes a C920's MJPEG stream
+carries anyway), from which playback composes bit-identical events.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from ..conventions import HAND_INDICES, HANDS, LIMBS
+from ..hand import hand_window
+from ..sim.hand import HandRenderer
+from ..sim.imu import climber_motions, climber_mounts, simulate_imu
+from ..sim.timing import frame_schedule
+from .frame import Frame, ImuSample
+from .simulator import SimulatedWall
+
+#: Seed streams after SimulatedWall's five (SeedSequence.spawn is positional, so its five
+#: children stay the wall's): RGB timing, RGB renderers (the wall's holds), RGB noise, IMU.
+_RGB_TIMING, _RGB_SCENE, _RGB_NOISE, _IMU = range(5, 9)
+
+#: A consumer's window follows its tracked marker, not the true one; the region reaches this far
+#: beyond the true window so that a tracked marker this far off still has its whole window inside
+#: (assumed: the optical tracker's error while tracking is a few mm to a few tens of mm).
+WINDOW_MARGIN_MM = 60.0
+
+
+class SimulatedClimb:
+    """IR frames, RGB hand regions and IMU samples of one simulated climber, in time order.
+
+    Parameters
+    ----------
+    seconds : float
+        Duration, s.
+    seed : int
+    params : SimParameters, optional
+    imu_rate_hz : float
+        Sample rate of each inertial tracker, Hz (the firmware's ``VREE_RATE_HZ``, 100).
+    outages : dict of str -> (t0, t1), optional
+        Camera name -> interval [t0, t1) of capture timestamps, s, in which the camera delivers
+        nothing (unplugged).
+
+    Attributes
+    ----------
+    wall : SimulatedWall
+        The underlying IR simulation (its ``truth``, ``schedules``, ``scene``).
+    rgb_schedules : dict of str -> FrameSchedule
+        The RGB cameras' frame times.
+    marker_names : tuple of str
+        :data:`vreelab.conventions.LIMBS`.
+    tracker_ids : dict of str -> int
+        Limb -> tracker ID, 1-4 in :data:`~vreelab.conventions.LIMBS` order.
+    mounts : ndarray of shape (4, 4)
+        Each tracker's sensor-to-limb quaternion (w, x, y, z).
+    imu_phases_s : ndarray of shape (4,)
+        Time of each tracker's first sample, s.
+    """
+
+    def __init__(self, seconds: float = 30.0, seed: int = 0, params=None, imu_rate_hz: float = 100.0,
+                 outages=None):
+        if not (isinstance(imu_rate_hz, (int, float)) and np.isfinite(imu_rate_hz) and imu_rate_hz > 0):
+            raise ValueError(f"imu_rate_hz: expected a positive rate in Hz, got {imu_rate_hz!r}")
+        self.wall = SimulatedWall("climber", seconds, seed, params, include_rgb=True)
+        self.params, self.seconds, self.seed = self.wall.params, self.wall.seconds, int(seed)
+        self.marker_names = tuple(LIMBS)
+        self.tracker_ids = {limb: k + 1 for k, limb in enumerate(LIMBS)}
+        self.mounts = climber_mounts(self.seed)
+        self.imu_rate_hz = float(imu_rate_hz)
+        streams = np.random.SeedSequence(self.seed).spawn(_IMU + 1)
+        self._rgb = [c for c in self.wall.sim_cameras if c.camera.role == "rgb"]
+        timing_rng = np.random.default_rng(streams[_RGB_TIMING])
+        self.rgb_schedules = {c.name: frame_schedule(self.seconds, self.params, timing_rng)
+                              for c in self._rgb}
+        # One seed for both renderers: the holds are on the one wall both cameras see.
+        scene_seed = int(streams[_RGB_SCENE].generate_state(1)[0])
+        self.hand_renderers = {c.name: HandRenderer(c.camera, self.params, scene_seed) for c in self._rgb}
+        self._rgb_noise = streams[_RGB_NOISE]
+        imu_streams = streams[_IMU].spawn(len(LIMBS) + 1)
+        self.imu_phases_s = np.random.default_rng(imu_streams[-1]).uniform(0.0, 1.0 / self.imu_rate_hz,
+                                                                           len(LIMBS))
+        self._imu_streams = imu_streams[:len(LIMBS)]
+        self._imu = None
+        self._prepared = None
+        self.outages = self._check_outages(outages)
+
+    # --- cameras and truth -----------------------------------------------------------
+
+    @property
+    def cameras(self):
+        """The four IR cameras (with their :class:`~vreelab.camera.SensorTiming`), then the two RGB
+        cameras (true, with pose)."""
+        return self.wall.cameras
+
+    def marker_positions(self, t) -> np.ndarray:
+        """True marker positions at times ``t`` (T,), shape (T, 4, 3) mm, world."""
+        return self.wall.marker_positions(t)
+
+    def hand_openness(self, t) -> np.ndarray:
+        """True openness (T, 2) of the left and right hand at times ``t`` (T,), s: 0 fist, 1 open.
+
+        The openness the RGB regions draw (:func:`vreelab.sim.hand.climber_hands`): closed on a
+        hold, open while reaching.
+        """
+        times = np.atleast_1d(np.asarray(t, float))
+        out = np.empty((len(times), len(HANDS)))
+        for k, ti in enumerate(times):
+            hands = self.wall.scene.hands(float(ti))
+            out[k] = [hands[side].openness for side in HANDS]
+        return out
+
+    def orientations(self, t) -> np.ndarray:
+        """True orientation (T, 4, 4) of each tracker's sensor to ENU (w, x, y, z) at times ``t`` (T,), s."""
+        times = np.atleast_1d(np.asarray(t, float))
+        return np.stack([motion(times)[0] for motion in self._motions()], axis=1)
+
+    @property
+    def imu_recordings(self):
+        """The trackers' simulated recordings (list of :class:`vreelab.sim.imu.ImuRecording`, in
+        :data:`~vreelab.conventions.LIMBS` order); ``t`` is each tracker's sample times, s."""
+        if self._imu is None:
+            model = replace(self.params.imu, rate_hz=self.imu_rate_hz)
+            recordings = []
+            for motion, phase, stream, limb in zip(self._motions(), self.imu_phases_s, self._imu_streams,
+                                                   LIMBS, strict=True):
+                def shifted(t, motion=motion, phase=float(phase)):
+                    return motion(np.asarray(t, float) + phase)
+
+                n = max(2, math.ceil((self.seconds - phase) * self.imu_rate_hz))
+                recording = simulate_imu(shifted, n / self.imu_rate_hz, model, name=limb,
+                                         rng=np.random.default_rng(stream))
+                recordings.append(replace(recording, t=recording.t + phase))
+            self._imu = recordings
+        return self._imu
+
+    @property
+    def magnetometer_calibrations(self) -> dict:
+        """Limb -> the true :class:`vreelab.inertial.MagCalibration` of its tracker (what a
+        perfect magnetometer calibration finds: ``soft_iron @ (m_raw - hard_iron)`` is the field)."""
+        from ..inertial import MagCalibration
+
+        return {limb: MagCalibration(r.hard_iron, r.soft_iron, float(np.linalg.norm(r.earth_field)))
+                for limb, r in zip(LIMBS, self.imu_recordings, strict=True)}
+
+    # --- events ------------------------------------------------------------------------
+
+    def events(self):
+        """Every delivered event in order of ``timestamp_s``.
+
+        Ties keep a fixed order: IR frames (camera order), RGB regions (camera order, left hand
+        first), IMU samples (tracker order).
+
+        Yields
+        ------
+        Frame or ImuSample
+        """
+        times, kinds, sources, indices = self._schedule()
+        order = np.lexsort((indices, sources, kinds, times))
+        ir_names = [c.name for c in self.wall.ir_cameras]
+        rgb_names = [c.name for c in self._rgb]
+        for k in order:
+            kind, source, index = int(kinds[k]), int(sources[k]), int(indices[k])
+            if kind == 0:
+                yield self.ir_frame(ir_names[source], index)
+            elif kind == 1:
+                for window in self.rgb_windows(rgb_names[source], index):
+                    yield window["frame"]
+            else:
+                yield self.imu_sample(source, index)
+
+    def ir_frame(self, camera: str, index: int) -> Frame:
+        """Frame ``index`` of IR camera ``camera`` (as :meth:`SimulatedWall.render_frame`)."""
+        if self._prepared is not None:
+            return self._prepared.ir_frame(self, camera, index)
+        return self.wall.render_frame(camera, index)
+
+    def rgb_windows(self, camera: str, index: int) -> list:
+        """The hand regions of frame ``index`` of RGB camera ``camera``.
+
+        Returns
+        -------
+        list of dict
+            One per hand the camera sees (left first): ``hand`` (``"left"``/``"right"``),
+            ``frame`` (the region, :class:`Frame` with its ``origin``), ``box`` (the hand-pose
+            window of the true marker, px of the full image), ``marker_px`` (2,) (the true
+            marker in the full image, px), ``t`` (the instant drawn, s) and, when rendered on
+            the fly, ``truth`` (:class:`vreelab.sim.hand.HandTruth` of that hand, region px).
+        """
+        if self._prepared is not None:
+            return self._prepared.rgb_windows(self, camera, index)
+        return [dict(w, frame=Frame(camera, index, w["timestamp_s"], w["image"], w["origin"]))
+                for w in self._render_rgb(camera, index)]
+
+    def imu_sample(self, tracker: int, index: int) -> ImuSample:
+        """Sample ``index`` of tracker number ``tracker`` (0-3 in LIMBS order): raw acc, gyr, mag."""
+        recording = self.imu_recordings[tracker]
+        return ImuSample(tracker + 1, float(recording.t[index]), recording.acc[index],
+                         recording.gyr[index], recording.mag_raw[index])
+
+    # --- internals ---------------------------------------------------------------------
+
+    def _motions(self):
+        return climber_motions(self.wall.scene.climber, self.mounts, replace(self.params.imu,
+                                                                             rate_hz=self.imu_rate_hz))
+
+    def _check_outages(self, outages):
+        names = [c.name for c in self.wall.sim_cameras]
+        out = {}
+        for name, interval in dict(outages or {}).items():
+            if name not in names:
+                raise ValueError(f"outages: no camera {name!r} (known: {', '.join(names)})")
+            try:
+                t0, t1 = (float(v) for v in interval)
+            except (TypeError, ValueError):
+                raise ValueError(f"outages[{name!r}]: expected (t0, t1) in s, got {interval!r}") from None
+            if not (np.isfinite(t0) and np.isfinite(t1) and t0 < t1):
+                raise ValueError(f"outages[{name!r}]: expected finite t0 < t1 in s, got {interval!r}")
+            out[name] = (t0, t1)
+        return out
+
+    def _delivered(self, name, schedule):
+        keep = np.asarray(schedule.delivered, bool).copy()
+        if name in self.outages:
+            t0, t1 = self.outages[name]
+            keep &= ~((schedule.timestamp_s >= t0) & (schedule.timestamp_s < t1))
+        return np.flatnonzero(keep)
+
+    def _schedule(self):
+        """Every event's (timestamp, kind 0 IR / 1 RGB / 2 IMU, source, index), as arrays."""
+        parts = []
+        for kind, schedules in ((0, [(c.name, self.wall.schedules[c.name]) for c in self.wall.ir_cameras]),
+                                (1, [(c.name, self.rgb_schedules[c.name]) for c in self._rgb])):
+            for source, (name, schedule) in enumerate(schedules):
+                index = self._delivered(name, schedule)
+                parts.append((schedule.timestamp_s[index], kind, source, index))
+        for source, recording in enumerate(self.imu_recordings):
+            parts.append((recording.t, 2, source, np.arange(len(recording.t))))
+        times = np.concatenate([p[0] for p in parts])
+        kinds = np.concatenate([np.full(len(p[0]), p[1]) for p in parts])
+        sources = np.concatenate([np.full(len(p[0]), p[2]) for p in parts])
+        indices = np.concatenate([p[3] for p in parts])
+        return times, kinds, sources, indices
+
+    def _rgb_camera(self, name):
+        for sim_camera in self._rgb:
+            if sim_camera.name == name:
+                return sim_camera.camera
+        known = ", ".join(c.name for c in self._rgb)
+        raise ValueError(f"camera: no RGB camera {name!r} in the simulation (known: {known})")
+
+    def _rgb_regions(self, name, index):
+        """The instant, the hands and per seen hand (k, box, region, marker_px) of one RGB frame."""
+        camera = self._rgb_camera(name)
+        schedule = self.rgb_schedules[name]
+        # The renderer draws no rolling shutter: the hands as at the frame's exposure start.
+        t = float(schedule.exposure_start_s[index])
+        hands = self.wall.scene.hands(t)
+        hidden = np.asarray(self.wall.scene.occlusion(t, camera.center[None]), bool)[0]
+        f = 0.5 * (camera.K[0, 0] + camera.K[1, 1])
+        width, height = camera.image_size
+        regions = []
+        for k, (side, limb) in enumerate(zip(HANDS, HAND_INDICES, strict=True)):
+            marker = hands[side].marker_mm
+            depth = float((camera.R @ marker + camera.t)[2])
+            if hidden[limb] or depth <= 0:
+                continue
+            box, marker_px, _ = hand_window(camera, marker)
+            uv = marker_px + np.array(box[:2], float)
+            if not (0 <= uv[0] < width and 0 <= uv[1] < height):
+                continue
+            grow = math.ceil(f * WINDOW_MARGIN_MM / depth) + 1  # +1: the window's own rounding
+            region = (box[0] - grow, box[1] - grow, box[2] + grow, box[3] + grow)
+            regions.append((k, side, box, region, uv))
+        return t, hands, regions
+
+    def _render_rgb(self, name, index):
+        t, hands, regions = self._rgb_regions(name, index)
+        renderer = self.hand_renderers[name]
+        camera_key = [c.name for c in self._rgb].index(name)
+        stamp = float(self.rgb_schedules[name].timestamp_s[index])
+        out = []
+        for k, side, box, region, uv in regions:
+            rng = np.random.default_rng(np.random.SeedSequence(
+                self._rgb_noise.entropy, spawn_key=(*self._rgb_noise.spawn_key, camera_key, int(index), k)))
+            image, truths = renderer.render([hands[s] for s in HANDS], region, rng=rng)
+            out.append({"hand": side, "image": image, "origin": (int(region[0]), int(region[1])),
+                        "timestamp_s": stamp, "box": box, "marker_px": uv, "t": t, "truth": truths[k]})
+        return out
+
+
+__all__ = ["WINDOW_MARGIN_MM", "SimulatedClimb"]
