@@ -59,6 +59,14 @@ from .tracker import (
     locate_frame_set,
     pair_frames,
 )
+from .volume import (
+    MIN_VIEWS,
+    VOLUME_STEP_MM,
+    WALL_MARGIN_MM,
+    check_volume,
+    inside_volume,
+    tracking_volume,
+)
 
 __all__ = [
     "CENTROIDS",
@@ -68,8 +76,11 @@ __all__ = [
     "MAX_AREA_PX",
     "MAX_BRIGHT_FRACTION",
     "MIN_AREA_PX",
+    "MIN_VIEWS",
     "MODELS",
     "THRESHOLD_DN",
+    "VOLUME_STEP_MM",
+    "WALL_MARGIN_MM",
     "WINDOW_RADIUS_PX",
     "Allocation",
     "AllocationParameters",
@@ -87,12 +98,14 @@ __all__ = [
     "TrackerParameters",
     "apply_mask",
     "check_points",
+    "check_volume",
     "combine_masks",
     "correspond",
     "detect_all",
     "detect_blobs",
     "epipolar_distance_px",
     "gate_distance",
+    "inside_volume",
     "interference_mask",
     "labels_of",
     "locate_frame_set",
@@ -100,5 +113,6 @@ __all__ = [
     "pair_frames",
     "process_noise",
     "roi_mask",
+    "tracking_volume",
     "transition_matrix",
 ]
