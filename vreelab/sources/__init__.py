@@ -9,6 +9,17 @@ reached). ``vreelab.sources.firmware`` is the tracker firmware's side: its share
 the Python reference of its sample loop and its builds (used as a module).
 """
 
+from .cameras import (
+    CALIBRATION,
+    TRACKING,
+    CameraSettings,
+    CameraSource,
+    CameraSpec,
+    V4L2Device,
+    apply_settings,
+    open_capture,
+    resolve_device,
+)
 from .climb import SimulatedClimb
 from .frame import Frame, ImuSample
 from .images import IMAGE_SUFFIXES, expand_image_paths, read_gray, read_image
@@ -17,9 +28,14 @@ from .recording import RECORDING_VERSION, Recording, RecordingWriter, read_recor
 from .simulator import FrameTruth, SimulatedWall
 
 __all__ = [
+    "CALIBRATION",
     "CSV_COLUMNS",
     "IMAGE_SUFFIXES",
     "RECORDING_VERSION",
+    "TRACKING",
+    "CameraSettings",
+    "CameraSource",
+    "CameraSpec",
     "Frame",
     "FrameTruth",
     "ImuSample",
@@ -27,12 +43,16 @@ __all__ = [
     "RecordingWriter",
     "SimulatedClimb",
     "SimulatedWall",
+    "V4L2Device",
+    "apply_settings",
     "expand_image_paths",
+    "open_capture",
     "read_gray",
     "read_image",
     "read_imu_file",
     "read_recording",
     "record_simulation",
+    "resolve_device",
     "sample_intervals",
     "write_imu_csv",
 ]
