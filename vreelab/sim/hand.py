@@ -232,6 +232,19 @@ class HandRenderer:
         image : ndarray of shape (H, W, 3), uint8 BGR
         truths : list of HandTruth, one per hand
         """
+        encoded, truths = self.render_encoded(hands, box, rng)
+        return decode_window(encoded), truths
+
+    def render_encoded(self, hands, box, rng: np.random.Generator | None = None):
+        """:meth:`render` as the camera sends it: the window's MJPEG bytes.
+
+        Returns
+        -------
+        encoded : ndarray of uint8
+            The JPEG bytes (1-D) at ``HandImaging.jpeg_quality``, or the (H, W, 3) BGR image itself
+            when that is None; :func:`decode_window` gives :meth:`render`'s image.
+        truths : list of HandTruth, one per hand
+        """
         hp = self.params.hand
         rng = rng or self._noise_rng
         x0, y0, x1, y1 = (int(v) for v in box)
@@ -259,7 +272,7 @@ class HandRenderer:
         image = np.clip(np.rint(srgb + noise), 0, 255).astype(np.uint8)
         if hp.jpeg_quality is not None:
             _ok, buffer = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(hp.jpeg_quality)])
-            image = cv2.imdecode(buffer, cv2.IMREAD_COLOR)
+            image = buffer
         truths = [_truth(alpha, tips_px, state.openness, s)
                   for (alpha, tips_px), state in zip(truths_geometry, hands, strict=True)]
         return image, truths
@@ -348,6 +361,12 @@ class HandRenderer:
             target += layer * alpha[..., None]
         skin_alpha[by0:by1, bx0:bx1] = skin_roi
         return skin_alpha, (self._to_canvas(tips, x0, y0, s) + 0.5) / s - 0.5
+
+
+def decode_window(encoded) -> np.ndarray:
+    """The (H, W, 3) BGR uint8 window of :meth:`HandRenderer.render_encoded`'s bytes."""
+    encoded = np.asarray(encoded)
+    return encoded if encoded.ndim == 3 else cv2.imdecode(encoded, cv2.IMREAD_COLOR)
 
 
 def _truth(skin_alpha, tips_px, openness, s):

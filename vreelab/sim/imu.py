@@ -29,7 +29,14 @@ import numpy as np
 
 from ..conventions import LIMBS
 from ..inertial import GRAVITY
-from ..rotations import quat_conjugate, quat_from_matrix, quat_from_rotvec, quat_multiply, quat_rotate
+from ..rotations import (
+    quat_conjugate,
+    quat_from_matrix,
+    quat_from_rotvec,
+    quat_multiply,
+    quat_normalize,
+    quat_rotate,
+)
 from .params import ImuModel
 
 IMU_SCENES = ("resting-tracker", "rotating-tracker", "climber")
@@ -244,10 +251,38 @@ def limb_frames(climber, t, model: ImuModel | None = None):
             up = np.array([0.0, 1.0, 0.0]) - np.sum(np.array([0.0, 1.0, 0.0]) * x, axis=1, keepdims=True) * x
             z = _unit(up)
         y = np.cross(z, x)
-        limb_to_wall = np.array([quat_from_matrix(m) for m in np.stack([x, y, z], axis=2)])
+        limb_to_wall = _quats_from_matrices(np.stack([x, y, z], axis=2))
         quats.append(quat_multiply(w2e, limb_to_wall))
         positions.append(quat_rotate(w2e, markers[:, i] / 1000.0))
     return np.stack(quats, axis=1), np.stack(positions, axis=1)
+
+
+def _quats_from_matrices(R):
+    """:func:`vreelab.rotations.quat_from_matrix` of many matrices (N, 3, 3) at once: (N, 4).
+
+    The same arithmetic in the same order (Shepperd's method, branch by the largest of the trace
+    and the diagonal), so every quaternion equals the one-at-a-time result bit for bit.
+    """
+    R = np.asarray(R, float)
+    r00, r11, r22 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
+    trace = r00 + r11 + r22
+    branch = np.argmax(np.stack([trace, r00, r11, r22], axis=1), axis=1)
+    q = np.empty((len(R), 4))
+    for i, (diag, cases) in enumerate((
+            (1.0 + trace, ((2, 1, 1, 2, -1), (0, 2, 2, 0, -1), (1, 0, 0, 1, -1))),
+            (1.0 + r00 - r11 - r22, ((2, 1, 1, 2, -1), (0, 1, 1, 0, 1), (0, 2, 2, 0, 1))),
+            (1.0 + r11 - r00 - r22, ((0, 2, 2, 0, -1), (0, 1, 1, 0, 1), (1, 2, 2, 1, 1))),
+            (1.0 + r22 - r00 - r11, ((1, 0, 0, 1, -1), (0, 2, 2, 0, 1), (1, 2, 2, 1, 1))))):
+        rows = branch == i
+        if not rows.any():
+            continue
+        m = R[rows]
+        s = 2.0 * np.sqrt(diag[rows])
+        others = [(m[:, a, b] - m[:, c, d]) / s if sign < 0 else (m[:, a, b] + m[:, c, d]) / s
+                  for a, b, c, d, sign in cases]
+        others.insert(i, 0.25 * s)
+        q[rows] = np.stack(others, axis=1)
+    return quat_normalize(q)
 
 
 def climber_motions(climber, mounts, model: ImuModel | None = None):

@@ -93,6 +93,38 @@ class IRRenderer:
             With a key (the frame index) the frame's random draws depend only on the seed and
             the key, so a frame renders the same whatever was rendered before it.
         """
+        frame, _ = self._draw(exposure_start_s, marker_positions, visible, exposure_s, frame_key)
+        return self._finish(frame)
+
+    def render_layers(self, exposure_start_s: float, marker_positions=None, visible=None,
+                      exposure_s: float | None = None, frame_key: int | None = None):
+        """One frame in compact form: the noise bank's offset and the patches that change it.
+
+        Parameters as for :meth:`render`; :meth:`compose` turns the result into the frame that
+        :meth:`render` gives, bit for bit.
+
+        Returns
+        -------
+        offset : (int, int)
+            Row and column of the frame's corner in the noise bank.
+        patches : list of (y0, x0, ndarray of shape (h, w), uint8)
+            The frame's pixels inside each patch, to be written in order (a later patch holds
+            the earlier ones where they overlap).
+        """
+        return self._draw(exposure_start_s, marker_positions, visible, exposure_s, frame_key)[1]
+
+    def compose(self, layers) -> np.ndarray:
+        """The frame (height, width) uint8 of :meth:`render_layers`' ``layers``."""
+        width, height = self.camera.image_size
+        (oy, ox), patches = layers
+        frame = self._bank[oy:oy + height, ox:ox + width].copy()
+        for y0, x0, block in patches:
+            h, w = block.shape
+            frame[y0:y0 + h, x0:x0 + w] = block
+        return self._finish(frame)
+
+    def _draw(self, exposure_start_s, marker_positions, visible, exposure_s, frame_key):
+        """The frame before compression and its layers (see :meth:`render_layers`)."""
         width, height = self.camera.image_size
         rng = self.rng if frame_key is None else np.random.default_rng(np.random.SeedSequence(
             self._seeds.entropy, spawn_key=(*self._seeds.spawn_key, int(frame_key))))
@@ -105,8 +137,15 @@ class IRRenderer:
         if marker_positions is not None:
             patches.extend(self._marker_patches(frame, exposure_start_s, marker_positions,
                                                 visible, exposure))
+        written = []
         for y0, x0, signal in patches:
             self._add_signal(frame, y0, x0, signal, rng)
+            h, w = signal.shape
+            written.append((int(y0), int(x0), frame[y0:y0 + h, x0:x0 + w].copy()))
+        return frame, ((int(oy), int(ox)), written)
+
+    def _finish(self, frame):
+        """The frame as the camera delivers it (MJPEG when the noise model asks for it)."""
         if self.params.noise.jpeg_quality:
             _, encoded = cv2.imencode(".jpg", frame,
                                        [cv2.IMWRITE_JPEG_QUALITY, int(self.params.noise.jpeg_quality)])
@@ -148,8 +187,7 @@ class IRRenderer:
         if not boxes:
             return []
         # One call for every line time that any patch needs (the scene's motion is the cost).
-        line_sets = [np.unique(sim_camera.line_index(*np.mgrid[y0:y1, x0:x1]))
-                     for _, (y0, y1, x0, x1) in boxes]
+        line_sets = [sim_camera.line_range(y0, y1, x0, x1) for _, (y0, y1, x0, x1) in boxes]
         all_lines = np.unique(np.concatenate(line_sets))
         substeps = max(1, int(optics.motion_substeps)) if exposure > 0 else 1
         offsets = (np.arange(substeps) + 0.5) / substeps * exposure
@@ -165,7 +203,7 @@ class IRRenderer:
         y0, y1, x0, x1 = box
         rows, cols = np.mgrid[y0:y1, x0:x1]
         lines = sim_camera.line_index(rows, cols)
-        line_ids = np.unique(lines)
+        line_ids = sim_camera.line_range(y0, y1, x0, x1)  # the sorted unique values of ``lines``
         picked = positions[np.searchsorted(all_lines, line_ids)]  # (l, S, 3)
         substeps = picked.shape[1]
         flat = picked.reshape(-1, 3)
@@ -174,7 +212,7 @@ class IRRenderer:
         radius = apparent_radius_px(focal, optics.sphere_radius_mm, distance).reshape(
             len(line_ids), substeps)
         # Each pixel takes the spot of its own line's exposure.
-        which = np.searchsorted(line_ids, lines)  # (h, w) index into line_ids
+        which = lines - line_ids[0]  # (h, w) index into line_ids (a contiguous range)
         c = centers[which]  # (h, w, S, 2)
         r = radius[which]  # (h, w, S)
         rho = np.hypot(cols[..., None] - c[..., 0], rows[..., None] - c[..., 1])

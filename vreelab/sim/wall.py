@@ -53,6 +53,15 @@ class SimCamera:
             return np.asarray(cols)
         return self.camera.image_size[0] - 1 - np.asarray(cols)
 
+    def line_range(self, y0, y1, x0, x1):
+        """The readout lines (sorted) of the image box rows y0:y1, columns x0:x1: a contiguous range."""
+        if self.readout == "rows":
+            return np.arange(y0, y1)
+        if self.readout == "columns":
+            return np.arange(x0, x1)
+        width = self.camera.image_size[0]
+        return np.arange(width - x1, width - x0)
+
 
 def build_cameras(params: SimParameters | None = None, seed: int = 0, include_rgb: bool = True):
     """The true cameras of both rigs.
