@@ -723,9 +723,20 @@ class Climber:
         torso_depth_mm deep), then per side ``upper_arm``, ``forearm``, ``hand``
         (wrist to grip), ``thigh``, ``shank``, ``foot`` (heel to toe).
         """
+        return self.solids_and_markers(t)[0]
+
+    def solids_and_markers(self, t: float):
+        """:meth:`solids` and :meth:`marker_positions` (4, 3) at time t (s), from one pose."""
+        times = np.asarray(t, float)
+        if times.ndim != 0:
+            raise ValueError("t must be a scalar time in s")
+        q, contacts = self._state(times.reshape(1))
+        joints, markers = self._pose(q, contacts)
+        return self._solids(q[0], {name: value[0] for name, value in joints.items()}), markers[0]
+
+    def _solids(self, q, j):
+        """The solids of body state q (3,) with joints j (name -> (3,))."""
         dims = self.dimensions
-        j = self.joints(t)
-        q = self._body(np.array([float(t)]))[0]
         _, _, right = self._frame(q)
         side = dims.torso_offset_mm * right
         a = [j["pelvis"] - side, j["pelvis"] + side]

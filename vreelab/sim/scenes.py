@@ -84,8 +84,8 @@ def build_scene(name: str, params: SimParameters | None = None, seconds: float =
         climber = Climber(duration_s=max(float(seconds), 1.0), seed=seed)
 
         def occlusion(t, viewpoints):
-            return occluded(climber.solids(float(t)), climber.marker_positions(float(t)),
-                            np.asarray(viewpoints, float))
+            solids, markers = climber.solids_and_markers(float(t))
+            return occluded(solids, markers, np.asarray(viewpoints, float))
 
         from .hand import climber_hands
 

@@ -43,7 +43,7 @@ import numpy as np
 
 from ..conventions import HAND_INDICES, HANDS, LIMBS
 from ..hand import hand_window
-from ..sim.hand import HandRenderer
+from ..sim.hand import HandRenderer, decode_window
 from ..sim.imu import climber_motions, climber_mounts, simulate_imu
 from ..sim.timing import frame_schedule
 from .frame import Frame, ImuSample
@@ -175,6 +175,59 @@ class SimulatedClimb:
         return {limb: MagCalibration(r.hard_iron, r.soft_iron, float(np.linalg.norm(r.earth_field)))
                 for limb, r in zip(LIMBS, self.imu_recordings, strict=True)}
 
+    # --- rendering ahead -------------------------------------------------------------
+
+    def prepare(self, progress=None, processes: int = 2) -> None:
+        """Render every delivered frame ahead, so that :meth:`events` only composes and decodes.
+
+        Keeps per IR frame the noise bank's offset and its patches, per RGB region its JPEG
+        bytes (tens of MB for 30 s); playback gives the same events bit for bit. The IMU
+        samples are simulated here too.
+
+        Parameters
+        ----------
+        progress : callable, optional
+            ``progress(done, total)`` after each batch of frames.
+        processes : int
+            Worker processes; 0 or 1 renders in this process.
+        """
+        if not isinstance(processes, (int, np.integer)) or processes < 0:
+            raise ValueError(f"processes: expected a number of worker processes >= 0, got {processes!r}")
+        tasks = []
+        for kind, cameras in (("ir", [(c.name, self.wall.schedules[c.name]) for c in self.wall.ir_cameras]),
+                              ("rgb", [(c.name, self.rgb_schedules[c.name]) for c in self._rgb])):
+            for name, schedule in cameras:
+                index = self._delivered(name, schedule)
+                tasks += [(kind, name, [int(i) for i in index[k:k + _BATCH]])
+                          for k in range(0, len(index), _BATCH)]
+        total = sum(len(task[2]) for task in tasks)
+        prepared = {"ir": {}, "rgb": {}}
+        done = 0
+        if processes <= 1:
+            results = (_render_task(self, task) for task in tasks)
+            pool = None
+        else:
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            # A fresh interpreter per worker: the caller may already run threads.
+            pool = ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn"),
+                                       initializer=_start_worker,
+                                       initargs=(self.seconds, self.seed, self.params, self.imu_rate_hz))
+            results = pool.map(_worker_task, tasks)
+        try:
+            for (kind, name, _), rendered in zip(tasks, results, strict=True):
+                for index, value in rendered:
+                    prepared[kind][name, index] = value
+                done += len(rendered)
+                if progress is not None:
+                    progress(done, total)
+        finally:
+            if pool is not None:
+                pool.shutdown(cancel_futures=True)
+        self.imu_recordings  # noqa: B018 - simulated now, not at the first sample
+        self._prepared = prepared
+
     # --- events ------------------------------------------------------------------------
 
     def events(self):
@@ -203,8 +256,8 @@ class SimulatedClimb:
 
     def ir_frame(self, camera: str, index: int) -> Frame:
         """Frame ``index`` of IR camera ``camera`` (as :meth:`SimulatedWall.render_frame`)."""
-        if self._prepared is not None:
-            return self._prepared.ir_frame(self, camera, index)
+        if self._prepared is not None and (camera, index) in self._prepared["ir"]:
+            return self.wall.compose_frame(camera, index, self._prepared["ir"][camera, index])
         return self.wall.render_frame(camera, index)
 
     def rgb_windows(self, camera: str, index: int) -> list:
@@ -219,10 +272,9 @@ class SimulatedClimb:
             marker in the full image, px), ``t`` (the instant drawn, s) and, when rendered on
             the fly, ``truth`` (:class:`vreelab.sim.hand.HandTruth` of that hand, region px).
         """
-        if self._prepared is not None:
-            return self._prepared.rgb_windows(self, camera, index)
-        return [dict(w, frame=Frame(camera, index, w["timestamp_s"], w["image"], w["origin"]))
-                for w in self._render_rgb(camera, index)]
+        if self._prepared is not None and (camera, index) in self._prepared["rgb"]:
+            return self._window_frames(camera, index, self._prepared["rgb"][camera, index])
+        return self._window_frames(camera, index, self._render_rgb(camera, index))
 
     def imu_sample(self, tracker: int, index: int) -> ImuSample:
         """Sample ``index`` of tracker number ``tracker`` (0-3 in LIMBS order): raw acc, gyr, mag."""
@@ -315,10 +367,43 @@ class SimulatedClimb:
         for k, side, box, region, uv in regions:
             rng = np.random.default_rng(np.random.SeedSequence(
                 self._rgb_noise.entropy, spawn_key=(*self._rgb_noise.spawn_key, camera_key, int(index), k)))
-            image, truths = renderer.render([hands[s] for s in HANDS], region, rng=rng)
-            out.append({"hand": side, "image": image, "origin": (int(region[0]), int(region[1])),
+            encoded, truths = renderer.render_encoded([hands[s] for s in HANDS], region, rng=rng)
+            out.append({"hand": side, "encoded": encoded, "origin": (int(region[0]), int(region[1])),
                         "timestamp_s": stamp, "box": box, "marker_px": uv, "t": t, "truth": truths[k]})
         return out
+
+    def _window_frames(self, camera, index, windows):
+        return [dict({k: v for k, v in w.items() if k != "encoded"},
+                     frame=Frame(camera, index, w["timestamp_s"], decode_window(w["encoded"]), w["origin"]))
+                for w in windows]
+
+
+#: Frames per task of :meth:`SimulatedClimb.prepare` (one second of one camera).
+_BATCH = 30
+
+#: The worker process's own climb (:func:`_start_worker`).
+_WORKER = None
+
+
+def _start_worker(seconds, seed, params, imu_rate_hz):
+    global _WORKER
+    import cv2
+
+    cv2.setNumThreads(1)  # one core per worker
+    _WORKER = SimulatedClimb(seconds, seed, params, imu_rate_hz)
+
+
+def _worker_task(task):
+    return _render_task(_WORKER, task)
+
+
+def _render_task(climb, task):
+    """Compact renders [(index, value)] of one task (kind, camera, indices)."""
+    kind, name, indices = task
+    if kind == "ir":
+        return [(i, climb.wall.frame_layers(name, i)) for i in indices]
+    return [(i, [{k: v for k, v in w.items() if k != "truth"} for w in climb._render_rgb(name, i)])
+            for i in indices]
 
 
 __all__ = ["WINDOW_MARGIN_MM", "SimulatedClimb"]

@@ -205,6 +205,24 @@ class SimulatedWall:
                 frame_key=index)
         return Frame(camera, int(index), float(schedule.timestamp_s[index]), image)
 
+    def frame_layers(self, camera: str, index: int):
+        """Frame ``index`` of ``camera`` in compact form (:meth:`vreelab.sim.render.IRRenderer.render_layers`:
+        the noise bank's offset and the patches); marker scenes only. :meth:`compose_frame` gives
+        :meth:`render_frame`'s frame from it."""
+        sim_camera = self._sim_camera(camera)
+        if self.scene.kind == "board":
+            raise ValueError(f"scene: {self.scene.name!r} frames have no compact form "
+                             "(a board fills the image)")
+        start = float(self.schedules[camera].exposure_start_s[index])
+        return self.renderers[camera].render_layers(
+            start, self.scene.positions, self._visible(sim_camera, start), self._exposure(), frame_key=index)
+
+    def compose_frame(self, camera: str, index: int, layers) -> Frame:
+        """The frame of :meth:`frame_layers`' ``layers`` (equal to :meth:`render_frame`'s)."""
+        self._sim_camera(camera)
+        image = self.renderers[camera].compose(layers)
+        return Frame(camera, int(index), float(self.schedules[camera].timestamp_s[index]), image)
+
     # --- internals ---------------------------------------------------------------------
 
     def _sim_camera(self, name):
