@@ -879,7 +879,7 @@ class _Reader:
         period = 1.0 / self._nominal_fps()
         with self.lock:
             step = 1
-            if self.times:
+            if self.times and not self.is_file:  # a file drops nothing; its reading is not paced by time
                 interval = timestamp - self.times[-1]
                 if interval > _DROP_FACTOR * period:
                     step = max(2, round(interval / period))
