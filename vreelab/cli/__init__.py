@@ -20,10 +20,11 @@ command                                                     does
 ``magcal (--listen HOST:PORT --seconds S | RAW.csv)``       hard/soft-iron fit (thesis 5.1.2)
 ``receive --bind HOST --seconds S``                         the game-engine stand-in, ports 2000-2014
 ``sim SCENE --out DIR``                                     a recording of the simulated wall
+``session new|check|show FILE``                             the live loop's session file
 ==========================================================  ==========================================
 
 Modules: ``calibrate``, ``locate``, ``handpose``, ``orient``, ``magcal``, ``receive``, ``sim``,
-``demo``; ``_common`` (exit codes, :class:`CommandError`, JSON printing, argument types),
+``session``, ``demo``; ``_common`` (exit codes, :class:`CommandError`, JSON printing, argument types),
 ``_output`` (files written all or none), ``_progress`` (the progress display on stderr).
 """
 
@@ -34,13 +35,13 @@ import os
 import sys
 
 from .. import __version__
-from . import calibrate, demo, handpose, locate, magcal, orient, receive, sim
+from . import calibrate, demo, handpose, locate, magcal, orient, receive, session, sim
 from ._common import EXIT_BAD_INPUT, EXIT_INTERNAL, CommandError, print_json
 
 __all__ = ["build_parser", "main"]
 
 # The order of ``--help``.
-_COMMANDS = (demo, sim, locate, receive, handpose, calibrate, orient, magcal)
+_COMMANDS = (demo, sim, locate, receive, handpose, calibrate, orient, magcal, session)
 
 
 def build_parser() -> argparse.ArgumentParser:
