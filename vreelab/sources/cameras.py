@@ -945,7 +945,7 @@ class CameraSource:
     Examples
     --------
     >>> source = CameraSource([CameraSpec("left-high", "usb-046d_HD_Pro_Webcam_C920_ABCD1234-video-index0",
-    ...                                   rotation=90, settings=TRACKING)])  # doctest: +SKIP
+    ...                                   rotation=270, settings=TRACKING)])  # doctest: +SKIP
     >>> with source:                                                           # doctest: +SKIP
     ...     for frame in source.poll(0.05): ...
     """
