@@ -20,8 +20,9 @@ def add_parser(subparsers) -> None:
                      help="camera file (with --sim: where to write the simulator's; default: "
                           "none, with --sim cameras.json next to the session)")
     new.add_argument("--volume", type=_volume, default=None, metavar="X0,X1,Y0,Y1,Z0,Z1",
-                     help="tracking volume, world mm (default: none, the region two cameras see "
-                          "between the wall and the rigs)")
+                     help="tracking volume, world mm; write --volume=-1500,... when it starts with a "
+                          "minus (default: none, the region two cameras see between the wall and "
+                          "the rigs)")
     new.add_argument("--threshold", type=_threshold, default=None, metavar="DN",
                      help="blob threshold, DN (default: none, the detector's own)")
     new.add_argument("--magcal", type=_magcal, action="append", default=None, metavar="ID=PATH",
