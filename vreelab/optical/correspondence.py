@@ -19,7 +19,8 @@ from itertools import combinations
 
 import numpy as np
 
-from ..camera import Camera, project_points, triangulate_points, undistort_points
+from ..camera import Camera, project_points, undistort_points
+from ._geometry_kernels import stack_cameras, triangulate, undistort
 
 
 @dataclass(frozen=True)
@@ -149,7 +150,7 @@ def correspond(cameras, blobs, params: CorrespondenceParameters | None = None) -
     if len(blobs) != len(cameras):
         raise ValueError(f"blobs: {len(blobs)} blob lists for {len(cameras)} cameras")
     n_cam = len(cameras)
-    normalized = [undistort_points(cam, b) for cam, b in zip(cameras, blobs, strict=True)]
+    normalized = [undistort(cam.K, cam.dist, b) for cam, b in zip(cameras, blobs, strict=True)]
     hypotheses = []
     for a, b in combinations(range(n_cam), 2):
         if params.same_rig_only and (cameras[a].rig != cameras[b].rig or not cameras[a].rig):
@@ -177,11 +178,20 @@ def correspond(cameras, blobs, params: CorrespondenceParameters | None = None) -
     return _select(cameras, points, index, errors)
 
 
+def _triangulate(cameras, uv):
+    """Points (N, 3) mm and reprojection errors (C, N) px of the hypotheses ``uv`` (C, N, 2):
+    :func:`vreelab.camera.triangulate_points`, compiled (:mod:`._geometry_kernels`)."""
+    centers = np.array([c.center for c in cameras])
+    shift = centers.mean(axis=0)
+    scale = max(float(np.linalg.norm(centers - shift, axis=1).mean()), 1.0)
+    return triangulate(*stack_cameras(cameras), shift, scale, np.ascontiguousarray(uv, float), 20)
+
+
 def _accept(cameras, blobs, uv, index, params, extend):
     """Triangulate the pair hypotheses, gate them, add agreeing views, gate again."""
-    result = triangulate_points(cameras, uv)
-    keep = _gate(result.points, result.errors_px, params)
-    points, index = result.points[keep], index[keep]
+    points, errors = _triangulate(cameras, uv)
+    keep = _gate(points, errors, params)
+    points, index = points[keep], index[keep]
     if not len(points):
         return points, index, np.zeros((0, len(cameras)))
     if extend:
@@ -201,11 +211,11 @@ def _accept(cameras, blobs, uv, index, params, extend):
         for c in range(len(cameras)):
             used = index[:, c] >= 0
             uv[c, used] = blobs[c][index[used, c]]
-        result = triangulate_points(cameras, uv)
-        keep = _gate(result.points, result.errors_px, params)
-        points, index = result.points[keep], index[keep]
-        return points, index, result.errors_px[:, keep].T
-    return points, index, result.errors_px[:, keep].T
+        points, errors = _triangulate(cameras, uv)
+        keep = _gate(points, errors, params)
+        points, index = points[keep], index[keep]
+        return points, index, errors[:, keep].T
+    return points, index, errors[:, keep].T
 
 
 def _gate(points, errors_px, params):

@@ -15,8 +15,8 @@ between two camera frames doubles the 30 fps of the IR cameras to the 60 Hz of
   camera at that camera's own exposure time (SCAAT, "single constraint at a
   time": Welch & Bishop, "SCAAT: Incremental Tracking with Incomplete
   Information", SIGGRAPH 1997), an extended Kalman update linearised with
-  :func:`vreelab.camera.project_points_jacobian`. Unsynchronised webcams with
-  rolling shutters then need no pairing of frames by timestamp.
+  the camera's projection Jacobian (:func:`vreelab.camera.project_points_jacobian`).
+  Unsynchronised webcams with rolling shutters then need no pairing of frames by timestamp.
 
 Model. The state is position and velocity in 3-D, ``x = (x, y, z, vx, vy, vz)``
 (mm, mm/s), driven by continuous white acceleration noise of spectral
@@ -42,6 +42,11 @@ are per second, so it too works for any dt. Each model is a filterpy
 :class:`~filterpy.kalman.KalmanFilter`; the output is their
 probability-weighted combination.
 
+The per-sample arithmetic on these 6-vectors and 6 x 6 matrices (the IMM's mixing and time
+update, the pixel gate and update) runs as compiled kernels (:mod:`vreelab.optical._filter_kernels`)
+with the same definitions: as numpy calls on such small arrays their overhead was a hundred times
+the arithmetic.
+
 Per sample (``update_position``, ``update_pixel``, ``predict``) and over a recording
 (``update_batch``, ``update_pixel_batch``) on the same code; :meth:`MarkerFilter.state` and
 :meth:`MarkerFilter.from_state` save and restore the filter.
@@ -62,8 +67,9 @@ from filterpy.kalman import KalmanFilter
 from scipy.stats import chi2
 
 from .._state import check_state
-from ..camera import Camera, project_points_jacobian
+from ..camera import Camera
 from ..conventions import FLAGS, LOST, MEASURED, PREDICTED
+from . import _filter_kernels as kernels
 
 #: The models of the IMM, in the order of :attr:`MarkerFilter.mu`.
 MODELS = ("hold", "move")
@@ -246,10 +252,7 @@ def _check_covariance(value, n: int, name: str) -> np.ndarray:
 
 def _combine(mu, xs, Ps):
     """Moment-matched mean (6,) and covariance (6, 6) of a Gaussian mixture with weights mu."""
-    x = np.einsum("j,ji->i", mu, xs)
-    d = xs - x
-    P = np.einsum("j,jik->ik", mu, Ps + d[:, :, None] * d[:, None, :])
-    return x, P
+    return kernels.combine(mu, xs, Ps)
 
 
 def _log_gaussian(y, S):
@@ -302,14 +305,41 @@ class MarkerFilter:
         self.t: float | None = None
         self.t_measured: float | None = None
         self.last_measured_position: np.ndarray | None = None
+        self._q = np.array(params.process_noise_densities, float)
+        self._pixel_R = params.pixel_noise_px**2 * np.eye(2)
+        # The last stacked state and the last prediction from it: the tracker asks every filter
+        # several questions (where, how far is this blob, update) about the same instant.
+        self._stacked = None  # (state objects, xs, Ps)
+        self._predicted = None  # (state objects, t, dt, (xs, Ps, mu))
 
     # ------------------------------------------------------------------ state
     @property
     def initialized(self) -> bool:
         return self.t is not None
 
+    def _state_objects(self) -> tuple:
+        # Every update assigns new arrays (this class and filterpy alike), so the identity of the
+        # state's arrays tells whether it changed.
+        return (self.mu, *(a for kf in self.models for a in (kf.x, kf.P)))
+
+    @staticmethod
+    def _same(a, b) -> bool:
+        return len(a) == len(b) and all(x is y for x, y in zip(a, b, strict=True))
+
     def _stack(self):
-        return (np.array([kf.x[:, 0] for kf in self.models]), np.array([kf.P for kf in self.models]))
+        """Model means (M, 6) and covariances (M, 6, 6) (not to be written to)."""
+        objects = self._state_objects()
+        if self._stacked is None or not self._same(self._stacked[0], objects):
+            xs = np.ascontiguousarray([kf.x[:, 0] for kf in self.models], dtype=float)
+            Ps = np.ascontiguousarray([kf.P for kf in self.models], dtype=float)
+            self._stacked = (objects, xs, Ps)
+        return self._stacked[1], self._stacked[2]
+
+    def _set_models(self, xs, Ps, mu) -> None:
+        for kf, x, P in zip(self.models, xs, Ps, strict=True):
+            kf.x, kf.P = x[:, None], P
+        self.mu = mu
+        self._stacked = (self._state_objects(), xs, Ps)
 
     @property
     def x(self) -> np.ndarray:
@@ -381,21 +411,24 @@ class MarkerFilter:
         return max(dt, 0.0)
 
     def _propagate(self, dt: float):
-        """IMM mixing and time update over dt: model means (2, 6), covariances (2, 6, 6), mu (2,)."""
+        """IMM mixing and time update over dt: model means (2, 6), covariances (2, 6, 6), mu (2,).
+
+        The arrays returned are shared with a cache: not to be written to.
+        """
         xs, Ps = self._stack()
         if dt == 0.0:
             return xs, Ps, self.mu.copy()
-        switch = self.params.switching_matrix(dt)
-        c = self.mu @ switch  # predicted model probabilities
-        mixing = switch * self.mu[:, None] / np.maximum(c, 1e-300)[None, :]  # [i, j] = P(i then | j now)
-        tau = self.params.velocity_time_constant_s
-        F = transition_matrix(dt, tau)
-        out_x, out_P = np.empty_like(xs), np.empty_like(Ps)
-        for j, q in enumerate(self.params.process_noise_densities):
-            x0, P0 = _combine(mixing[:, j], xs, Ps)
-            out_x[j] = F @ x0
-            out_P[j] = F @ P0 @ F.T + process_noise(dt, q, tau)
-        return out_x, out_P, c
+        objects = self._stacked[0]
+        cached = self._predicted
+        if cached is not None and cached[1] == self.t and cached[2] == dt and self._same(cached[0], objects):
+            return cached[3]
+        # The mixing (P(model i then | model j now)), then each model's F x, F P F' + Q(dt):
+        # transition_matrix and process_noise in one compiled call.
+        p = self.params
+        result = kernels.imm_propagate(xs, Ps, np.asarray(self.mu, float), dt, self._q,
+                                       p.velocity_time_constant_s, p.mean_hold_s, p.mean_move_s)
+        self._predicted = (objects, self.t, dt, result)
+        return result
 
     def _propagated(self, t: float):
         """Combined state (6,) and covariance (6, 6) at t; the filter is unchanged."""
@@ -416,9 +449,7 @@ class MarkerFilter:
         dt = self._dt(t)
         if dt > 0.0:
             if self.track_state_at(t) != LOST:
-                xs, Ps, self.mu = self._propagate(dt)
-                for kf, x, P in zip(self.models, xs, Ps, strict=True):
-                    kf.x, kf.P = x[:, None], P
+                self._set_models(*self._propagate(dt))
             self.t = t
         x, P = _combine(self.mu, *self._stack())
         return self._output(x[:3], P[:3, :3], self.track_state)
@@ -529,24 +560,9 @@ class MarkerFilter:
         return self._pixel_distance(xs, Ps, camera, uv, R_px)
 
     def _pixel_distance(self, xs, Ps, camera, uv, R_px) -> float:
-        best = math.inf
-        for x, P in zip(xs, Ps, strict=True):
-            y, H, R = self._pixel_innovation(x, camera, uv, R_px)
-            if y is not None:
-                best = min(best, float(np.sqrt(y @ np.linalg.solve(H @ P @ H.T + R, y))))
-        return best
-
-    def _pixel_innovation(self, x, camera, uv, R_px):
-        """Innovation (2,) px, H (2, 6) px/mm and R (2, 2) px^2 of ``uv`` linearised at state x."""
-        uv_pred, J = project_points_jacobian(camera, x[:3])
-        if not np.all(np.isfinite(uv_pred)):
-            return None, None, None
-        H = np.hstack([J, np.zeros((2, 3))])
-        if R_px is None:
-            R = self.params.pixel_noise_px**2 * np.eye(2)
-        else:
-            R = _check_covariance(R_px, 2, "R_px")
-        return uv - uv_pred, H, R
+        R = self._pixel_R if R_px is None else _check_covariance(R_px, 2, "R_px")
+        return float(kernels.pixel_distance(camera.K, camera.dist, camera.R, camera.t, xs, Ps,
+                                            np.asarray(uv, float), R))
 
     # --------------------------------------------------------- measurements
     def update_position(self, t: float, z, R=None, gate: bool = True) -> bool:
@@ -629,16 +645,16 @@ class MarkerFilter:
         self.predict(t)
         if self.track_state == LOST:
             return False
-        if gate and self._pixel_distance(*self._stack(), camera, uv, R_px) > self.params.gate(2):
+        R = self._pixel_R if R_px is None else _check_covariance(R_px, 2, "R_px")
+        xs, Ps = self._stack()
+        if gate and self._pixel_distance(xs, Ps, camera, uv, R) > self.params.gate(2):
             return False
-        updates = []
-        for kf in self.models:
-            y, H, R = self._pixel_innovation(kf.x[:, 0], camera, uv, R_px)
-            if y is None:
-                return False
-            # filterpy's linear update computes z - H x; the pseudo-measurement y + H x makes that y.
-            updates.append(((y + H @ kf.x[:, 0])[:, None], H, y))
-        self._update_models(updates, R)
+        # Each model's extended Kalman update (filterpy's Joseph form) and the IMM probabilities.
+        xs, Ps, mu, ok = kernels.pixel_update(camera.K, camera.dist, camera.R, camera.t, xs, Ps,
+                                              np.asarray(self.mu, float), uv, R)
+        if not ok:
+            return False
+        self._set_models(xs, Ps, mu)
         self._measured(t)
         return True
 

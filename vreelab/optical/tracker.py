@@ -32,8 +32,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._state import check_state
-from ..camera import exposure_start, exposure_time, frame_time, project_points
+from ..camera import exposure_start, exposure_time, frame_time
 from ..conventions import FLAGS, LOST, MEASURED
+from ._filter_kernels import project_point
 from .blobs import detect_blobs
 from .correspondence import CorrespondenceParameters, correspond
 
@@ -272,6 +273,9 @@ class AsyncTracker:
 
         self.cameras = {c.name: c for c in cameras}
         self.camera_list = list(cameras)
+        for c in self.camera_list:
+            if not c.has_pose:
+                raise ValueError(f"cameras: camera {c.name!r} has no extrinsics (R, t)")
         self.masks = dict(masks or {})
         self.params = params or TrackerParameters()
         self.allocator = allocator or LimbAllocator()
@@ -356,6 +360,7 @@ class AsyncTracker:
     def _process(self, due):
         outputs = []
         gate = self.allocator.params.kalman.gate(2)  # a distance, not squared
+        filters = self.allocator.filters
         used_by_frame = defaultdict(set)
         near = {}  # (frame, limb) -> the limb's predicted pixel in that frame, a coarse gate
         for t, name, uv, key in due:
@@ -363,25 +368,28 @@ class AsyncTracker:
             t = max(t, self._now or t)
             self._now = t
             with self.timer.time("kalman"):
-                distances = [math.inf] * len(self.allocator.filters)
-                for limb, f in enumerate(self.allocator.filters):
+                uv = np.asarray(uv, float)
+                best, best_distance = None, math.inf
+                for limb, f in enumerate(filters):
                     if (key, limb) not in near:
                         live = f.initialized and f.track_state_at(t) != LOST
-                        near[(key, limb)] = project_points(camera, f.peek(t)[0]) if live else None
+                        near[(key, limb)] = project_point(camera.K, camera.dist, camera.R, camera.t,
+                                                          f.peek(t)[0])[0] if live else None
                     predicted = near[(key, limb)]
-                    if predicted is None or not np.all(np.isfinite(predicted)) \
-                            or np.hypot(*(uv - predicted)) > self.coarse_gate_px:
+                    # NaN (behind the camera) fails the comparison and is skipped too.
+                    if predicted is None or limb in used_by_frame[key] or not \
+                            math.hypot(uv[0] - predicted[0], uv[1] - predicted[1]) <= self.coarse_gate_px:
                         continue
-                    distances[limb] = f.mahalanobis_pixel(t, camera, uv)
-                order = np.argsort(distances)
-                limb = next((int(k) for k in order
-                             if distances[k] <= gate and k not in used_by_frame[key]), None)
-                if limb is not None:
-                    used = self.allocator.filters[limb].update_pixel(t, camera, uv, gate=False)
+                    # The nearest limb within the gate that this frame has not measured yet.
+                    distance = f.mahalanobis_pixel(t, camera, uv)
+                    if distance <= gate and distance < best_distance:
+                        best, best_distance = limb, distance
+                if best is not None:
+                    used = filters[best].update_pixel(t, camera, uv, gate=False)
                     if used:
-                        used_by_frame[key].add(limb)
+                        used_by_frame[key].add(best)
                         self.allocator.t = t
-                        outputs.append(self._measured_output(t, limb))
+                        outputs.append(self._measured_output(t, best))
                         continue
             self._pool.append((t, name, uv))
             outputs.extend(self._start_tracks(t))
