@@ -700,3 +700,127 @@ def plot_delivery_intervals(ax, intervals: dict, bins=None):
     ax.set_yscale("log")
     ax.legend(fontsize=8)
     return ax
+
+
+# --------------------------------------------------------------------- the live loop (thesis 6.3)
+
+#: The thesis' figures a live run is shown against (6.3.1 rates, 6.3.2 latency per frame set).
+THESIS_LIVE = {"pos": 60.0, "quat": 75.0, "latency_ms": 7.5}
+
+
+def plot_live_session(fig, cameras, layout, details, summary):
+    """A live run on one figure (3 x 3 panels): the room with the cameras and the climber's marker paths
+    against truth (front and top views), position error over time, hand openness against truth,
+    the trackers' orientation error, and per stream rate and latency beside the thesis'.
+
+    Parameters
+    ----------
+    fig : matplotlib Figure
+    cameras : sequence of Camera
+        With poses (IR and RGB).
+    layout : vreelab.sim.params.Layout
+    details : dict
+        From :func:`vreelab.live.track` with ``details=True``: ``log`` (stream -> messages),
+        ``truth`` (the simulated climb) and ``truth_offset_s``.
+    summary : dict
+        The ``track`` object.
+    """
+    from .conventions import HANDS, LIMBS
+    from .rotations import quat_multiply
+
+    log, truth, offset = details["log"], details["truth"], details["truth_offset_s"]
+    grid = fig.add_gridspec(3, 3)
+    front, top = fig.add_subplot(grid[0:2, 0]), fig.add_subplot(grid[0:2, 1])
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    t0 = min(m.t_s for messages in log.values() for m in messages)
+    paths = {}
+    for k, limb in enumerate(LIMBS):
+        messages = log.get(f"pos/{limb}", [])
+        t = np.array([m.t_s for m in messages])
+        xyz = np.array([m.fields["xyz"] for m in messages]).reshape(-1, 3)
+        paths[limb] = (t, xyz)
+    times = np.arange(t0, max(t[-1] for t, _ in paths.values() if len(t)), 1 / 120.0)
+    true_paths = truth.marker_positions(times - offset)
+    plot_room(top, cameras, layout, view="top")
+    for k, limb in enumerate(LIMBS):
+        t, xyz = paths[limb]
+        for ax, (i, j) in ((front, (0, 1)), (top, (0, 2))):
+            ax.plot(true_paths[:, k, i], true_paths[:, k, j], color="k", lw=0.6)
+            ax.plot(xyz[:, i], xyz[:, j], ".", ms=1.5, color=colours[k], label=limb if ax is front else None)
+    (x0, x1), (y0, y1) = layout.wall_x_mm, layout.wall_y_mm
+    front.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], color="saddlebrown", lw=2)
+    front.set_aspect("equal")
+    front.set_xlabel("x (mm)")
+    front.set_ylabel("y (mm)")
+    front.set_title("climber's markers (dots) on their true paths (black), front view", fontsize=9)
+    front.legend(fontsize=7, markerscale=5)
+    top.set_title("cameras and marker paths, top view", fontsize=9)
+    top.legend(fontsize=6, loc="upper left", ncol=2)
+    error = fig.add_subplot(grid[0, 2])
+    for k, limb in enumerate(LIMBS):
+        t, xyz = paths[limb]
+        if len(t):
+            d = np.linalg.norm(xyz - truth.marker_positions(t - offset)[:, k], axis=1)
+            error.plot(t - t0, d, lw=0.7, color=colours[k], label=limb)
+    error.set_yscale("log")
+    error.set_xlabel("t (s)")
+    error.set_ylabel("position error (mm)")
+    error.set_title("position error against truth", fontsize=9)
+    hand = fig.add_subplot(grid[1, 2])
+    for h, side in enumerate(HANDS):
+        messages = [m for m in log.get(f"hand/{side}", []) if m.fields["confidence"] > 0]
+        t = np.array([m.t_s for m in messages])
+        hand.plot(times - t0, truth.hand_openness(times - offset)[:, h], lw=0.8, color=colours[2 * h])
+        if len(t):
+            hand.plot(t - t0, [m.fields["openness"] for m in messages], ".", ms=2, color=colours[2 * h],
+                      label=f"{side} hand")
+    hand.set_ylim(-0.05, 1.05)
+    hand.set_xlabel("t (s)")
+    hand.set_ylabel("openness")
+    hand.set_title("hand openness (dots) against truth (lines)", fontsize=9)
+    hand.legend(fontsize=7)
+    orient = fig.add_subplot(grid[2, 0])
+    for k, limb in enumerate(LIMBS):
+        messages = log.get(f"quat/{limb}", [])
+        if not messages:
+            continue
+        t = np.array([m.t_s for m in messages])
+        q = np.array([m.fields["q"] for m in messages])
+        true = truth.orientations(t - offset)[:, k] * np.array([1.0, -1.0, -1.0, -1.0])
+        d = quat_multiply(true, q)
+        angle = np.degrees(2 * np.arccos(np.clip(np.abs(d[:, 0]), 0, 1)))
+        orient.plot(t - t0, angle, lw=0.7, color=colours[k], label=limb)
+    orient.set_xlabel("t (s)")
+    orient.set_ylabel("orientation error (deg)")
+    orient.set_title("trackers' orientation against truth", fontsize=9)
+    orient.legend(fontsize=7)
+    rates = fig.add_subplot(grid[2, 1])
+    latency = fig.add_subplot(grid[2, 2])
+    names = list(summary["streams"])
+    y = np.arange(len(names))
+    rates.barh(y, [summary["streams"][n]["rate_hz"] for n in names], color="tab:blue")
+    for kind, x in (("pos", THESIS_LIVE["pos"]), ("quat", THESIS_LIVE["quat"])):
+        rows = [i for i, n in enumerate(names) if n.startswith(kind)]
+        rates.vlines(x, min(rows) - 0.4, max(rows) + 0.4, color="k", ls="--")
+    rates.set_yticks(y, names, fontsize=7)
+    rates.invert_yaxis()
+    rates.set_xlabel("rate (Hz); dashed: thesis 60 / 75 Hz")
+    p50 = [summary["streams"][n]["latency_ms"]["p50"] or np.nan for n in names]
+    p99 = [summary["streams"][n]["latency_ms"]["p99"] or np.nan for n in names]
+    latency.barh(y - 0.2, p50, height=0.4, label="p50")
+    latency.barh(y + 0.2, p99, height=0.4, label="p99")
+    latency.axvline(THESIS_LIVE["latency_ms"], color="k", ls="--", label="thesis 7.5 ms")
+    latency.set_yticks(y, [])
+    latency.invert_yaxis()
+    latency.set_xscale("log")
+    latency.set_xlabel("latency, capture to datagram (ms)")
+    latency.legend(fontsize=7)
+    return fig
+
+
+def save_live_figure(cameras, layout, details, summary, path):
+    """:func:`plot_live_session` to a file."""
+    fig = plt.figure(figsize=(15, 11), layout="constrained")
+    plot_live_session(fig, cameras, layout, details, summary)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

@@ -10,7 +10,7 @@ or field and exit code 2, never a traceback; a bug gives one line and exit code 
 command                                                     does
 ==========================================================  ==========================================
 ``demo``                                                    calibration of the real 9x6 stereo set,
-                                                            then tracking of the simulated climber
+                                                            then the live loop on the simulated wall
 ``calibrate intrinsics IMAGES... --out CAM.json``           Zhang calibration (thesis 5.1.1)
 ``calibrate stereo --left ... --right ... --out CAMS.json``  both intrinsics and the relative pose
 ``calibrate extrinsics --cameras CAMS.json IMAGE...``       world pose per camera from the wall board
@@ -20,11 +20,13 @@ command                                                     does
 ``magcal (--listen HOST:PORT --seconds S | RAW.csv)``       hard/soft-iron fit (thesis 5.1.2)
 ``receive --bind HOST --seconds S``                         the game-engine stand-in, ports 2000-2014
 ``sim SCENE --out DIR``                                     a recording of the simulated wall
+``track --source sim|cameras|RECORDING``                    the live loop: every stream to the game engine
 ``session new|check|show FILE``                             the live loop's session file
 ==========================================================  ==========================================
 
 Modules: ``calibrate``, ``locate``, ``handpose``, ``orient``, ``magcal``, ``receive``, ``sim``,
-``session``, ``demo``; ``_common`` (exit codes, :class:`CommandError`, JSON printing, argument types),
+``session``, ``track``, ``demo``; ``_common`` (exit codes, :class:`CommandError`, JSON printing,
+argument types),
 ``_output`` (files written all or none), ``_progress`` (the progress display on stderr).
 """
 
@@ -35,13 +37,13 @@ import os
 import sys
 
 from .. import __version__
-from . import calibrate, demo, handpose, locate, magcal, orient, receive, session, sim
+from . import calibrate, demo, handpose, locate, magcal, orient, receive, session, sim, track
 from ._common import EXIT_BAD_INPUT, EXIT_INTERNAL, CommandError, print_json
 
 __all__ = ["build_parser", "main"]
 
 # The order of ``--help``.
-_COMMANDS = (demo, sim, locate, receive, handpose, calibrate, orient, magcal, session)
+_COMMANDS = (demo, track, session, sim, locate, receive, handpose, calibrate, orient, magcal)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,11 +1,14 @@
-"""``demo``: the main job on the embedded data (thesis 5.1.1, 5.2.1).
+"""``demo``: the main job on the embedded data (thesis 5.1.1, 5.2, 6.3).
 
-Calibration of the shipped real stereo set, then optical tracking of the simulated climber
-with four unsynchronised IR cameras, with a summary and pictures.
+Calibration of the shipped real stereo set, then the live loop on the simulated climbing wall
+(four IR cameras, two RGB cameras, four inertial trackers) streaming to a receiver on this host
+for about 20 s, with a progress display, a summary table against the thesis' figures and the
+simulator's truth, and a picture of the session.
 """
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 from .. import calibration
@@ -13,18 +16,21 @@ from ..camera import save_cameras
 from ._common import add_json, positive_seconds
 from ._progress import Progress
 from .calibrate import intrinsics_text
+from .track import summary_text
 
 
 def add_parser(subparsers) -> None:
-    about = ("the main job on the embedded data: calibration of the real stereo set, then optical "
-             "tracking of the simulated climber")
+    about = ("the main job on the embedded data: calibration of the real stereo set, then the live loop on "
+             "the simulated climbing wall streaming to a receiver, a summary and a picture")
     parser = subparsers.add_parser("demo", help=about, description=about)
     parser.add_argument("--out", type=Path, default=Path("vreelab-demo"),
                         help="folder for the camera file and the pictures (default: ./%(default)s)")
-    parser.add_argument("--seconds", type=positive_seconds, default=3.0,
-                        help="seconds of the simulated climber to track (default: %(default)s)")
+    parser.add_argument("--seconds", type=positive_seconds, default=20.0,
+                        help="seconds of the simulated climb to track live (default: %(default)s)")
     parser.add_argument("--seed", type=int, default=1,
                         help="seed of the simulated session (default: %(default)s)")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="a simulated clock instead of real time (default: real time)")
     add_json(parser)
     parser.set_defaults(run=run)
 
@@ -41,46 +47,59 @@ def run(args):
     picture = args.out / "reprojection_errors.png"
     plots.save_view_error_figure(result.left, picture,
                                  threshold=calibration.THESIS_MAX_VIEW_ERROR_PX)
-    with Progress("demo: tracking the simulated climber", "frames") as progress:
-        tracking, track_picture, track_lines = _demo_tracking(args, plots, progress)
+    tracking, received, details = _live(args)
+    live_picture = args.out / "live_session.png"
+    from ..sim.params import SimParameters
+
+    plots.save_live_figure(details["cameras"], SimParameters().layout, details, tracking, live_picture)
     summary = {
         "data": "calibration/opencv-9x6-stereo (13 real stereo pairs)",
         "stereo": result.summary(),
         "cameras_file": str(cameras_file),
         "picture": str(picture),
         "tracking": tracking,
-        "tracking_picture": str(track_picture),
+        "received": received,
+        "live_picture": str(live_picture),
     }
+    lost = sum(p["lost"] for p in received["ports"].values())
+    got = sum(p["received"] for p in received["ports"].values())
     text = "\n".join([
         "vreelab demo",
         "1. calibration of the real 9x6 stereo sample set (thesis 5.1.1, Fig. 5.8)",
         intrinsics_text(result.left),
         intrinsics_text(result.right),
         f"stereo: rms {result.rms:.4f} px, baseline {result.baseline_mm:.2f} mm",
-        f"2. optical tracking of the simulated climber, {args.seconds:g} s, four unsynchronised "
-        "IR cameras (asynchronous tracker)",
-        *track_lines,
-        f"wrote {cameras_file}, {picture} and {track_picture}",
+        f"2. the live loop on the simulated wall, {tracking['seconds']:.1f} s: four unsynchronised IR "
+        "cameras, two RGB cameras, four inertial trackers, every stream to a receiver on this host",
+        summary_text(tracking),
+        f"the receiver got {got} datagrams, {lost} lost",
+        f"wrote {cameras_file}, {picture} and {live_picture}",
     ])
     return summary, text
 
 
-def _demo_tracking(args, plots, progress):
-    """Track the simulated climber with the asynchronous tracker; errors against the truth."""
-    from ..experiments import POSITION_STREAMS, track_scene
+def _live(args):
+    """The live loop on the simulated climb, to a receiver of our own, with a progress display."""
+    from ..live import track
+    from ..net import Receiver, find_free_base
 
-    run = track_scene("climber", seconds=args.seconds, seed=args.seed, tracker="async", progress=progress)
-    streams, lines = {}, []
-    for limb, figures in run["limbs"].items():
-        error = figures["error"]
-        entry = {"rate_hz": figures["rate_hz"], "tracked_fraction": figures["tracked_fraction"],
-                 "error_mm": {"rms": error["rms_mm"], "p95": error["p95_mm"]} if error else None}
-        streams[POSITION_STREAMS[limb]] = entry
-        err = entry["error_mm"]
-        lines.append(f"  {limb:11s} updates {entry['rate_hz']:6.1f} Hz (one per camera frame), tracked "
-                     f"{100 * entry['tracked_fraction']:5.1f} %, error "
-                     + (f"rms {err['rms']:.2f} mm, p95 {err['p95']:.2f} mm" if err else "n/a"))
-    picture = args.out / "tracking.png"
-    plots.save_track_figure(run["truth"], run["positions"], run["names"], picture)
-    summary = {"seconds": args.seconds, "source": "sim", "streams": streams, "stages_ms": run["stages_ms"]}
-    return summary, picture, lines
+    base = find_free_base()
+    with Progress("demo: rendering the simulated climb ahead", "frames") as prepare, \
+            Progress("demo: tracking live", "s") as progress, Receiver(base_port=base) as receiver:
+        shown, first = [time.monotonic()], []
+
+        def hook(event, now, board):
+            if not first:
+                first.append(now)
+            wall = time.monotonic()
+            if wall - shown[0] > 0.5:
+                shown[0] = wall
+                progress(round(now - first[0]), round(args.seconds))
+
+        tracking, details = track("sim", seconds=args.seconds, lockstep=args.lockstep, seed=args.seed,
+                                  base_port=base, prepare_progress=prepare, hook=hook, details=True,
+                                  show_board=False)
+        progress(round(args.seconds), round(args.seconds))
+        time.sleep(0.2)  # the last datagrams on their way
+        received = receiver.summary()
+    return tracking, received, details

@@ -1,24 +1,76 @@
-"""The live loop's runtime parts: stages that run on streams of frames and samples (thesis 4.2, 5.2, 6.3).
+"""The live loop: the VreeTracker on one host, from the sources to the game engine (thesis 4.2, 5.2, 6.3).
 
-So far ``hand``, the hand-pose worker (thesis 5.2.2, 6.5): a thread that always processes the
-newest RGB frame with the newest hand-marker position, so that its latency does not grow with a
-queue; and ``timing``, the stage timer (thesis 6.3.2) that the trackers take as a hook, so that
-no algorithm keeps a clock. Neither holds maths of its own; the stages they call live in the
-algorithm packages.
+``track`` (:func:`track`) composes it: the session (``session``), the calibration stage
+(``calibration``: extrinsics from the wall board, ROI, interference mask), the loop (``loop``: events
+in time order through an ordered list of stages, real time or lockstep on one clock, ``clock``),
+the stages (``position``: the optical tracker to the ``Pos:`` streams; ``hand``: hand pose of both
+hands on the newest RGB frame and hand position, in its own process; ``orientation``: the inertial
+trackers to the ``Quat:`` streams), the sinks (``outputs``: the UDP streams; the recorder of
+:mod:`vreelab.sources.recording`; ``board``: the operator's status board), the stage timer
+(``timing``, thesis 6.3.2) and the summary (``summary``). None of it holds maths: the stages call
+the algorithm packages.
 """
 
+from .board import BoardPrinter, CameraMonitor, StatusBoard, StreamMonitor
+from .calibration import CalibrationReport, calibration_stage, simulated_calibration_frames
+from .clock import LockstepClock, RealTimeClock
 from .hand import (
+    HAND_STREAMS,
+    HandJob,
+    HandPoseProcess,
     HandPoseWorker,
+    HandResult,
+    HandStage,
+    InlineHandPose,
     LatestValue,
     LiveResult,
+    ReplayHandStage,
     hand_pose_stage,
 )
+from .loop import LoopCounts, run_loop, shift_events
+from .orientation import ORIENTATION_STREAMS, OrientationStage
+from .outputs import OutputStreams, SentMessage
+from .position import POSITION_STREAMS, PositionStage
+from .session import Session, check_session, load_session, new_session, save_session
+from .summary import summarize
 from .timing import StageTimer
+from .track import track
 
 __all__ = [
+    "HAND_STREAMS",
+    "ORIENTATION_STREAMS",
+    "POSITION_STREAMS",
+    "BoardPrinter",
+    "CalibrationReport",
+    "CameraMonitor",
+    "HandJob",
+    "HandPoseProcess",
     "HandPoseWorker",
+    "HandResult",
+    "HandStage",
+    "InlineHandPose",
     "LatestValue",
     "LiveResult",
+    "LockstepClock",
+    "LoopCounts",
+    "OrientationStage",
+    "OutputStreams",
+    "PositionStage",
+    "RealTimeClock",
+    "ReplayHandStage",
+    "SentMessage",
+    "Session",
     "StageTimer",
-    "hand_pose_stage",
+    "StatusBoard",
+    "StreamMonitor",
+    "calibration_stage",
+    "check_session",
+    "load_session",
+    "new_session",
+    "run_loop",
+    "save_session",
+    "shift_events",
+    "simulated_calibration_frames",
+    "summarize",
+    "track",
 ]

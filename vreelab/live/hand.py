@@ -195,3 +195,272 @@ def hand_pose_stage(camera, estimator: HandPoseEstimator | None = None,
             return HandPose(False)
 
     return process
+
+
+# --- the loop's hand stage ----------------------------------------------------------------------
+
+#: The hand-pose streams (``Hand`` messages), keyed by hand.
+HAND_STREAMS = {"left": "hand/left", "right": "hand/right"}
+#: A hand moves to another RGB camera when its own has delivered no frame holding it for this many
+#: frame periods (one missed frame is ordinary for a webcam; thesis Ch. 7).
+SWITCH_AFTER_PERIODS = 1.5
+
+
+@dataclass(frozen=True)
+class HandJob:
+    """One hand's window to estimate: the hand, the RGB frame (or its read-out region) and the
+    newest hand-marker position, mm."""
+
+    hand: str
+    frame: Frame
+    marker_mm: tuple
+
+
+@dataclass(frozen=True)
+class HandResult:
+    """What the stage sends for a job: the pose's scalar figures, and the job's frame time."""
+
+    hand: str
+    camera: str
+    index: int
+    timestamp_s: float
+    found: bool
+    opening_width_px: float
+    openness: float
+    confidence: float
+
+
+class HandEstimators:
+    """One :func:`hand_pose_stage` per (hand, RGB camera): each learns its hand's skin in its view."""
+
+    def __init__(self, cameras, params: HandPoseParameters | None = None):
+        self.cameras = {c.name: c for c in cameras}
+        self.params = params
+        self.stages = {}
+
+    def run(self, job: HandJob) -> HandResult:
+        key = (job.hand, job.frame.camera)
+        if key not in self.stages:
+            self.stages[key] = hand_pose_stage(self.cameras[job.frame.camera], params=self.params)
+        pose = self.stages[key](job.frame, job.marker_mm)
+        found = bool(pose.found)
+        return HandResult(job.hand, job.frame.camera, job.frame.index, job.frame.timestamp_s, found,
+                          float(pose.opening_width_px) if found else 0.0,
+                          float(pose.openness) if found else 0.0, float(pose.confidence) if found else 0.0)
+
+
+class InlineHandPose:
+    """Runs each job at once in the loop's own thread (lockstep: every frame, deterministic)."""
+
+    def __init__(self, cameras, params=None):
+        self.estimators = HandEstimators(cameras, params)
+        self._done: list[HandResult] = []
+        self.dropped = 0
+        self.errors = 0
+
+    def submit(self, job: HandJob) -> None:
+        self._done.append((job, self.estimators.run(job)))
+
+    def results(self) -> list[tuple]:
+        """The (job, result) pairs done since the last call."""
+        done, self._done = self._done, []
+        return done
+
+    def drain(self, timeout_s: float = 0.0) -> list[tuple]:
+        return self.results()
+
+    def close(self) -> None:
+        pass
+
+
+def _hand_process_main(connection, cameras, params):
+    """The hand-pose process: jobs in, results out, one at a time (the parent sends a job only when
+    this process is idle, always the newest)."""
+    estimators = HandEstimators(cameras, params)
+    while True:
+        job = connection.recv()
+        if job is None:
+            break
+        try:
+            connection.send(estimators.run(job))
+        except Exception as exc:  # one bad window is counted by the parent; the process goes on
+            connection.send(f"{type(exc).__name__}: {exc}")
+
+
+class HandPoseProcess:
+    """Hand pose in its own process, so that the loop's two cores are both used (real time).
+
+    The loop submits jobs as frames come; only the newest job per hand waits (an older one it
+    replaces is dropped and counted), and the process is given the hand that has waited longest as
+    soon as it is idle, so the latency never grows with a queue (the thesis' RGB tracker queued
+    every position, 6.5).
+    """
+
+    def __init__(self, cameras, params=None):
+        import multiprocessing
+
+        context = multiprocessing.get_context("spawn")
+        self._connection, child = context.Pipe()
+        self.process = context.Process(target=_hand_process_main, args=(child, list(cameras), params),
+                                       name="hand-pose", daemon=True)
+        self.process.start()
+        child.close()
+        self._waiting: dict[str, HandJob] = {}
+        self._order: list[str] = []
+        self._busy: HandJob | None = None
+        self.dropped = 0
+        self.errors = 0
+        self.last_error = None
+
+    def submit(self, job: HandJob) -> None:
+        if job.hand in self._waiting:
+            self.dropped += 1
+        else:
+            self._order.append(job.hand)
+        self._waiting[job.hand] = job
+        self._dispatch()
+
+    def results(self, wait_s: float = 0.0) -> list[tuple]:
+        """The (job, result) pairs done since the last call (waiting up to ``wait_s`` for one)."""
+        out = []
+        while self._busy is not None and self._connection.poll(wait_s):
+            result = self._connection.recv()
+            job, self._busy = self._busy, None
+            if isinstance(result, HandResult):
+                out.append((job, result))
+            else:
+                self.errors += 1
+                self.last_error = result
+            self._dispatch()
+            wait_s = 0.0
+        return out
+
+    def drain(self, timeout_s: float = 2.0) -> list[tuple]:
+        """Every result still due (the job in flight and those waiting), up to ``timeout_s``."""
+        import time
+
+        end = time.monotonic() + timeout_s
+        out = []
+        while self._busy is not None and time.monotonic() < end:
+            out.extend(self.results(wait_s=max(0.0, end - time.monotonic())))
+        return out
+
+    def close(self) -> None:
+        try:
+            self._connection.send(None)
+        except (BrokenPipeError, OSError):
+            pass
+        self.process.join(5.0)
+        if self.process.is_alive():
+            self.process.terminate()
+
+    def _dispatch(self):
+        if self._busy is not None or not self._order:
+            return
+        hand = self._order.pop(0)
+        self._busy = self._waiting.pop(hand)
+        self._connection.send(self._busy)
+
+
+class HandStage:
+    """RGB frames and hand positions -> ``Hand:`` messages of both hands.
+
+    Each hand is estimated from one RGB camera at a time: its own side's (the camera of the rig on
+    the hand's side) while that camera's frames hold the hand, else the other; the window is the
+    one around the newest hand-marker position (:func:`vreelab.hand.hand_window`), cut from the
+    frame or from the region of it that was read out (``Frame.origin``).
+
+    Parameters
+    ----------
+    cameras : sequence of Camera
+        The RGB cameras (with poses).
+    executor : InlineHandPose or HandPoseProcess
+    hand_position : callable
+        ``hand_position(hand)`` -> the newest marker position (3,) mm of that hand, or None.
+    frame_period_s : float
+    params : HandPoseParameters, optional
+    """
+
+    name = "hand"
+
+    def __init__(self, cameras, executor, hand_position: Callable, frame_period_s: float = 1 / 30,
+                 params: HandPoseParameters | None = None, on_job: Callable | None = None):
+        self.cameras = {c.name: c for c in cameras}
+        self.executor = executor
+        self.on_job = on_job
+        self.hand_position = hand_position
+        self.params = params or HandPoseParameters()
+        self.switch_after_s = SWITCH_AFTER_PERIODS * frame_period_s
+        self.active = {hand: self._preferred(hand) for hand in HAND_STREAMS}
+        self.last_seen: dict[tuple, float] = {}  # (hand, camera) -> time of the newest frame holding it
+        self.last_index: dict[str, tuple] = {}  # hand -> (camera, frame index) of its newest job
+
+    def handles(self, event) -> bool:
+        return getattr(event, "camera", None) in self.cameras
+
+    def on_event(self, frame: Frame, outputs) -> None:
+        camera = self.cameras[frame.camera]
+        for hand in HAND_STREAMS:
+            marker = self.hand_position(hand)
+            if marker is None or not self._holds(camera, frame, marker):
+                continue
+            self.last_seen[(hand, camera.name)] = frame.timestamp_s
+            active = self.active[hand]
+            if camera.name != active and camera.name != self._preferred(hand):
+                seen = self.last_seen.get((hand, active))
+                if seen is not None and frame.timestamp_s - seen <= self.switch_after_s:
+                    continue  # the hand's camera still holds it
+            self.active[hand] = camera.name
+            if self.last_index.get(hand) == (camera.name, frame.index):
+                continue  # another read-out region of the same frame
+            self.last_index[hand] = (camera.name, frame.index)
+            self.executor.submit(HandJob(hand, frame, tuple(float(v) for v in marker)))
+        self.poll(outputs)
+
+    def poll(self, outputs) -> None:
+        """Send the results that are ready (the loop calls this between events too)."""
+        self._send(self.executor.results(), outputs)
+
+    def finish(self, outputs) -> None:
+        self._send(self.executor.drain(), outputs)
+
+    def _send(self, done, outputs):
+        for job, result in done:
+            if self.on_job is not None:
+                self.on_job(job)
+            outputs.send(HAND_STREAMS[result.hand], result.timestamp_s, width_px=result.opening_width_px,
+                         openness=result.openness, confidence=result.confidence)
+
+    def _preferred(self, hand):
+        own = [name for name, camera in self.cameras.items() if camera.rig == hand]
+        return own[0] if own else next(iter(self.cameras))
+
+    def _holds(self, camera, frame, marker):
+        """Whether the frame (or its read-out region) holds the centre of the hand's window."""
+        try:
+            box, _, _ = hand_window(camera, marker, self.params)
+        except ValueError:
+            return False
+        cx, cy = 0.5 * (box[0] + box[2]), 0.5 * (box[1] + box[3])
+        x0, y0 = frame.origin
+        height, width = frame.image.shape[:2]
+        return x0 <= cx < x0 + width and y0 <= cy < y0 + height
+
+
+class ReplayHandStage(HandStage):
+    """The hand stage of a replay: each recorded frame gets the jobs the original run estimated on
+    it (``hand_jobs.csv``: hand and marker position), so the replay's results are the original's."""
+
+    def __init__(self, cameras, executor, jobs, on_job: Callable | None = None):
+        super().__init__(cameras, executor, hand_position=lambda hand: None, on_job=on_job)
+        self.jobs: dict[tuple, list] = {}
+        for row in jobs.itertuples(index=False):
+            key = (row.camera, int(row.index), int(row.origin_x), int(row.origin_y))
+            marker = (float(row.marker_x_mm), float(row.marker_y_mm), float(row.marker_z_mm))
+            self.jobs.setdefault(key, []).append((row.hand, marker))
+
+    def on_event(self, frame: Frame, outputs) -> None:
+        key = (frame.camera, frame.index, *(int(v) for v in frame.origin))
+        for hand, marker in self.jobs.get(key, ()):
+            self.executor.submit(HandJob(hand, frame, marker))
+        self.poll(outputs)

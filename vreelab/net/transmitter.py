@@ -56,6 +56,8 @@ class Transmitter:
         self.address = (host, self.port)
         self.seq = 0
         self.sent = 0
+        #: The bytes of the last message sent (None before the first): what a recorder keeps.
+        self.last_datagram: bytes | None = None
         self.skipped = Counter()
         self._own_socket = sock is None
         self._sock = sock or socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -80,6 +82,7 @@ class Transmitter:
             self.skipped[f"socket: {error.strerror or error}"] += 1
             return None
         self.sent += 1
+        self.last_datagram = data
         return seq
 
     def close(self):

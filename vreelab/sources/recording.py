@@ -22,14 +22,25 @@ from ..camera import load_cameras, save_cameras
 from .frame import Frame
 from .images import read_image
 
-RECORDING_VERSION = 1
+RECORDING_VERSION = 2
+#: Versions :func:`read_recording` reads (1: frames and truth; 2 adds IMU samples, the outputs sent
+#: and what each stage used, for replay).
+READABLE_VERSIONS = (1, 2)
 _FRAME_COLUMNS = ("camera", "index", "timestamp_s", "path")
+#: Version 2: where a read-out region starts in the full image, and whether the loop used the frame
+#: (0: dropped, it came too late).
+_FRAME_COLUMNS_V2 = (*_FRAME_COLUMNS, "origin_x", "origin_y", "used")
+IMU_COLUMNS = ("tracker", "timestamp_s", "ax", "ay", "az", "gx", "gy", "gz", "mx", "my", "mz",
+               "qw", "qx", "qy", "qz")
+OUTPUT_COLUMNS = ("stream", "port", "seq", "t_us", "datagram")
+HAND_JOB_COLUMNS = ("hand", "camera", "index", "origin_x", "origin_y", "marker_x_mm", "marker_y_mm",
+                    "marker_z_mm")
 _TRUTH_FRAME_COLUMNS = ("camera", "index", "exposure_start_s", "line_time_s", "readout",
                         "exposure_s", "delivered")
 
 
 class RecordingWriter:
-    """Writes a recording folder frame by frame.
+    """Writes a recording folder event by event (format version 2, ``docs/recording.md``).
 
     Parameters
     ----------
@@ -38,34 +49,93 @@ class RecordingWriter:
     cameras : sequence of Camera
     meta : dict
         Extra fields of ``recording.json`` (``source`` at least).
+    store_frames : bool
+        Write each frame's image (False: only its row, ``path`` empty; a simulated session can be
+        rendered again from its seed).
+
+    The live loop's recorder: :meth:`event` takes every frame (used or dropped) and IMU sample,
+    :meth:`output` every datagram sent (``outputs.csv``), :meth:`hand_job` what the hand stage
+    estimated (``hand_jobs.csv``), so that a replay feeds every stage what it had.
     """
 
-    def __init__(self, folder, cameras, meta: dict):
+    def __init__(self, folder, cameras, meta: dict, store_frames: bool = True):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.names = {c.name for c in cameras}
+        self.store_frames = bool(store_frames)
         save_cameras(self.folder / "cameras.json", cameras)
-        self.meta = {"version": RECORDING_VERSION, **meta}
+        self.meta = {"version": RECORDING_VERSION, "frames_stored": self.store_frames, **meta}
         (self.folder / "recording.json").write_text(json.dumps(self.meta, indent=1) + "\n")
         self._file = open(self.folder / "frames.csv", "w", newline="")
         self._csv = csv.writer(self._file)
-        self._csv.writerow(_FRAME_COLUMNS)
+        self._csv.writerow(_FRAME_COLUMNS_V2)
+        self._imu_file = self._imu = None
+        self._outputs = []
+        self._hand_jobs = []
         self.count = 0
 
-    def add(self, frame: Frame) -> None:
-        """Write one frame's image and its row in ``frames.csv``."""
+    def add(self, frame: Frame, used: bool = True) -> None:
+        """Write one frame's row in ``frames.csv`` (and its image when frames are stored)."""
         if frame.camera not in self.names:
             raise ValueError(f"frame: camera {frame.camera!r} is not in the recording's camera file")
-        relative = Path(frame.camera) / f"{frame.index:06d}.png"
-        (self.folder / frame.camera).mkdir(exist_ok=True)
-        if not cv2.imwrite(str(self.folder / relative), frame.image):
-            raise ValueError(f"{self.folder / relative}: could not write the image")
-        self._csv.writerow([frame.camera, frame.index, repr(float(frame.timestamp_s)),
-                            relative.as_posix()])
+        x0, y0 = (int(v) for v in frame.origin)
+        relative = ""
+        if self.store_frames:
+            suffix = "" if (x0, y0) == (0, 0) else f"_{x0}_{y0}"
+            path = Path(frame.camera) / f"{frame.index:06d}{suffix}.png"
+            (self.folder / frame.camera).mkdir(exist_ok=True)
+            if not cv2.imwrite(str(self.folder / path), frame.image):
+                raise ValueError(f"{self.folder / path}: could not write the image")
+            relative = path.as_posix()
+        self._csv.writerow([frame.camera, frame.index, repr(float(frame.timestamp_s)), relative, x0, y0,
+                            int(bool(used))])
         self.count += 1
 
+    def add_imu(self, sample) -> None:
+        """Write one IMU sample's row in ``imu.csv`` (every value as the shortest exact decimal)."""
+        if self._imu is None:
+            self._imu_file = open(self.folder / "imu.csv", "w", newline="")
+            self._imu = csv.writer(self._imu_file)
+            self._imu.writerow(IMU_COLUMNS)
+
+        def values(v, n):
+            return [""] * n if v is None else [repr(float(x)) for x in np.asarray(v, float)]
+
+        self._imu.writerow([int(sample.tracker), repr(float(sample.timestamp_s)), *values(sample.acc, 3),
+                            *values(sample.gyr, 3), *values(sample.mag, 3), *values(sample.quaternion, 4)])
+
+    def event(self, event, used: bool = True) -> None:
+        """The loop's hook: a frame or an IMU sample."""
+        if isinstance(event, Frame):
+            self.add(event, used)
+        else:
+            self.add_imu(event)
+
+    def output(self, stream: str, port: int, seq: int, t_us: int, datagram: bytes) -> None:
+        """One datagram sent (a sink of :class:`vreelab.live.OutputStreams`)."""
+        self._outputs.append((port, stream, seq, t_us, datagram.decode("ascii")))
+
+    def hand_job(self, job) -> None:
+        """One window the hand stage estimated: the hand, its frame and the marker position used."""
+        frame = job.frame
+        self._hand_jobs.append((job.hand, frame.camera, frame.index, *(int(v) for v in frame.origin),
+                                *(repr(float(v)) for v in job.marker_mm)))
+
     def close(self) -> None:
+        """Finish the files: ``outputs.csv`` per port, in the order each stream sent."""
         self._file.close()
+        if self._imu_file is not None:
+            self._imu_file.close()
+        if self._outputs or self._hand_jobs:
+            with open(self.folder / "outputs.csv", "w", newline="") as file:
+                writer = csv.writer(file)
+                writer.writerow(OUTPUT_COLUMNS)
+                for port, stream, seq, t_us, datagram in sorted(self._outputs, key=lambda row: row[0]):
+                    writer.writerow([stream, port, seq, t_us, datagram])
+            with open(self.folder / "hand_jobs.csv", "w", newline="") as file:
+                writer = csv.writer(file)
+                writer.writerow(HAND_JOB_COLUMNS)
+                writer.writerows(self._hand_jobs)
 
     def __enter__(self):
         return self
@@ -160,7 +230,7 @@ class Recording:
     def marker_names(self) -> list:
         return list(self.meta.get("markers", []))
 
-    def frames(self, errors: list | None = None) -> Iterator[Frame]:
+    def frames(self, errors: list | None = None, used_only: bool = False) -> Iterator[Frame]:
         """The frames in recorded order, each image read when reached.
 
         Parameters
@@ -168,8 +238,18 @@ class Recording:
         errors : list, optional
             If given, a frame whose image cannot be read is skipped and its message appended
             here (the other frames go on); otherwise the ValueError is raised.
+        used_only : bool
+            Only the frames the live loop used (``used`` 1; a replay skips what the loop dropped).
         """
         for row in self.frame_table.itertuples(index=False):
+            if used_only and not row.used:
+                continue
+            if not row.path:
+                message = f"{self.folder / 'frames.csv'}: frame {row.camera} {row.index}: image not stored"
+                if errors is None:
+                    raise ValueError(message)
+                errors.append(message)
+                continue
             path = self.folder / row.path
             try:
                 image = read_image(path)
@@ -178,7 +258,39 @@ class Recording:
                     raise
                 errors.append(str(exc))
                 continue
-            yield Frame(row.camera, int(row.index), float(row.timestamp_s), image)
+            yield Frame(row.camera, int(row.index), float(row.timestamp_s), image,
+                        (int(row.origin_x), int(row.origin_y)))
+
+    def imu_samples(self) -> list:
+        """The IMU samples of ``imu.csv`` (version 2; empty without the file), in recorded order."""
+        from .frame import ImuSample
+
+        path = self.folder / "imu.csv"
+        if not path.exists():
+            return []
+        with open(path, newline="") as file:
+            rows = list(csv.reader(file))
+        if not rows or tuple(rows[0]) != IMU_COLUMNS:
+            raise ValueError(f"{path}: header: expected {','.join(IMU_COLUMNS)}")
+        samples = []
+        for line, row in enumerate(rows[1:], start=2):
+            if len(row) != len(IMU_COLUMNS):
+                raise ValueError(f"{path}: line {line}: expected {len(IMU_COLUMNS)} fields, got {len(row)}")
+            try:
+                tracker, t = int(row[0]), float(row[1])
+                vectors = [None if all(not v for v in row[a:b]) else np.array([float(v) for v in row[a:b]])
+                           for a, b in ((2, 5), (5, 8), (8, 11), (11, 15))]
+            except ValueError:
+                raise ValueError(f"{path}: line {line}: expected numbers (or a vector left empty)") from None
+            if not np.isfinite(t) or any(v is not None and not np.all(np.isfinite(v)) for v in vectors):
+                raise ValueError(f"{path}: line {line}: expected finite numbers")
+            samples.append(ImuSample(tracker, t, *vectors))
+        return samples
+
+    def hand_jobs(self) -> pd.DataFrame | None:
+        """``hand_jobs.csv`` (version 2): what the hand stage estimated, or None without it."""
+        path = self.folder / "hand_jobs.csv"
+        return _read_table(path, HAND_JOB_COLUMNS, text=("hand", "camera")) if path.exists() else None
 
     def marker_positions(self, t) -> np.ndarray:
         """True marker positions at times ``t`` (T,), (T, M, 3) mm, linearly interpolated."""
@@ -211,14 +323,20 @@ def read_recording(folder) -> Recording:
         raise ValueError(f"{meta_path}: missing (not a recording folder)") from None
     except json.JSONDecodeError as exc:
         raise ValueError(f"{meta_path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
-    if not isinstance(meta, dict) or meta.get("version") != RECORDING_VERSION:
-        raise ValueError(f"{meta_path}: version: expected {RECORDING_VERSION}, "
+    if not isinstance(meta, dict) or meta.get("version") not in READABLE_VERSIONS:
+        raise ValueError(f"{meta_path}: version: expected one of {list(READABLE_VERSIONS)}, "
                          f"got {meta.get('version') if isinstance(meta, dict) else meta!r}")
     if meta.get("source") not in ("sim", "cameras"):
         raise ValueError(f"{meta_path}: source: expected 'sim' or 'cameras', got {meta.get('source')!r}")
     cameras = load_cameras(folder / "cameras.json")
     names = {c.name for c in cameras}
-    frame_table = _read_table(folder / "frames.csv", _FRAME_COLUMNS)
+    frame_table = _read_table(folder / "frames.csv", _FRAME_COLUMNS, text=("camera", "path"))
+    for column, default in (("origin_x", 0), ("origin_y", 0), ("used", 1)):
+        if column not in frame_table.columns:
+            frame_table[column] = default
+        elif not pd.api.types.is_numeric_dtype(frame_table[column]) or not np.all(np.isfinite(frame_table[column])):
+            raise ValueError(f"{folder / 'frames.csv'}: column {column!r}: expected finite numbers")
+    frame_table["path"] = frame_table["path"].fillna("").astype(str)
     unknown = sorted(set(frame_table["camera"]) - names)
     if unknown:
         raise ValueError(f"{folder / 'frames.csv'}: camera: {unknown} not in cameras.json")
@@ -227,16 +345,17 @@ def read_recording(folder) -> Recording:
         markers = meta.get("markers")
         if not isinstance(markers, list):
             raise ValueError(f"{meta_path}: markers: missing (expected a list of names)")
-        truth_frames = _read_table(folder / "truth" / "frames.csv",
-                                   (*_TRUTH_FRAME_COLUMNS, *(f"visible_{m}" for m in markers)))
+        if meta["version"] == 1 or (folder / "truth" / "frames.csv").exists():
+            truth_frames = _read_table(folder / "truth" / "frames.csv",
+                                       (*_TRUTH_FRAME_COLUMNS, *(f"visible_{m}" for m in markers)))
         truth_markers = _read_table(folder / "truth" / "markers.csv",
                                     ("t_s", *(f"{m}_{a}_mm" for m in markers for a in "xyz")))
     return Recording(folder, meta, cameras, frame_table, truth_frames, truth_markers)
 
 
-def _read_table(path: Path, columns) -> pd.DataFrame:
+def _read_table(path: Path, columns, text=("camera", "path", "readout")) -> pd.DataFrame:
     try:
-        table = pd.read_csv(path)
+        table = pd.read_csv(path, float_precision="round_trip", keep_default_na=False, na_values={c: [""] for c in columns if c not in text})
     except FileNotFoundError:
         raise ValueError(f"{path}: missing") from None
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
@@ -244,7 +363,7 @@ def _read_table(path: Path, columns) -> pd.DataFrame:
     missing = [c for c in columns if c not in table.columns]
     if missing:
         raise ValueError(f"{path}: column {missing[0]!r} missing")
-    numeric = [c for c in columns if c not in ("camera", "path", "readout")]
+    numeric = [c for c in columns if c not in text]
     for column in numeric:
         if not pd.api.types.is_numeric_dtype(table[column]) or not np.all(np.isfinite(table[column])):
             raise ValueError(f"{path}: column {column!r}: expected finite numbers")

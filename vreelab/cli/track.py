@@ -1,0 +1,97 @@
+"""``track``: the live loop on one host, every stream to the game engine (thesis 5.2, 6.3)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..conventions import BASE_PORT
+from ..net import DEFAULT_BIND
+from ._common import CommandError, add_json, positive_seconds
+from ._progress import Progress
+
+#: The thesis' figures the summary is shown beside (6.3.1: 60 Hz positions, 75 Hz orientations;
+#: 6.3.2: 7.5 ms per frame set from capture to transmission).
+THESIS_RATES_HZ = {"pos": 60.0, "quat": 75.0, "hand": None}
+THESIS_LATENCY_MS = 7.5
+
+
+def add_parser(subparsers) -> None:
+    about = ("the live loop: track the climber's limbs, hands and trackers from a source and send every "
+             "stream on the protocol's ports")
+    parser = subparsers.add_parser("track", help=about, description=about)
+    parser.add_argument("--source", default="sim",
+                        help="sim (the simulated climb), cameras (the session's real cameras) or a "
+                             "recording folder to replay (default: %(default)s)")
+    parser.add_argument("--seconds", type=positive_seconds, default=None,
+                        help="how long to track, s (default: 30 for sim and cameras, a replay to its end)")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="a simulated clock: every event handled, deterministic (default: real time)")
+    parser.add_argument("--record", type=Path, default=None, metavar="DIR",
+                        help="write the run as a recording, format version 2 (default: none)")
+    parser.add_argument("--record-frames", action="store_true",
+                        help="also store every frame's image in the recording (default: not; a simulated "
+                             "run renders them again from its seed)")
+    parser.add_argument("--session", type=Path, default=None, metavar="FILE",
+                        help="the session file (default: the simulator's own session)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated climb (default: %(default)s)")
+    parser.add_argument("--bind", default=DEFAULT_BIND,
+                        help="the game engine's address the streams go to (default: %(default)s)")
+    parser.add_argument("--base-port", type=int, default=BASE_PORT,
+                        help=f"the port of the protocol's {BASE_PORT}; every stream moves with it "
+                             "(default: %(default)s)")
+    parser.add_argument("--board", choices=("auto", "on", "off"), default="auto",
+                        help="the status board on stderr (default: %(default)s, on a terminal)")
+    add_json(parser)
+    parser.set_defaults(run=run)
+
+
+def run(args):
+    from ..live.track import track
+
+    source = args.source
+    if source not in ("sim", "cameras") and not Path(source).is_dir():
+        raise CommandError(f"--source: {source}: expected sim, cameras or a recording folder")
+    if not 0 < args.base_port <= 65535 - 20:
+        raise CommandError(f"--base-port: expected a port between 1 and {65535 - 20}, got {args.base_port}")
+    seconds = args.seconds if args.seconds is not None else (30.0 if source in ("sim", "cameras") else None)
+    with Progress("track: rendering the simulated session ahead", "frames") as progress:
+        result = track(source, seconds=seconds, lockstep=args.lockstep, seed=args.seed, session=args.session,
+                       host=args.bind, base_port=args.base_port, record=args.record,
+                       record_frames=args.record_frames,
+                       show_board={"auto": None, "on": True, "off": False}[args.board],
+                       prepare_progress=progress)
+    return result, summary_text(result)
+
+
+def summary_text(result: dict) -> str:
+    """The summary table: per stream rate beside the thesis', latency beside its 7.5 ms, errors."""
+    lines = [f"tracked {result['seconds']:.1f} s from {result['source']} ({result['mode']}), "
+             f"real time {100 * result['realtime_fraction']:.1f} % of frames",
+             f"  {'stream':18s} {'rate Hz':>8s} {'thesis':>7s} {'tracked':>8s} {'p50 ms':>7s} {'p99 ms':>7s}  "
+             f"error against truth"]
+    for stream, figures in result["streams"].items():
+        kind = stream.split("/")[0]
+        thesis = THESIS_RATES_HZ.get(kind)
+        latency = figures["latency_ms"]
+        tracked = figures.get("tracked_fraction")
+        error = ""
+        if "error_mm" in figures:
+            error = f"rms {figures['error_mm']['rms']:.2f} mm, p95 {figures['error_mm']['p95']:.2f} mm"
+        elif "error_deg" in figures:
+            error = f"rms {figures['error_deg']['rms']:.2f} deg"
+        elif "openness_error" in figures:
+            error = f"openness rms {figures['openness_error']['rms']:.2f}"
+        lines.append(f"  {stream:18s} {figures['rate_hz']:8.1f} {'' if thesis is None else f'{thesis:.0f}':>7s} "
+                     f"{'' if tracked is None else f'{100 * tracked:.1f} %':>8s} {_ms(latency['p50']):>7s} "
+                     f"{_ms(latency['p99']):>7s}  {error}")
+    lines.append(f"  (thesis: {THESIS_LATENCY_MS} ms per frame set from capture to transmission, 6.3.2)")
+    stalled = [name for name, c in result["cameras"].items() if c.get("stalls")]
+    if stalled:
+        lines.append(f"cameras that stopped delivering for a while: {', '.join(stalled)}")
+    if result.get("interrupted"):
+        lines.append("stopped by the operator (Ctrl-C)")
+    return "\n".join(lines)
+
+
+def _ms(value):
+    return "" if value is None else f"{value:.1f}"

@@ -1,0 +1,57 @@
+"""The live position stage: IR frames through the optical tracker to the ``Pos:`` streams (thesis
+5.2.1, Fig. 4.4).
+
+Each IR frame goes to the tracker as it comes (:class:`vreelab.optical.AsyncTracker`: masks,
+blobs, correspondence, allocation, Kalman); the tracker answers with the limbs at its output
+times, twice the camera rate (the thesis' 60 Hz from 30 fps: ``M`` where the limb was measured
+since the previous output, ``P`` where it was predicted), and every limb that is not lost goes out
+on its stream. The newest position of each hand feeds the hand-pose stage.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..conventions import FLAGS, LIMBS, LOST
+from ..net import PORTS
+
+#: limb -> its optical position stream (``Pos`` messages), in the order of ``LIMBS``.
+POSITION_STREAMS = dict(zip(LIMBS, (stream for stream, message in PORTS.values() if message == "Pos"),
+                            strict=True))
+
+
+class PositionStage:
+    """IR frames -> the tracker -> ``Pos:`` messages.
+
+    Parameters
+    ----------
+    tracker : AsyncTracker
+        Built with an output period (``output_period_s``), so that its outputs are the stream's.
+    """
+
+    name = "optical"
+
+    def __init__(self, tracker):
+        self.tracker = tracker
+        self.cameras = set(tracker.cameras)
+        self.latest = {}  # limb -> (t, xyz): the newest position sent
+
+    def handles(self, event) -> bool:
+        return getattr(event, "camera", None) in self.cameras
+
+    def on_event(self, frame, outputs) -> None:
+        self._send(self.tracker.update(frame), outputs)
+
+    def finish(self, outputs) -> None:
+        """The outputs still held (the tracker's reorder margin) at the end of a run."""
+        self._send(self.tracker.flush(), outputs)
+
+    def _send(self, results, outputs):
+        for result in results:
+            for k, limb in enumerate(LIMBS):
+                flag = result.flags[k]
+                if flag == FLAGS[LOST] or not np.all(np.isfinite(result.positions[k])):
+                    continue
+                xyz = tuple(float(v) for v in result.positions[k])
+                outputs.send(POSITION_STREAMS[limb], result.t, xyz=xyz, flag=flag)
+                self.latest[limb] = (result.t, np.array(xyz))

@@ -1,0 +1,399 @@
+"""``track``: the whole VreeTracker on one host, from a source to the game engine (thesis 4.2, 5.2,
+6.3; design "The live loop").
+
+:func:`track` composes the live loop: the session (cameras, masks, tracking volume, threshold,
+tracker IDs, magnetometer calibrations), the calibration stage (extrinsics from the wall board,
+interference mask; :func:`vreelab.live.calibration.calibration_stage`), the stages (optical
+tracker on the IR frames, hand pose on the RGB frames in its own process, orientations of the
+inertial trackers), the outputs on the protocol's ports, the recorder, the status board, and the
+summary. Sources: the simulated climb (:class:`vreelab.sources.SimulatedClimb`, the default), a
+recording (replayed; in lockstep its outputs are the original's), or real cameras.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import heapq
+import itertools
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..conventions import BASE_PORT
+from ..net.transmitter import DEFAULT_BIND
+from ..optical import AsyncTracker, CorrespondenceParameters, TrackerParameters
+from .board import DONE, ERROR, RUNNING, BoardPrinter, CameraMonitor, StatusBoard
+from .clock import LockstepClock, RealTimeClock
+from .hand import HAND_STREAMS, HandPoseProcess, HandStage, InlineHandPose, ReplayHandStage
+from .loop import run_loop, shift_events
+from .orientation import ORIENTATION_STREAMS, OrientationStage
+from .outputs import OutputStreams
+from .position import POSITION_STREAMS, PositionStage
+from .summary import summarize
+from .timing import StageTimer
+
+#: The board's steps (thesis Fig. 5.17: one signal per step).
+STEPS = ("session", "calibration", "prepare", "tracking")
+#: Real time starts this long after the set-up, so that the first events are not already late.
+START_LEAD_S = 0.5
+#: Outputs measured within this time of the start are left out of errors and tracked fractions
+#: (the filters' start and the first track starts; as the experiments' ``track_scene``).
+SETTLE_S = 0.5
+
+
+@dataclass
+class Setup:
+    """What the loop runs on: cameras with poses, masks, volume, tracker settings, events, truth."""
+
+    source: str
+    ir_cameras: list
+    rgb_cameras: list
+    masks: dict
+    volume_mm: tuple | None
+    threshold_dn: float
+    tracker_ids: dict
+    magnetometer: dict
+    alignment: dict
+    events: object  # callable(offset_s) -> iterator of events
+    frame_period_s: float = 1 / 30
+    imu_rate_hz: float = 100.0
+    truth: object = None
+    truth_offset_s: float = 0.0
+    meta: dict = field(default_factory=dict)
+    hand_jobs: object = None  # replay: the original's hand jobs
+    calibration: dict = field(default_factory=dict)
+    close: object = None
+
+
+def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool = False, seed: int = 0,
+          session=None, host: str = DEFAULT_BIND, base_port: int = BASE_PORT, record=None,
+          record_frames: bool = False, outages=None, hand_in_process: bool | None = None,
+          board_stream=None, show_board: bool | None = None, prepare_progress=None, hook=None,
+          details: bool = False):
+    """Run the live loop and return the design's ``track`` object.
+
+    Parameters
+    ----------
+    source : str
+        ``"sim"`` (the simulated climb), ``"cameras"`` (real cameras named in the session), or a
+        recording folder (replayed).
+    seconds : float or None
+        How long to track (None: until the source ends or Ctrl-C).
+    lockstep : bool
+        A simulated clock: every event handled, deterministic (default real time).
+    seed : int
+        The simulated climb's seed.
+    session : Session or path, optional
+        The session (default for the simulator: its cameras, calibrated from its wall board).
+    host, base_port : str, int
+        Where the streams go (``base_port`` is the protocol's 2000).
+    record : path, optional
+        Write the run as a recording (format version 2) there.
+    record_frames : bool
+        Also store every frame's image in the recording.
+    outages : dict, optional
+        Simulator: camera name -> (t0, t1) s in which it delivers nothing.
+    hand_in_process : bool, optional
+        Hand pose in its own process (default: in real time).
+    board_stream, show_board
+        Where and whether the status board is drawn (default: stderr when it is a terminal).
+    prepare_progress : callable, optional
+        ``progress(done, total)`` while the simulated session is rendered ahead (real time).
+    hook : callable, optional
+        ``hook(event, now_s, board)`` after each event (see :func:`vreelab.live.run_loop`).
+    details : bool
+        Also return the run's details (for pictures and notebooks).
+
+    Returns
+    -------
+    dict
+        ``seconds``, ``source``, ``mode``, ``realtime_fraction``, ``streams`` (per stream
+        ``rate_hz``, ``latency_ms``, position ``tracked_fraction`` and, with truth, ``error_mm``;
+        orientation ``error_deg``; hand ``openness_error``), ``stages_ms``, ``cameras``,
+        ``dropped``, ``calibration``, ``interrupted``. With ``details``, ``(summary, details)``:
+        ``log`` (stream -> the messages sent, :class:`vreelab.live.SentMessage`), ``truth`` (the
+        simulated climb, or None), ``truth_offset_s`` (the loop's clock minus the truth's),
+        ``cameras`` (the cameras tracked with, with their calibrated poses).
+    """
+    clock = LockstepClock() if lockstep else RealTimeClock()
+    board = StatusBoard(steps=STEPS)
+    printer = BoardPrinter(board, stream=board_stream, enabled=show_board)
+    board.step("session", RUNNING)
+    setup = _setup(source, seconds, seed, session, outages, lockstep, board, prepare_progress)
+    board.cameras = {c.name: CameraMonitor(c.name, setup.frame_period_s)
+                     for c in (*setup.ir_cameras, *setup.rgb_cameras)}
+    offset = 0.0 if lockstep or setup.source != "sim" else clock.now() + START_LEAD_S
+    setup.meta["clock_offset_s"] = offset
+    timer = StageTimer()
+    recorder = None
+    if record is not None:
+        from ..sources.recording import RecordingWriter
+
+        recorder = RecordingWriter(record, [*setup.ir_cameras, *setup.rgb_cameras], setup.meta,
+                                   store_frames=record_frames)
+        _save_masks(Path(record), setup.masks)
+    outputs = OutputStreams(clock, host, base_port, sinks=[recorder.output] if recorder else [],
+                            listeners=[lambda m: board.sent(m.stream, m.t_s, m.sent_s, m.fields.get("flag", ""))])
+    params = TrackerParameters(blob_options={"threshold_dn": setup.threshold_dn},
+                               correspondence=CorrespondenceParameters(
+                                   **({"volume_mm": setup.volume_mm} if setup.volume_mm else {})))
+    tracker = AsyncTracker(setup.ir_cameras, masks=setup.masks, params=params, timer=timer,
+                           output_period_s=0.5 * setup.frame_period_s)
+    position = PositionStage(tracker)
+    in_process = (not lockstep) if hand_in_process is None else bool(hand_in_process)
+    executor = None
+    stages = [position]
+    if setup.rgb_cameras:
+        executor = HandPoseProcess(setup.rgb_cameras) if in_process else InlineHandPose(setup.rgb_cameras)
+        on_job = recorder.hand_job if recorder else None
+        if setup.hand_jobs is not None:
+            hand = ReplayHandStage(setup.rgb_cameras, executor, setup.hand_jobs, on_job=on_job)
+        else:
+            hand = HandStage(setup.rgb_cameras, executor, _hand_position(position), setup.frame_period_s,
+                             on_job=on_job)
+        stages.append(hand)
+    orientation = OrientationStage(setup.tracker_ids, setup.magnetometer, setup.alignment, setup.imu_rate_hz)
+    stages.append(orientation)
+    board.step("tracking", RUNNING)
+    try:
+        counts = run_loop(setup.events(offset), stages, outputs, clock, seconds=seconds,
+                          stale_s=setup.frame_period_s, board=board, printer=printer, recorder=recorder,
+                          timer=timer, hook=None if hook is None else (lambda e, now: hook(e, now, board)))
+    finally:
+        if executor is not None:
+            executor.close()
+        outputs.close()
+        if recorder is not None:
+            recorder.close()
+        if setup.close is not None:
+            setup.close()
+    board.step("tracking", DONE if not counts.interrupted else ERROR, "stopped" if counts.interrupted else "")
+    printer.refresh(0.0, force=True)
+    duration = counts.seconds
+    streams = summarize(outputs.log, counts, duration,
+                        output_ticks=_ticks(position, counts, SETTLE_S), truth=setup.truth,
+                        truth_offset_s=setup.truth_offset_s + offset, settle_s=SETTLE_S)
+    cameras = {name: monitor.summary() for name, monitor in board.cameras.items()}
+    for name, stale in counts.stale_by_camera.items():
+        cameras.setdefault(name, {})["stale"] = stale
+    summary = {"seconds": duration, "source": setup.source, "mode": "lockstep" if lockstep else "realtime",
+            "realtime_fraction": counts.realtime_fraction, "streams": streams,
+            "stages_ms": timer.summary(), "cameras": cameras,
+            "dropped": {"stale_frames": counts.stale_frames,
+                        "hand_frames": getattr(executor, "dropped", 0),
+                        "hand_errors": getattr(executor, "errors", 0),
+                        "unsent": outputs.skipped(), "unknown_trackers": orientation.unknown},
+            "frames": counts.frames, "imu_samples": counts.imu_samples,
+            "calibration": setup.calibration, "interrupted": counts.interrupted,
+            "streams_sent": {s: len(v) for s, v in outputs.log.items()},
+            "ports": {s: outputs.port(s) for s in (*POSITION_STREAMS.values(), *ORIENTATION_STREAMS.values(),
+                                                   *HAND_STREAMS.values())}}
+    if not details:
+        return summary
+    return summary, {"log": dict(outputs.log), "truth": setup.truth,
+                     "truth_offset_s": setup.truth_offset_s + offset,
+                     "cameras": [*setup.ir_cameras, *setup.rgb_cameras]}
+
+
+def _ticks(position, counts, settle_s):
+    """The position tracker's output times after the settling time (the tracked fraction's base)."""
+    ticks = getattr(position.tracker, "output_times", None)
+    if ticks is None or counts.first_s is None:
+        return None
+    return int(np.sum(np.asarray(ticks) > counts.first_s + settle_s))
+
+
+def _hand_position(position):
+    limbs = {"left": "left_hand", "right": "right_hand"}
+
+    def newest(hand):
+        entry = position.latest.get(limbs[hand])
+        return None if entry is None else entry[1]
+
+    return newest
+
+
+def _save_masks(folder: Path, masks: dict) -> None:
+    from ..camera import save_mask
+
+    (folder / "masks").mkdir(parents=True, exist_ok=True)
+    for name, mask in masks.items():
+        save_mask(folder / "masks" / f"{name}.png", mask)
+
+
+# --- sources -------------------------------------------------------------------------------------
+
+def _setup(source, seconds, seed, session, outages, lockstep, board, prepare_progress) -> Setup:
+    if source == "sim":
+        return _setup_sim(seconds, seed, session, outages, lockstep, board, prepare_progress)
+    if source == "cameras":
+        return _setup_cameras(session, board)
+    return _setup_recording(Path(source), board)
+
+
+def _setup_sim(seconds, seed, session, outages, lockstep, board, prepare_progress) -> Setup:
+    from ..sources import SimulatedClimb
+    from .calibration import calibration_stage, simulated_calibration_frames
+    from .session import Session, load_session
+
+    climb = SimulatedClimb(seconds=(seconds or 30.0) + 0.5, seed=seed, outages=outages)
+    cameras = climb.cameras
+    session = load_session(session) if isinstance(session, (str, Path)) else (session or Session("<simulator>"))
+    board.step("session", DONE, "simulator")
+    board.step("calibration", RUNNING)
+    ir = [c for c in cameras if c.role == "ir"]
+    # The calibration stage as the thesis runs it: extrinsics from one image of the wall board per
+    # camera, the interference mask from the empty wall (the simulator's true poses are dropped).
+    unposed = [dataclasses.replace(c, R=None, t=None) for c in ir]
+    board_frames, empty_frames = simulated_calibration_frames(seed=seed, params=climb.params)
+    kept, masks, report = calibration_stage(session, unposed, board_frames, empty_frames,
+                                            redo=("extrinsics", "interference"))
+    board.step("calibration", DONE if not report.left_out else ERROR,
+               f"{len(kept)} of {len(ir)} cameras" if report.left_out else "")
+    rgb = [c for c in cameras if c.role == "rgb"]
+    if not lockstep:
+        board.step("prepare", RUNNING)
+        climb.prepare(progress=prepare_progress)
+    board.step("prepare", DONE)
+    magnetometer = {climb.tracker_ids[limb]: (cal.hard_iron, cal.soft_iron)
+                    for limb, cal in climb.magnetometer_calibrations.items()}
+    meta = {"source": "sim", "created_by": "vreelab track",
+            "sim": {"scene": "climber", "seconds": climb.seconds, "seed": int(seed),
+                    "imu_rate_hz": climb.imu_rate_hz,
+                    "outages": {k: list(v) for k, v in (outages or {}).items()},
+                    "params": dataclasses.asdict(climb.params)}}
+    setup = Setup("sim", kept, rgb, masks, report.volume_mm, session.threshold_dn, dict(session.tracker_ids),
+                  magnetometer, {}, None, climb.params.camera.frame_period_s, climb.imu_rate_hz,
+                  truth=climb, meta=meta, calibration=report.to_dict())
+    setup.events = lambda offset: shift_events(climb.events(), offset) if offset else climb.events()
+    setup.meta["live"] = _live_meta(setup)
+    return setup
+
+
+def _live_meta(setup) -> dict:
+    """What a replay needs to rebuild the stages as they were (recording.json ``live``)."""
+    return {"volume_mm": None if setup.volume_mm is None else [list(p) for p in setup.volume_mm],
+            "threshold_dn": setup.threshold_dn, "tracker_ids": setup.tracker_ids,
+            "magnetometer": {str(k): [np.asarray(h, float).tolist(),
+                                      None if s is None else np.asarray(s, float).tolist()]
+                             for k, (h, s) in setup.magnetometer.items()},
+            "alignment": {str(k): list(v) for k, v in setup.alignment.items()},
+            "frame_period_s": setup.frame_period_s, "imu_rate_hz": setup.imu_rate_hz}
+
+
+def _setup_recording(folder: Path, board) -> Setup:
+    from ..camera import load_mask
+    from ..sources import read_recording
+
+    recording = read_recording(folder)
+    meta = recording.meta
+    live = meta.get("live")
+    if meta.get("version") != 2 or not isinstance(live, dict):
+        raise ValueError(f"{folder / 'recording.json'}: live: not a recording of the live loop "
+                         "(track --record writes one)")
+    board.step("session", DONE, f"recording {folder.name}")
+    ir = [c for c in recording.cameras if c.role == "ir"]
+    rgb = [c for c in recording.cameras if c.role == "rgb"]
+    masks = {}
+    for camera in ir:
+        path = folder / "masks" / f"{camera.name}.png"
+        if path.exists():
+            masks[camera.name] = load_mask(path, camera.image_size)
+    board.step("calibration", DONE, "from the recording")
+    volume = live.get("volume_mm")
+    magnetometer = {int(k): (np.asarray(h, float), None if s is None else np.asarray(s, float))
+                    for k, (h, s) in live.get("magnetometer", {}).items()}
+    setup = Setup(str(folder), ir, rgb, masks, None if volume is None else tuple(tuple(p) for p in volume),
+                  float(live["threshold_dn"]), {k: int(v) for k, v in live["tracker_ids"].items()},
+                  magnetometer, {int(k): v for k, v in live.get("alignment", {}).items()}, None,
+                  float(live["frame_period_s"]), float(live["imu_rate_hz"]), meta=dict(meta),
+                  hand_jobs=recording.hand_jobs())
+    setup.meta.pop("version", None)
+    setup.meta.pop("frames_stored", None)
+    imu = recording.imu_samples()
+    if meta.get("frames_stored"):
+        def frames():
+            return recording.frames(used_only=True)
+    elif meta.get("source") == "sim":
+        frames = _regenerated_frames(recording)
+    else:
+        raise ValueError(f"{folder / 'recording.json'}: frames_stored: a live session recorded without its "
+                         "frames cannot be replayed")
+    if meta.get("source") == "sim":
+        setup.truth = _sim_truth(meta)
+        setup.truth_offset_s = float(meta.get("clock_offset_s", 0.0))
+    board.step("prepare", DONE)
+    setup.events = lambda offset: _merge(frames(), imu)
+    return setup
+
+
+def _regenerated_frames(recording):
+    """The frames of a simulated recording rendered again from its seed, only those the run used."""
+    from ..sources import SimulatedClimb
+
+    sim = recording.meta["sim"]
+    offset = float(recording.meta.get("clock_offset_s", 0.0))
+    used = recording.frame_table[recording.frame_table["used"] == 1]
+    wanted = set(zip(used["camera"], used["index"].astype(int), used["origin_x"].astype(int),
+                     used["origin_y"].astype(int), strict=True))
+
+    def frames():
+        climb = SimulatedClimb(seconds=float(sim["seconds"]), seed=int(sim["seed"]),
+                               imu_rate_hz=float(sim["imu_rate_hz"]),
+                               outages={k: tuple(v) for k, v in sim.get("outages", {}).items()} or None)
+        for event in climb.events():
+            if hasattr(event, "camera") and (event.camera, event.index, *event.origin) in wanted:
+                yield dataclasses.replace(event, timestamp_s=event.timestamp_s + offset) if offset else event
+
+    return frames
+
+
+def _sim_truth(meta):
+    from ..sources import SimulatedClimb
+
+    sim = meta["sim"]
+    return SimulatedClimb(seconds=float(sim["seconds"]), seed=int(sim["seed"]),
+                          imu_rate_hz=float(sim["imu_rate_hz"]))
+
+
+def _merge(frames, imu):
+    """Frames and IMU samples in time order (each already in order)."""
+    counter = itertools.count()
+    return (event for _, _, event in heapq.merge(((f.timestamp_s, next(counter), f) for f in frames),
+                                                 ((s.timestamp_s, next(counter), s) for s in imu)))
+
+
+def _setup_cameras(session, board) -> Setup:
+    """Real cameras named in the session (``camera_ids``), calibrated as the session stores them."""
+    from ..sources.cameras import CameraSettings, CameraSource, CameraSpec
+    from .calibration import calibration_stage
+    from .session import load_session
+
+    if session is None:
+        raise ValueError("session: real cameras need a session naming them (track --session FILE)")
+    session = load_session(session) if isinstance(session, (str, Path)) else session
+    cameras = session.load_cameras()
+    missing = [c.name for c in cameras if c.name not in session.camera_ids]
+    if missing:
+        raise ValueError(f"{session.path}: camera_ids: no device named for camera {missing[0]!r}")
+    board.step("session", DONE, str(session.path))
+    board.step("calibration", RUNNING)
+    kept, masks, report = calibration_stage(session, cameras)
+    board.step("calibration", DONE if not report.left_out else ERROR,
+               f"left out: {', '.join(report.left_out)}" if report.left_out else "")
+    settings = session.camera_settings.get("tracking")
+    tracking = CameraSettings.from_dict(settings, where=f"{session.path}: camera_settings.tracking") \
+        if settings else None
+    specs = [CameraSpec(c.name, session.camera_ids[c.name], c.role, int(c.extra.get("rotation", 0)),
+                        tracking if c.role == "ir" else None) for c in kept]
+    source = CameraSource(specs)
+    board.step("prepare", DONE)
+    meta = {"source": "cameras", "created_by": "vreelab track"}
+    setup = Setup("cameras", [c for c in kept if c.role == "ir"], [c for c in kept if c.role == "rgb"], masks,
+                  report.volume_mm, session.threshold_dn, dict(session.tracker_ids), {}, {}, None,
+                  meta=meta, calibration=report.to_dict(), close=source.close)
+    setup.events = lambda offset: source.frames()
+    setup.meta["live"] = _live_meta(setup)
+    return setup
