@@ -189,7 +189,7 @@ def estimate_hand_pose(window_bgr: np.ndarray, skin=None, marker_px=None, valid=
     bx, by, bw, bh = cv2.boundingRect(component)
     crop = np.zeros((bh + 2, bw + 2), np.uint8)
     crop[1:-1, 1:-1] = component[by:by + bh, bx:bx + bw]
-    distance = cv2.distanceTransform(crop, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    distance = _distance_transform(crop)
     _, radius, _, (px, py) = cv2.minMaxLoc(distance)
     px, py = px + bx - 1, py + by - 1
     center = np.array([px, py], float)
@@ -307,7 +307,7 @@ def _palm_center(component):
     bx, by, bw, bh = cv2.boundingRect(component)
     crop = np.zeros((bh + 2, bw + 2), np.uint8)
     crop[1:-1, 1:-1] = component[by:by + bh, bx:bx + bw]
-    distance = cv2.distanceTransform(crop, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    distance = _distance_transform(crop)
     _, radius, _, (px, py) = cv2.minMaxLoc(distance)
     return np.array([px + bx - 1, py + by - 1], float), radius
 
@@ -408,8 +408,26 @@ def _valid_side(valid, side):
     if valid is None:
         return side
     inside = np.pad(valid & _circle(valid.shape), 1)
-    radius = cv2.minMaxLoc(cv2.distanceTransform(inside, cv2.DIST_L2, cv2.DIST_MASK_PRECISE))[1]
+    radius = cv2.minMaxLoc(_distance_transform(inside))[1]
     return max(1.0, min(float(side), 2.0 * radius))
+
+
+def _distance_transform(mask):
+    """Euclidean distance of each pixel of a (H, W) uint8 mask to the nearest zero pixel, px,
+    (H, W) float32; the same numbers for the same mask wherever it lies in memory.
+
+    OpenCV's precise transform (Felzenszwalb and Huttenlocher's exact squared distances)
+    takes the square root in a way that depends on the output buffer's alignment: a distance
+    comes out correctly rounded or one float32 step off, so ties for the largest distance
+    (the palm centre) fall one way or the other from run to run. The squared distances are
+    integers (below 2^19 for a window under ``MAX_WINDOW_PX``, where float32 squares of
+    these distances are within 0.1 of them): rounded and rooted again they are the correctly
+    rounded distances every time.
+    """
+    distance = cv2.distanceTransform(mask, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    np.multiply(distance, distance, out=distance)
+    np.rint(distance, out=distance)
+    return np.sqrt(distance, out=distance)
 
 
 def _arm_direction(component, center, marker):

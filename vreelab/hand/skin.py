@@ -137,11 +137,19 @@ class SkinModel:
         self._tables()
 
     def _tables(self):
-        """The lookup tables of :meth:`mahalanobis` and :meth:`classify`, from ``mean`` and ``cov``."""
+        """The whitening of :meth:`mahalanobis`, from ``mean`` and ``cov``; the lookup tables of
+        :meth:`classify` are built on its first call (a model that is only a step towards the
+        next one, as in :meth:`updated` followed by :meth:`with_confusers`, never needs them)."""
         # Whitening: z = W (x - mean), |z| is the Mahalanobis distance.
         W = np.linalg.cholesky(np.linalg.inv(self.cov)).T
         self._transform = np.hstack([W, -(W @ self.mean)[:, None]]).astype(np.float32)
-        self._lower, self._upper = self._luma_bounds()
+        self._bounds = None
+
+    def _luma_tables(self):
+        """The two tables of :meth:`_luma_bounds`, built once per model."""
+        if self._bounds is None:
+            self._bounds = self._luma_bounds()
+        return self._bounds
 
     def _luma_bounds(self):
         """Per chroma (Cr, Cb) the range of Y inside the model: two 256 x 256 lookup tables.
@@ -154,22 +162,31 @@ class SkinModel:
         gain = np.linalg.solve(cc, cov[1:, 0])  # regression of Y on chroma
         var_y = cov[0, 0] - cov[0, 1:] @ gain
         # Tables indexed [Cb, Cr], so that raveled they are indexed by Cb * 256 + Cr: the
-        # little-endian uint16 of a pixel's (Cr, Cb) bytes. Outer sums, not a 256 x 256 x 2 grid.
-        dr = (np.arange(256.0) - mean[1])[None, :]
-        db = (np.arange(256.0) - mean[2])[:, None]
-        (a, b), (_, c) = np.linalg.inv(cc)
-        chroma_m2 = a * dr * dr + 2 * b * dr * db + c * db * db
-        center = mean[0] + gain[0] * dr + gain[1] * db
-        half = np.sqrt(np.maximum(T ** 2 - chroma_m2, 0.0) * var_y)
-        inside = chroma_m2 < T ** 2
-        if self.confusers is not None:
-            skin_density = np.exp(-0.5 * chroma_m2) / (2 * np.pi * np.sqrt(np.linalg.det(cc)))
-            inside &= skin_density >= self.confusers.T
-        lower = np.where(inside, np.maximum(np.ceil(center - half), self.params.min_luma), 256)
-        upper = np.where(inside, np.floor(center + half), -1)
-        # Y never exceeds 255: an upper bound of 255 or more is 255; empty ranges stay empty.
-        return (np.clip(lower, 0, 256).astype(np.int16).ravel(),
-                np.clip(upper, -1, 255).astype(np.int16).ravel())
+        # little-endian uint16 of a pixel's (Cr, Cb) bytes. Only the chroma ellipse
+        # chroma_m2 < T^2 can hold skin; its bounding box is mean +- T sqrt(diag(cc)) (two
+        # cells more each side for rounding), and every cell outside it is an empty range.
+        r0, r1 = _ellipse_span(mean[1], T * np.sqrt(cc[0, 0]))
+        b0, b1 = _ellipse_span(mean[2], T * np.sqrt(cc[1, 1]))
+        lower = np.full((256, 256), 256, np.int16)
+        upper = np.full((256, 256), -1, np.int16)
+        if r0 < r1 and b0 < b1:
+            # Outer sums over the box, not a grid: cell by cell the same numbers as over all 256 x 256.
+            dr = (np.arange(r0, r1, dtype=float) - mean[1])[None, :]
+            db = (np.arange(b0, b1, dtype=float) - mean[2])[:, None]
+            (a, b), (_, c) = np.linalg.inv(cc)
+            chroma_m2 = a * dr * dr + 2 * b * dr * db + c * db * db
+            center = mean[0] + gain[0] * dr + gain[1] * db
+            half = np.sqrt(np.maximum(T ** 2 - chroma_m2, 0.0) * var_y)
+            inside = chroma_m2 < T ** 2
+            if self.confusers is not None:
+                skin_density = np.exp(-0.5 * chroma_m2) / (2 * np.pi * np.sqrt(np.linalg.det(cc)))
+                inside &= skin_density >= self.confusers.T[b0:b1, r0:r1]
+            box_lower = np.where(inside, np.maximum(np.ceil(center - half), self.params.min_luma), 256)
+            box_upper = np.where(inside, np.floor(center + half), -1)
+            # Y never exceeds 255: an upper bound of 255 or more is 255; empty ranges stay empty.
+            lower[b0:b1, r0:r1] = np.clip(box_lower, 0, 256)
+            upper[b0:b1, r0:r1] = np.clip(box_upper, -1, 255)
+        return lower.ravel(), upper.ravel()
 
     def _floor(self):
         return np.diag(np.asarray(self.params.min_std, float) ** 2)
@@ -225,8 +242,9 @@ class SkinModel:
             pixels = pixels[m2 >= p.min_confuser_distance ** 2]
         if len(pixels) < p.min_confuser_pixels:
             return self
-        counts = np.zeros((256, 256), np.float32)
-        np.add.at(counts, (pixels[:, 1], pixels[:, 2]), 1.0)
+        # Pixel counts per (Cr, Cb), exact in float32 (a window holds far fewer than 2^24 pixels).
+        index = pixels[:, 1].astype(np.intp) * 256 + pixels[:, 2]
+        counts = np.bincount(index, minlength=256 * 256).astype(np.float32).reshape(256, 256)
         counts = cv2.GaussianBlur(counts, (0, 0), p.confuser_blur_dn)
         counts /= counts.sum()
         density = counts if self.confusers is None else (1 - rate) * self.confusers + rate * counts
@@ -278,7 +296,10 @@ class SkinModel:
         """Mahalanobis distance to the model of (H, W, 3) or (N, 3) Y, Cr, Cb values."""
         values = np.asarray(ycrcb, np.float32)
         z = cv2.transform(values.reshape(-1, 1, 3), self._transform).reshape(values.shape)
-        return np.sqrt(np.sum(z * z, axis=-1))
+        z = z * z
+        # The sum over the last axis as numpy's reduction adds it, (z0 + z1) + z2, without its
+        # per-pixel overhead.
+        return np.sqrt((z[..., 0] + z[..., 1]) + z[..., 2])
 
     def classify(self, ycrcb: np.ndarray) -> np.ndarray:
         """Skin mask of an image in OpenCV's YCrCb order (H, W, 3) uint8 -> (H, W) uint8 0/1."""
@@ -289,7 +310,10 @@ class SkinModel:
             index = np.ndarray(ycrcb.shape[:2], "<u2", ycrcb, 1, (ycrcb.strides[0], 3))
         else:
             index = (ycrcb[..., 2].astype(np.int32) << 8) | ycrcb[..., 1]
-        return ((y >= self._lower.take(index)) & (y <= self._upper.take(index))).view(np.uint8)
+        lower, upper = self._luma_tables()
+        # One conversion of the index for both look-ups; the comparisons on a contiguous Y.
+        index, y = index.astype(np.intp), np.ascontiguousarray(y)
+        return ((y >= lower.take(index)) & (y <= upper.take(index))).view(np.uint8)
 
     def __repr__(self):
         std = np.round(np.sqrt(np.diag(self.cov)), 1).tolist()
@@ -404,7 +428,7 @@ def _border_pixels(ycrcb, valid, width_fraction):
     valid = _valid_mask(valid, ycrcb.shape)
     if valid is not None:
         ring &= valid
-    return ycrcb[ring > 0]
+    return _pixels_where(ycrcb, ring)
 
 
 def background_pixels(ycrcb, hand, palm_radius_px, valid=None) -> np.ndarray:
@@ -428,9 +452,26 @@ def background_pixels(ycrcb, hand, palm_radius_px, valid=None) -> np.ndarray:
         Y, Cr, Cb.
     """
     k = 2 * max(1, round(0.5 * palm_radius_px)) + 1
-    grown = cv2.dilate(hand, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
-    keep = (grown == 0) & (_circle(hand.shape[:2]) > 0)
+    keep = _circle(hand.shape[:2]).copy()
+    bx, by, bw, bh = cv2.boundingRect(hand)
+    if bw > 0:
+        # The grown hand reaches k // 2 px past the hand's bounding box: dilate that part only.
+        height, width = hand.shape[:2]
+        x0, y0 = max(bx - k // 2, 0), max(by - k // 2, 0)
+        x1, y1 = min(bx + bw + k // 2, width), min(by + bh + k // 2, height)
+        grown = cv2.dilate(hand[y0:y1, x0:x1], cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+        keep[y0:y1, x0:x1] &= grown == 0
     valid = _valid_mask(valid, ycrcb.shape)
     if valid is not None:
-        keep &= valid > 0
-    return ycrcb[keep]
+        keep &= valid
+    return _pixels_where(ycrcb, keep)
+
+
+def _pixels_where(ycrcb, mask):
+    """``ycrcb[mask > 0]`` (N, 3) in the same order, without boolean indexing's per-pixel cost."""
+    return np.compress(mask.ravel() > 0, ycrcb.reshape(-1, ycrcb.shape[-1]), axis=0)
+
+
+def _ellipse_span(center, half_width):
+    """The table cells [start, stop) of 0..255 within ``half_width`` (two cells more) of ``center``."""
+    return max(0, int(np.floor(center - half_width)) - 2), min(256, int(np.ceil(center + half_width)) + 3)
