@@ -189,7 +189,9 @@ class SimulatedClimb:
         progress : callable, optional
             ``progress(done, total)`` after each batch of frames.
         processes : int
-            Worker processes; 0 or 1 renders in this process.
+            Worker processes; 0 or 1 renders in this process. The workers are fresh interpreters
+            (``spawn``), which import the caller's main module: a script that calls this keeps
+            its work under ``if __name__ == "__main__":``.
         """
         if not isinstance(processes, (int, np.integer)) or processes < 0:
             raise ValueError(f"processes: expected a number of worker processes >= 0, got {processes!r}")
