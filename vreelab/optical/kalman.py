@@ -309,37 +309,36 @@ class MarkerFilter:
         self._pixel_R = params.pixel_noise_px**2 * np.eye(2)
         # The last stacked state and the last prediction from it: the tracker asks every filter
         # several questions (where, how far is this blob, update) about the same instant.
-        self._stacked = None  # (state objects, xs, Ps)
-        self._predicted = None  # (state objects, t, dt, (xs, Ps, mu))
+        self._stacked = None  # (state key, xs, Ps, the state's arrays)
+        self._predicted = None  # (state key, t, dt, (xs, Ps, mu), the state's arrays)
 
     # ------------------------------------------------------------------ state
     @property
     def initialized(self) -> bool:
         return self.t is not None
 
-    def _state_objects(self) -> tuple:
+    def _state_key(self) -> tuple:
         # Every update assigns new arrays (this class and filterpy alike), so the identity of the
-        # state's arrays tells whether it changed.
-        return (self.mu, *(a for kf in self.models for a in (kf.x, kf.P)))
-
-    @staticmethod
-    def _same(a, b) -> bool:
-        return len(a) == len(b) and all(x is y for x, y in zip(a, b, strict=True))
+        # state's arrays tells whether it changed; the cache holds the arrays, so no new array
+        # can take the id of a cached one.
+        return (id(self.mu), *(id(a) for kf in self.models for a in (kf.x, kf.P)))
 
     def _stack(self):
         """Model means (M, 6) and covariances (M, 6, 6) (not to be written to)."""
-        objects = self._state_objects()
-        if self._stacked is None or not self._same(self._stacked[0], objects):
+        key = self._state_key()
+        if self._stacked is None or self._stacked[0] != key:
             xs = np.ascontiguousarray([kf.x[:, 0] for kf in self.models], dtype=float)
             Ps = np.ascontiguousarray([kf.P for kf in self.models], dtype=float)
-            self._stacked = (objects, xs, Ps)
+            objects = (self.mu, *(a for kf in self.models for a in (kf.x, kf.P)))
+            self._stacked = (key, xs, Ps, objects)
         return self._stacked[1], self._stacked[2]
 
     def _set_models(self, xs, Ps, mu) -> None:
         for kf, x, P in zip(self.models, xs, Ps, strict=True):
             kf.x, kf.P = x[:, None], P
         self.mu = mu
-        self._stacked = (self._state_objects(), xs, Ps)
+        objects = (self.mu, *(a for kf in self.models for a in (kf.x, kf.P)))
+        self._stacked = (self._state_key(), xs, Ps, objects)
 
     @property
     def x(self) -> np.ndarray:
@@ -418,16 +417,16 @@ class MarkerFilter:
         xs, Ps = self._stack()
         if dt == 0.0:
             return xs, Ps, self.mu.copy()
-        objects = self._stacked[0]
+        key = self._stacked[0]
         cached = self._predicted
-        if cached is not None and cached[1] == self.t and cached[2] == dt and self._same(cached[0], objects):
+        if cached is not None and cached[0] == key and cached[1] == self.t and cached[2] == dt:
             return cached[3]
         # The mixing (P(model i then | model j now)), then each model's F x, F P F' + Q(dt):
         # transition_matrix and process_noise in one compiled call.
         p = self.params
         result = kernels.imm_propagate(xs, Ps, np.asarray(self.mu, float), dt, self._q,
                                        p.velocity_time_constant_s, p.mean_hold_s, p.mean_move_s)
-        self._predicted = (objects, self.t, dt, result)
+        self._predicted = (key, self.t, dt, result, self._stacked[3])  # holds the arrays: ids stay unique
         return result
 
     def _propagated(self, t: float):

@@ -33,8 +33,8 @@ import numpy as np
 
 from .._state import check_state
 from ..camera import exposure_start, exposure_time, frame_time
-from ..conventions import FLAGS, LOST, MEASURED
-from ._filter_kernels import project_point
+from ..conventions import FLAGS, LOST, MEASURED, PREDICTED
+from ._filter_kernels import pixel_distance, project_point
 from .blobs import detect_blobs
 from .correspondence import CorrespondenceParameters, correspond
 
@@ -264,11 +264,18 @@ class AsyncTracker:
     coarse_gate_px : float
         A blob farther than this from a limb's predicted pixel in that frame is not
         tested against it (the Mahalanobis gate is the real one; this only saves work).
+    output_period_s : float, optional
+        Output the limbs at a fixed rate instead of at every observation: every
+        ``output_period_s`` (half the frame period: the thesis' 60 Hz from 30 fps cameras) the
+        filters' prediction at that time, flagged ``M`` for a limb measured since the previous
+        output, ``P`` for one only predicted, ``L`` lost. An output is made once every
+        observation before its time has been processed, and before any after it, so it is the
+        prediction from exactly the observations up to then. ``output_times`` lists them.
     """
 
     def __init__(self, cameras, masks=None, params=None, allocator=None,
                  pool_window_s: float = 1.0 / 30.0, reorder_margin_s: float = 0.008,
-                 coarse_gate_px: float = 150.0, timer=None):
+                 coarse_gate_px: float = 150.0, timer=None, output_period_s: float | None = None):
         from .allocation import LimbAllocator
 
         self.cameras = {c.name: c for c in cameras}
@@ -286,6 +293,13 @@ class AsyncTracker:
         self._pending = []  # (t, camera name, uv (2,), frame key)
         self._pool = []  # unassigned observations: (t, camera name, uv)
         self._now = None
+        if output_period_s is not None and not (np.isfinite(output_period_s) and output_period_s > 0):
+            raise ValueError(f"output_period_s: expected a positive period in s, got {output_period_s!r}")
+        self.output_period_s = output_period_s
+        self.output_times = []
+        self._next_output = None
+        self._measured = set()  # limbs measured since the last fixed-rate output
+        self._ticks = []
 
     def update(self, frame):
         """One camera's frame; returns the outputs of the observations that became due.
@@ -293,7 +307,8 @@ class AsyncTracker:
         Returns
         -------
         list of TrackOutput
-            One per processed observation time at which a limb was measured.
+            One per processed observation time at which a limb was measured; with an
+            ``output_period_s``, the fixed-rate outputs whose time has been reached.
         """
         camera = self.cameras.get(frame.camera)
         if camera is None:
@@ -310,12 +325,12 @@ class AsyncTracker:
         horizon = start - self.reorder_margin_s
         due = [p for p in self._pending if p[0] <= horizon]
         self._pending = [p for p in self._pending if p[0] > horizon]
-        return self._process(due)
+        return self._results(self._process(due), horizon)
 
     def flush(self):
         """Process every observation still held (at the end of a recording)."""
         due, self._pending = self._pending, []
-        return self._process(due)
+        return self._results(self._process(due), self._now)
 
     def run(self, frames):
         outputs = []
@@ -336,13 +351,16 @@ class AsyncTracker:
         dict
             ``allocator`` (its ``state()``); ``pending``, the observations held back for time
             order, each ``[t, camera, [u, v], [camera, frame index]]``; ``pool``, the blobs
-            that fit no limb, each ``[t, camera, [u, v]]``; ``now``, the time reached, s (or None).
+            that fit no limb, each ``[t, camera, [u, v]]``; ``now``, the time reached, s (or None);
+            ``next_output``, the next fixed-rate output's time (or None), and ``measured``, the
+            limbs measured since the last one.
         """
         return {"allocator": self.allocator.state(),
                 "pending": [[float(t), name, [float(v) for v in uv], [key[0], int(key[1])]]
                             for t, name, uv, key in self._pending],
                 "pool": [[float(t), name, [float(v) for v in uv]] for t, name, uv in self._pool],
-                "now": None if self._now is None else float(self._now)}
+                "now": None if self._now is None else float(self._now),
+                "next_output": self._next_output, "measured": sorted(self._measured)}
 
     def from_state(self, state: dict) -> AsyncTracker:
         """Continue from a state of :meth:`state` (into a tracker with the same cameras and kind of
@@ -353,9 +371,40 @@ class AsyncTracker:
                          for t, name, uv, key in state["pending"]]
         self._pool = [(float(t), name, np.array(uv, float)) for t, name, uv in state["pool"]]
         self._now = None if state["now"] is None else float(state["now"])
+        # States saved before fixed-rate outputs existed have neither field.
+        next_output = state.get("next_output")
+        self._next_output = None if next_output is None else float(next_output)
+        self._measured = {int(k) for k in state.get("measured", ())}
         return self
 
     # --- internals ---------------------------------------------------------------
+
+    def _results(self, outputs, reached):
+        """What update and flush return: the observations' outputs, or the fixed-rate ones up to
+        ``reached`` (every observation up to then processed)."""
+        if self.output_period_s is None:
+            return outputs
+        if reached is not None:
+            self._outputs_until(reached, inclusive=True)
+        ticks, self._ticks = self._ticks, []
+        return ticks
+
+    def _outputs_until(self, t, inclusive=False):
+        """The fixed-rate outputs before ``t`` (or at it), into ``self._ticks``."""
+        if self.output_period_s is None:
+            return
+        if self._next_output is None:
+            self._next_output = float(t)
+        while self._next_output < t or (inclusive and self._next_output == t):
+            tick = self._next_output
+            out = self.allocator.peek(max(tick, self.allocator.t or tick))
+            flags = tuple(FLAGS[LOST] if a.track_state == LOST else
+                          FLAGS[MEASURED] if k in self._measured else FLAGS[PREDICTED]
+                          for k, a in enumerate(out))
+            self._ticks.append(TrackOutput(tick, np.array([a.position for a in out]), flags))
+            self.output_times.append(tick)
+            self._measured = set()
+            self._next_output = tick + self.output_period_s
 
     def _process(self, due):
         outputs = []
@@ -364,6 +413,7 @@ class AsyncTracker:
         used_by_frame = defaultdict(set)
         near = {}  # (frame, limb) -> the limb's predicted pixel in that frame, a coarse gate
         for t, name, uv, key in due:
+            self._outputs_until(t)
             camera = self.cameras[name]
             t = max(t, self._now or t)
             self._now = t
@@ -380,14 +430,18 @@ class AsyncTracker:
                     if predicted is None or limb in used_by_frame[key] or not \
                             math.hypot(uv[0] - predicted[0], uv[1] - predicted[1]) <= self.coarse_gate_px:
                         continue
-                    # The nearest limb within the gate that this frame has not measured yet.
-                    distance = f.mahalanobis_pixel(t, camera, uv)
+                    # The nearest limb within the gate that this frame has not measured yet
+                    # (f.mahalanobis_pixel without its checks of t and uv: both are the tracker's).
+                    xs, Ps, _ = f._model_predictions(t)
+                    distance = pixel_distance(camera.K, camera.dist, camera.R, camera.t, xs, Ps, uv,
+                                              f._pixel_R)
                     if distance <= gate and distance < best_distance:
                         best, best_distance = limb, distance
                 if best is not None:
                     used = filters[best].update_pixel(t, camera, uv, gate=False)
                     if used:
                         used_by_frame[key].add(best)
+                        self._measured.add(best)
                         self.allocator.t = t
                         outputs.append(self._measured_output(t, best))
                         continue
@@ -419,6 +473,7 @@ class AsyncTracker:
         with self.timer.time("allocation"):
             allocations = self.allocator.update(t, found.points)
         taken = {int(a.point_index) for a in allocations if a.point_index >= 0}
+        self._measured.update(k for k, a in enumerate(allocations) if a.point_index >= 0)
         if not taken:
             return []
         # Blobs of the points that started or re-found a limb leave the pool.
