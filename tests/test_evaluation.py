@@ -34,3 +34,23 @@ def test_resting_jitter_table(tmp_path):
     integer = table[table.centroid == "integer"].iloc[0]
     assert integer.max_distinct_values <= 6 and weighted.max_distinct_values > 10
     assert weighted.error_rms_mm < integer.error_rms_mm
+
+
+def test_live_benchmark_counts_every_frame_set_and_stage():
+    result = load_script("bench_live").tracker_section(seconds=0.5, seed=1)
+    rows = {(r["tracker"], r["what"]): r for r in result["rows"]}
+    stages = {"blobs", "correspondence", "allocation", "kalman"}
+    for tracker in ("async", "paired"):
+        assert {w for t, w in rows if t == tracker} == {"frame set"} | {f"stage {s}" for s in stages}
+        for row in (r for (t, _), r in rows.items() if t == tracker):
+            assert 0 < row["p50_ms"] <= row["p99_ms"]
+            assert np.isclose(row["mean_of_period"] * result["period_ms"], row["mean_ms_per_set"])
+    # every frame is detected once: per frame by the asynchronous tracker, per set by the paired one
+    assert rows[("async", "stage blobs")]["calls"] == result["frames"]
+    assert rows[("async", "frame set")]["calls"] == result["frames"] // 4
+    assert rows[("paired", "stage blobs")]["calls"] == rows[("paired", "frame set")]["calls"] \
+        == result["frame_sets"]
+    # the sets' cost contains its stages'
+    for tracker in ("async", "paired"):
+        stage_sum = sum(rows[(tracker, f"stage {s}")]["mean_ms_per_set"] for s in stages)
+        assert stage_sum <= rows[(tracker, "frame set")]["mean_ms_per_set"]
