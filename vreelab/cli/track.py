@@ -46,7 +46,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args):
-    from ..live.track import track
+    from ..live import track
 
     source = args.source
     if source not in ("sim", "cameras") and not Path(source).is_dir():

@@ -1,6 +1,6 @@
 """The live loop: the VreeTracker on one host, from the sources to the game engine (thesis 4.2, 5.2, 6.3).
 
-``track`` (:func:`track`) composes it: the session (``session``), the calibration stage
+``system`` (:func:`track`) composes it: the session (``session``), the calibration stage
 (``calibration``: extrinsics from the wall board, ROI, interference mask), the loop (``loop``: events
 in time order through an ordered list of stages, real time or lockstep on one clock, ``clock``),
 the stages (``position``: the optical tracker to the ``Pos:`` streams; ``hand``: hand pose of both
@@ -34,7 +34,7 @@ from .position import POSITION_STREAMS, PositionStage
 from .session import Session, check_session, load_session, new_session, save_session
 from .summary import summarize
 from .timing import StageTimer
-from .track import track
+from .system import track
 
 __all__ = [
     "HAND_STREAMS",

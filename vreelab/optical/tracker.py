@@ -321,8 +321,12 @@ class AsyncTracker:
         for t, uv in zip(times, blobs.xy, strict=True):
             self._pending.append((float(t), frame.camera, uv, key))
         self._pending.sort(key=lambda item: item[0])
-        # Timestamps jitter, so a later frame may still bring slightly earlier blobs: hold a margin.
-        horizon = start - self.reorder_margin_s
+        # Frames arrive in the order of their host timestamps, and each camera's lag behind its
+        # exposure differs (its clock offset and delivery delay): any camera's next frame started
+        # its exposure after ``exposure_start(that camera, now)``, so observations before the
+        # earliest of these are complete. Timestamps jitter too: hold a margin.
+        horizon = min(start, *(exposure_start(c, frame.timestamp_s) for c in self.camera_list)) \
+            - self.reorder_margin_s
         due = [p for p in self._pending if p[0] <= horizon]
         self._pending = [p for p in self._pending if p[0] > horizon]
         return self._results(self._process(due), horizon)
