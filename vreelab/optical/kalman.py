@@ -321,7 +321,8 @@ class MarkerFilter:
         # Every update assigns new arrays (this class and filterpy alike), so the identity of the
         # state's arrays tells whether it changed; the cache holds the arrays, so no new array
         # can take the id of a cached one.
-        return (id(self.mu), *(id(a) for kf in self.models for a in (kf.x, kf.P)))
+        hold, move = self.models  # the two of MODELS, spelled out: this runs for every question
+        return id(self.mu), id(hold.x), id(hold.P), id(move.x), id(move.P)
 
     def _stack(self):
         """Model means (M, 6) and covariances (M, 6, 6) (not to be written to)."""
@@ -467,7 +468,7 @@ class MarkerFilter:
     def _output(position, covariance, track_state):
         if track_state == LOST:
             return np.full(3, np.nan), np.full((3, 3), np.nan)
-        return np.array(position, float), np.array(covariance, float)
+        return position, covariance  # parts of a fresh combination: the caller's to keep
 
     # --------------------------------------------------------------- gating
     def innovation_covariance(self, t: float, R=None) -> np.ndarray:
