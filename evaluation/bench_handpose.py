@@ -10,6 +10,12 @@ wide), it prints, measured round-robin in one run:
   ``skimage.morphology`` opening and closing, ``scipy.ndimage.label`` and
   ``distance_transform_edt``, ``skimage.morphology.skeletonize``); goal: ours at
   least 5x faster;
+* the cost per window of each, and of :meth:`vreelab.hand.HandPoseEstimator.update` as the
+  live loop calls it (calibrated skin model, expected palm radius, model updates), as a
+  fraction of the RGB frame period (two hands at 30 fps fit one core below 0.5);
+* with ``--against DIR`` (a checkout of another version, e.g. ``git worktree add DIR REV``),
+  the same timings of that version and of this one, alternating in child processes in the
+  same run, and their ratios (the other version / this one);
 * the sustained rate per hand with both hands on one core (goal: at least the
   camera's 30 fps);
 * the live component (:class:`vreelab.live.hand.HandPoseWorker`, one per hand) in
@@ -18,16 +24,20 @@ wide), it prints, measured round-robin in one run:
   percentile overall and per minute (it must not grow), frames processed and
   dropped.
 
-Usage: ``python evaluation/bench_handpose.py [--repeats N] [--seconds S]``;
-``VREELAB_QUICK=1`` runs fewer repeats and a 10 s session.
+Usage: ``python evaluation/bench_handpose.py [--repeats N] [--seconds S] [--against DIR]
+[--rounds R]``; ``VREELAB_QUICK=1`` runs fewer repeats and a 10 s session.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
+import sys
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -46,12 +56,13 @@ from vreelab.hand import (
     seed_skin_model,
 )
 from vreelab.hand.pose import _fingertips
-from vreelab.live import HandPoseWorker, hand_pose_stage
 from vreelab.sim.hand import HandMotion, HandRenderer
+from vreelab.sim.params import SimParameters
 from vreelab.sim.wall import build_cameras
-from vreelab.sources import Frame
 
 DISTANCE_MM = 2500.0
+FRAME_PERIOD_MS = 1e3 * SimParameters().camera.frame_period_s  # the RGB camera's, Table 5.1
+ESTIMATOR = "HandPoseEstimator.update (live)"
 
 
 def hand_at_distance(camera, side, tone, distance_mm=DISTANCE_MM):
@@ -124,8 +135,50 @@ def time_methods(methods, windows, repeats):
     return {name: float(np.median(t)) for name, t in times.items()}
 
 
+def timed_variants(cameras, motions, n_windows, repeats):
+    """Median ms per window of each variant on the left hand's windows, and those windows."""
+    frames = rendered_windows(cameras["left"], motions["left"], n_windows, fps=n_windows / 4.0)
+    windows = [(w["image"], w["marker_px"]) for w in frames]
+    palm_px = {id(w["image"]): w["palm_px"] for w in frames}
+    model = first_window_model(cameras["left"], frames[0])
+    calibration = calibration_window(cameras["left"], HandRenderer(cameras["left"], seed=0), motions["left"])
+    estimator = HandPoseEstimator()
+    estimator.calibrate(calibration["image"], calibration["center"], calibration["radius"])
+    methods = {
+        "vreelab, fixed thresholds": lambda w, m: estimate_hand_pose(w, SkinThresholds(), m),
+        "vreelab, self-calibrating": lambda w, m: estimate_hand_pose(w, model, m, cut_at_wrist=True),
+        ESTIMATOR: lambda w, m: estimator.update(w, m, expected_palm_radius_px=palm_px[id(w)]),
+        "skimage + scipy, plain": plain_hand_pose,
+    }
+    return time_methods(methods, windows, repeats), frames
+
+
+def compare_versions(other: Path, args):
+    """:func:`timed_variants` of this tree and of ``other``, alternating child processes."""
+    here = Path(__file__).resolve().parents[1]
+    runs = {"this": [], "other": []}
+    for _ in range(args.rounds):
+        for name, root in (("this", here), ("other", other)):
+            env = {**os.environ, "PYTHONPATH": str(root)}
+            out = subprocess.run([sys.executable, __file__, "--timing-json", "--repeats", str(args.repeats),
+                                  "--windows", str(args.windows)], env=env, check=True,
+                                 capture_output=True, text=True).stdout
+            runs[name].append(json.loads(out.strip().splitlines()[-1]))
+    print(f"this tree against {other}: {args.rounds} alternating rounds of {args.windows} windows x "
+          f"{args.repeats} repeats, ms per window (median over rounds), "
+          f"frame period {FRAME_PERIOD_MS:.1f} ms")
+    for variant in runs["this"][0]:
+        this = float(np.median([r[variant] for r in runs["this"]]))
+        before = float(np.median([r[variant] for r in runs["other"]]))
+        print(f"  {variant:34s} other {before:7.2f} ({before / FRAME_PERIOD_MS:5.3f} of a frame)   "
+              f"this {this:7.2f} ({this / FRAME_PERIOD_MS:5.3f})   other / this = {before / this:4.2f}x")
+
+
 def live_session(cameras, motions, seconds, fps=30.0):
     """Both hands in real time through one worker each; latencies (s) with their capture times."""
+    from vreelab.live import HandPoseWorker, hand_pose_stage
+    from vreelab.sources import Frame
+
     cycle = round(HandMotion().period_s * fps)
     frames = {side: rendered_windows(cameras[side], motions[side], cycle, fps, margin_px=40)
               for side in motions}
@@ -164,28 +217,36 @@ def main(argv=None):
     parser.add_argument("--seconds", type=float, default=10.0 if quick else 600.0,
                         help="length of the real-time session, s (default 600; quick 10)")
     parser.add_argument("--windows", type=int, default=20 if quick else 60)
+    parser.add_argument("--against", type=Path,
+                        help="a checkout of another version: time it and this tree side by side")
+    parser.add_argument("--rounds", type=int, default=2 if quick else 3,
+                        help="alternating rounds of --against (default 3; quick 2)")
+    parser.add_argument("--timing-json", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
     cameras = {c.camera.name.split("-")[0]: c.camera for c in build_cameras(seed=0) if c.camera.role == "rgb"}
     motions = {side: hand_at_distance(cameras[side], side, tone=5) for side in ("left", "right")}
-    frames = rendered_windows(cameras["left"], motions["left"], args.windows, fps=args.windows / 4.0)
-    windows = [(w["image"], w["marker_px"]) for w in frames]
+    if args.timing_json:
+        print(json.dumps(timed_variants(cameras, motions, args.windows, args.repeats)[0]))
+        return
+    if args.against is not None:
+        compare_versions(args.against.resolve(), args)
+    ms, frames = timed_variants(cameras, motions, args.windows, args.repeats)
     side_px = frames[0]["image"].shape[1]
+    windows = [(w["image"], w["marker_px"]) for w in frames]
     model = first_window_model(cameras["left"], frames[0])
-    methods = {
-        "vreelab, fixed thresholds": lambda w, m: estimate_hand_pose(w, SkinThresholds(), m),
-        "vreelab, self-calibrating": lambda w, m: estimate_hand_pose(w, model, m, cut_at_wrist=True),
-        "skimage + scipy, plain": plain_hand_pose,
-    }
-    ms = time_methods(methods, windows, args.repeats)
     print(f"hand-pose windows of {side_px} x {side_px} px (C920, hand at {DISTANCE_MM / 1000:g} m), "
-          f"{len(windows)} windows x {args.repeats} repeats, OpenCV threads: {cv2.getNumThreads()}")
+          f"{len(windows)} windows x {args.repeats} repeats, OpenCV threads: {cv2.getNumThreads()}, "
+          f"frame period {FRAME_PERIOD_MS:.1f} ms")
     plain = ms["skimage + scipy, plain"]
     for name, value in ms.items():
-        print(f"  {name:28s} {value:7.2f} ms/window   plain / this = {plain / value:5.1f}x")
+        print(f"  {name:34s} {value:7.2f} ms/window = {value / FRAME_PERIOD_MS:5.3f} of a frame   "
+              f"plain / this = {plain / value:5.1f}x")
     ours = ms["vreelab, self-calibrating"]
     print(f"  goal: ours at least 5x faster than plain: {plain / ours:.1f}x "
           f"({'met' if plain / ours >= 5 else 'not met'})")
+    both = 2 * ms[ESTIMATOR] / FRAME_PERIOD_MS
+    print(f"  both hands at {1e3 / FRAME_PERIOD_MS:g} fps through {ESTIMATOR}: {both:.2f} of a core")
     # Sustained: both hands on one core, one window each per camera frame.
     estimator = HandPoseEstimator()
     estimator.model = model

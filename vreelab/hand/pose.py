@@ -295,10 +295,15 @@ def hand_component(mask, anchor, min_area):
     big[0] = False
     if not big[1:].any():
         return None
-    ys, xs = np.nonzero(big[labels])
-    nearest = np.argmin((xs + bx - anchor[0]) ** 2 + (ys + by - anchor[1]) ** 2)
+    # The squared distance of every pixel of a large segment to the anchor, the first smallest
+    # in row-major order (the same numbers, row and column terms summed per pixel).
+    dx2 = (np.arange(bx, bx + bw) - anchor[0]) ** 2
+    dy2 = (np.arange(by, by + bh) - anchor[1]) ** 2
+    distance2 = np.add.outer(dy2, dx2)
+    distance2[~big[labels]] = np.inf
+    nearest = np.unravel_index(np.argmin(distance2), distance2.shape)
     component = np.zeros_like(mask)
-    component[by:by + bh, bx:bx + bw] = labels == labels[ys[nearest], xs[nearest]]
+    component[by:by + bh, bx:bx + bw] = labels == labels[nearest]
     return component
 
 
@@ -384,10 +389,17 @@ def _passes_through(component, valid=None, inside_fraction=0.9):
         return False
     reach = max(3, round(0.02 * np.pi * min(shape)))
     k = reach | 1
-    joined = cv2.dilate(hits, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+    # The joined contacts reach k // 2 px past the contacts' bounding box: dilate and label
+    # that part only. Its corner at even coordinates keeps OpenCV's labels in the same order
+    # (its labelling scans blocks of 2 x 2 px).
+    bx, by, bw, bh = cv2.boundingRect(hits)
+    x0, y0 = max(bx - k // 2, 0) & ~1, max(by - k // 2, 0) & ~1
+    x1, y1 = min(bx + bw + k // 2, shape[1]), min(by + bh + k // 2, shape[0])
+    joined = cv2.dilate(hits[y0:y1, x0:x1], cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
     n, labels = cv2.connectedComponents(joined, connectivity=8)
-    ys, xs = np.nonzero(hits)
+    ys, xs = np.nonzero(hits[y0:y1, x0:x1])
     label = labels[ys, xs]
+    ys, xs = ys + y0, xs + x0
     # A contact's length, px: the segment lies on the band's inner part (about 1-2 px wide).
     lengths = np.bincount(label, minlength=n) / 1.5
     centres = [np.array([xs[label == i].mean(), ys[label == i].mean()]) for i in range(1, n)

@@ -235,7 +235,7 @@ class SkinModel:
         rate = p.confuser_update_rate if rate is None else float(rate)
         pixels = np.asarray(ycrcb_pixels, np.uint8).reshape(-1, 3)
         # The Gaussian alone decides (not :meth:`classify`, which already rejects known confusers).
-        pixels = pixels[self.mahalanobis(pixels) < p.max_mahalanobis]
+        pixels = np.compress(self.mahalanobis(pixels) < p.max_mahalanobis, pixels, axis=0)
         if len(pixels):
             d = pixels[:, 1:].astype(float) - self.mean[1:]
             m2 = np.einsum("ni,ij,nj->n", d, np.linalg.inv(self.cov[1:, 1:]), d)
@@ -380,7 +380,7 @@ def seed_pixels(ycrcb: np.ndarray, center_px, radius_px: float) -> np.ndarray:
     """The pixels (N, 3) Y, Cr, Cb of a disc of the window, to learn the skin colour from."""
     disc = np.zeros(ycrcb.shape[:2], np.uint8)
     cv2.circle(disc, (round(center_px[0]), round(center_px[1])), max(1, round(radius_px)), 1, -1)
-    return ycrcb[disc > 0]
+    return _pixels_where(ycrcb, disc)
 
 
 def seed_skin_model(window_bgr, center_px=None, radius_px=None,
