@@ -3,6 +3,7 @@ truth and the receiver's own sockets; camera outages; recording and replay; the 
 
 import io
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -49,10 +50,7 @@ def live_run(tmp_path_factory):
     with Receiver(base_port=base, on_message=collect) as receiver:
         result = track("sim", seconds=SECONDS, lockstep=True, seed=3, base_port=base, record=folder,
                        outages=OUTAGE, hook=hook)
-        receiver.drain = None
-        import time
-
-        time.sleep(0.3)
+        time.sleep(0.3)  # the last datagrams on their way
         summary = receiver.summary()
     return {"result": result, "arrived": arrived, "summary": summary, "base": base, "folder": folder,
             "signals": signals}
@@ -154,8 +152,6 @@ def test_output_streams_move_with_the_base_port():
     outputs = OutputStreams(LockstepClock(), base_port=base, sinks=[lambda *row: rows.append(row)])
     with Receiver(base_port=base) as receiver:
         seq = outputs.send("pos/left_foot", 1.25, xyz=(1.0, 2.0, 3.5), flag="M")
-        import time
-
         time.sleep(0.2)
         latest = receiver.latest("pos/left_foot")
     outputs.close()

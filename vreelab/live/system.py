@@ -259,7 +259,7 @@ def _setup_sim(seconds, seed, session, outages, lockstep, board, prepare_progres
     board.step("prepare", DONE)
     magnetometer = {climb.tracker_ids[limb]: (cal.hard_iron, cal.soft_iron)
                     for limb, cal in climb.magnetometer_calibrations.items()}
-    meta = {"source": "sim", "created_by": "vreelab track",
+    meta = {"source": "sim", "created_by": "vreelab track", "markers": list(climb.marker_names),
             "sim": {"scene": "climber", "seconds": climb.seconds, "seed": int(seed),
                     "imu_rate_hz": climb.imu_rate_hz,
                     "outages": {k: list(v) for k, v in (outages or {}).items()},

@@ -332,16 +332,18 @@ def read_recording(folder) -> Recording:
     names = {c.name for c in cameras}
     frame_table = _read_table(folder / "frames.csv", _FRAME_COLUMNS, text=("camera", "path"))
     for column, default in (("origin_x", 0), ("origin_y", 0), ("used", 1)):
-        if column not in frame_table.columns:
+        if column not in frame_table.columns or not len(frame_table):
             frame_table[column] = default
-        elif not pd.api.types.is_numeric_dtype(frame_table[column]) or not np.all(np.isfinite(frame_table[column])):
+        elif not pd.api.types.is_numeric_dtype(frame_table[column]) \
+                or not np.all(np.isfinite(frame_table[column])):
             raise ValueError(f"{folder / 'frames.csv'}: column {column!r}: expected finite numbers")
     frame_table["path"] = frame_table["path"].fillna("").astype(str)
     unknown = sorted(set(frame_table["camera"]) - names)
     if unknown:
         raise ValueError(f"{folder / 'frames.csv'}: camera: {unknown} not in cameras.json")
     truth_frames = truth_markers = None
-    if meta["source"] == "sim":
+    if meta["source"] == "sim" and (meta["version"] == 1 or (folder / "truth").is_dir()):
+        # Version 2 may leave the truth out: a simulated session is rendered again from its seed.
         markers = meta.get("markers")
         if not isinstance(markers, list):
             raise ValueError(f"{meta_path}: markers: missing (expected a list of names)")
@@ -355,7 +357,9 @@ def read_recording(folder) -> Recording:
 
 def _read_table(path: Path, columns, text=("camera", "path", "readout")) -> pd.DataFrame:
     try:
-        table = pd.read_csv(path, float_precision="round_trip", keep_default_na=False, na_values={c: [""] for c in columns if c not in text})
+        # pandas 3 parses decimals exactly (the shortest repr of a float reads back to it).
+        table = pd.read_csv(path, keep_default_na=False,
+                            na_values={c: [""] for c in columns if c not in text})
     except FileNotFoundError:
         raise ValueError(f"{path}: missing") from None
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
@@ -365,6 +369,8 @@ def _read_table(path: Path, columns, text=("camera", "path", "readout")) -> pd.D
         raise ValueError(f"{path}: column {missing[0]!r} missing")
     numeric = [c for c in columns if c not in text]
     for column in numeric:
-        if not pd.api.types.is_numeric_dtype(table[column]) or not np.all(np.isfinite(table[column])):
+        if not len(table):
+            table[column] = table[column].astype(float)  # no rows: nothing to check
+        elif not pd.api.types.is_numeric_dtype(table[column]) or not np.all(np.isfinite(table[column])):
             raise ValueError(f"{path}: column {column!r}: expected finite numbers")
     return table
