@@ -124,14 +124,15 @@ def plain_hand_pose(window_bgr, marker_px, thresholds=None, params=None):
 
 
 def time_methods(methods, windows, repeats):
-    """Median ms per window of each method, round-robin over the repeats."""
+    """Median ms per window of each method, round-robin over the repeats (the process's CPU time:
+    one thread, so its cost, less disturbed by other processes on the host than the wall clock)."""
     times = {name: [] for name in methods}
     for _ in range(repeats):
         for name, method in methods.items():
-            start = time.perf_counter()
+            start = time.process_time()
             for window, marker in windows:
                 method(window, marker)
-            times[name].append((time.perf_counter() - start) / len(windows) * 1e3)
+            times[name].append((time.process_time() - start) / len(windows) * 1e3)
     return {name: float(np.median(t)) for name, t in times.items()}
 
 

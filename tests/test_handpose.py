@@ -708,3 +708,70 @@ def test_hand_tone_is_a_monk_skin_tone(tone):
 def test_hand_openness_is_finite():
     with pytest.raises(ValueError, match="openness"):
         replace(HandMotion().at(0.0), openness=float("nan"))
+
+
+# ---------------------------------------------------------------- exact shortcuts of the hot path
+
+def _full_grid_luma_bounds(model):
+    """The luma range of every (Cb, Cr) cell of a model, over the whole 256 x 256 grid."""
+    cov, mean, T = model.cov, model.mean, model.params.max_mahalanobis
+    cc = cov[1:, 1:]
+    gain = np.linalg.solve(cc, cov[1:, 0])
+    var_y = cov[0, 0] - cov[0, 1:] @ gain
+    dr = (np.arange(256.0) - mean[1])[None, :]
+    db = (np.arange(256.0) - mean[2])[:, None]
+    (a, b), (_, c) = np.linalg.inv(cc)
+    chroma_m2 = a * dr * dr + 2 * b * dr * db + c * db * db
+    center = mean[0] + gain[0] * dr + gain[1] * db
+    half = np.sqrt(np.maximum(T ** 2 - chroma_m2, 0.0) * var_y)
+    inside = chroma_m2 < T ** 2
+    if model.confusers is not None:
+        inside &= np.exp(-0.5 * chroma_m2) / (2 * np.pi * np.sqrt(np.linalg.det(cc))) >= model.confusers.T
+    lower = np.where(inside, np.maximum(np.ceil(center - half), model.params.min_luma), 256)
+    upper = np.where(inside, np.floor(center + half), -1)
+    return np.clip(lower, 0, 256).ravel(), np.clip(upper, -1, 255).ravel()
+
+
+def test_skin_tables_over_the_chroma_box_equal_the_full_grid():
+    rng = np.random.default_rng(5)
+    for trial in range(40):
+        # Models near the grid's corners too, where the box is cut at 0 or 255.
+        mean = rng.uniform([30, -10, -10], [230, 265, 265])
+        A = rng.normal(size=(3, 3)) * rng.uniform(0.5, 30, 3)
+        confusers = None
+        if trial % 2:
+            confusers = rng.random((256, 256)).astype(np.float32) ** 8
+            confusers /= confusers.sum()
+        model = SkinModel(mean, A @ A.T, confusers=confusers)
+        lower, upper = model._luma_tables()
+        expected_lower, expected_upper = _full_grid_luma_bounds(model)
+        np.testing.assert_array_equal(lower, expected_lower)
+        np.testing.assert_array_equal(upper, expected_upper)
+        # classify agrees with the Gaussian (float64) away from its boundary
+        pixels = rng.integers(0, 256, (4000, 3)).astype(np.uint8)
+        d = pixels.astype(float) - model.mean
+        m = np.sqrt(np.einsum("ni,ij,nj->n", d, np.linalg.inv(model.cov), d))
+        accepted = model.classify(pixels[None])[0] > 0
+        clear = np.abs(m - model.params.max_mahalanobis) > 1e-3
+        expected = (m < model.params.max_mahalanobis) & (pixels[:, 0] >= model.params.min_luma)
+        if confusers is None:
+            np.testing.assert_array_equal(accepted[clear], expected[clear])
+        else:
+            assert not np.any(accepted & ~expected & clear)
+
+
+def test_distance_transform_is_the_correctly_rounded_distance_wherever_it_lies():
+    from vreelab.hand.pose import _distance_transform
+    mask = np.zeros((70, 90), np.uint8)
+    cv2.circle(mask, (40, 35), 25, 1, -1)
+    cv2.rectangle(mask, (5, 30), (85, 40), 1, -1)
+    # Brute force: the squared distance to the nearest zero pixel, rooted in float32.
+    zy, zx = np.nonzero(mask == 0)
+    yy, xx = np.mgrid[:70, :90]
+    d2 = np.min((yy[..., None] - zy) ** 2 + (xx[..., None] - zx) ** 2, axis=-1)
+    expected = np.sqrt(d2.astype(np.float32))
+    for offset in range(0, 16):
+        buffer = np.zeros(mask.size + 16, np.uint8)
+        shifted = buffer[offset:offset + mask.size].reshape(mask.shape)
+        shifted[:] = mask
+        np.testing.assert_array_equal(_distance_transform(shifted), expected)
