@@ -60,8 +60,10 @@ def project_point(K, dist, R, t, point):  # pragma: no cover - compiled
     yc = R[1, 0] * point[0] + R[1, 1] * point[1] + R[1, 2] * point[2] + t[1]
     zc = R[2, 0] * point[0] + R[2, 1] * point[1] + R[2, 2] * point[2] + t[2]
     if not zc > 0:
-        uv[:] = np.nan
-        jac[:] = np.nan
+        for k in range(2):
+            uv[k] = np.nan
+            for i in range(3):
+                jac[k, i] = np.nan
         return uv, jac
     inv_z = 1.0 / zc
     x = xc * inv_z
@@ -165,11 +167,13 @@ def imm_propagate(xs, Ps, mu, dt, q, tau, mean_hold_s, mean_move_s):  # pragma: 
         for i in range(m):
             weight[i] = switch[i, j] * mu[i] / max(c[j], 1e-300)
         # mixed initial condition of model j: a moment-matched mixture
-        x0[:] = 0.0
+        for k in range(6):
+            x0[k] = 0.0
+            for r in range(6):
+                P0[k, r] = 0.0
         for i in range(m):
             for k in range(6):
                 x0[k] += weight[i] * xs[i, k]
-        P0[:, :] = 0.0
         for i in range(m):
             for r in range(6):
                 d_r = xs[i, r] - x0[r]
@@ -240,7 +244,7 @@ def pixel_distance(K, dist, R, t, xs, Ps, uv, R_px):  # pragma: no cover - compi
     best = np.inf
     for j in range(len(xs)):
         y, S, _ = _innovation(K, dist, R, t, xs[j], Ps[j], uv, R_px)
-        if not (np.isfinite(y[0]) and np.isfinite(y[1])):
+        if not (math.isfinite(y[0]) and math.isfinite(y[1])):
             continue
         det = S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]
         d2 = (S[1, 1] * y[0] * y[0] - (S[0, 1] + S[1, 0]) * y[0] * y[1] + S[0, 0] * y[1] * y[1]) / det
@@ -259,7 +263,7 @@ def pixel_update(K, dist, R, t, xs, Ps, mu, uv, R_px):  # pragma: no cover - com
         Joseph form ``(I - K H) P (I - K H)' + K R K'``.
     mu : ndarray of shape (M,)
     ok : bool
-        False (and the inputs returned) if a model's prediction lies behind the camera.
+        False (and copies of the inputs returned) if a model's prediction lies behind the camera.
     """
     m = len(mu)
     out_x = xs.copy()
@@ -267,8 +271,8 @@ def pixel_update(K, dist, R, t, xs, Ps, mu, uv, R_px):  # pragma: no cover - com
     log_likelihood = np.empty(m)
     for j in range(m):
         y, S, J = _innovation(K, dist, R, t, xs[j], Ps[j], uv, R_px)
-        if not (np.isfinite(y[0]) and np.isfinite(y[1])):
-            return xs, Ps, mu, False
+        if not (math.isfinite(y[0]) and math.isfinite(y[1])):
+            return out_x, out_P, mu.copy(), False
         P = Ps[j]
         det = S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]
         Si = np.empty((2, 2))
@@ -281,13 +285,42 @@ def pixel_update(K, dist, R, t, xs, Ps, mu, uv, R_px):  # pragma: no cover - com
             for a in range(2):
                 for c in range(3):
                     PHt[r, a] += P[r, c] * J[a, c]
-        gain = PHt @ Si
+        gain = np.empty((6, 2))
+        for r in range(6):
+            for a in range(2):
+                gain[r, a] = PHt[r, 0] * Si[0, a] + PHt[r, 1] * Si[1, a]
         for r in range(6):
             out_x[j, r] = xs[j, r] + gain[r, 0] * y[0] + gain[r, 1] * y[1]
-        I_KH = np.eye(6)
+        I_KH = np.zeros((6, 6))
         for r in range(6):
+            I_KH[r, r] = 1.0
             for c in range(3):
                 I_KH[r, c] -= gain[r, 0] * J[0, c] + gain[r, 1] * J[1, c]
-        out_P[j] = I_KH @ P @ I_KH.T + gain @ R_px @ gain.T
-    w = mu * np.exp(log_likelihood - log_likelihood.max())
-    return out_x, out_P, w / w.sum(), True
+        # Joseph form (I - K H) P (I - K H)' + K R K' (hand-written products: no BLAS to compile)
+        A = np.zeros((6, 6))
+        for r in range(6):
+            for c in range(6):
+                acc = 0.0
+                for k in range(6):
+                    acc += I_KH[r, k] * P[k, c]
+                A[r, c] = acc
+        for r in range(6):
+            for c in range(6):
+                acc = 0.0
+                for k in range(6):
+                    acc += A[r, k] * I_KH[c, k]
+                for a in range(2):
+                    for b in range(2):
+                        acc += gain[r, a] * R_px[a, b] * gain[c, b]
+                out_P[j, r, c] = acc
+    top = log_likelihood[0]
+    for j in range(1, m):
+        top = max(top, log_likelihood[j])
+    w = np.empty(m)
+    total = 0.0
+    for j in range(m):
+        w[j] = mu[j] * math.exp(log_likelihood[j] - top)
+        total += w[j]
+    for j in range(m):
+        w[j] /= total
+    return out_x, out_P, w, True

@@ -14,6 +14,8 @@ Cameras are passed as stacked arrays: ``K`` (C, 3, 3), ``dist`` (C, 5), ``R`` (C
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -66,24 +68,94 @@ def undistort(K, dist, uv):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def _residuals(K, dist, R, t, uv, seen, point, jac_out):  # pragma: no cover - compiled
-    """Cost (sum of squared pixel residuals) and the views projecting finitely; fills jac_out
-    (C, 2, 3) and returns the residuals (C, 2)."""
-    n_cam = len(K)
-    res = np.zeros((n_cam, 2))
+def _solve_3x3(a, b):  # pragma: no cover - compiled
+    """x with a x = b for a (3, 3) by its adjugate (a here is symmetric positive definite)."""
+    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
+    inv = np.empty((3, 3))
+    inv[0, 0], inv[1, 0], inv[2, 0] = c00 / det, c01 / det, c02 / det
+    inv[0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) / det
+    inv[1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) / det
+    inv[2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) / det
+    inv[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) / det
+    inv[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) / det
+    inv[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) / det
+    x = np.empty(3)
+    for i in range(3):
+        x[i] = inv[i, 0] * b[0] + inv[i, 1] * b[1] + inv[i, 2] * b[2]
+    return x
+
+
+@njit(cache=True, nogil=True)
+def _null_vector(a):  # pragma: no cover - compiled
+    """Unit vector h (4,) minimising |a h| for a (R, 4): the eigenvector of a'a with the smallest
+    eigenvalue, by cyclic Jacobi rotations (the SVD's last right singular vector; hand-written, so
+    that no LAPACK binding has to be compiled)."""
+    m = np.zeros((4, 4))
+    for r in range(a.shape[0]):
+        for i in range(4):
+            for j in range(4):
+                m[i, j] += a[r, i] * a[r, j]
+    v = np.eye(4)
+    for _ in range(50):
+        off = 0.0
+        for i in range(4):
+            for j in range(i + 1, 4):
+                off += m[i, j] * m[i, j]
+        if off < 1e-30 * (m[0, 0] ** 2 + m[1, 1] ** 2 + m[2, 2] ** 2 + m[3, 3] ** 2):
+            break
+        for p in range(3):
+            for q in range(p + 1, 4):
+                if m[p, q] == 0.0:
+                    continue
+                theta = (m[q, q] - m[p, p]) / (2.0 * m[p, q])
+                t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                c = 1.0 / math.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(4):  # m <- m J (columns p, q)
+                    mkp, mkq = m[k, p], m[k, q]
+                    m[k, p], m[k, q] = c * mkp - s * mkq, s * mkp + c * mkq
+                for k in range(4):  # m <- J' m (rows p, q)
+                    mpk, mqk = m[p, k], m[q, k]
+                    m[p, k], m[q, k] = c * mpk - s * mqk, s * mpk + c * mqk
+                for k in range(4):
+                    vkp, vkq = v[k, p], v[k, q]
+                    v[k, p], v[k, q] = c * vkp - s * vkq, s * vkp + c * vkq
+    smallest = 0
+    for i in range(1, 4):
+        if m[i, i] < m[smallest, smallest]:
+            smallest = i
+    return v[:, smallest].copy()
+
+
+@njit(cache=True, nogil=True)
+def _residuals(K, dist, R, t, uv, seen, point, jac, res):  # pragma: no cover - compiled
+    """Sum of squared pixel residuals at ``point`` and the count of views projecting finitely;
+    fills ``res`` (C, 2) with the residuals and ``jac`` (C, 2, 3) with their Jacobians (zero
+    where a camera does not see the point or it lies behind it)."""
+    cost = 0.0
     views = 0
-    for c in range(n_cam):
-        jac_out[c] = 0.0
+    for c in range(len(K)):
+        res[c, 0] = 0.0
+        res[c, 1] = 0.0
+        for k in range(2):
+            for i in range(3):
+                jac[c, k, i] = 0.0
         if not seen[c]:
             continue
         proj, J = project_point(K[c], dist[c], R[c], t[c], point)
-        if not (np.isfinite(proj[0]) and np.isfinite(proj[1])):
+        if not (math.isfinite(proj[0]) and math.isfinite(proj[1])):
             continue
         res[c, 0] = proj[0] - uv[c, 0]
         res[c, 1] = proj[1] - uv[c, 1]
-        jac_out[c] = J
+        cost += res[c, 0] ** 2 + res[c, 1] ** 2
+        for k in range(2):
+            for i in range(3):
+                jac[c, k, i] = J[k, i]
         views += 1
-    return res, views
+    return cost, views
 
 
 @njit(cache=True, nogil=True)
@@ -114,15 +186,20 @@ def triangulate(K, dist, R, t, shift, scale, uv, max_iterations):  # pragma: no 
     jac = np.zeros((n_cam, 2, 3))
     jac_new = np.zeros((n_cam, 2, 3))
     p = np.empty((3, 4))
+    res = np.zeros((n_cam, 2))
+    res_new = np.zeros((n_cam, 2))
+    candidate = np.empty(3)
     for n in range(n_pts):
         n_views = 0
         for c in range(n_cam):
-            seen[c] = np.isfinite(uv[c, n, 0]) and np.isfinite(uv[c, n, 1])
+            seen[c] = math.isfinite(uv[c, n, 0]) and math.isfinite(uv[c, n, 1])
             n_views += seen[c]
         if n_views < 2:
             continue
         # Linear estimate: DLT on undistorted coordinates of the conditioned point (X - shift) / scale.
-        a[:] = 0.0
+        for r in range(2 * n_cam):
+            for s in range(4):
+                a[r, s] = 0.0
         for c in range(n_cam):
             if not seen[c]:
                 continue
@@ -135,21 +212,20 @@ def triangulate(K, dist, R, t, shift, scale, uv, max_iterations):  # pragma: no 
                 a[2 * c, s] = x * p[2, s] - p[0, s]
                 a[2 * c + 1, s] = y * p[2, s] - p[1, s]
             for row in (2 * c, 2 * c + 1):  # equilibrated: each view weighs alike regardless of depth
-                norm = np.sqrt(np.sum(a[row] ** 2))
+                norm = math.sqrt(a[row, 0] ** 2 + a[row, 1] ** 2 + a[row, 2] ** 2 + a[row, 3] ** 2)
                 if norm > 0:
-                    a[row] /= norm
-        _, _, vt = np.linalg.svd(a)
-        h = vt[3]
+                    for s in range(4):
+                        a[row, s] /= norm
+        h = _null_vector(a)
         point = np.empty(3)
         for r in range(3):
             point[r] = h[r] / h[3] * scale + shift[r]
-        if not (np.isfinite(point[0]) and np.isfinite(point[1]) and np.isfinite(point[2])):
+        if not (math.isfinite(point[0]) and math.isfinite(point[1]) and math.isfinite(point[2])):
             continue
         # Levenberg-Marquardt on the pixel reprojection error.
         damping = 1e-3
         for _ in range(max_iterations):
-            res, _ = _residuals(K, dist, R, t, uv[:, n], seen, point, jac)
-            cost = np.sum(res**2)
+            cost, _ = _residuals(K, dist, R, t, uv[:, n], seen, point, jac, res)
             jtj = np.zeros((3, 3))
             jtr = np.zeros(3)
             for c in range(n_cam):
@@ -161,22 +237,26 @@ def triangulate(K, dist, R, t, shift, scale, uv, max_iterations):  # pragma: no 
             lhs = jtj.copy()
             for i in range(3):
                 lhs[i, i] += damping * (jtj[i, i] + 1e-12)
-            step = -np.linalg.solve(lhs, jtr)
-            candidate = point + step
-            res_new, views_new = _residuals(K, dist, R, t, uv[:, n], seen, candidate, jac_new)
-            cost_new = np.sum(res_new**2)
+            step = _solve_3x3(lhs, jtr)
+            for i in range(3):
+                step[i] = -step[i]
+            for i in range(3):
+                candidate[i] = point[i] + step[i]
+            cost_new, views_new = _residuals(K, dist, R, t, uv[:, n], seen, candidate, jac_new, res_new)
             # A step that loses a view (the point moved behind a camera) is never better.
-            if np.isfinite(cost_new) and cost_new <= cost and views_new == n_views:
-                point = candidate
+            if math.isfinite(cost_new) and cost_new <= cost and views_new == n_views:
+                for i in range(3):
+                    point[i] = candidate[i]
                 damping *= 0.1
             else:
                 damping *= 10.0
             # Gauss-Newton converges quadratically here: after a step of 1e-7 mm the next is ~1e-14.
-            if np.sqrt(np.sum(step**2)) <= 1e-7 or damping > 1e8:
+            if math.sqrt(step[0] ** 2 + step[1] ** 2 + step[2] ** 2) <= 1e-7 or damping > 1e8:
                 break
-        points[n] = point
+        for i in range(3):
+            points[n, i] = point[i]
         for c in range(n_cam):
             if seen[c]:
                 proj, _ = project_point(K[c], dist[c], R[c], t[c], point)
-                errors[c, n] = np.sqrt((proj[0] - uv[c, n, 0]) ** 2 + (proj[1] - uv[c, n, 1]) ** 2)
+                errors[c, n] = math.sqrt((proj[0] - uv[c, n, 0]) ** 2 + (proj[1] - uv[c, n, 1]) ** 2)
     return points, errors
