@@ -265,6 +265,10 @@ class Move:
     peak_speed_mm_s: float
 
 
+#: Half the step of the central differences of :meth:`Climber.marker_velocities`, s.
+_VELOCITY_STEP_S = 1e-4
+
+
 def _min_jerk(tau):
     """Minimum-jerk position profile s(tau) on [0, 1] (Flash & Hogan 1985)."""
     return tau**3 * (10.0 + tau * (-15.0 + 6.0 * tau))
@@ -696,24 +700,56 @@ class Climber:
         continuously differentiable (minimum-jerk pieces that start and end at
         rest), so the error stays below about 0.01 mm/s.
         """
-        h = 1e-4
-        times = np.asarray(t, float)
-        return (self.marker_positions(times + h) - self.marker_positions(times - h)) / (2.0 * h)
+        return self.markers_and_velocities(t)[1]
 
-    def joints(self, t: float) -> dict[str, np.ndarray]:
-        """Joint centres at time t (s), each ndarray of shape (3,), mm.
+    def markers_and_velocities(self, t):
+        """:meth:`marker_positions` and :meth:`marker_velocities` at time(s) t, from one pass.
+
+        Parameters
+        ----------
+        t : float or array_like of shape (T,)
+            s.
+
+        Returns
+        -------
+        positions : ndarray of shape (4, 3) for a scalar t, else (T, 4, 3), mm
+        velocities : ndarray shaped like ``positions``, mm/s
+        """
+        times = np.asarray(t, float)
+        if times.ndim > 1:
+            raise ValueError("t must be a scalar or a 1-D array of times in s")
+        flat = np.atleast_1d(times)
+        n = len(flat)
+        markers = self.marker_positions(np.concatenate([flat, flat + _VELOCITY_STEP_S,
+                                                        flat - _VELOCITY_STEP_S]))
+        velocities = (markers[n:2 * n] - markers[2 * n:]) / (2.0 * _VELOCITY_STEP_S)
+        if times.ndim == 0:
+            return markers[0], velocities[0]
+        return markers[:n], velocities
+
+    def joints(self, t) -> dict[str, np.ndarray]:
+        """Joint centres at time(s) t.
 
         Keys: ``pelvis`` (midway between the hip joints), ``neck`` (midway
         between the shoulder joints), ``head`` (its centre), and per side
         (``left_``/``right_``) ``shoulder``, ``elbow``, ``wrist``, ``grip`` (the
         hand's contact point), ``hip``, ``knee``, ``ankle``, ``toe`` (the foot's
         contact point).
+
+        Parameters
+        ----------
+        t : float or array_like of shape (T,)
+            s.
+
+        Returns
+        -------
+        dict of str -> ndarray of shape (3,) for a scalar t, else (T, 3), mm, world frame.
         """
         times = np.asarray(t, float)
-        if times.ndim != 0:
-            raise ValueError("t must be a scalar time in s")
-        joints, _ = self._pose(*self._state(times.reshape(1)))
-        return {name: value[0] for name, value in joints.items()}
+        if times.ndim > 1:
+            raise ValueError("t must be a scalar or a 1-D array of times in s")
+        joints, _ = self._pose(*self._state(np.atleast_1d(times)))
+        return {name: value[0] for name, value in joints.items()} if times.ndim == 0 else joints
 
     def solids(self, t: float) -> Solids:
         """The body at time t (s) as capsules and a head sphere (see :class:`Solids`).
@@ -723,19 +759,34 @@ class Climber:
         torso_depth_mm deep), then per side ``upper_arm``, ``forearm``, ``hand``
         (wrist to grip), ``thigh``, ``shank``, ``foot`` (heel to toe).
         """
-        return self.solids_and_markers(t)[0]
-
-    def solids_and_markers(self, t: float):
-        """:meth:`solids` and :meth:`marker_positions` (4, 3) at time t (s), from one pose."""
         times = np.asarray(t, float)
         if times.ndim != 0:
             raise ValueError("t must be a scalar time in s")
-        q, contacts = self._state(times.reshape(1))
+        return self.solids_and_markers(t)[0]
+
+    def solids_and_markers(self, t):
+        """:meth:`solids` and :meth:`marker_positions` at time(s) t (s), from one pose.
+
+        Parameters
+        ----------
+        t : float or array_like of shape (T,)
+            s. An array of times gives the same values as one call per time, in one pass.
+
+        Returns
+        -------
+        solids : Solids, or list of T Solids
+        markers : ndarray of shape (4, 3), or (T, 4, 3), mm
+        """
+        times = np.asarray(t, float)
+        if times.ndim > 1:
+            raise ValueError("t must be a scalar or a 1-D array of times in s")
+        q, contacts = self._state(np.atleast_1d(times))
         joints, markers = self._pose(q, contacts)
-        return self._solids(q[0], {name: value[0] for name, value in joints.items()}), markers[0]
+        solids = self._solids(q, joints)
+        return (solids[0], markers[0]) if times.ndim == 0 else (solids, markers)
 
     def _solids(self, q, j):
-        """The solids of body state q (3,) with joints j (name -> (3,))."""
+        """The solids (list of T) of body states q (T, 3) with joints j (name -> (T, 3))."""
         dims = self.dimensions
         _, _, right = self._frame(q)
         side = dims.torso_offset_mm * right
@@ -756,8 +807,10 @@ class Climber:
                 b += [j[f"{s}_knee"], j[f"{s}_ankle"], toe + self._foot[i]["toe"]]
                 radius += [dims.thigh_radius_mm, dims.shank_radius_mm, dims.foot_radius_mm]
                 names += [f"{s}_thigh", f"{s}_shank", f"{s}_foot"]
-        return Solids(np.array(a), np.array(b), np.array(radius), j["head"][None, :].copy(),
-                      np.array([dims.head_radius_mm]), tuple(names), ("head",))
+        a, b, head = np.stack(a, axis=1), np.stack(b, axis=1), j["head"][:, None, :].copy()
+        radius, head_radius = np.array(radius), np.array([dims.head_radius_mm])
+        names = tuple(names)
+        return [Solids(a[k], b[k], radius, head[k], head_radius, names, ("head",)) for k in range(len(q))]
 
 
 # ------------------------------------------------------------------ occlusion

@@ -460,25 +460,33 @@ class HandMotion:
                          self.tone, self.sleeve)
 
 
-def climber_hands(climber, t: float, tones=(3, 3), sleeve: int = 0, grip_speed_mm_s: float = 150.0):
+def climber_hands(climber, t, tones=(3, 3), sleeve: int = 0, grip_speed_mm_s: float = 150.0):
     """Both hands of the simulated climber at time t (s), keyed ``"left"``, ``"right"``.
 
     The wrist, elbow and grip joints and the wrist markers come from the climber;
     a hand on its hold grips (closed) and opens as it travels to the next one
     (openness rises with the marker's speed, assumed: fully open at twice
-    ``grip_speed_mm_s``).
+    ``grip_speed_mm_s``). Times t of shape (T,) give a list of T such dicts, from
+    one pass over the climber's pose, equal to one call per time.
     """
-    joints = climber.joints(t)
-    markers = climber.marker_positions(t)
-    velocities = climber.marker_velocities(t)
-    out = {}
-    for k, (side, index) in enumerate((("left", 0), ("right", 2))):
-        wrist = joints[f"{side}_wrist"]
-        axis = _unit(joints[f"{side}_grip"] - wrist)
-        marker = markers[index]
-        dorsal = _unit(marker - wrist)
-        speed = float(np.linalg.norm(velocities[index]))
-        openness = float(np.clip(speed / (2 * grip_speed_mm_s), 0.0, 1.0))
-        out[side] = HandState(wrist, joints[f"{side}_elbow"], axis, dorsal, openness, marker,
-                              velocities[index], side, int(tones[k]), sleeve)
-    return out
+    times = np.asarray(t, float)
+    if times.ndim > 1:
+        raise ValueError("t must be a scalar or a 1-D array of times in s")
+    flat = np.atleast_1d(times)
+    n = len(flat)
+    joints = climber.joints(flat)
+    markers, velocities = climber.markers_and_velocities(flat)
+    out = []
+    for k in range(n):
+        hands = {}
+        for j, (side, index) in enumerate((("left", 0), ("right", 2))):
+            wrist = joints[f"{side}_wrist"][k]
+            axis = _unit(joints[f"{side}_grip"][k] - wrist)
+            marker = markers[k, index]
+            dorsal = _unit(marker - wrist)
+            speed = float(np.linalg.norm(velocities[k, index]))
+            openness = float(np.clip(speed / (2 * grip_speed_mm_s), 0.0, 1.0))
+            hands[side] = HandState(wrist, joints[f"{side}_elbow"][k], axis, dorsal, openness, marker,
+                                    velocities[k, index], side, int(tones[j]), sleeve)
+        out.append(hands)
+    return out[0] if times.ndim == 0 else out

@@ -60,6 +60,7 @@ class IRRenderer:
         self.camera = sim_camera.camera
         self.params = params
         self.interference = tuple(interference)
+        self._spot_cache = {}  # spot index -> (y0, x0, distances px, signal of a steady spot)
         self._seeds = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
         self.rng = np.random.default_rng(self._seeds)
         width, height = self.camera.image_size
@@ -123,20 +124,65 @@ class IRRenderer:
             frame[y0:y0 + h, x0:x0 + w] = block
         return self._finish(frame)
 
+    def render_layers_many(self, exposure_starts_s, marker_positions=None, visible=None,
+                           exposure_s: float | None = None, frame_keys=None):
+        """:meth:`render_layers` of many frames, the scene's motion asked twice for all of them.
+
+        Parameters
+        ----------
+        exposure_starts_s : array_like of shape (F,)
+            s, as ``exposure_start_s`` of :meth:`render`.
+        marker_positions : callable, optional
+            As for :meth:`render`; called with all frames' times at once (twice).
+        visible : array_like of bool (F, M), optional
+        exposure_s : float, optional
+        frame_keys : sequence of F int, optional
+            Each frame's key (see :meth:`render`).
+
+        Returns
+        -------
+        list of F layers, each equal to :meth:`render_layers`' of that frame.
+        """
+        starts = [float(t) for t in np.asarray(exposure_starts_s, float).reshape(-1)]
+        keys = [None] * len(starts) if frame_keys is None else list(frame_keys)
+        exposure = self.params.camera.exposure_s if exposure_s is None else exposure_s
+        if marker_positions is None or not starts:
+            return [self._draw(t0, None, None, exposure_s, key)[1]
+                    for t0, key in zip(starts, keys, strict=True)]
+        coarse_times = np.stack([self._coarse_times(t0, exposure) for t0 in starts])  # (F, 9)
+        coarse = np.asarray(marker_positions(coarse_times.ravel()), float)
+        coarse = coarse.reshape(*coarse_times.shape, *coarse.shape[1:])
+        plans = [self._marker_boxes(t0, coarse[k], None if visible is None else visible[k], exposure)
+                 for k, t0 in enumerate(starts)]
+        every = np.concatenate([times.ravel() for _, _, times in plans])
+        positions = np.asarray(marker_positions(every), float) if len(every) else None
+        out, at = [], 0
+        for t0, key, (boxes, lines, times) in zip(starts, keys, plans, strict=True):
+            patches = []
+            if boxes:
+                mine = positions[at:at + times.size]
+                at += times.size
+                patches = self._marker_signals(boxes, lines, times, mine)
+            out.append(self._draw_patches(t0, patches, key)[1])
+        return out
+
     def _draw(self, exposure_start_s, marker_positions, visible, exposure_s, frame_key):
         """The frame before compression and its layers (see :meth:`render_layers`)."""
+        exposure = self.params.camera.exposure_s if exposure_s is None else exposure_s
+        patches = []
+        if marker_positions is not None:
+            patches = self._marker_patches(exposure_start_s, marker_positions, visible, exposure)
+        return self._draw_patches(exposure_start_s, patches, frame_key)
+
+    def _draw_patches(self, exposure_start_s, marker_patches, frame_key):
+        """The frame and its layers with the interference spots and the given marker patches."""
         width, height = self.camera.image_size
         rng = self.rng if frame_key is None else np.random.default_rng(np.random.SeedSequence(
             self._seeds.entropy, spawn_key=(*self._seeds.spawn_key, int(frame_key))))
         oy, ox = rng.integers(0, 2 * _BANK_PAD, 2)
         frame = self._bank[oy:oy + height, ox:ox + width].copy()
-        exposure = self.params.camera.exposure_s if exposure_s is None else exposure_s
-        patches = []
-        for spot in self.interference:
-            patches.append(self._static_spot_patch(frame, spot, exposure_start_s))
-        if marker_positions is not None:
-            patches.extend(self._marker_patches(frame, exposure_start_s, marker_positions,
-                                                visible, exposure))
+        patches = [self._static_spot_patch(k, exposure_start_s) for k in range(len(self.interference))]
+        patches.extend(marker_patches)
         written = []
         for y0, x0, signal in patches:
             self._add_signal(frame, y0, x0, signal, rng)
@@ -154,14 +200,46 @@ class IRRenderer:
 
     # --- spots ---------------------------------------------------------------------
 
-    def _marker_patches(self, frame, t0, marker_positions, visible, exposure):
-        camera, sim_camera, optics = self.camera, self.sim_camera, self.params.marker
-        width, height = camera.image_size
+    def _marker_patches(self, t0, marker_positions, visible, exposure):
+        coarse = np.asarray(marker_positions(self._coarse_times(t0, exposure)), float)
+        boxes, lines, times = self._marker_boxes(t0, coarse, visible, exposure)
+        if not boxes:
+            return []
+        positions = np.asarray(marker_positions(times.ravel()), float)
+        return self._marker_signals(boxes, lines, times, positions)
+
+    def _coarse_times(self, t0, exposure):
+        """Times (9,) s spanning the frame's readout and exposure (where the patches must reach)."""
+        sim_camera = self.sim_camera
+        width, height = self.camera.image_size
         n_lines = height if sim_camera.readout == "rows" else width
         readout_span = (n_lines - 1) * sim_camera.line_time_s
-        # Where the marker is over the whole frame: the patch must hold all of it.
-        coarse_t = t0 + np.linspace(0.0, readout_span + exposure, 9)
-        coarse = np.asarray(marker_positions(coarse_t), float)
+        return t0 + np.linspace(0.0, readout_span + exposure, 9)
+
+    def _marker_boxes(self, t0, coarse, visible, exposure):
+        """The patches and the line times the markers must be drawn at.
+
+        Parameters
+        ----------
+        t0 : float
+            s, exposure start of the first line.
+        coarse : ndarray of shape (9, M, 3)
+            Marker positions at :meth:`_coarse_times`, mm.
+        visible : array_like of bool (M,) or None
+        exposure : float
+            s.
+
+        Returns
+        -------
+        boxes : list of (m, (y0, y1, x0, x1))
+            Marker index and its patch, px.
+        lines : ndarray of shape (L,), int
+            Every readout line any patch holds, sorted.
+        times : ndarray of shape (L, S)
+            Exposure sub-step times of those lines, s, S motion sub-steps per line.
+        """
+        camera, sim_camera, optics = self.camera, self.sim_camera, self.params.marker
+        width, height = camera.image_size
         n_markers = coarse.shape[1]
         visible = np.ones(n_markers, bool) if visible is None else np.asarray(visible, bool)
         boxes = []
@@ -184,17 +262,21 @@ class IRRenderer:
             if x1 <= x0 or y1 <= y0:
                 continue
             boxes.append((m, (y0, y1, x0, x1)))
+        substeps = max(1, int(optics.motion_substeps)) if exposure > 0 else 1
         if not boxes:
-            return []
+            return boxes, np.zeros(0, int), np.zeros((0, substeps))
         # One call for every line time that any patch needs (the scene's motion is the cost).
         line_sets = [sim_camera.line_range(y0, y1, x0, x1) for _, (y0, y1, x0, x1) in boxes]
         all_lines = np.unique(np.concatenate(line_sets))
-        substeps = max(1, int(optics.motion_substeps)) if exposure > 0 else 1
         offsets = (np.arange(substeps) + 0.5) / substeps * exposure
         times = t0 + all_lines[:, None] * sim_camera.line_time_s + offsets[None, :]  # (L, S)
-        positions = np.asarray(marker_positions(times.ravel()), float).reshape(
-            len(all_lines), substeps, n_markers, 3)
-        return [(box[0], box[2], self._draw_marker(positions[:, :, m], all_lines, box, focal))
+        return boxes, all_lines, times
+
+    def _marker_signals(self, boxes, lines, times, positions):
+        """The patches (y0, x0, signal) of :meth:`_marker_boxes`' boxes; positions (L * S, M, 3) mm."""
+        focal = 0.5 * (self.camera.K[0, 0] + self.camera.K[1, 1])
+        positions = positions.reshape(*times.shape, positions.shape[1], 3)
+        return [(box[0], box[2], self._draw_marker(positions[:, :, m], lines, box, focal))
                 for m, box in boxes]
 
     def _draw_marker(self, positions, all_lines, box, focal):
@@ -219,21 +301,31 @@ class IRRenderer:
         signal = spot_profile(rho, r, optics.psf_sigma_px, optics.level_dn).mean(axis=-1)
         return np.nan_to_num(signal).astype(np.float32)
 
-    def _static_spot_patch(self, frame, spot, t0):
-        height, width = frame.shape
-        x, y = spot.center_px
-        reach = spot.radius_px + 4 * self.params.marker.psf_sigma_px + 2
-        x0, x1 = max(int(x - reach), 0), min(int(x + reach) + 2, width)
-        y0, y1 = max(int(y - reach), 0), min(int(y + reach) + 2, height)
-        rows, cols = np.mgrid[y0:y1, x0:x1]
+    def _static_spot_patch(self, k, t0):
+        """Interference spot k's patch (y0, x0, signal) at time t0, s."""
+        spot = self.interference[k]
+        width, height = self.camera.image_size
+        cached = self._spot_cache.get(k)
+        if cached is None:
+            x, y = spot.center_px
+            reach = spot.radius_px + 4 * self.params.marker.psf_sigma_px + 2
+            x0, x1 = max(int(x - reach), 0), min(int(x + reach) + 2, width)
+            y0, y1 = max(int(y - reach), 0), min(int(y + reach) + 2, height)
+            rows, cols = np.mgrid[y0:y1, x0:x1]
+            cached = (y0, x0, np.hypot(cols - x, rows - y), None)
+            self._spot_cache[k] = cached
+        y0, x0, rho, fixed = cached
+        if fixed is not None:
+            return y0, x0, fixed
         level = spot.level_dn
         if spot.flicker:
             depth = self.params.interference.flicker_depth
             hz = self.params.interference.flicker_hz
             level = level * (1 - depth * 0.5 * (1 + np.cos(2 * np.pi * hz * t0)))
-        signal = spot_profile(np.hypot(cols - x, rows - y), spot.radius_px,
-                              self.params.marker.psf_sigma_px, level)
-        return y0, x0, signal.astype(np.float32)
+        signal = spot_profile(rho, spot.radius_px, self.params.marker.psf_sigma_px, level).astype(np.float32)
+        if not spot.flicker:  # a steady spot is the same in every frame
+            self._spot_cache[k] = (y0, x0, rho, signal)
+        return y0, x0, signal
 
     def _add_signal(self, frame, y0, x0, signal, rng):
         h, w = signal.shape

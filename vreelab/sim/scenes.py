@@ -49,11 +49,13 @@ class Scene:
         ``positions(t)``, t of shape (T,) s -> (T, M, 3) world mm; None without markers.
     occlusion : callable or None
         ``occlusion(t, viewpoints)`` with viewpoints (C, 3) mm -> (C, M) bool, True where a
-        marker is hidden from that camera centre at time t.
+        marker is hidden from that camera centre at time t; t of shape (T,) gives (T, C, M)
+        in one pass.
     climber : object or None
         The climber of the ``climber`` scene (its solids and joints, for drawing).
     hands : callable or None
-        ``hands(t)``, t a scalar s -> dict ``"left"``/``"right"`` -> HandState.
+        ``hands(t)``, t a scalar s -> dict ``"left"``/``"right"`` -> HandState (the climber's
+        also takes t of shape (T,) and gives a list of T such dicts).
     """
 
     name: str
@@ -84,13 +86,17 @@ def build_scene(name: str, params: SimParameters | None = None, seconds: float =
         climber = Climber(duration_s=max(float(seconds), 1.0), seed=seed)
 
         def occlusion(t, viewpoints):
-            solids, markers = climber.solids_and_markers(float(t))
-            return occluded(solids, markers, np.asarray(viewpoints, float))
+            viewpoints = np.asarray(viewpoints, float)
+            solids, markers = climber.solids_and_markers(np.asarray(t, float))
+            if np.ndim(t) == 0:
+                return occluded(solids, markers, viewpoints)
+            return np.array([occluded(s, m, viewpoints) for s, m in zip(solids, markers, strict=True)],
+                            bool).reshape(len(solids), len(viewpoints), len(LIMBS))
 
         from .hand import climber_hands
 
         return Scene(name, "markers", LIMBS, climber.marker_positions, occlusion,
-                     climber, hands=lambda t: climber_hands(climber, float(t)))
+                     climber, hands=lambda t: climber_hands(climber, np.asarray(t, float)))
     if name in ("checkerboard", "wall-board"):
         return Scene(name, "board")
     if name == "empty":

@@ -403,7 +403,7 @@ def _render_task(climb, task):
     """Compact renders [(index, value)] of one task (kind, camera, indices)."""
     kind, name, indices = task
     if kind == "ir":
-        return [(i, climb.wall.frame_layers(name, i)) for i in indices]
+        return list(zip(indices, climb.wall.frame_layers_many(name, indices), strict=True))
     return [(i, [{k: v for k, v in w.items() if k != "truth"} for w in climb._render_rgb(name, i)])
             for i in indices]
 

@@ -217,6 +217,19 @@ class SimulatedWall:
         return self.renderers[camera].render_layers(
             start, self.scene.positions, self._visible(sim_camera, start), self._exposure(), frame_key=index)
 
+    def frame_layers_many(self, camera: str, indices) -> list:
+        """:meth:`frame_layers` of the frames ``indices`` (sequence of int) of ``camera``, equal to
+        one call per frame; the scene's motion and occlusion are evaluated for all at once."""
+        sim_camera = self._sim_camera(camera)
+        if self.scene.kind == "board":
+            raise ValueError(f"scene: {self.scene.name!r} frames have no compact form "
+                             "(a board fills the image)")
+        indices = [int(i) for i in indices]
+        starts = self.schedules[camera].exposure_start_s[indices]
+        return self.renderers[camera].render_layers_many(
+            starts, self.scene.positions, self._visible_many(sim_camera, starts), self._exposure(),
+            frame_keys=indices)
+
     def compose_frame(self, camera: str, index: int, layers) -> Frame:
         """The frame of :meth:`frame_layers`' ``layers`` (equal to :meth:`render_frame`'s)."""
         self._sim_camera(camera)
@@ -248,6 +261,15 @@ class SimulatedWall:
         mid = start + 0.5 * (self.params.camera.frame_period_s * self.params.camera.readout_fraction)
         hidden = self.scene.occlusion(mid, sim_camera.camera.center[None])
         return ~np.asarray(hidden, bool)[0]
+
+    def _visible_many(self, sim_camera, starts):
+        """:meth:`_visible` (F, M) of the frames starting at ``starts`` (F,) s, in one pass."""
+        n = len(self.scene.marker_names)
+        if self.scene.occlusion is None or n == 0:
+            return np.ones((len(starts), n), bool)
+        mid = starts + 0.5 * (self.params.camera.frame_period_s * self.params.camera.readout_fraction)
+        hidden = self.scene.occlusion(mid, sim_camera.camera.center[None])
+        return ~np.asarray(hidden, bool)[:, 0]
 
     def _render_board(self, sim_camera, index):
         boards = self.params.boards
