@@ -215,6 +215,18 @@ class HandRenderer:
         streams = np.random.SeedSequence(seed).spawn(2)
         self._noise_rng = np.random.default_rng(streams[1])
         self.holds = _random_holds(self.params, np.random.default_rng(streams[0]))
+        # What every window shares: the focal length, the wall's colour, the holds in image px.
+        hp = self.params.hand
+        K = camera.K
+        self._focal_px = 0.5 * (K[0, 0] + K[1, 1])
+        self._wall = _srgb_to_linear(np.array(hp.wall_srgb[::-1], float)).astype(np.float32)
+        centers, radii, colors = self.holds
+        depth = world_to_camera(camera, centers)[:, 2]
+        self._holds_px = (project_points(camera, centers), self._focal_px * radii / depth,
+                          [_srgb_to_linear(np.array(hp.hold_colors_srgb[c][::-1], float)).tolist()
+                           for c in colors])
+        # Per sRGB level (the 4096 steps of _LINEAR_TO_SRGB) the noise's standard deviation, DN.
+        self._sigma_lut = np.sqrt(hp.read_noise_dn ** 2 + hp.shot_noise_dn * _LINEAR_TO_SRGB)
 
     def render(self, hands, box, rng: np.random.Generator | None = None):
         """The window ``box`` of the camera image with the hands in it.
@@ -245,82 +257,123 @@ class HandRenderer:
             when that is None; :func:`decode_window` gives :meth:`render`'s image.
         truths : list of HandTruth, one per hand
         """
+        return self.render_encoded_many(hands, [box], [rng])[0]
+
+    def render_encoded_many(self, hands, boxes, rngs=None, truths_of=None):
+        """:meth:`render_encoded` of several windows of one instant, the hands' geometry made once.
+
+        Parameters
+        ----------
+        hands : sequence of HandState
+        boxes : sequence of (xmin, ymin, xmax, ymax)
+            px of the camera image, max exclusive.
+        rngs : sequence of numpy Generator or None, optional
+            Each window's noise stream (None: the renderer's own).
+        truths_of : sequence of sequence of int, optional
+            Per window, the hands (indices into ``hands``) whose truth to give (default: all);
+            the others' truth is None.
+
+        Returns
+        -------
+        list of (encoded, truths), one per box, each equal to :meth:`render_encoded`'s.
+        """
         hp = self.params.hand
-        rng = rng or self._noise_rng
-        x0, y0, x1, y1 = (int(v) for v in box)
+        rngs = [None] * len(boxes) if rngs is None else list(rngs)
+        if truths_of is None:
+            truths_of = [range(len(hands))] * len(boxes)
+        windows = []
+        for box in boxes:
+            x0, y0, x1, y1 = (int(v) for v in box)
+            if x1 - x0 < 2 or y1 - y0 < 2:
+                raise ValueError(f"box: expected a window of at least 2 x 2 px, got {tuple(box)}")
+            windows.append((x0, y0, x1, y1))
+        geometry = [self._hand_geometry(state) for state in hands]
+        out = []
+        for (x0, y0, x1, y1), rng, wanted in zip(windows, rngs, truths_of, strict=True):
+            rng = rng or self._noise_rng
+            width, height = x1 - x0, y1 - y0
+            s = int(hp.supersample)
+            canvas = self._background(x0, y0, x1, y1, s)
+            truths_geometry = [self._draw_hand(canvas, g, x0, y0, s) for g in geometry]
+            small = cv2.resize(canvas, (width, height), interpolation=cv2.INTER_AREA)
+            np.clip(small, 0, 1, out=small)
+            small *= 4095
+            index = np.rint(small, out=small).astype(np.int32)
+            srgb = _LINEAR_TO_SRGB.take(index)
+            noise = rng.standard_normal(srgb.shape, dtype=np.float32)
+            noise *= self._sigma_lut.take(index)
+            noise += srgb
+            np.rint(noise, out=noise)
+            image = np.clip(noise, 0, 255, out=noise).astype(np.uint8)
+            if hp.jpeg_quality is not None:
+                _ok, buffer = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(hp.jpeg_quality)])
+                image = buffer
+            wanted = set(wanted)
+            truths = [_truth(alpha, tips_px, state.openness, s, (height, width)) if k in wanted else None
+                      for k, ((alpha, tips_px), state) in enumerate(zip(truths_geometry, hands, strict=True))]
+            out.append((image, truths))
+        return out
+
+    # ----------------------------------------------------------------- drawing
+
+    def _canvas_px(self, uv, x0, y0, s):
+        """Image px (..., 2) to the supersampled canvas of the window at (x0, y0)."""
+        return (uv - [x0, y0] + 0.5) * s - 0.5
+
+    def _background(self, x0, y0, x1, y1, s):
+        """The wall with its holds and texture in the window, linear BGR (s H, s W, 3) float32."""
+        hp = self.params.hand
         width, height = x1 - x0, y1 - y0
-        if width < 2 or height < 2:
-            raise ValueError(f"box: expected a window of at least 2 x 2 px, got {tuple(box)}")
-        s = int(hp.supersample)
-        K = self.camera.K
-        f = 0.5 * (K[0, 0] + K[1, 1])
-        wall = _srgb_to_linear(np.array(hp.wall_srgb[::-1], float))
         # Wall: panels of slightly varying brightness (a smooth, fixed texture of the world).
         texture = 1 + hp.wall_texture * (np.cos(0.011 * np.arange(y0, y1) + 0.3)[:, None]
                                          * np.sin(0.013 * np.arange(x0, x1) + 0.7)[None, :])
         canvas = np.empty((height * s, width * s, 3), np.float32)
-        canvas[:] = wall
-        self._draw_holds(canvas, x0, y0, s, f)
-        canvas *= cv2.resize(texture.astype(np.float32), (width * s, height * s))[..., None]
-        truths_geometry = []
-        for state in hands:
-            truths_geometry.append(self._draw_hand(canvas, state, x0, y0, s, f))
-        small = cv2.resize(canvas, (width, height), interpolation=cv2.INTER_AREA)
-        srgb = _LINEAR_TO_SRGB[np.rint(np.clip(small, 0, 1) * 4095).astype(np.int32)]
-        sigma = np.sqrt(hp.read_noise_dn ** 2 + hp.shot_noise_dn * srgb)
-        noise = rng.standard_normal(srgb.shape, dtype=np.float32) * sigma
-        image = np.clip(np.rint(srgb + noise), 0, 255).astype(np.uint8)
-        if hp.jpeg_quality is not None:
-            _ok, buffer = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(hp.jpeg_quality)])
-            image = buffer
-        truths = [_truth(alpha, tips_px, state.openness, s)
-                  for (alpha, tips_px), state in zip(truths_geometry, hands, strict=True)]
-        return image, truths
+        canvas[:] = np.broadcast_to(self._wall, (width * s, 3))
+        self._draw_holds(canvas, x0, y0, s)
+        texture = cv2.resize(texture.astype(np.float32), (width * s, height * s))
+        cv2.multiply(canvas, cv2.merge([texture, texture, texture]), dst=canvas)
+        return canvas
 
-    # ----------------------------------------------------------------- drawing
-
-    def _to_canvas(self, points, x0, y0, s):
-        uv = project_points(self.camera, np.asarray(points, float).reshape(-1, 3))
-        return (uv - [x0, y0] + 0.5) * s - 0.5
-
-    def _draw_holds(self, canvas, x0, y0, s, f):
-        centers, radii, colors = self.holds
-        depth = world_to_camera(self.camera, centers)[:, 2]
-        uv = self._to_canvas(centers, x0, y0, s)
-        r_px = f * radii / depth * s
+    def _draw_holds(self, canvas, x0, y0, s):
+        uv_image, r_image, colors = self._holds_px
+        uv = self._canvas_px(uv_image, x0, y0, s)
+        r_px = r_image * s
         h, w = canvas.shape[:2]
         near = (uv[:, 0] > -r_px) & (uv[:, 0] < w + r_px) & (uv[:, 1] > -r_px) & (uv[:, 1] < h + r_px)
         for k in np.nonzero(near)[0]:
-            color = _srgb_to_linear(np.array(self.params.hand.hold_colors_srgb[colors[k]][::-1], float))
             center = tuple(round(v * 16) for v in uv[k])
             axes = (round(r_px[k] * 16), round(0.75 * r_px[k] * 16))
-            cv2.ellipse(canvas, center, axes, float(37 * k % 180), 0, 360, color.tolist(), -1,
+            cv2.ellipse(canvas, center, axes, float(37 * k % 180), 0, 360, colors[k], -1,
                         cv2.LINE_AA, shift=4)
 
-    def _draw_hand(self, canvas, state, x0, y0, s, f):
+    def _hand_geometry(self, state):
+        """One hand's parts in image px, in painting order, and its colours (all windows share them)."""
         hp = self.params.hand
         capsules, palm, tips = hand_parts(state, self.params)
-        h, w = canvas.shape[:2]
-        labels = np.zeros((h, w), np.uint8)
-        items = []
-        for label, a, b, r in capsules:
-            mid = 0.5 * (a + b)
-            items.append((world_to_camera(self.camera, mid[None])[0, 2], "capsule", label, a, b, r))
-        items.append((world_to_camera(self.camera, palm.mean(axis=0)[None])[0, 2] + 1.0, "palm", SKIN,
-                      palm, None, None))
-        # Paint far to near.
-        for depth, kind, label, a, b, r in sorted(items, key=lambda item: -item[0]):
+        f = self._focal_px
+        ends = np.array([[a, b] for _, a, b, _ in capsules])  # (K, 2, 3)
+        mids = 0.5 * (ends[:, 0] + ends[:, 1])
+        # Depths one point at a time and pixels in groups, as the parts are drawn (stacked, so
+        # every number is the one of its own projection).
+        depths = world_to_camera(self.camera, mids[:, None, :])[:, 0, 2]
+        palm_depth = world_to_camera(self.camera, palm.mean(axis=0)[None])[0, 2] + 1.0
+        blur = np.stack([state.wrist_mm, state.wrist_mm + np.asarray(state.velocity_mm_s) * hp.exposure_s])
+        uv_ends = project_points(self.camera, ends)  # (K, 2, 2)
+        uv_palm = project_points(self.camera, palm)
+        uv_tips = project_points(self.camera, tips)
+        uv_blur = project_points(self.camera, blur)
+        items = [(float(depth), "capsule", label, k, r)
+                 for k, ((label, _, _, r), depth) in enumerate(zip(capsules, depths, strict=True))]
+        items.append((float(palm_depth), "palm", SKIN, None, None))
+        s = int(hp.supersample)
+        parts = []
+        for depth, kind, label, k, r in sorted(items, key=lambda item: -item[0]):
             if kind == "palm":
-                poly = np.rint(self._to_canvas(a, x0, y0, s) * 16).astype(np.int32)
-                cv2.fillPoly(labels, [poly], label, cv2.LINE_8, shift=4)
+                parts.append(("palm", label, uv_palm, 0.0))
+            elif np.allclose(capsules[k][1], capsules[k][2]):
+                parts.append(("circle", label, uv_ends[k], f * r / depth * s * 16))
             else:
-                ends = np.rint(self._to_canvas(np.stack([a, b]), x0, y0, s) * 16).astype(np.int32)
-                thickness = max(1, round(2 * f * r / depth * s))
-                if np.allclose(a, b):
-                    cv2.circle(labels, tuple(ends[0]), round(f * r / depth * s * 16), label, -1,
-                               cv2.LINE_8, shift=4)
-                else:
-                    cv2.line(labels, tuple(ends[0]), tuple(ends[1]), label, thickness, cv2.LINE_8, shift=4)
+                parts.append(("line", label, uv_ends[k], max(1, round(2 * f * r / depth * s))))
         palette = np.zeros((6, 3), np.float32)
         tone = hp.skin_tones_srgb[state.tone - 1]
         sleeve = hp.sleeve_colors_srgb[state.sleeve % len(hp.sleeve_colors_srgb)]
@@ -328,39 +381,66 @@ class HandRenderer:
                            (TRACKER, hp.tracker_srgb), (MARKER, hp.marker_srgb)):
             palette[label] = _srgb_to_linear(np.array(rgb[::-1], float))
         palette[SKIN] *= hp.skin_gain
-        skin_alpha = np.zeros((h, w), np.float32)
+        rim = max(1.0, 0.5 * f * hp.finger_radii_mm[1] / np.mean([i[0] for i in items]) * s)
+        # Reach of the drawing beyond the parts' points, px of the canvas (the widest line).
+        reach = 4 + max([p[3] / 16 if p[0] == "circle" else p[3] for p in parts])
+        every = np.concatenate([uv_ends.reshape(-1, 2), uv_palm])
+        return {"parts": parts, "palette": palette, "rim": rim, "tips": uv_tips, "blur": uv_blur,
+                "bounds": (every.min(axis=0), every.max(axis=0), reach)}
+
+    def _draw_hand(self, canvas, geometry, x0, y0, s):
+        hp = self.params.hand
+        h, w = canvas.shape[:2]
+        tips_px = (self._canvas_px(geometry["tips"], x0, y0, s) + 0.5) / s - 0.5
+        low, high, reach = geometry["bounds"]
+        low, high = self._canvas_px(low, x0, y0, s) - reach, self._canvas_px(high, x0, y0, s) + reach
+        if not (high[0] >= 0 and high[1] >= 0 and low[0] < w and low[1] < h):
+            return None, tips_px  # nothing of the hand reaches this window
+        labels = np.zeros((h, w), np.uint8)
+        # Paint far to near.
+        for kind, label, uv, size in geometry["parts"]:
+            points = np.rint(self._canvas_px(uv, x0, y0, s) * 16).astype(np.int32)
+            if kind == "palm":
+                cv2.fillPoly(labels, [points], label, cv2.LINE_8, shift=4)
+            elif kind == "circle":
+                cv2.circle(labels, tuple(points[0]), round(size), label, -1, cv2.LINE_8, shift=4)
+            else:
+                cv2.line(labels, tuple(points[0]), tuple(points[1]), label, size, cv2.LINE_8, shift=4)
         # Motion blur: the hand's image moves during the exposure (the wall does not).
-        uv0, uv1 = self._to_canvas(np.stack([state.wrist_mm, state.wrist_mm
-                                             + np.asarray(state.velocity_mm_s) * hp.exposure_s]), x0, y0, s)
+        uv0, uv1 = self._canvas_px(geometry["blur"], x0, y0, s)
         kernel = _line_kernel(uv1 - uv0)
         # Work on the part of the canvas the hand covers (plus the blur's reach).
         bx, by, bw, bh = cv2.boundingRect((labels > 0).view(np.uint8))
         if bw == 0:
-            return skin_alpha, (self._to_canvas(tips, x0, y0, s) + 0.5) / s - 0.5
+            return None, tips_px
         m = 2 + (0 if kernel is None else kernel.shape[0])
         bx0, by0, bx1, by1 = max(bx - m, 0), max(by - m, 0), min(bx + bw + m, w), min(by + bh + m, h)
         roi = labels[by0:by1, bx0:bx1]
         skin = (roi == SKIN).view(np.uint8)
-        layer = palette[roi]
+        # The wall's label has colour 0, so the layer is already zero where alpha is.
+        layer = geometry["palette"].take(roi, axis=0)
         # Rims of the rounded hand are darker: shade by the distance to the skin's edge.
-        rim = max(1.0, 0.5 * f * hp.finger_radii_mm[1] / np.mean([i[0] for i in items]) * s)
         inside = cv2.distanceTransform(skin, cv2.DIST_L2, 3)
-        shade = 1.0 - hp.rim_shading * (1.0 - np.minimum(inside * (1.0 / rim), 1.0)) ** 2
-        layer *= shade[..., None]
+        inside *= 1.0 / geometry["rim"]
+        shade = np.minimum(inside, 1.0, out=inside)
+        np.subtract(1.0, shade, out=shade)
+        shade *= shade
+        shade *= -hp.rim_shading
+        shade += 1.0
+        cv2.multiply(layer, cv2.merge([shade, shade, shade]), dst=layer)
         alpha = (roi > 0).astype(np.float32)
         skin_roi = skin.astype(np.float32)
         target = canvas[by0:by1, bx0:bx1]
         if kernel is not None:
-            layer = cv2.filter2D(layer * alpha[..., None], -1, kernel, borderType=cv2.BORDER_CONSTANT)
+            layer = cv2.filter2D(layer, -1, kernel, borderType=cv2.BORDER_CONSTANT)
             alpha = cv2.filter2D(alpha, -1, kernel, borderType=cv2.BORDER_CONSTANT)
             skin_roi = cv2.filter2D(skin_roi, -1, kernel, borderType=cv2.BORDER_CONSTANT)
-            target *= (1 - alpha)[..., None]
-            target += layer
-        else:
-            target *= (1 - alpha)[..., None]
-            target += layer * alpha[..., None]
+        keep = np.subtract(1.0, alpha, out=alpha)
+        target *= cv2.merge([keep, keep, keep])
+        target += layer
+        skin_alpha = np.zeros((h, w), np.float32)
         skin_alpha[by0:by1, bx0:bx1] = skin_roi
-        return skin_alpha, (self._to_canvas(tips, x0, y0, s) + 0.5) / s - 0.5
+        return skin_alpha, tips_px
 
 
 def decode_window(encoded) -> np.ndarray:
@@ -369,9 +449,13 @@ def decode_window(encoded) -> np.ndarray:
     return encoded if encoded.ndim == 3 else cv2.imdecode(encoded, cv2.IMREAD_COLOR)
 
 
-def _truth(skin_alpha, tips_px, openness, s):
-    height, width = skin_alpha.shape[0] // s, skin_alpha.shape[1] // s
-    mask = cv2.resize(skin_alpha, (width, height), interpolation=cv2.INTER_AREA) > 0.5
+def _truth(skin_alpha, tips_px, openness, s, shape):
+    """The truth of one hand from its skin coverage (s H, s W) (None: none) in a window of shape (H, W)."""
+    height, width = shape
+    if skin_alpha is None:
+        mask = np.zeros(shape, bool)
+    else:
+        mask = cv2.resize(skin_alpha, (width, height), interpolation=cv2.INTER_AREA) > 0.5
     if mask.sum() == 0:
         return HandTruth(mask, np.full(2, np.nan), float("nan"), tips_px, float("nan"), float(openness))
     distance = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)

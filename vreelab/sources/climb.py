@@ -335,14 +335,18 @@ class SimulatedClimb:
         known = ", ".join(c.name for c in self._rgb)
         raise ValueError(f"camera: no RGB camera {name!r} in the simulation (known: {known})")
 
-    def _rgb_regions(self, name, index):
-        """The instant, the hands and per seen hand (k, box, region, marker_px) of one RGB frame."""
+    def _rgb_regions(self, name, index, hands=None, hidden=None):
+        """The instant, the hands and per seen hand (k, side, box, region, marker_px) of one RGB frame.
+
+        ``hands`` (side -> HandState) and ``hidden`` (4,) bool, the scene's at the frame's instant,
+        may be given when already known (:meth:`_rgb_scenes`)."""
         camera = self._rgb_camera(name)
         schedule = self.rgb_schedules[name]
         # The renderer draws no rolling shutter: the hands as at the frame's exposure start.
         t = float(schedule.exposure_start_s[index])
-        hands = self.wall.scene.hands(t)
-        hidden = np.asarray(self.wall.scene.occlusion(t, camera.center[None]), bool)[0]
+        if hands is None:
+            hands = self.wall.scene.hands(t)
+            hidden = np.asarray(self.wall.scene.occlusion(t, camera.center[None]), bool)[0]
         f = 0.5 * (camera.K[0, 0] + camera.K[1, 1])
         width, height = camera.image_size
         regions = []
@@ -360,19 +364,31 @@ class SimulatedClimb:
             regions.append((k, side, box, region, uv))
         return t, hands, regions
 
-    def _render_rgb(self, name, index):
-        t, hands, regions = self._rgb_regions(name, index)
+    def _rgb_scenes(self, name, indices):
+        """The hands and the occlusion (4,) bool of RGB frames ``indices`` of ``name``, in one pass."""
+        camera = self._rgb_camera(name)
+        t = np.asarray(self.rgb_schedules[name].exposure_start_s, float)[list(indices)]
+        hands = self.wall.scene.hands(t)
+        hidden = np.asarray(self.wall.scene.occlusion(t, camera.center[None]), bool)[:, 0]
+        return list(zip(hands, hidden, strict=True))
+
+    def _render_rgb(self, name, index, scene=None):
+        """The regions of RGB frame ``index`` (``scene``: its (hands, hidden) when known)."""
+        t, hands, regions = self._rgb_regions(name, index, *(scene or (None, None)))
+        if not regions:
+            return []
         renderer = self.hand_renderers[name]
         camera_key = [c.name for c in self._rgb].index(name)
         stamp = float(self.rgb_schedules[name].timestamp_s[index])
-        out = []
-        for k, side, box, region, uv in regions:
-            rng = np.random.default_rng(np.random.SeedSequence(
-                self._rgb_noise.entropy, spawn_key=(*self._rgb_noise.spawn_key, camera_key, int(index), k)))
-            encoded, truths = renderer.render_encoded([hands[s] for s in HANDS], region, rng=rng)
-            out.append({"hand": side, "encoded": encoded, "origin": (int(region[0]), int(region[1])),
-                        "timestamp_s": stamp, "box": box, "marker_px": uv, "t": t, "truth": truths[k]})
-        return out
+        rngs = [np.random.default_rng(np.random.SeedSequence(
+            self._rgb_noise.entropy, spawn_key=(*self._rgb_noise.spawn_key, camera_key, int(index), k)))
+            for k, *_ in regions]
+        # Both hands are drawn in every region (one may reach into the other's).
+        rendered = renderer.render_encoded_many([hands[s] for s in HANDS], [r[3] for r in regions], rngs,
+                                                truths_of=[[r[0]] for r in regions])
+        return [{"hand": side, "encoded": encoded, "origin": (int(region[0]), int(region[1])),
+                 "timestamp_s": stamp, "box": box, "marker_px": uv, "t": t, "truth": truths[k]}
+                for (k, side, box, region, uv), (encoded, truths) in zip(regions, rendered, strict=True)]
 
     def _window_frames(self, camera, index, windows):
         return [dict({k: v for k, v in w.items() if k != "encoded"},
@@ -404,8 +420,9 @@ def _render_task(climb, task):
     kind, name, indices = task
     if kind == "ir":
         return list(zip(indices, climb.wall.frame_layers_many(name, indices), strict=True))
-    return [(i, [{k: v for k, v in w.items() if k != "truth"} for w in climb._render_rgb(name, i)])
-            for i in indices]
+    scenes = climb._rgb_scenes(name, indices)
+    return [(i, [{k: v for k, v in w.items() if k != "truth"} for w in climb._render_rgb(name, i, scene)])
+            for i, scene in zip(indices, scenes, strict=True)]
 
 
 __all__ = ["WINDOW_MARGIN_MM", "SimulatedClimb"]
