@@ -277,6 +277,7 @@ def _hand_process_main(connection, cameras, params):
     """The hand-pose process: jobs in, results out, one at a time (the parent sends a job only when
     this process is idle, always the newest)."""
     estimators = HandEstimators(cameras, params)
+    connection.send("ready")
     while True:
         job = connection.recv()
         if job is None:
@@ -296,7 +297,7 @@ class HandPoseProcess:
     every position, 6.5).
     """
 
-    def __init__(self, cameras, params=None):
+    def __init__(self, cameras, params=None, start_timeout_s: float = 120.0):
         import multiprocessing
 
         context = multiprocessing.get_context("spawn")
@@ -305,6 +306,10 @@ class HandPoseProcess:
                                        name="hand-pose", daemon=True)
         self.process.start()
         child.close()
+        # A fresh interpreter imports for seconds; a job sent before it reads would block the loop.
+        if not self._connection.poll(start_timeout_s) or self._connection.recv() != "ready":
+            self.process.terminate()
+            raise RuntimeError(f"hand pose: the worker process did not start within {start_timeout_s:g} s")
         self._waiting: dict[str, HandJob] = {}
         self._order: list[str] = []
         self._busy: HandJob | None = None

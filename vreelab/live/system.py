@@ -76,9 +76,10 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
 
     Parameters
     ----------
-    source : str
-        ``"sim"`` (the simulated climb), ``"cameras"`` (real cameras named in the session), or a
-        recording folder (replayed).
+    source : str or SimulatedClimb
+        ``"sim"`` (the simulated climb), ``"cameras"`` (real cameras named in the session), a
+        recording folder (replayed), or a :class:`vreelab.sources.SimulatedClimb` (prepared
+        or not; its seed and outages are used).
     seconds : float or None
         How long to track (None: until the source ends or Ctrl-C).
     lockstep : bool
@@ -124,9 +125,24 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
     setup = _setup(source, seconds, seed, session, outages, lockstep, board, prepare_progress)
     board.cameras = {c.name: CameraMonitor(c.name, setup.frame_period_s)
                      for c in (*setup.ir_cameras, *setup.rgb_cameras)}
+    timer = StageTimer()
+    params = TrackerParameters(blob_options={"threshold_dn": setup.threshold_dn},
+                               correspondence=CorrespondenceParameters(
+                                   **({"volume_mm": setup.volume_mm} if setup.volume_mm else {})))
+    tracker = AsyncTracker(setup.ir_cameras, masks=setup.masks, params=params, timer=timer,
+                           output_period_s=0.5 * setup.frame_period_s)
+    if not lockstep:
+        board.step("prepare", RUNNING, "warming up")
+        _warm_up(setup, params)
+        board.step("prepare", DONE)
+    position = PositionStage(tracker)
+    in_process = (not lockstep) if hand_in_process is None else bool(hand_in_process)
+    executor = None
+    if setup.rgb_cameras:
+        executor = HandPoseProcess(setup.rgb_cameras) if in_process else InlineHandPose(setup.rgb_cameras)
+    # The clock starts now: everything that takes long (rendering ahead, the hand process) is ready.
     offset = 0.0 if lockstep or setup.source != "sim" else clock.now() + START_LEAD_S
     setup.meta["clock_offset_s"] = offset
-    timer = StageTimer()
     recorder = None
     if record is not None:
         from ..sources.recording import RecordingWriter
@@ -136,17 +152,8 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
         _save_masks(Path(record), setup.masks)
     outputs = OutputStreams(clock, host, base_port, sinks=[recorder.output] if recorder else [],
                             listeners=[lambda m: board.sent(m.stream, m.t_s, m.sent_s, m.fields.get("flag", ""))])
-    params = TrackerParameters(blob_options={"threshold_dn": setup.threshold_dn},
-                               correspondence=CorrespondenceParameters(
-                                   **({"volume_mm": setup.volume_mm} if setup.volume_mm else {})))
-    tracker = AsyncTracker(setup.ir_cameras, masks=setup.masks, params=params, timer=timer,
-                           output_period_s=0.5 * setup.frame_period_s)
-    position = PositionStage(tracker)
-    in_process = (not lockstep) if hand_in_process is None else bool(hand_in_process)
-    executor = None
     stages = [position]
-    if setup.rgb_cameras:
-        executor = HandPoseProcess(setup.rgb_cameras) if in_process else InlineHandPose(setup.rgb_cameras)
+    if executor is not None:
         on_job = recorder.hand_job if recorder else None
         if setup.hand_jobs is not None:
             hand = ReplayHandStage(setup.rgb_cameras, executor, setup.hand_jobs, on_job=on_job)
@@ -197,6 +204,37 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
                      "cameras": [*setup.ir_cameras, *setup.rgb_cameras]}
 
 
+def _warm_up(setup, params, frames_per_camera: int = 6):
+    """Run a throwaway tracker on synthetic frames (a few spots projected from inside the volume), so
+    that compiled kernels and first-use tables are ready before real time starts."""
+    import cv2
+
+    from ..camera import project_points
+    from ..sources import Frame
+
+    if not setup.ir_cameras:
+        return
+    volume = np.asarray(setup.volume_mm or ((-500.0, 500.0), (-500.0, 500.0), (100.0, 800.0)), float)
+    centre = volume.mean(axis=1)
+    points = centre + np.array([[-300.0, 300.0, 0.0], [300.0, 300.0, 0.0], [-200.0, -400.0, 0.0],
+                                [200.0, -400.0, 0.0]])
+    tracker = AsyncTracker(setup.ir_cameras, params=params, output_period_s=0.5 * setup.frame_period_s)
+    frames = []
+    for k, camera in enumerate(setup.ir_cameras):
+        width, height = camera.image_size
+        image = np.zeros((height, width), np.uint8)
+        for uv in project_points(camera, points):
+            if np.all(np.isfinite(uv)) and 0 <= uv[0] < width and 0 <= uv[1] < height:
+                cv2.circle(image, (round(uv[0]), round(uv[1])), 6, 255, -1)
+        for i in range(frames_per_camera):
+            t = i * setup.frame_period_s + k * setup.frame_period_s / len(setup.ir_cameras)
+            frames.append(Frame(camera.name, i, t + (camera.timing.timestamp_offset_s if camera.timing else 0.0),
+                                image))
+    for frame in sorted(frames, key=lambda f: f.timestamp_s):
+        tracker.update(frame)
+    tracker.flush()
+
+
 def _ticks(position, counts, settle_s):
     """The position tracker's output times after the settling time (the tracked fraction's base)."""
     ticks = getattr(position.tracker, "output_times", None)
@@ -226,6 +264,10 @@ def _save_masks(folder: Path, masks: dict) -> None:
 # --- sources -------------------------------------------------------------------------------------
 
 def _setup(source, seconds, seed, session, outages, lockstep, board, prepare_progress) -> Setup:
+    from ..sources import SimulatedClimb
+
+    if isinstance(source, SimulatedClimb):
+        return _setup_sim(seconds, seed, session, outages, lockstep, board, prepare_progress, climb=source)
     if source == "sim":
         return _setup_sim(seconds, seed, session, outages, lockstep, board, prepare_progress)
     if source == "cameras":
@@ -233,12 +275,15 @@ def _setup(source, seconds, seed, session, outages, lockstep, board, prepare_pro
     return _setup_recording(Path(source), board)
 
 
-def _setup_sim(seconds, seed, session, outages, lockstep, board, prepare_progress) -> Setup:
+def _setup_sim(seconds, seed, session, outages, lockstep, board, prepare_progress, climb=None) -> Setup:
     from ..sources import SimulatedClimb
     from .calibration import calibration_stage, simulated_calibration_frames
     from .session import Session, load_session
 
-    climb = SimulatedClimb(seconds=(seconds or 30.0) + 0.5, seed=seed, outages=outages)
+    if climb is None:
+        # Half a second more than asked, so that the run ends on the clock, not on the source.
+        climb = SimulatedClimb(seconds=(seconds or 30.0) + 0.5, seed=seed, outages=outages)
+    seed = climb.seed
     cameras = climb.cameras
     session = load_session(session) if isinstance(session, (str, Path)) else (session or Session("<simulator>"))
     board.step("session", DONE, "simulator")
@@ -253,7 +298,7 @@ def _setup_sim(seconds, seed, session, outages, lockstep, board, prepare_progres
     board.step("calibration", DONE if not report.left_out else ERROR,
                f"{len(kept)} of {len(ir)} cameras" if report.left_out else "")
     rgb = [c for c in cameras if c.role == "rgb"]
-    if not lockstep:
+    if not lockstep and climb._prepared is None:  # not rendered ahead yet
         board.step("prepare", RUNNING)
         climb.prepare(progress=prepare_progress)
     board.step("prepare", DONE)
@@ -262,7 +307,7 @@ def _setup_sim(seconds, seed, session, outages, lockstep, board, prepare_progres
     meta = {"source": "sim", "created_by": "vreelab track", "markers": list(climb.marker_names),
             "sim": {"scene": "climber", "seconds": climb.seconds, "seed": int(seed),
                     "imu_rate_hz": climb.imu_rate_hz,
-                    "outages": {k: list(v) for k, v in (outages or {}).items()},
+                    "outages": {k: list(v) for k, v in climb.outages.items()},
                     "params": dataclasses.asdict(climb.params)}}
     setup = Setup("sim", kept, rgb, masks, report.volume_mm, session.threshold_dn, dict(session.tracker_ids),
                   magnetometer, {}, None, climb.params.camera.frame_period_s, climb.imu_rate_hz,
