@@ -210,17 +210,23 @@ def test_bad_option_values_exit_with_2(tmp_path):
 
 
 def test_demo_runs_on_the_shipped_data(capsys, tmp_path):
-    code, stdout, _ = run(capsys, "demo", "--out", tmp_path, "--json")
+    code, stdout, _ = run(capsys, "demo", "--out", tmp_path, "--seconds", "1.5", "--lockstep", "--json")
     assert code == 0
     result = json.loads(stdout)
     assert (tmp_path / "cameras.json").exists() and (tmp_path / "reprojection_errors.png").exists()
     assert result["stereo"]["baseline_mm"] > 0
     assert len(load_cameras(tmp_path / "cameras.json")) == 2
     streams = result["tracking"]["streams"]
-    assert set(streams) == {"pos/left_hand", "pos/left_foot", "pos/right_hand", "pos/right_foot"}
-    for stream in streams.values():
-        assert stream["tracked_fraction"] > 0.8 and stream["error_mm"]["rms"] < 10.0
-    assert (tmp_path / "tracking.png").stat().st_size > 10_000
+    positions = {"pos/left_hand", "pos/left_foot", "pos/right_hand", "pos/right_foot"}
+    assert {s for s in streams if s.startswith("pos/")} == positions
+    for name, stream in streams.items():
+        if name.startswith("pos/"):
+            assert stream["tracked_fraction"] > 0.8 and stream["error_mm"]["rms"] < 10.0
+    # Every datagram the loop sent reached the demo's receiver.
+    ports = result["received"]["ports"]
+    for name, sent in result["tracking"]["streams_sent"].items():
+        assert ports[str(result["tracking"]["ports"][name])]["received"] == sent
+    assert (tmp_path / "live_session.png").stat().st_size > 50_000
 
 
 def test_an_image_header_claiming_too_many_pixels_is_one_line(tmp_path, capsys):

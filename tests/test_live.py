@@ -219,7 +219,7 @@ def test_recording_rejects_a_broken_imu_file(tmp_path):
         writer.event(ImuSample(1, 0.5, np.ones(3), np.ones(3), np.ones(3)))
     path = tmp_path / "imu.csv"
     path.write_text(path.read_text().replace("0.5", "half"))
-    with pytest.raises(ValueError, match="imu.csv: line 2"):
+    with pytest.raises(ValueError, match=r"imu\.csv: line 2"):
         read_recording(tmp_path).imu_samples()
 
 
@@ -276,7 +276,8 @@ def test_frame_event_without_a_camera_is_skipped_by_every_stage():
     from vreelab.live import PositionStage
 
     class Tracker:
-        cameras = {"left-high": None}
+        def __init__(self):
+            self.cameras = {"left-high": None}
 
     stage = PositionStage(Tracker())
     assert not stage.handles(Frame("other", 0, 0.0, np.zeros((2, 2), np.uint8)))

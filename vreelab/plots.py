@@ -734,7 +734,7 @@ def plot_live_session(fig, cameras, layout, details, summary):
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     t0 = min(m.t_s for messages in log.values() for m in messages)
     paths = {}
-    for k, limb in enumerate(LIMBS):
+    for limb in LIMBS:
         messages = log.get(f"pos/{limb}", [])
         t = np.array([m.t_s for m in messages])
         xyz = np.array([m.fields["xyz"] for m in messages]).reshape(-1, 3)

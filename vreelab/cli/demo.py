@@ -30,7 +30,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--seed", type=int, default=1,
                         help="seed of the simulated session (default: %(default)s)")
     parser.add_argument("--lockstep", action="store_true",
-                        help="a simulated clock instead of real time (default: real time)")
+                        help="a simulated clock instead of real time (default: off, real time)")
     add_json(parser)
     parser.set_defaults(run=run)
 

@@ -25,15 +25,17 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--seconds", type=positive_seconds, default=None,
                         help="how long to track, s (default: 30 for sim and cameras, a replay to its end)")
     parser.add_argument("--lockstep", action="store_true",
-                        help="a simulated clock: every event handled, deterministic (default: real time)")
+                        help="a simulated clock: every event handled, deterministic "
+                             "(default: off, real time)")
     parser.add_argument("--record", type=Path, default=None, metavar="DIR",
                         help="write the run as a recording, format version 2 (default: none)")
     parser.add_argument("--record-frames", action="store_true",
-                        help="also store every frame's image in the recording (default: not; a simulated "
+                        help="also store every frame's image in the recording (default: off; a simulated "
                              "run renders them again from its seed)")
     parser.add_argument("--session", type=Path, default=None, metavar="FILE",
                         help="the session file (default: the simulator's own session)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated climb (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the simulated climb (default: %(default)s)")
     parser.add_argument("--bind", default=DEFAULT_BIND,
                         help="the game engine's address the streams go to (default: %(default)s)")
     parser.add_argument("--base-port", type=int, default=BASE_PORT,
@@ -67,8 +69,8 @@ def summary_text(result: dict) -> str:
     """The summary table: per stream rate beside the thesis', latency beside its 7.5 ms, errors."""
     lines = [f"tracked {result['seconds']:.1f} s from {result['source']} ({result['mode']}), "
              f"real time {100 * result['realtime_fraction']:.1f} % of frames",
-             f"  {'stream':18s} {'rate Hz':>8s} {'thesis':>7s} {'tracked':>8s} {'p50 ms':>7s} {'p99 ms':>7s}  "
-             f"error against truth"]
+             f"  {'stream':18s} {'rate Hz':>8s} {'thesis':>7s} {'tracked':>8s} {'p50 ms':>7s} "
+             f"{'p99 ms':>7s}  error against truth"]
     for stream, figures in result["streams"].items():
         kind = stream.split("/")[0]
         thesis = THESIS_RATES_HZ.get(kind)
@@ -81,9 +83,10 @@ def summary_text(result: dict) -> str:
             error = f"rms {figures['error_deg']['rms']:.2f} deg"
         elif "openness_error" in figures:
             error = f"openness rms {figures['openness_error']['rms']:.2f}"
-        lines.append(f"  {stream:18s} {figures['rate_hz']:8.1f} {'' if thesis is None else f'{thesis:.0f}':>7s} "
-                     f"{'' if tracked is None else f'{100 * tracked:.1f} %':>8s} {_ms(latency['p50']):>7s} "
-                     f"{_ms(latency['p99']):>7s}  {error}")
+        thesis_text = "" if thesis is None else f"{thesis:.0f}"
+        tracked_text = "" if tracked is None else f"{100 * tracked:.1f} %"
+        lines.append(f"  {stream:18s} {figures['rate_hz']:8.1f} {thesis_text:>7s} {tracked_text:>8s} "
+                     f"{_ms(latency['p50']):>7s} {_ms(latency['p99']):>7s}  {error}")
     lines.append(f"  (thesis: {THESIS_LATENCY_MS} ms per frame set from capture to transmission, 6.3.2)")
     stalled = [name for name, c in result["cameras"].items() if c.get("stalls")]
     if stalled:

@@ -33,8 +33,8 @@ from .outputs import OutputStreams, SentMessage
 from .position import POSITION_STREAMS, PositionStage
 from .session import Session, check_session, load_session, new_session, save_session
 from .summary import summarize
-from .timing import StageTimer
 from .system import track
+from .timing import StageTimer
 
 __all__ = [
     "HAND_STREAMS",
@@ -65,6 +65,7 @@ __all__ = [
     "StreamMonitor",
     "calibration_stage",
     "check_session",
+    "hand_pose_stage",
     "load_session",
     "new_session",
     "run_loop",

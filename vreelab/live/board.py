@@ -168,7 +168,9 @@ class BoardPrinter:
         self._last = None
 
     def refresh(self, wall_s: float, elapsed_s: float | None = None, force: bool = False) -> None:
-        if not self.enabled or (not force and self._last is not None and wall_s - self._last < self.interval_s):
+        if not self.enabled:
+            return
+        if not force and self._last is not None and wall_s - self._last < self.interval_s:
             return
         self._last = wall_s
         text = self.board.render(colour=True, elapsed_s=elapsed_s)

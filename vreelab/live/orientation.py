@@ -60,7 +60,7 @@ class OrientationStage:
             return
         q = sample.quaternion
         if q is None:
-            q = self._firmware(sample.tracker).update(int(round(sample.timestamp_s * 1e6)), sample.acc,
+            q = self._firmware(sample.tracker).update(round(sample.timestamp_s * 1e6), sample.acc,
                                                       sample.gyr, sample.mag)
         elif sample.tracker in self.alignment:
             from ..rotations import quat_multiply

@@ -31,7 +31,7 @@ class SentMessage:
 
 def to_t_us(t_s: float) -> int:
     """The wire's timestamp of a time on the loop's clock: integer microseconds."""
-    return int(round(t_s * 1e6))
+    return round(t_s * 1e6)
 
 
 class OutputStreams:

@@ -69,8 +69,8 @@ def summarize(log: dict, counts, seconds: float, output_ticks: int | None = None
         ticks = output_ticks if output_ticks is not None else None
         if ticks:
             entry["tracked_fraction"] = min(1.0, len(settled) / ticks)
-        entry["predicted_fraction"] = (sum(m.fields["flag"] == FLAGS[PREDICTED] for m in settled) / len(settled)
-                                       if settled else None)
+        predicted = sum(m.fields["flag"] == FLAGS[PREDICTED] for m in settled)
+        entry["predicted_fraction"] = predicted / len(settled) if settled else None
         if truth is not None and settled:
             t = np.array([m.t_s for m in settled]) - truth_offset_s
             xyz = np.array([m.fields["xyz"] for m in settled])

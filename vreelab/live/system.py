@@ -15,7 +15,6 @@ from __future__ import annotations
 import dataclasses
 import heapq
 import itertools
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -150,8 +149,11 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
         recorder = RecordingWriter(record, [*setup.ir_cameras, *setup.rgb_cameras], setup.meta,
                                    store_frames=record_frames)
         _save_masks(Path(record), setup.masks)
+    def show(message):
+        board.sent(message.stream, message.t_s, message.sent_s, message.fields.get("flag", ""))
+
     outputs = OutputStreams(clock, host, base_port, sinks=[recorder.output] if recorder else [],
-                            listeners=[lambda m: board.sent(m.stream, m.t_s, m.sent_s, m.fields.get("flag", ""))])
+                            listeners=[show])
     stages = [position]
     if executor is not None:
         on_job = recorder.hand_job if recorder else None
@@ -228,8 +230,8 @@ def _warm_up(setup, params, frames_per_camera: int = 6):
                 cv2.circle(image, (round(uv[0]), round(uv[1])), 6, 255, -1)
         for i in range(frames_per_camera):
             t = i * setup.frame_period_s + k * setup.frame_period_s / len(setup.ir_cameras)
-            frames.append(Frame(camera.name, i, t + (camera.timing.timestamp_offset_s if camera.timing else 0.0),
-                                image))
+            lag = camera.timing.timestamp_offset_s if camera.timing else 0.0
+            frames.append(Frame(camera.name, i, t + lag, image))
     for frame in sorted(frames, key=lambda f: f.timestamp_s):
         tracker.update(frame)
     tracker.flush()
@@ -285,7 +287,9 @@ def _setup_sim(seconds, seed, session, outages, lockstep, board, prepare_progres
         climb = SimulatedClimb(seconds=(seconds or 30.0) + 0.5, seed=seed, outages=outages)
     seed = climb.seed
     cameras = climb.cameras
-    session = load_session(session) if isinstance(session, (str, Path)) else (session or Session("<simulator>"))
+    if isinstance(session, (str, Path)):
+        session = load_session(session)
+    session = session or Session("<simulator>")
     board.step("session", DONE, "simulator")
     board.step("calibration", RUNNING)
     ir = [c for c in cameras if c.role == "ir"]

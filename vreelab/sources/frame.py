@@ -1,4 +1,4 @@
-"""The events every source yields: a camera frame with its capture timestamp (thesis 5.2) and an IMU sample (5.2.3).
+"""The events every source yields: a camera frame with its capture time (thesis 5.2), an IMU sample (5.2.3).
 
 The same event for every camera: an IR frame for the position tracker (thesis 5.2.1) and an
 RGB frame, or the window of it that was read out, for the hand-pose stage (5.2.2).
