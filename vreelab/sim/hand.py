@@ -328,7 +328,7 @@ class HandRenderer:
         texture = 1 + hp.wall_texture * (np.cos(0.011 * np.arange(y0, y1) + 0.3)[:, None]
                                          * np.sin(0.013 * np.arange(x0, x1) + 0.7)[None, :])
         canvas = np.empty((height * s, width * s, 3), np.float32)
-        canvas[:] = np.broadcast_to(self._wall, (width * s, 3))
+        canvas.reshape(height * s, -1)[:] = np.tile(self._wall, width * s)
         self._draw_holds(canvas, x0, y0, s)
         texture = cv2.resize(texture.astype(np.float32), (width * s, height * s))
         cv2.multiply(canvas, cv2.merge([texture, texture, texture]), dst=canvas)
@@ -366,14 +366,20 @@ class HandRenderer:
                  for k, ((label, _, _, r), depth) in enumerate(zip(capsules, depths, strict=True))]
         items.append((float(palm_depth), "palm", SKIN, None, None))
         s = int(hp.supersample)
-        parts = []
+        parts, points = [], []
         for depth, kind, label, k, r in sorted(items, key=lambda item: -item[0]):
             if kind == "palm":
-                parts.append(("palm", label, uv_palm, 0.0))
+                parts.append(("palm", label, 0.0))
+                points.append(uv_palm)
             elif np.allclose(capsules[k][1], capsules[k][2]):
-                parts.append(("circle", label, uv_ends[k], f * r / depth * s * 16))
+                parts.append(("circle", label, f * r / depth * s * 16))
+                points.append(uv_ends[k])
             else:
-                parts.append(("line", label, uv_ends[k], max(1, round(2 * f * r / depth * s))))
+                parts.append(("line", label, max(1, round(2 * f * r / depth * s))))
+                points.append(uv_ends[k])
+        # Where each part's points start in one array of them all (pixels of every window at once).
+        starts = np.cumsum([0] + [len(p) for p in points])
+        parts = [(kind, label, size, starts[k], starts[k + 1]) for k, (kind, label, size) in enumerate(parts)]
         palette = np.zeros((6, 3), np.float32)
         tone = hp.skin_tones_srgb[state.tone - 1]
         sleeve = hp.sleeve_colors_srgb[state.sleeve % len(hp.sleeve_colors_srgb)]
@@ -383,10 +389,10 @@ class HandRenderer:
         palette[SKIN] *= hp.skin_gain
         rim = max(1.0, 0.5 * f * hp.finger_radii_mm[1] / np.mean([i[0] for i in items]) * s)
         # Reach of the drawing beyond the parts' points, px of the canvas (the widest line).
-        reach = 4 + max([p[3] / 16 if p[0] == "circle" else p[3] for p in parts])
-        every = np.concatenate([uv_ends.reshape(-1, 2), uv_palm])
-        return {"parts": parts, "palette": palette, "rim": rim, "tips": uv_tips, "blur": uv_blur,
-                "bounds": (every.min(axis=0), every.max(axis=0), reach)}
+        reach = 4 + max([p[2] / 16 if p[0] == "circle" else p[2] for p in parts])
+        points = np.concatenate(points)
+        return {"parts": parts, "points": points, "palette": palette, "rim": rim, "tips": uv_tips,
+                "blur": uv_blur, "bounds": (points.min(axis=0), points.max(axis=0), reach)}
 
     def _draw_hand(self, canvas, geometry, x0, y0, s):
         hp = self.params.hand
@@ -398,8 +404,9 @@ class HandRenderer:
             return None, tips_px  # nothing of the hand reaches this window
         labels = np.zeros((h, w), np.uint8)
         # Paint far to near.
-        for kind, label, uv, size in geometry["parts"]:
-            points = np.rint(self._canvas_px(uv, x0, y0, s) * 16).astype(np.int32)
+        every = np.rint(self._canvas_px(geometry["points"], x0, y0, s) * 16).astype(np.int32)
+        for kind, label, size, k0, k1 in geometry["parts"]:
+            points = every[k0:k1]
             if kind == "palm":
                 cv2.fillPoly(labels, [points], label, cv2.LINE_8, shift=4)
             elif kind == "circle":
