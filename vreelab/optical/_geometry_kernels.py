@@ -3,10 +3,12 @@
 :func:`vreelab.optical.correspond` triangulates every pair of blobs that passes the epipolar
 test, then again with the views that agree: dozens of points per frame set, each a few
 Levenberg-Marquardt steps on two to four views. As numpy calls over small arrays per step this
-cost more than a frame period at a track start. :func:`triangulate` does the same as
+cost up to a frame period per frame set. :func:`triangulate` does the same as
 :func:`vreelab.camera.triangulate_points` (undistortion by Newton's method, the conditioned DLT,
 the refinement on the pixel reprojection error with the same damping rule and stopping tests) in
-one compiled call, point by point.
+one compiled call, point by point; the DLT's null vector comes from Jacobi rotations of its 4 x 4
+normal matrix instead of an SVD. The loops are written out on scalars (no LAPACK or BLAS call, no
+slice assignment), which keeps numba's first compile to seconds.
 
 Cameras are passed as stacked arrays: ``K`` (C, 3, 3), ``dist`` (C, 5), ``R`` (C, 3, 3),
 ``t`` (C, 3), mm and px.
