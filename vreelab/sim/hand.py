@@ -23,7 +23,7 @@ the mask the segmentation sees; it has no self-shadowing.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -33,6 +33,9 @@ from .params import SimParameters
 
 #: Labels of the rendered parts (0 is the wall).
 WALL, SKIN, SLEEVE, BAND, TRACKER, MARKER = range(6)
+
+#: Windows whose light a renderer keeps for a still scene (about 2 MB each).
+_RECENT_WINDOWS = 8
 
 
 @dataclass(frozen=True)
@@ -118,10 +121,17 @@ def _unit(v):
     return v / np.linalg.norm(v)
 
 
+def _cross(a, b):
+    """Cross product of vectors (..., 3), the products and differences of ``np.cross``."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def _rotate(v, axis, angle):
     """Rodrigues rotation of vectors v (..., 3) about a unit axis (3,)."""
     c, s = np.cos(angle), np.sin(angle)
-    return v * c + np.cross(axis, v) * s + np.outer(v @ axis, axis).reshape(v.shape) * (1 - c)
+    return v * c + _cross(axis, v) * s + np.outer(v @ axis, axis).reshape(v.shape) * (1 - c)
 
 
 def hand_parts(state: HandState, params: SimParameters | None = None):
@@ -140,7 +150,7 @@ def hand_parts(state: HandState, params: SimParameters | None = None):
     z = _unit(state.dorsal - (state.dorsal @ y) * y)
     side = 1.0 if state.side == "left" else -1.0
     # Seen from the back of the hand with the fingers up, the thumb of a left hand is on the right.
-    x = side * np.cross(y, z)
+    x = side * _cross(y, z)
     w = np.asarray(state.wrist_mm, float)
     half, length = 0.5 * hp.palm_width_mm, hp.palm_length_mm
     corner = 0.25 * hp.palm_width_mm
@@ -159,7 +169,7 @@ def hand_parts(state: HandState, params: SimParameters | None = None):
     base = w + 0.45 * hp.palm_width_mm * x + 0.3 * length * y - 6.0 * z
     spread = np.radians(15.0 + 40.0 * o)
     direction = np.cos(spread) * y + np.sin(spread) * x
-    flex_axis = _unit(np.cross(direction, z))
+    flex_axis = _unit(_cross(direction, z))
     point = base
     for k, seg in enumerate(hp.thumb_lengths_mm):
         bend = (1 - o) * (0.7 if k == 0 else 0.9)
@@ -174,7 +184,7 @@ def hand_parts(state: HandState, params: SimParameters | None = None):
     for i in range(4):
         point = w + xs[i] * x + knuckle_y[i] * y
         direction = np.cos(splay[i]) * y + np.sin(splay[i]) * x
-        flex_axis = _unit(np.cross(direction, z))
+        flex_axis = _unit(_cross(direction, z))
         for seg, bend in zip((0.45, 0.30, 0.25), hp.fist_flexion_rad, strict=True):
             direction = _rotate(direction, flex_axis, (1 - o) * bend)
             nxt = point + seg * hp.finger_lengths_mm[i] * direction
@@ -225,6 +235,7 @@ class HandRenderer:
         self._holds_px = (project_points(camera, centers), self._focal_px * radii / depth,
                           [_srgb_to_linear(np.array(hp.hold_colors_srgb[c][::-1], float)).tolist()
                            for c in colors])
+        self._recent = {}  # (scene, box, truths) -> (sRGB (H, W, 3), noise sigma, truths), oldest first
         # Per sRGB level (the 4096 steps of _LINEAR_TO_SRGB) the noise's standard deviation, DN.
         self._sigma_lut = np.sqrt(hp.read_noise_dn ** 2 + hp.shot_noise_dn * _LINEAR_TO_SRGB)
 
@@ -287,31 +298,46 @@ class HandRenderer:
             if x1 - x0 < 2 or y1 - y0 < 2:
                 raise ValueError(f"box: expected a window of at least 2 x 2 px, got {tuple(box)}")
             windows.append((x0, y0, x1, y1))
-        geometry = [self._hand_geometry(state) for state in hands]
+        geometry = None
+        scene_key = _scene_key(hands)
         out = []
         for (x0, y0, x1, y1), rng, wanted in zip(windows, rngs, truths_of, strict=True):
             rng = rng or self._noise_rng
             width, height = x1 - x0, y1 - y0
             s = int(hp.supersample)
-            canvas = self._background(x0, y0, x1, y1, s)
-            truths_geometry = [self._draw_hand(canvas, g, x0, y0, s) for g in geometry]
-            small = cv2.resize(canvas, (width, height), interpolation=cv2.INTER_AREA)
-            np.clip(small, 0, 1, out=small)
-            small *= 4095
-            index = np.rint(small, out=small).astype(np.int32)
-            srgb = _LINEAR_TO_SRGB.take(index)
+            wanted = sorted(set(int(k) for k in wanted))
+            # A still scene (a climber between moves) gives the same window again: its light
+            # before the noise is kept for the last few windows.
+            key = (scene_key, x0, y0, x1, y1, tuple(wanted))
+            cached = self._recent.get(key)
+            if cached is None:
+                if geometry is None:
+                    geometry = [self._hand_geometry(state) for state in hands]
+                canvas = self._background(x0, y0, x1, y1, s)
+                truths_geometry = [self._draw_hand(canvas, g, x0, y0, s, k in wanted)
+                                   for k, g in enumerate(geometry)]
+                small = cv2.resize(canvas, (width, height), interpolation=cv2.INTER_AREA)
+                np.clip(small, 0, 1, out=small)
+                small *= 4095
+                index = np.rint(small, out=small).astype(np.int32)
+                truths = [None] * len(hands)
+                for k in wanted:
+                    alpha, tips_px = truths_geometry[k]
+                    truths[k] = _truth(alpha, tips_px, hands[k].openness, s, (height, width))
+                cached = (_LINEAR_TO_SRGB.take(index), self._sigma_lut.take(index), truths)
+                self._recent[key] = cached
+                while len(self._recent) > _RECENT_WINDOWS:
+                    self._recent.pop(next(iter(self._recent)))
+            srgb, sigma, truths = cached
             noise = rng.standard_normal(srgb.shape, dtype=np.float32)
-            noise *= self._sigma_lut.take(index)
+            noise *= sigma
             noise += srgb
             np.rint(noise, out=noise)
             image = np.clip(noise, 0, 255, out=noise).astype(np.uint8)
             if hp.jpeg_quality is not None:
                 _ok, buffer = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(hp.jpeg_quality)])
                 image = buffer
-            wanted = set(wanted)
-            truths = [_truth(alpha, tips_px, state.openness, s, (height, width)) if k in wanted else None
-                      for k, ((alpha, tips_px), state) in enumerate(zip(truths_geometry, hands, strict=True))]
-            out.append((image, truths))
+            out.append((image, [None if t is None else replace(t, mask=t.mask.copy()) for t in truths]))
         return out
 
     # ----------------------------------------------------------------- drawing
@@ -371,7 +397,7 @@ class HandRenderer:
             if kind == "palm":
                 parts.append(("palm", label, 0.0))
                 points.append(uv_palm)
-            elif np.allclose(capsules[k][1], capsules[k][2]):
+            elif _close(capsules[k][1], capsules[k][2]):
                 parts.append(("circle", label, f * r / depth * s * 16))
                 points.append(uv_ends[k])
             else:
@@ -394,7 +420,9 @@ class HandRenderer:
         return {"parts": parts, "points": points, "palette": palette, "rim": rim, "tips": uv_tips,
                 "blur": uv_blur, "bounds": (points.min(axis=0), points.max(axis=0), reach)}
 
-    def _draw_hand(self, canvas, geometry, x0, y0, s):
+    def _draw_hand(self, canvas, geometry, x0, y0, s, coverage=True):
+        """Paint one hand into the window's canvas; its skin coverage (None: none or not asked) and
+        fingertips (5, 2), px of the window."""
         hp = self.params.hand
         h, w = canvas.shape[:2]
         tips_px = (self._canvas_px(geometry["tips"], x0, y0, s) + 0.5) / s - 0.5
@@ -436,18 +464,37 @@ class HandRenderer:
         shade += 1.0
         cv2.multiply(layer, cv2.merge([shade, shade, shade]), dst=layer)
         alpha = (roi > 0).astype(np.float32)
-        skin_roi = skin.astype(np.float32)
         target = canvas[by0:by1, bx0:bx1]
         if kernel is not None:
             layer = cv2.filter2D(layer, -1, kernel, borderType=cv2.BORDER_CONSTANT)
             alpha = cv2.filter2D(alpha, -1, kernel, borderType=cv2.BORDER_CONSTANT)
-            skin_roi = cv2.filter2D(skin_roi, -1, kernel, borderType=cv2.BORDER_CONSTANT)
         keep = np.subtract(1.0, alpha, out=alpha)
         target *= cv2.merge([keep, keep, keep])
         target += layer
+        if not coverage:
+            return None, tips_px
+        skin_roi = skin.astype(np.float32)
+        if kernel is not None:
+            skin_roi = cv2.filter2D(skin_roi, -1, kernel, borderType=cv2.BORDER_CONSTANT)
         skin_alpha = np.zeros((h, w), np.float32)
         skin_alpha[by0:by1, bx0:bx1] = skin_roi
         return skin_alpha, tips_px
+
+
+def _scene_key(hands):
+    """Bytes that are equal for equal hand states (the renderer's memory of still scenes)."""
+    parts = []
+    for state in hands:
+        parts.append(np.concatenate([np.asarray(v, float).reshape(-1) for v in (
+            state.wrist_mm, state.elbow_mm, state.hand_axis, state.dorsal, state.marker_mm,
+            state.velocity_mm_s, [state.openness, state.tone, state.sleeve])]).tobytes())
+        parts.append(state.side.encode())
+    return b"|".join(parts)
+
+
+def _close(a, b):
+    """``np.allclose(a, b)`` of finite vectors (its tolerances), without its overhead."""
+    return bool(np.all(np.abs(a - b) <= 1e-8 + 1e-5 * np.abs(b)))
 
 
 def decode_window(encoded) -> np.ndarray:

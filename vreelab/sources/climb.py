@@ -372,8 +372,9 @@ class SimulatedClimb:
         hidden = np.asarray(self.wall.scene.occlusion(t, camera.center[None]), bool)[:, 0]
         return list(zip(hands, hidden, strict=True))
 
-    def _render_rgb(self, name, index, scene=None):
-        """The regions of RGB frame ``index`` (``scene``: its (hands, hidden) when known)."""
+    def _render_rgb(self, name, index, scene=None, truth=True):
+        """The regions of RGB frame ``index`` (``scene``: its (hands, hidden) when known; without
+        ``truth`` their ``truth`` is None)."""
         t, hands, regions = self._rgb_regions(name, index, *(scene or (None, None)))
         if not regions:
             return []
@@ -385,7 +386,7 @@ class SimulatedClimb:
             for k, *_ in regions]
         # Both hands are drawn in every region (one may reach into the other's).
         rendered = renderer.render_encoded_many([hands[s] for s in HANDS], [r[3] for r in regions], rngs,
-                                                truths_of=[[r[0]] for r in regions])
+                                                truths_of=[[r[0]] if truth else [] for r in regions])
         return [{"hand": side, "encoded": encoded, "origin": (int(region[0]), int(region[1])),
                  "timestamp_s": stamp, "box": box, "marker_px": uv, "t": t, "truth": truths[k]}
                 for (k, side, box, region, uv), (encoded, truths) in zip(regions, rendered, strict=True)]
@@ -421,7 +422,8 @@ def _render_task(climb, task):
     if kind == "ir":
         return list(zip(indices, climb.wall.frame_layers_many(name, indices), strict=True))
     scenes = climb._rgb_scenes(name, indices)
-    return [(i, [{k: v for k, v in w.items() if k != "truth"} for w in climb._render_rgb(name, i, scene)])
+    return [(i, [{k: v for k, v in w.items() if k != "truth"}
+                 for w in climb._render_rgb(name, i, scene, truth=False)])
             for i, scene in zip(indices, scenes, strict=True)]
 
 
