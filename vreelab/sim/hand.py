@@ -235,7 +235,9 @@ class HandRenderer:
         self._holds_px = (project_points(camera, centers), self._focal_px * radii / depth,
                           [_srgb_to_linear(np.array(hp.hold_colors_srgb[c][::-1], float)).tolist()
                            for c in colors])
-        self._recent = {}  # (scene, box, truths) -> (sRGB (H, W, 3), noise sigma, truths), oldest first
+        # Memories of the last few windows, oldest first: (box, hands seen, truths) -> (sRGB (H, W, 3),
+        # noise sigma, truths); box -> background; hand state -> geometry.
+        self._recent, self._backgrounds, self._geometries = {}, {}, {}
         # Per sRGB level (the 4096 steps of _LINEAR_TO_SRGB) the noise's standard deviation, DN.
         self._sigma_lut = np.sqrt(hp.read_noise_dn ** 2 + hp.shot_noise_dn * _LINEAR_TO_SRGB)
 
@@ -298,21 +300,27 @@ class HandRenderer:
             if x1 - x0 < 2 or y1 - y0 < 2:
                 raise ValueError(f"box: expected a window of at least 2 x 2 px, got {tuple(box)}")
             windows.append((x0, y0, x1, y1))
-        geometry = None
-        scene_key = _scene_key(hands)
+        keys = [_state_key(state) for state in hands]
+        geometry = []
+        for key, state in zip(keys, hands, strict=True):
+            if key not in self._geometries:
+                self._geometries[key] = self._hand_geometry(state)
+                _forget_oldest(self._geometries, 2 * _RECENT_WINDOWS)
+            geometry.append(self._geometries[key])
         out = []
         for (x0, y0, x1, y1), rng, wanted in zip(windows, rngs, truths_of, strict=True):
             rng = rng or self._noise_rng
             width, height = x1 - x0, y1 - y0
             s = int(hp.supersample)
             wanted = sorted(set(int(k) for k in wanted))
-            # A still scene (a climber between moves) gives the same window again: its light
-            # before the noise is kept for the last few windows.
-            key = (scene_key, x0, y0, x1, y1, tuple(wanted))
+            # A still scene (a climber between moves, or a hand on its hold while the other
+            # moves out of its window) gives the same window again: its light before the noise
+            # is kept for the last few windows.
+            seen = tuple((k, keys[k]) for k, g in enumerate(geometry)
+                         if k in wanted or self._reaches(g, x0, y0, x1, y1, s))
+            key = (x0, y0, x1, y1, seen, tuple(wanted))
             cached = self._recent.get(key)
             if cached is None:
-                if geometry is None:
-                    geometry = [self._hand_geometry(state) for state in hands]
                 canvas = self._background(x0, y0, x1, y1, s)
                 truths_geometry = [self._draw_hand(canvas, g, x0, y0, s, k in wanted)
                                    for k, g in enumerate(geometry)]
@@ -326,8 +334,7 @@ class HandRenderer:
                     truths[k] = _truth(alpha, tips_px, hands[k].openness, s, (height, width))
                 cached = (_LINEAR_TO_SRGB.take(index), self._sigma_lut.take(index), truths)
                 self._recent[key] = cached
-                while len(self._recent) > _RECENT_WINDOWS:
-                    self._recent.pop(next(iter(self._recent)))
+                _forget_oldest(self._recent, _RECENT_WINDOWS)
             srgb, sigma, truths = cached
             noise = rng.standard_normal(srgb.shape, dtype=np.float32)
             noise *= sigma
@@ -347,7 +354,15 @@ class HandRenderer:
         return (uv - [x0, y0] + 0.5) * s - 0.5
 
     def _background(self, x0, y0, x1, y1, s):
-        """The wall with its holds and texture in the window, linear BGR (s H, s W, 3) float32."""
+        """The wall with its holds and texture in the window, linear BGR (s H, s W, 3) float32 (a
+        fresh copy of the last few windows' ones)."""
+        key = (x0, y0, x1, y1, s)
+        if key not in self._backgrounds:
+            self._backgrounds[key] = self._draw_background(x0, y0, x1, y1, s)
+            _forget_oldest(self._backgrounds, _RECENT_WINDOWS // 2)
+        return self._backgrounds[key].copy()
+
+    def _draw_background(self, x0, y0, x1, y1, s):
         hp = self.params.hand
         width, height = x1 - x0, y1 - y0
         # Wall: panels of slightly varying brightness (a smooth, fixed texture of the world).
@@ -420,16 +435,20 @@ class HandRenderer:
         return {"parts": parts, "points": points, "palette": palette, "rim": rim, "tips": uv_tips,
                 "blur": uv_blur, "bounds": (points.min(axis=0), points.max(axis=0), reach)}
 
+    def _reaches(self, geometry, x0, y0, x1, y1, s):
+        """Whether anything of a hand (:meth:`_hand_geometry`) may be drawn in the window."""
+        low, high, reach = geometry["bounds"]
+        low, high = self._canvas_px(low, x0, y0, s) - reach, self._canvas_px(high, x0, y0, s) + reach
+        return bool(high[0] >= 0 and high[1] >= 0 and low[0] < (x1 - x0) * s and low[1] < (y1 - y0) * s)
+
     def _draw_hand(self, canvas, geometry, x0, y0, s, coverage=True):
         """Paint one hand into the window's canvas; its skin coverage (None: none or not asked) and
         fingertips (5, 2), px of the window."""
         hp = self.params.hand
         h, w = canvas.shape[:2]
         tips_px = (self._canvas_px(geometry["tips"], x0, y0, s) + 0.5) / s - 0.5
-        low, high, reach = geometry["bounds"]
-        low, high = self._canvas_px(low, x0, y0, s) - reach, self._canvas_px(high, x0, y0, s) + reach
-        if not (high[0] >= 0 and high[1] >= 0 and low[0] < w and low[1] < h):
-            return None, tips_px  # nothing of the hand reaches this window
+        if not self._reaches(geometry, x0, y0, x0 + w // s, y0 + h // s, s):
+            return None, tips_px
         labels = np.zeros((h, w), np.uint8)
         # Paint far to near.
         every = np.rint(self._canvas_px(geometry["points"], x0, y0, s) * 16).astype(np.int32)
@@ -481,15 +500,18 @@ class HandRenderer:
         return skin_alpha, tips_px
 
 
-def _scene_key(hands):
+def _state_key(state):
     """Bytes that are equal for equal hand states (the renderer's memory of still scenes)."""
-    parts = []
-    for state in hands:
-        parts.append(np.concatenate([np.asarray(v, float).reshape(-1) for v in (
-            state.wrist_mm, state.elbow_mm, state.hand_axis, state.dorsal, state.marker_mm,
-            state.velocity_mm_s, [state.openness, state.tone, state.sleeve])]).tobytes())
-        parts.append(state.side.encode())
-    return b"|".join(parts)
+    numbers = np.concatenate([np.asarray(v, float).reshape(-1) for v in (
+        state.wrist_mm, state.elbow_mm, state.hand_axis, state.dorsal, state.marker_mm,
+        state.velocity_mm_s, [state.openness, state.tone, state.sleeve])])
+    return numbers.tobytes() + state.side.encode()
+
+
+def _forget_oldest(memory, size):
+    """Drop a dict's oldest entries beyond ``size``."""
+    while len(memory) > size:
+        memory.pop(next(iter(memory)))
 
 
 def _close(a, b):
