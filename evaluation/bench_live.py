@@ -8,7 +8,13 @@ the loop on the simulated climber and prints it as a share of the frame period:
 * ``trackers``: the asynchronous and the paired (thesis) tracker side by side on the same frames
   (rendered before timing: the simulator is not the tracker), each frame set's cost (p50, p99,
   mean; the asynchronous tracker's four frames summed, its track starts included) and the stage
-  breakdown (each stage's p50 and p99 per call and its mean cost per frame set).
+  breakdown (each stage's p50 and p99 per call and its mean cost per frame set);
+* ``loop``: the whole live loop in real time (``vreelab.live.track``) on the simulated climb
+  rendered ahead: four IR and two RGB cameras at 30 fps and four trackers at 100 Hz, every stream
+  to a receiver on this host; hand pose in its own process against hand pose in the loop's own
+  thread, on the same session one after the other. Per run the share of frames handled in real
+  time; per stream the rate, the latency from capture to datagram (p50, p99, and p99 over the
+  thesis' 7.5 ms per frame set, 6.3.2), what the receiver got; per stage p50 and p99.
 
 Usage: ``python evaluation/bench_live.py [--seconds S] [--seed N] [--section NAME ...]``;
 ``VREELAB_QUICK=1`` runs a short scene.
@@ -31,6 +37,7 @@ from vreelab.optical import AsyncTracker, PairedTracker, pair_frames
 from vreelab.sources.simulator import SimulatedWall
 
 PERIOD_MS = 1000.0 / 30.0  # the C920's 30 fps (thesis 5.1.1)
+THESIS_LATENCY_MS = 7.5  # thesis 6.3.2: from capture to transmission per frame set
 BUDGET = 0.25  # of the frame period: four cameras and the hand pose share two cores
 CAMERAS_PER_SET = 4
 
@@ -109,8 +116,49 @@ def tracker_section(seconds: float, seed: int) -> dict:
             "budget": BUDGET}
 
 
+def loop_section(seconds: float, seed: int) -> dict:
+    """The whole live loop in real time on the simulated climb: six cameras, four trackers, to a receiver
+    on this host; hand pose in its own process against hand pose in the loop's thread, on the same
+    prepared session, one after the other."""
+    from vreelab.live import track
+    from vreelab.net import Receiver, find_free_base
+    from vreelab.sources import SimulatedClimb
+
+    climb = SimulatedClimb(seconds=seconds + 0.5, seed=seed)
+    start = time.perf_counter()
+    climb.prepare()
+    prepare_s = time.perf_counter() - start
+    runs, rows, stages = {}, [], []
+    for name, in_process in (("hand in its own process", True), ("hand in the loop's thread", False)):
+        base = find_free_base()
+        with Receiver(base_port=base) as receiver:
+            result = track(climb, seconds=seconds, base_port=base, hand_in_process=in_process,
+                           show_board=False)
+            time.sleep(0.3)  # the last datagrams on their way
+            received = receiver.summary()
+        runs[name] = result
+        for stream, figures in result["streams"].items():
+            port = received["ports"].get(str(result["ports"][stream]), {})
+            p99 = figures["latency_ms"]["p99"]
+            rows.append({"run": name, "stream": stream, "rate_hz": figures["rate_hz"],
+                         "latency_p50_ms": figures["latency_ms"]["p50"], "latency_p99_ms": p99,
+                         "p99_over_thesis": (np.nan if p99 is None else p99) / THESIS_LATENCY_MS,
+                         "tracked_fraction": figures.get("tracked_fraction"),
+                         "error_rms": (figures.get("error_mm") or figures.get("error_deg") or {}).get("rms"),
+                         "sent": result["streams_sent"].get(stream, 0), "received": port.get("received"),
+                         "lost": port.get("lost")})
+        for stage, figures in result["stages_ms"].items():
+            stages.append({"run": name, "stage": stage, "calls": figures["n"], "p50_ms": figures["p50"],
+                           "p99_ms": figures["p99"], "p99_of_period": figures["p99"] / PERIOD_MS})
+    summary = pd.DataFrame([{"run": name, "realtime_fraction": r["realtime_fraction"],
+                             "stale_frames": r["dropped"]["stale_frames"], "frames": r["frames"],
+                             "hand_jobs_replaced": r["dropped"]["hand_frames"]} for name, r in runs.items()])
+    return {"prepare_s": prepare_s, "summary": summary, "streams": pd.DataFrame(rows),
+            "stages": pd.DataFrame(stages)}
+
+
 #: The sections of the benchmark, each ``function(seconds, seed) -> dict`` with ``rows`` to print.
-SECTIONS = {"trackers": tracker_section}
+SECTIONS = {"trackers": tracker_section, "loop": loop_section}
 
 
 def main(argv=None):
@@ -129,8 +177,12 @@ def main(argv=None):
         results[name] = result
         print(f"\n{name} ({args.seconds:g} s of the climber, seed {args.seed}; frame period "
               f"{PERIOD_MS:.1f} ms, budget {BUDGET:g} of it):")
-        table = pd.DataFrame(result["rows"])
-        print(table.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+        for key in ("rows", "summary", "streams", "stages"):
+            if key in result:
+                table = pd.DataFrame(result[key])
+                print(table.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
+        if "prepare_s" in result:
+            print(f"(the session was rendered ahead in {result['prepare_s']:.1f} s before the clock started)")
     return results
 
 

@@ -4,6 +4,8 @@ import numpy as np
 import pandas as pd
 from scripts import load_script
 
+from vreelab.conventions import LIMBS
+
 
 def test_calibration_experiment_table(tmp_path):
     table = load_script("calibration").main(["--out", str(tmp_path)])
@@ -54,3 +56,15 @@ def test_live_benchmark_counts_every_frame_set_and_stage():
     for tracker in ("async", "paired"):
         stage_sum = sum(rows[(tracker, f"stage {s}")]["mean_ms_per_set"] for s in stages)
         assert stage_sum <= rows[(tracker, "frame set")]["mean_ms_per_set"]
+
+
+def test_live_benchmark_runs_the_whole_loop_both_ways():
+    result = load_script("bench_live").loop_section(seconds=0.5, seed=2)
+    summary = result["summary"].set_index("run")
+    assert list(summary.index) == ["hand in its own process", "hand in the loop's thread"]
+    assert ((summary.realtime_fraction >= 0) & (summary.realtime_fraction <= 1)).all()
+    streams = result["streams"]
+    assert set(streams.stream) >= {f"pos/{limb}" for limb in LIMBS} | {"hand/left", "hand/right"}
+    # Every datagram a run sent reached its receiver.
+    assert (streams.sent == streams.received).all() and (streams.lost == 0).all()
+    assert {"optical", "orientation", "blobs", "kalman"} <= set(result["stages"].stage)

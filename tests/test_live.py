@@ -282,3 +282,15 @@ def test_frame_event_without_a_camera_is_skipped_by_every_stage():
     stage = PositionStage(Tracker())
     assert not stage.handles(Frame("other", 0, 0.0, np.zeros((2, 2), np.uint8)))
     assert stage.handles(Frame("left-high", 0, 0.0, np.zeros((2, 2), np.uint8)))
+
+
+def test_a_real_time_run_replays_exactly(tmp_path):
+    """Real time drops late frames and the hand process takes whatever frame is newest; the recording
+    keeps what each stage used, so a lockstep replay sends the same datagrams."""
+    folder = tmp_path / "realtime"
+    result = track("sim", seconds=1.0, seed=4, base_port=find_free_base(), record=folder, show_board=False)
+    assert result["mode"] == "realtime" and result["frames"] > 0
+    replay = tmp_path / "replay"
+    again = track(str(folder), seconds=None, lockstep=True, base_port=find_free_base(), record=replay)
+    assert again["frames"] == result["frames"]
+    assert (folder / "outputs.csv").read_bytes() == (replay / "outputs.csv").read_bytes()
