@@ -6,7 +6,9 @@ import pytest
 from vreelab.camera import project_points
 from vreelab.conventions import HAND_INDICES, HANDS, LIMBS
 from vreelab.rotations import quat_conjugate, quat_from_rotvec, quat_multiply
+from vreelab.sim.hand import climber_hands, decode_window
 from vreelab.sources import Frame, ImuSample, SimulatedClimb, SimulatedWall
+from vreelab.sources.climb import _render_task
 
 SECONDS = 1.2
 
@@ -170,3 +172,60 @@ def test_outage_delivers_nothing_in_the_interval_and_resumes():
         SimulatedClimb(seconds=1.0, outages={"middle-high": (0, 1)})
     with pytest.raises(ValueError, match="outages"):
         SimulatedClimb(seconds=1.0, outages={"left-high": (1.0, 0.5)})
+
+
+def test_batched_renders_equal_one_frame_at_a_time():
+    """prepare's batches (motion, occlusion and hands of many frames in one pass, windows of a
+    still scene kept) give each frame's own render bit for bit."""
+    climb = SimulatedClimb(seconds=1.0, seed=7)
+    wall, scene = climb.wall, climb.wall.scene
+    fresh = SimulatedWall("climber", 1.0, 7)
+    for camera in ("left-high", "right-low"):
+        delivered = [int(i) for i in np.flatnonzero(wall.schedules[camera].delivered)][:24]
+        for index, layers in zip(delivered, wall.frame_layers_many(camera, delivered), strict=True):
+            alone = fresh.frame_layers(camera, index)
+            assert layers[0] == alone[0] and len(layers[1]) == len(alone[1])
+            for (y0, x0, block), (y1, x1, other) in zip(layers[1], alone[1], strict=True):
+                assert (y0, x0) == (y1, x1)
+                np.testing.assert_array_equal(block, other)
+            np.testing.assert_array_equal(wall.compose_frame(camera, index, layers).image,
+                                          fresh.render_frame(camera, index).image)
+    # Scenes of many instants at once.
+    t = np.array([0.1, 0.35, 0.35, 0.8])
+    viewpoints = np.array([c.center for c in climb.cameras])
+    hidden = scene.occlusion(t, viewpoints)
+    for k, tk in enumerate(t):
+        np.testing.assert_array_equal(hidden[k], scene.occlusion(float(tk), viewpoints))
+        for side, state in climber_hands(scene.climber, t)[k].items():
+            one = scene.hands(float(tk))[side]
+            for name in ("wrist_mm", "elbow_mm", "hand_axis", "dorsal", "marker_mm", "velocity_mm_s"):
+                np.testing.assert_array_equal(getattr(state, name), getattr(one, name))
+            assert state.openness == one.openness
+    # RGB batches (a second pass over the same frames answers from the windows kept) against
+    # regions rendered by a fresh climb, one at a time.
+    other = SimulatedClimb(seconds=1.0, seed=7)
+    indices = list(range(0, 30, 2))
+    for _ in range(2):
+        for index, windows in _render_task(climb, ("rgb", "left-rgb", indices)):
+            alone = other.rgb_windows("left-rgb", index)
+            assert [w["hand"] for w in windows] == [w["hand"] for w in alone]
+            for window, one in zip(windows, alone, strict=True):
+                assert window["origin"] == one["frame"].origin and window["box"] == one["box"]
+                np.testing.assert_array_equal(decode_window(window["encoded"]), one["frame"].image)
+    # A still climber gives equal light in the windows of successive frames, different noise;
+    # the window kept gives the fresh render's bytes.
+    box = next(w for w in climb.rgb_windows("left-rgb", 0) if w["hand"] == "left")["box"]
+    hands = [scene.hands(-1.0)[side] for side in HANDS]
+    renderer = climb.hand_renderers["left-rgb"]
+    (first, truths), (second, again) = renderer.render_encoded_many(
+        hands, [box, box], [np.random.default_rng(1), np.random.default_rng(2)])
+    (kept, _), = renderer.render_encoded_many(hands, [box], [np.random.default_rng(1)])
+    fresh_bytes, fresh_truths = other.hand_renderers["left-rgb"].render_encoded(hands, box,
+                                                                               np.random.default_rng(1))
+    np.testing.assert_array_equal(first, kept)
+    np.testing.assert_array_equal(first, fresh_bytes)
+    np.testing.assert_array_equal(truths[0].mask, fresh_truths[0].mask)
+    np.testing.assert_array_equal(truths[0].mask, again[0].mask)
+    assert truths[0].mask.any()
+    a, b = decode_window(first).astype(int), decode_window(second).astype(int)
+    assert not np.array_equal(a, b) and abs(a.mean() - b.mean()) < 0.5  # the noise's mean is 0

@@ -107,6 +107,34 @@ def test_marker_shapes_for_scalar_and_array_times(climber):
     np.testing.assert_array_equal(climber.marker_positions(end + 10.0), climber.marker_positions(end + 1.0))
 
 
+def test_poses_for_many_times_equal_one_time_at_a_time(climber):
+    # Times in moves, between them and outside the plan, unsorted and repeated.
+    times = np.concatenate([np.random.default_rng(RNG_SEED).uniform(-1.0, 62.0, 60), [7.3, 7.3, 0.0]])
+    solids, markers = climber.solids_and_markers(times)
+    joints = climber.joints(times)
+    positions, velocities = climber.markers_and_velocities(times)
+    assert len(solids) == len(times) and markers.shape == (len(times), 4, 3)
+    np.testing.assert_array_equal(positions, markers)
+    np.testing.assert_array_equal(climber.marker_velocities(times), velocities)
+    for k, t in enumerate(times):
+        one_solids, one_markers = climber.solids_and_markers(float(t))
+        np.testing.assert_array_equal(markers[k], one_markers)
+        np.testing.assert_array_equal(markers[k], climber.marker_positions(float(t)))
+        np.testing.assert_array_equal(velocities[k], climber.marker_velocities(float(t)))
+        for name in ("capsule_a", "capsule_b", "capsule_radius", "sphere_center", "sphere_radius"):
+            np.testing.assert_array_equal(getattr(solids[k], name), getattr(one_solids, name))
+        assert solids[k].capsule_names == one_solids.capsule_names
+        for name, value in climber.joints(float(t)).items():
+            np.testing.assert_array_equal(joints[name][k], value)
+    # The occlusion of many times at once is the one of each time.
+    hidden = np.array([occluded(s, m, IR_CAMERAS) for s, m in zip(solids, markers, strict=True)])
+    assert hidden.any() and not hidden.all()
+    with pytest.raises(ValueError, match="t must"):
+        climber.solids_and_markers(np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="t must"):
+        climber.solids(np.array([1.0, 2.0]))
+
+
 def test_markers_are_continuous_within_the_speed_limit(climber, trajectory):
     _, positions = trajectory
     step = np.linalg.norm(np.diff(positions, axis=0), axis=-1)  # (T - 1, 4)
