@@ -294,3 +294,42 @@ def test_a_real_time_run_replays_exactly(tmp_path):
     again = track(str(folder), seconds=None, lockstep=True, base_port=find_free_base(), record=replay)
     assert again["frames"] == result["frames"]
     assert (folder / "outputs.csv").read_bytes() == (replay / "outputs.csv").read_bytes()
+
+
+def test_track_runs_on_cameras_through_video_capture(tmp_path):
+    """``track --source cameras``: the session names each camera's device; here video files of the
+    simulated wall stand in for the webcams, read through the same cv2.VideoCapture code."""
+    import json
+
+    import cv2
+
+    from vreelab.camera import save_cameras, save_mask
+    from vreelab.live import new_session
+    from vreelab.sources import SimulatedWall
+
+    wall = SimulatedWall("climber", seconds=1.5, seed=6)
+    cameras = [c for c in wall.cameras if c.role == "ir"]
+    identities = {}
+    for camera in cameras:
+        path = tmp_path / f"{camera.name}.avi"
+        width, height = camera.image_size
+        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (width, height))
+        for frame in wall.frames([camera.name]):
+            writer.write(cv2.cvtColor(frame.image, cv2.COLOR_GRAY2BGR))
+        writer.release()
+        identities[camera.name] = str(path)
+        save_mask(tmp_path / f"{camera.name}-interference.png", np.ones((height, width), bool))
+    save_cameras(tmp_path / "cameras.json", cameras)
+    new_session(tmp_path / "cameras.json", tmp_path / "session.json", camera_ids=identities)
+    data = json.loads((tmp_path / "session.json").read_text())
+    data["masks"] = {c.name: {"interference": f"{c.name}-interference.png"} for c in cameras}
+    (tmp_path / "session.json").write_text(json.dumps(data))
+    result = track("cameras", seconds=1.2, session=tmp_path / "session.json", base_port=find_free_base(),
+                   show_board=False)
+    assert result["source"] == "cameras" and result["mode"] == "realtime"
+    for camera in cameras:
+        figures = result["cameras"][camera.name]
+        # Each file delivers at its 30 fps; a frame the loop reached late is dropped and counted.
+        assert figures["frames"] > 0 and figures["frames"] + figures.get("stale", 0) >= 20, figures
+    tracked = [s for s, n in result["streams_sent"].items() if s.startswith("pos/") and n > 0]
+    assert len(tracked) >= 2

@@ -37,6 +37,9 @@ from .timing import StageTimer
 STEPS = ("session", "calibration", "prepare", "tracking")
 #: Real time starts this long after the set-up, so that the first events are not already late.
 START_LEAD_S = 0.5
+#: How long the empty tracking area is recorded for a camera's interference filter, s (thesis 5.2.1:
+#: a few seconds; static sources show in every frame, flickering ones within a second).
+INTERFERENCE_CAPTURE_S = 2.0
 #: Outputs measured within this time of the start are left out of errors and tracked fractions
 #: (the filters' start and the first track starts; as the experiments' ``track_scene``).
 SETTLE_S = 0.5
@@ -321,6 +324,19 @@ def _setup_sim(seconds, seed, session, outages, lockstep, board, prepare_progres
     return setup
 
 
+def _capture(source, names, seconds: float) -> dict:
+    """``seconds`` of frames of the named cameras, per camera (the rest of what arrives is dropped)."""
+    import time
+
+    frames = {name: [] for name in names}
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        for frame in source.poll(0.05):
+            if frame.camera in frames:
+                frames[frame.camera].append(frame)
+    return frames
+
+
 def _live_meta(setup) -> dict:
     """What a replay needs to rebuild the stages as they were (recording.json ``live``)."""
     return {"volume_mm": None if setup.volume_mm is None else [list(p) for p in setup.volume_mm],
@@ -416,6 +432,7 @@ def _merge(frames, imu):
 
 def _setup_cameras(session, board) -> Setup:
     """Real cameras named in the session (``camera_ids``), calibrated as the session stores them."""
+    from ..camera import mask_for_camera
     from ..sources.cameras import CameraSettings, CameraSource, CameraSpec
     from .calibration import calibration_stage
     from .session import load_session
@@ -428,21 +445,27 @@ def _setup_cameras(session, board) -> Setup:
     if missing:
         raise ValueError(f"{session.path}: camera_ids: no device named for camera {missing[0]!r}")
     board.step("session", DONE, str(session.path))
-    board.step("calibration", RUNNING)
-    kept, masks, report = calibration_stage(session, cameras)
-    board.step("calibration", DONE if not report.left_out else ERROR,
-               f"left out: {', '.join(report.left_out)}" if report.left_out else "")
     settings = session.camera_settings.get("tracking")
     tracking = CameraSettings.from_dict(settings, where=f"{session.path}: camera_settings.tracking") \
         if settings else None
     specs = [CameraSpec(c.name, session.camera_ids[c.name], c.role, int(c.extra.get("rotation", 0)),
-                        tracking if c.role == "ir" else None) for c in kept]
+                        tracking if c.role == "ir" else None) for c in cameras]
     source = CameraSource(specs)
+    board.step("calibration", RUNNING)
+    # The interference filter of a camera the session has none for is recorded now, at the tracking
+    # settings, of the empty tracking area (thesis 5.2.1: the operator keeps it empty meanwhile).
+    missing = [c.name for c in cameras if c.role == "ir" and c.name not in session.interference
+               and mask_for_camera(c, session.cameras_path) is None]
+    empty = _capture(source, missing, INTERFERENCE_CAPTURE_S) if missing else {}
+    kept, masks, report = calibration_stage(session, cameras, empty_frames=empty)
+    board.step("calibration", DONE if not report.left_out else ERROR,
+               f"left out: {', '.join(report.left_out)}" if report.left_out else "")
     board.step("prepare", DONE)
     meta = {"source": "cameras", "created_by": "vreelab track"}
+    kept_names = {c.name for c in kept}
     setup = Setup("cameras", [c for c in kept if c.role == "ir"], [c for c in kept if c.role == "rgb"], masks,
                   report.volume_mm, session.threshold_dn, dict(session.tracker_ids), {}, {}, None,
                   meta=meta, calibration=report.to_dict(), close=source.close)
-    setup.events = lambda offset: source.frames()
+    setup.events = lambda offset: (f for f in source.frames() if f.camera in kept_names)
     setup.meta["live"] = _live_meta(setup)
     return setup
