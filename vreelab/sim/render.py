@@ -32,6 +32,9 @@ from .wall import SimCamera
 
 _BANK_PAD = 48
 
+#: Marker patches a renderer keeps (a marker at rest is drawn the same in successive frames).
+_RECENT_MARKERS = 16
+
 
 @dataclass(frozen=True, eq=False)
 class StaticSpot:
@@ -60,6 +63,7 @@ class IRRenderer:
         self.camera = sim_camera.camera
         self.params = params
         self.interference = tuple(interference)
+        self._recent_markers = {}  # (box, positions) -> signal of the last few marker patches
         self._spot_cache = {}  # spot index -> (y0, x0, distances px, signal of a steady spot)
         self._seeds = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
         self.rng = np.random.default_rng(self._seeds)
@@ -163,7 +167,7 @@ class IRRenderer:
                 mine = positions[at:at + times.size]
                 at += times.size
                 patches = self._marker_signals(boxes, lines, times, mine)
-            out.append(self._draw_patches(t0, patches, key)[1])
+            out.append(self._draw_patches(t0, patches, key, whole=False)[1])
         return out
 
     def _draw(self, exposure_start_s, marker_positions, visible, exposure_s, frame_key):
@@ -174,16 +178,30 @@ class IRRenderer:
             patches = self._marker_patches(exposure_start_s, marker_positions, visible, exposure)
         return self._draw_patches(exposure_start_s, patches, frame_key)
 
-    def _draw_patches(self, exposure_start_s, marker_patches, frame_key):
-        """The frame and its layers with the interference spots and the given marker patches."""
+    def _draw_patches(self, exposure_start_s, marker_patches, frame_key, whole=True):
+        """The frame and its layers with the interference spots and the given marker patches
+        (without ``whole`` only the layers, the frame None)."""
         width, height = self.camera.image_size
         rng = self.rng if frame_key is None else np.random.default_rng(np.random.SeedSequence(
             self._seeds.entropy, spawn_key=(*self._seeds.spawn_key, int(frame_key))))
         oy, ox = rng.integers(0, 2 * _BANK_PAD, 2)
-        frame = self._bank[oy:oy + height, ox:ox + width].copy()
         patches = [self._static_spot_patch(k, exposure_start_s) for k in range(len(self.interference))]
         patches.extend(marker_patches)
         written = []
+        if not whole:
+            # Only the patches: each from the bank with the earlier patches where they overlap.
+            for y0, x0, signal in patches:
+                h, w = signal.shape
+                region = self._bank[oy + y0:oy + y0 + h, ox + x0:ox + x0 + w].copy()
+                for wy, wx, block in written:
+                    ys, ye = max(y0, wy), min(y0 + h, wy + block.shape[0])
+                    xs, xe = max(x0, wx), min(x0 + w, wx + block.shape[1])
+                    if ys < ye and xs < xe:
+                        region[ys - y0:ye - y0, xs - x0:xe - x0] = block[ys - wy:ye - wy, xs - wx:xe - wx]
+                self._add_signal(region, 0, 0, signal, rng)
+                written.append((int(y0), int(x0), region))
+            return None, ((int(oy), int(ox)), written)
+        frame = self._bank[oy:oy + height, ox:ox + width].copy()
         for y0, x0, signal in patches:
             self._add_signal(frame, y0, x0, signal, rng)
             h, w = signal.shape
@@ -287,6 +305,10 @@ class IRRenderer:
         lines = sim_camera.line_index(rows, cols)
         line_ids = sim_camera.line_range(y0, y1, x0, x1)  # the sorted unique values of ``lines``
         picked = positions[np.searchsorted(all_lines, line_ids)]  # (l, S, 3)
+        # A marker at rest draws the same patch again: the last few are kept.
+        key = (box, picked.tobytes())
+        if key in self._recent_markers:
+            return self._recent_markers[key]
         substeps = picked.shape[1]
         flat = picked.reshape(-1, 3)
         centers = project_points(self.camera, flat).reshape(len(line_ids), substeps, 2)
@@ -299,7 +321,11 @@ class IRRenderer:
         r = radius[which]  # (h, w, S)
         rho = np.hypot(cols[..., None] - c[..., 0], rows[..., None] - c[..., 1])
         signal = spot_profile(rho, r, optics.psf_sigma_px, optics.level_dn).mean(axis=-1)
-        return np.nan_to_num(signal).astype(np.float32)
+        signal = np.nan_to_num(signal).astype(np.float32)
+        self._recent_markers[key] = signal
+        while len(self._recent_markers) > _RECENT_MARKERS:
+            self._recent_markers.pop(next(iter(self._recent_markers)))
+        return signal
 
     def _static_spot_patch(self, k, t0):
         """Interference spot k's patch (y0, x0, signal) at time t0, s."""
