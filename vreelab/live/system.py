@@ -152,6 +152,7 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
         recorder = RecordingWriter(record, [*setup.ir_cameras, *setup.rgb_cameras], setup.meta,
                                    store_frames=record_frames)
         _save_masks(Path(record), setup.masks)
+
     def show(message):
         board.sent(message.stream, message.t_s, message.sent_s, message.fields.get("flag", ""))
 
@@ -190,18 +191,17 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
     cameras = {name: monitor.summary() for name, monitor in board.cameras.items()}
     for name, stale in counts.stale_by_camera.items():
         cameras.setdefault(name, {})["stale"] = stale
-    summary = {"seconds": duration, "source": setup.source, "mode": "lockstep" if lockstep else "realtime",
-            "realtime_fraction": counts.realtime_fraction, "streams": streams,
-            "stages_ms": timer.summary(), "cameras": cameras,
-            "dropped": {"stale_frames": counts.stale_frames,
-                        "hand_frames": getattr(executor, "dropped", 0),
-                        "hand_errors": getattr(executor, "errors", 0),
-                        "unsent": outputs.skipped(), "unknown_trackers": orientation.unknown},
-            "frames": counts.frames, "imu_samples": counts.imu_samples,
-            "calibration": setup.calibration, "interrupted": counts.interrupted,
-            "streams_sent": {s: len(v) for s, v in outputs.log.items()},
-            "ports": {s: outputs.port(s) for s in (*POSITION_STREAMS.values(), *ORIENTATION_STREAMS.values(),
-                                                   *HAND_STREAMS.values())}}
+    summary = {
+        "seconds": duration, "source": setup.source, "mode": "lockstep" if lockstep else "realtime",
+        "realtime_fraction": counts.realtime_fraction, "streams": streams, "stages_ms": timer.summary(),
+        "cameras": cameras,
+        "dropped": {"stale_frames": counts.stale_frames, "hand_frames": getattr(executor, "dropped", 0),
+                    "hand_errors": getattr(executor, "errors", 0), "unsent": outputs.skipped(),
+                    "unknown_trackers": orientation.unknown},
+        "frames": counts.frames, "imu_samples": counts.imu_samples, "calibration": setup.calibration,
+        "interrupted": counts.interrupted, "streams_sent": {s: len(v) for s, v in outputs.log.items()},
+        "ports": {s: outputs.port(s) for s in (*POSITION_STREAMS.values(), *ORIENTATION_STREAMS.values(),
+                                               *HAND_STREAMS.values())}}
     if not details:
         return summary
     return summary, {"log": dict(outputs.log), "truth": setup.truth,
