@@ -40,6 +40,9 @@ from .. import __version__
 from . import calibrate, demo, handpose, locate, magcal, orient, receive, session, sim, track
 from ._common import EXIT_BAD_INPUT, EXIT_INTERNAL, CommandError, print_json
 
+#: Exit code after Ctrl-C (the shell's 128 + SIGINT).
+EXIT_STOPPED = 130
+
 __all__ = ["build_parser", "main"]
 
 # The order of ``--help``.
@@ -80,6 +83,9 @@ def main(argv=None) -> int:
     except MemoryError:
         print("vreelab: error: not enough memory for this input", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt:  # Ctrl-C before a command's own summary could be made
+        print("vreelab: stopped", file=sys.stderr)
+        return EXIT_STOPPED
     except Exception as exc:  # a bug: one line, and the traceback only when asked for
         if os.environ.get("VREELAB_DEBUG"):
             raise
