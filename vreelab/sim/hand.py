@@ -19,6 +19,12 @@ renderer is seeded and deterministic.
 Geometry is drawn by projecting each part (capsules, the palm's outline) with
 the camera model and painting them far to near: a silhouette model, good for
 the mask the segmentation sees; it has no self-shadowing.
+
+The windows of one instant share the hands' geometry
+(:meth:`HandRenderer.render_encoded_many`); a hand that reaches no pixel of a
+window is not drawn in it, and a window whose box and hands equal one of the
+last few keeps its light before the noise (a climber holds still between
+moves). Every window is the same, bit for bit, as when drawn on its own.
 """
 
 from __future__ import annotations

@@ -15,6 +15,11 @@ small patch around its image:
 * shot noise inside the patch (variance proportional to the signal), then
   clipping to 8 bits; optionally MJPEG compression (a C920 sends 1080p30 only
   as MJPEG).
+
+Many frames at once (:meth:`IRRenderer.render_layers_many`) ask the scene's
+motion twice for all of them instead of twice per frame; a steady interference
+spot and a marker at rest reuse their last patch signal. The frames are the
+same, bit for bit.
 """
 
 from __future__ import annotations

@@ -26,12 +26,15 @@ Timestamps are the simulation clock in seconds from 0 (cameras: the host's captu
 with each camera's clock offset and jitter; trackers: the sampling instant). A camera can be
 unplugged for a while (``outages``): it then delivers nothing in that interval.
 
-Rendering costs tens of milliseconds per IR frame and RGB region, more than real time allows.
-Without :meth:`SimulatedClimb.prepare` the events are rendered when reached (lockstep runs,
-notebooks, tests); :meth:`~SimulatedClimb.prepare` renders the whole session ahead in worker
+Rendering costs milliseconds per IR frame and about ten per RGB region, more than real time
+allows. Without :meth:`SimulatedClimb.prepare` the events are rendered when reached (lockstep
+runs, notebooks, tests); :meth:`~SimulatedClimb.prepare` renders the whole session ahead in worker
 processes into a compact form (per IR frame the noise bank's offset and the small patches the
 markers and interference spots change; per RGB region the JPEG bytes a C920's MJPEG stream
-carries anyway), from which playback composes bit-identical events.
+carries anyway), from which playback composes bit-identical events. Its batches of frames take
+the climber's motion, occlusion and hands of all their instants from one pass over the pose
+(:meth:`SimulatedWall.frame_layers_many`, :meth:`vreelab.sim.hand.HandRenderer.render_encoded_many`),
+with the same numbers as one frame at a time.
 """
 
 from __future__ import annotations
@@ -217,6 +220,8 @@ class SimulatedClimb:
                                        initializer=_start_worker,
                                        initargs=(self.seconds, self.seed, self.params, self.imu_rate_hz))
             results = pool.map(_worker_task, tasks)
+        # The IMU samples while the workers start and render.
+        self.imu_recordings  # noqa: B018 - simulated now, not at the first sample
         try:
             for (kind, name, _), rendered in zip(tasks, results, strict=True):
                 for index, value in rendered:
@@ -227,7 +232,7 @@ class SimulatedClimb:
         finally:
             if pool is not None:
                 pool.shutdown(cancel_futures=True)
-        self.imu_recordings  # noqa: B018 - simulated now, not at the first sample
+        self.imu_recordings  # noqa: B018 - simulated now (if not yet), not at the first sample
         self._prepared = prepared
 
     # --- events ------------------------------------------------------------------------
