@@ -229,3 +229,53 @@ def test_batched_renders_equal_one_frame_at_a_time():
     assert truths[0].mask.any()
     a, b = decode_window(first).astype(int), decode_window(second).astype(int)
     assert not np.array_equal(a, b) and abs(a.mean() - b.mean()) < 0.5  # the noise's mean is 0
+
+
+def test_trackers_were_switched_on_at_rest_before_the_session():
+    climb = SimulatedClimb(seconds=1.0, seed=3, still_s=2.0)
+    history = climb.imu_history()
+    events = [e for e in climb.events() if isinstance(e, ImuSample)]
+    assert history and all(s.timestamp_s < 0 for s in history)
+    assert all(e.timestamp_s >= 0 for e in events)
+    # Together they are every sample of every tracker, 2 s before the session included.
+    for k, recording in enumerate(climb.imu_recordings):
+        mine = [s for s in history + events if s.tracker == k + 1]
+        assert len(mine) == len(recording.t)
+        assert min(s.timestamp_s for s in mine) == pytest.approx(-2.0, abs=1.0 / climb.imu_rate_hz)
+        rest = np.array([s.gyr for s in mine if s.timestamp_s < 0])
+        # At rest the gyroscope reads its bias and noise: no turn beyond the datasheet's bias.
+        assert np.all(np.abs(rest.mean(axis=0)) <= climb.params.imu.gyr_bias_rad_s + 0.01)
+        acc = np.linalg.norm([s.acc for s in mine if s.timestamp_s < 0], axis=1)
+        assert np.std(acc) < 0.05 and abs(np.mean(acc) - 9.81) < 0.5
+
+
+def test_an_rgb_frame_without_a_hand_is_an_empty_region():
+    climb = SimulatedClimb(seconds=2.0, seed=2)
+    frames = [e for e in climb.events() if isinstance(e, Frame) and e.camera.endswith("rgb")]
+    for name, schedule in climb.rgb_schedules.items():
+        delivered = {int(i) for i in np.flatnonzero(schedule.delivered)}
+        assert {f.index for f in frames if f.camera == name} == delivered
+    empty = [f for f in frames if f.image.size == 0]
+    for frame in empty:
+        assert frame.image.shape == (0, 0, 3) and not climb.rgb_windows(frame.camera, frame.index)
+
+
+def test_marker_views_count_the_cameras_that_see_a_marker():
+    climb = SimulatedClimb(seconds=2.0, seed=0)
+    wall = climb.wall
+    mid = 0.5 * climb.params.camera.frame_period_s * climb.params.camera.readout_fraction
+    for sim_camera in wall.ir_cameras:
+        camera = sim_camera.camera
+        width, height = camera.image_size
+        for index in range(0, 50, 7):
+            truth = wall.truth(sim_camera.name, index)
+            t = truth.exposure_start_s + mid  # where the truth decides visibility
+            views = climb.marker_views([t])[0]
+            uv = project_points(camera, climb.marker_positions([t])[0])
+            inside = (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height)
+            # Seen by this camera: at least one view; hidden from it: at most the other three.
+            assert np.all(views[truth.visible & inside] >= 1)
+            assert np.all(views[~truth.visible] <= len(wall.ir_cameras) - 1)
+    t = np.linspace(0.1, 1.9, 20)
+    views = climb.marker_views(t)
+    assert views.shape == (20, 4) and views.min() >= 0 and views.max() <= 4

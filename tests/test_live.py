@@ -79,7 +79,7 @@ def test_streams_rates_and_errors_against_truth(live_run):
         assert pos["error_mm"]["rms"] <= 5.0, limb
         quat = streams[f"quat/{limb}"]
         assert quat["rate_hz"] >= 75.0
-        assert quat["error_deg"]["rms"] <= 10.0
+        assert quat["error_deg"]["rms"] <= 5.0  # the firmware filter, settled at rest before the session
     for hand in ("left", "right"):
         assert streams[f"hand/{hand}"]["rate_hz"] >= 25.0
 

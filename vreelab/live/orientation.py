@@ -68,6 +68,18 @@ class OrientationStage:
             q = quat_multiply(np.asarray(self.alignment[sample.tracker], float), np.asarray(q, float))
         outputs.send(ORIENTATION_STREAMS[limb], sample.timestamp_s, q=tuple(float(v) for v in q))
 
+    def warm_up(self, samples) -> int:
+        """Run the firmware of simulated trackers over their samples from before the session (switched
+        on, at rest), sending nothing: what a real tracker's filter has done by the time the loop
+        starts. Returns the samples used."""
+        used = 0
+        for sample in samples:
+            if sample.quaternion is None and int(sample.tracker) in self.limbs:
+                self._firmware(sample.tracker).update(round(sample.timestamp_s * 1e6), sample.acc, sample.gyr,
+                                                      sample.mag)
+                used += 1
+        return used
+
     def finish(self, outputs) -> None:
         pass
 

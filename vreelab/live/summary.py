@@ -36,7 +36,7 @@ def _angle_deg(q, truth):
     return np.degrees(2.0 * np.arccos(np.clip(np.abs(d[:, 0]), 0.0, 1.0)))
 
 
-def summarize(log: dict, counts, seconds: float, output_ticks: int | None = None, truth=None,
+def summarize(log: dict, counts, seconds: float, output_times=None, truth=None,
               truth_offset_s: float = 0.0, settle_s: float = 0.5) -> dict:
     """The ``streams`` part of the ``track`` object.
 
@@ -47,9 +47,9 @@ def summarize(log: dict, counts, seconds: float, output_ticks: int | None = None
     counts : LoopCounts
     seconds : float
         The run's duration, s (rates are messages per second of it).
-    output_ticks : int, optional
-        How many output times the position tracker had (the tracked fraction's denominator; default:
-        the run's duration at the most frequent position stream's rate).
+    output_times : array_like, optional
+        The position tracker's output times, s (the tracked fraction's denominator: the outputs at
+        which a limb was sent, of all after the settling time).
     truth : optional
         On the simulator: ``marker_positions(t)``, ``orientations(t)``, ``hand_openness(t)`` on its
         own clock.
@@ -60,21 +60,27 @@ def summarize(log: dict, counts, seconds: float, output_ticks: int | None = None
         tracked fraction (the filters' start).
     """
     start = (counts.first_s or 0.0) + settle_s
+    ticks = None if output_times is None else np.asarray(output_times, float)
+    ticks = None if ticks is None else ticks[ticks > start]
+    views = None
+    if truth is not None and ticks is not None and len(ticks) and hasattr(truth, "marker_views"):
+        views = truth.marker_views(ticks - truth_offset_s)
     streams = {}
-    for limb in LIMBS:
+    for k, limb in enumerate(LIMBS):
         stream = POSITION_STREAMS[limb]
         messages = log.get(stream, [])
         entry = _common(messages, seconds)
         settled = [m for m in messages if m.t_s > start]
-        ticks = output_ticks if output_ticks is not None else None
-        if ticks:
-            entry["tracked_fraction"] = min(1.0, len(settled) / ticks)
+        if ticks is not None and len(ticks):
+            entry["tracked_fraction"] = min(1.0, len(settled) / len(ticks))
+        if views is not None:
+            # The dead zones: what the cameras could see at all (one camera keeps a track, two start one).
+            entry["visible_fraction"] = float(np.mean(views[:, k] >= 1))
         predicted = sum(m.fields["flag"] == FLAGS[PREDICTED] for m in settled)
         entry["predicted_fraction"] = predicted / len(settled) if settled else None
         if truth is not None and settled:
             t = np.array([m.t_s for m in settled]) - truth_offset_s
             xyz = np.array([m.fields["xyz"] for m in settled])
-            k = LIMBS.index(limb)
             stats = error_statistics(xyz, truth.marker_positions(t)[:, k])
             entry["error_mm"] = {"rms": stats["rms_mm"], "p95": stats["p95_mm"]}
         streams[stream] = entry

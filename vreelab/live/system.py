@@ -65,6 +65,7 @@ class Setup:
     truth_offset_s: float = 0.0
     meta: dict = field(default_factory=dict)
     hand_jobs: object = None  # replay: the original's hand jobs
+    imu_history: list = field(default_factory=list)  # simulated trackers' samples before the session
     calibration: dict = field(default_factory=dict)
     close: object = None
 
@@ -168,6 +169,7 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
                              on_job=on_job)
         stages.append(hand)
     orientation = OrientationStage(setup.tracker_ids, setup.magnetometer, setup.alignment, setup.imu_rate_hz)
+    orientation.warm_up(shift_events(setup.imu_history, offset))
     stages.append(orientation)
     board.step("tracking", RUNNING)
     try:
@@ -186,7 +188,7 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
     printer.refresh(0.0, force=True)
     duration = counts.seconds
     streams = summarize(outputs.log, counts, duration,
-                        output_ticks=_ticks(position, counts, SETTLE_S), truth=setup.truth,
+                        output_times=getattr(position.tracker, "output_times", None), truth=setup.truth,
                         truth_offset_s=setup.truth_offset_s + offset, settle_s=SETTLE_S)
     cameras = {name: monitor.summary() for name, monitor in board.cameras.items()}
     for name, stale in counts.stale_by_camera.items():
@@ -238,14 +240,6 @@ def _warm_up(setup, params, frames_per_camera: int = 6):
     for frame in sorted(frames, key=lambda f: f.timestamp_s):
         tracker.update(frame)
     tracker.flush()
-
-
-def _ticks(position, counts, settle_s):
-    """The position tracker's output times after the settling time (the tracked fraction's base)."""
-    ticks = getattr(position.tracker, "output_times", None)
-    if ticks is None or counts.first_s is None:
-        return None
-    return int(np.sum(np.asarray(ticks) > counts.first_s + settle_s))
 
 
 def _hand_position(position):
@@ -305,7 +299,7 @@ def _setup_sim(seconds, seed, session, outages, lockstep, board, prepare_progres
     board.step("calibration", DONE if not report.left_out else ERROR,
                f"{len(kept)} of {len(ir)} cameras" if report.left_out else "")
     rgb = [c for c in cameras if c.role == "rgb"]
-    if not lockstep and climb._prepared is None:  # not rendered ahead yet
+    if not lockstep and not climb.prepared:
         board.step("prepare", RUNNING)
         climb.prepare(progress=prepare_progress)
     board.step("prepare", DONE)
@@ -313,13 +307,14 @@ def _setup_sim(seconds, seed, session, outages, lockstep, board, prepare_progres
                     for limb, cal in climb.magnetometer_calibrations.items()}
     meta = {"source": "sim", "created_by": "vreelab track", "markers": list(climb.marker_names),
             "sim": {"scene": "climber", "seconds": climb.seconds, "seed": int(seed),
-                    "imu_rate_hz": climb.imu_rate_hz,
+                    "imu_rate_hz": climb.imu_rate_hz, "still_s": climb.still_s,
                     "outages": {k: list(v) for k, v in climb.outages.items()},
                     "params": dataclasses.asdict(climb.params)}}
     setup = Setup("sim", kept, rgb, masks, report.volume_mm, session.threshold_dn, dict(session.tracker_ids),
                   magnetometer, {}, None, climb.params.camera.frame_period_s, climb.imu_rate_hz,
                   truth=climb, meta=meta, calibration=report.to_dict())
     setup.events = lambda offset: shift_events(climb.events(), offset) if offset else climb.events()
+    setup.imu_history = climb.imu_history()
     setup.meta["live"] = _live_meta(setup)
     return setup
 
@@ -389,6 +384,8 @@ def _setup_recording(folder: Path, board) -> Setup:
     if meta.get("source") == "sim":
         setup.truth = _sim_truth(meta)
         setup.truth_offset_s = float(meta.get("clock_offset_s", 0.0))
+        # On the original's clock, as its loop warmed the trackers up.
+        setup.imu_history = list(shift_events(setup.truth.imu_history(), setup.truth_offset_s))
     board.step("prepare", DONE)
     setup.events = lambda offset: _merge(frames(), imu)
     return setup
@@ -406,7 +403,7 @@ def _regenerated_frames(recording):
 
     def frames():
         climb = SimulatedClimb(seconds=float(sim["seconds"]), seed=int(sim["seed"]),
-                               imu_rate_hz=float(sim["imu_rate_hz"]),
+                               imu_rate_hz=float(sim["imu_rate_hz"]), still_s=float(sim.get("still_s", 0.0)),
                                outages={k: tuple(v) for k, v in sim.get("outages", {}).items()} or None)
         for event in climb.events():
             if hasattr(event, "camera") and (event.camera, event.index, *event.origin) in wanted:
@@ -420,7 +417,7 @@ def _sim_truth(meta):
 
     sim = meta["sim"]
     return SimulatedClimb(seconds=float(sim["seconds"]), seed=int(sim["seed"]),
-                          imu_rate_hz=float(sim["imu_rate_hz"]))
+                          imu_rate_hz=float(sim["imu_rate_hz"]), still_s=float(sim.get("still_s", 0.0)))
 
 
 def _merge(frames, imu):

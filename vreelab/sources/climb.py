@@ -14,13 +14,15 @@ climber on the simulated wall:
   ``origin`` the region's corner in the full image. The two regions of one frame share
   ``camera``, ``index`` and ``timestamp_s``. A hand hidden from the camera by the climber's
   body (the IR markers' occlusion test, :func:`vreelab.sim.climber.occluded`, from the camera
-  centre) or out of the image gives no region. A consumer cuts its own window, around its
-  *tracked* marker, from the region; whatever of that window lies outside the region is
-  invalid pixels, as outside a real image;
+  centre) or out of the image gives no region; a frame in which the camera sees neither hand
+  is one empty region (0 x 0 px), so that the camera still delivers a frame as a real one
+  does. A consumer cuts its own window, around its *tracked* marker, from the region;
+  whatever of that window lies outside the region is invalid pixels, as outside a real image;
 * the four inertial trackers' raw samples (thesis 5.2.3) at ``imu_rate_hz`` (the firmware's
   default rate), each tracker with its own phase: :func:`vreelab.sim.imu.simulate_imu` of the
   same climber, mounted with :func:`vreelab.sim.imu.climber_mounts`, with the simulator's
-  noise, bias, hard and soft iron.
+  noise, bias, hard and soft iron. The trackers were switched on ``still_s`` before the
+  session, on the climber at rest: those samples are :meth:`SimulatedClimb.imu_history`.
 
 Timestamps are the simulation clock in seconds from 0 (cameras: the host's capture timestamp,
 with each camera's clock offset and jitter; trackers: the sampling instant). A camera can be
@@ -56,6 +58,9 @@ from .simulator import SimulatedWall
 #: children stay the wall's): RGB timing, RGB renderers (the wall's holds), RGB noise, IMU.
 _RGB_TIMING, _RGB_SCENE, _RGB_NOISE, _IMU = range(5, 9)
 
+#: How long the trackers run before the session, at rest (as ``imu_scene``'s ``still_s``): the
+#: firmware's gyro-bias estimate settles at rest (the complementary filter's rest detection).
+STILL_S = 5.0
 #: A consumer's window follows its tracked marker, not the true one; the region reaches this far
 #: beyond the true window so that a tracked marker this far off still has its whole window inside
 #: (assumed: the optical tracker's error while tracking is a few mm to a few tens of mm).
@@ -76,6 +81,11 @@ class SimulatedClimb:
     outages : dict of str -> (t0, t1), optional
         Camera name -> interval [t0, t1) of capture timestamps, s, in which the camera delivers
         nothing (unplugged).
+    still_s : float
+        The inertial trackers were switched on this long before the session, on the climber at
+        rest in the start pose (as a tracker is switched on before the climb and rests while its
+        filter settles, as :func:`vreelab.sim.imu.imu_scene` simulates): their samples before
+        t = 0 are :meth:`imu_history`, not events.
 
     Attributes
     ----------
@@ -94,9 +104,12 @@ class SimulatedClimb:
     """
 
     def __init__(self, seconds: float = 30.0, seed: int = 0, params=None, imu_rate_hz: float = 100.0,
-                 outages=None):
+                 outages=None, still_s: float = STILL_S):
         if not (isinstance(imu_rate_hz, (int, float)) and np.isfinite(imu_rate_hz) and imu_rate_hz > 0):
             raise ValueError(f"imu_rate_hz: expected a positive rate in Hz, got {imu_rate_hz!r}")
+        if not (isinstance(still_s, (int, float)) and np.isfinite(still_s) and still_s >= 0):
+            raise ValueError(f"still_s: expected a duration >= 0 in s, got {still_s!r}")
+        self.still_s = float(still_s)
         self.wall = SimulatedWall("climber", seconds, seed, params, include_rgb=True)
         self.params, self.seconds, self.seed = self.wall.params, self.wall.seconds, int(seed)
         self.marker_names = tuple(LIMBS)
@@ -132,6 +145,26 @@ class SimulatedClimb:
         """True marker positions at times ``t`` (T,), shape (T, 4, 3) mm, world."""
         return self.wall.marker_positions(t)
 
+    def marker_views(self, t) -> np.ndarray:
+        """How many IR cameras see each marker at times ``t`` (T,), s: (T, 4) counts of the cameras
+        the marker is in front of, inside the image of, and not hidden from by the body (the
+        dead zones: a marker no camera sees cannot be tracked, one camera cannot start a track)."""
+        from ..camera import project_points, world_to_camera
+
+        times = np.atleast_1d(np.asarray(t, float))
+        cameras = [c.camera for c in self.wall.ir_cameras]
+        hidden = np.asarray(self.wall.scene.occlusion(times, np.array([c.center for c in cameras])), bool)
+        markers = self.marker_positions(times)
+        views = np.zeros((len(times), len(LIMBS)), int)
+        for k, camera in enumerate(cameras):
+            points = markers.reshape(-1, 3)
+            width, height = camera.image_size
+            uv = project_points(camera, points)
+            seen = (world_to_camera(camera, points)[:, 2] > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < width) \
+                & (uv[:, 1] >= 0) & (uv[:, 1] < height)
+            views += (seen.reshape(len(times), -1) & ~hidden[:, k]).astype(int)
+        return views
+
     def hand_openness(self, t) -> np.ndarray:
         """True openness (T, 2) of the left and right hand at times ``t`` (T,), s: 0 fist, 1 open.
 
@@ -153,19 +186,22 @@ class SimulatedClimb:
     @property
     def imu_recordings(self):
         """The trackers' simulated recordings (list of :class:`vreelab.sim.imu.ImuRecording`, in
-        :data:`~vreelab.conventions.LIMBS` order); ``t`` is each tracker's sample times, s."""
+        :data:`~vreelab.conventions.LIMBS` order); ``t`` is each tracker's sample times, s, from
+        ``-still_s`` (switched on before the session)."""
         if self._imu is None:
             model = replace(self.params.imu, rate_hz=self.imu_rate_hz)
             recordings = []
             for motion, phase, stream, limb in zip(self._motions(), self.imu_phases_s, self._imu_streams,
                                                    LIMBS, strict=True):
-                def shifted(t, motion=motion, phase=float(phase)):
-                    return motion(np.asarray(t, float) + phase)
+                start = float(phase) - self.still_s  # the first sample's time; at rest until t = 0
 
-                n = max(2, math.ceil((self.seconds - phase) * self.imu_rate_hz))
+                def shifted(t, motion=motion, start=start):
+                    return motion(np.maximum(np.asarray(t, float) + start, 0.0))
+
+                n = max(2, math.ceil((self.seconds - start) * self.imu_rate_hz))
                 recording = simulate_imu(shifted, n / self.imu_rate_hz, model, name=limb,
                                          rng=np.random.default_rng(stream))
-                recordings.append(replace(recording, t=recording.t + phase))
+                recordings.append(replace(recording, t=recording.t + start))
             self._imu = recordings
         return self._imu
 
@@ -256,10 +292,26 @@ class SimulatedClimb:
             if kind == 0:
                 yield self.ir_frame(ir_names[source], index)
             elif kind == 1:
-                for window in self.rgb_windows(rgb_names[source], index):
+                windows = self.rgb_windows(rgb_names[source], index)
+                if not windows:  # the camera sees no hand: an empty region, still a frame
+                    stamp = float(self.rgb_schedules[rgb_names[source]].timestamp_s[index])
+                    yield Frame(rgb_names[source], index, stamp, np.zeros((0, 0, 3), np.uint8))
+                for window in windows:
                     yield window["frame"]
             else:
                 yield self.imu_sample(source, index)
+
+    def imu_history(self) -> list:
+        """The trackers' samples before the session (t < 0: switched on, at rest), in time order
+        (ties: tracker order); a live loop runs the trackers' filters over them before it starts."""
+        samples = [(float(r.t[i]), k, i) for k, r in enumerate(self.imu_recordings)
+                   for i in np.flatnonzero(r.t < 0.0)]
+        return [self.imu_sample(k, i) for _, k, i in sorted(samples)]
+
+    @property
+    def prepared(self) -> bool:
+        """Whether :meth:`prepare` has rendered the session ahead."""
+        return self._prepared is not None
 
     def ir_frame(self, camera: str, index: int) -> Frame:
         """Frame ``index`` of IR camera ``camera`` (as :meth:`SimulatedWall.render_frame`)."""
@@ -326,7 +378,8 @@ class SimulatedClimb:
                 index = self._delivered(name, schedule)
                 parts.append((schedule.timestamp_s[index], kind, source, index))
         for source, recording in enumerate(self.imu_recordings):
-            parts.append((recording.t, 2, source, np.arange(len(recording.t))))
+            index = np.flatnonzero(recording.t >= 0.0)  # before t = 0: the history
+            parts.append((recording.t[index], 2, source, index))
         times = np.concatenate([p[0] for p in parts])
         kinds = np.concatenate([np.full(len(p[0]), p[1]) for p in parts])
         sources = np.concatenate([np.full(len(p[0]), p[2]) for p in parts])
