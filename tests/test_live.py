@@ -333,3 +333,18 @@ def test_track_runs_on_cameras_through_video_capture(tmp_path):
         assert figures["frames"] > 0 and figures["frames"] + figures.get("stale", 0) >= 20, figures
     tracked = [s for s, n in result["streams_sent"].items() if s.startswith("pos/") and n > 0]
     assert len(tracked) >= 2
+
+
+def test_recorder_keeps_an_empty_region(tmp_path):
+    from vreelab.sim.wall import build_cameras
+
+    rgb = [c.camera for c in build_cameras() if c.camera.role == "rgb"]
+    region = Frame(rgb[0].name, 3, 0.1, np.full((4, 5, 3), 7, np.uint8), (100, 200))
+    empty = Frame(rgb[0].name, 4, 0.133, np.zeros((0, 0, 3), np.uint8))
+    with RecordingWriter(tmp_path, rgb, {"source": "cameras"}, store_frames=True) as writer:
+        writer.add(region)
+        writer.add(empty)
+    back = list(read_recording(tmp_path).frames())
+    assert [(f.index, f.origin, f.image.shape) for f in back] == [(3, (100, 200), (4, 5, 3)),
+                                                                   (4, (0, 0), (0, 0, 3))]
+    assert np.array_equal(back[0].image, region.image)

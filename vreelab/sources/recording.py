@@ -80,7 +80,7 @@ class RecordingWriter:
             raise ValueError(f"frame: camera {frame.camera!r} is not in the recording's camera file")
         x0, y0 = (int(v) for v in frame.origin)
         relative = ""
-        if self.store_frames:
+        if self.store_frames and frame.image.size:  # an empty read-out region has no image to store
             suffix = "" if (x0, y0) == (0, 0) else f"_{x0}_{y0}"
             path = Path(frame.camera) / f"{frame.index:06d}{suffix}.png"
             (self.folder / frame.camera).mkdir(exist_ok=True)
@@ -243,6 +243,13 @@ class Recording:
         """
         for row in self.frame_table.itertuples(index=False):
             if used_only and not row.used:
+                continue
+            if not row.path and self.meta.get("frames_stored"):
+                # A read-out region that held nothing (a camera that saw no hand).
+                camera = next((c for c in self.cameras if c.name == row.camera), None)
+                shape = (0, 0, 3) if camera is not None and camera.role == "rgb" else (0, 0)
+                yield Frame(row.camera, int(row.index), float(row.timestamp_s), np.zeros(shape, np.uint8),
+                            (int(row.origin_x), int(row.origin_y)))
                 continue
             if not row.path:
                 message = f"{self.folder / 'frames.csv'}: frame {row.camera} {row.index}: image not stored"
