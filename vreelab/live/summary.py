@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from ..conventions import FLAGS, HANDS, LIMBS, PREDICTED
+from ..conventions import FLAGS, HANDS, LIMBS, MEASURED, PREDICTED
 from ..metrics import error_statistics
 from ..rotations import quat_multiply
 from .hand import HAND_STREAMS
@@ -81,8 +81,17 @@ def summarize(log: dict, counts, seconds: float, output_times=None, truth=None,
         if truth is not None and settled:
             t = np.array([m.t_s for m in settled]) - truth_offset_s
             xyz = np.array([m.fields["xyz"] for m in settled])
-            stats = error_statistics(xyz, truth.marker_positions(t)[:, k])
+            true = truth.marker_positions(t)[:, k]
+            stats = error_statistics(xyz, true)
             entry["error_mm"] = {"rms": stats["rms_mm"], "p95": stats["p95_mm"]}
+            # Apart: the outputs measured since the previous one, and those only predicted (between
+            # frames, and coasting into an occlusion for up to the filter's max_prediction_s).
+            parts = ((FLAGS[MEASURED], "measured_error_mm"), (FLAGS[PREDICTED], "predicted_error_mm"))
+            for flag, key in parts:
+                chosen = np.array([m.fields["flag"] == flag for m in settled])
+                if chosen.any():
+                    part = error_statistics(xyz[chosen], true[chosen])
+                    entry[key] = {"rms": part["rms_mm"], "p95": part["p95_mm"]}
         streams[stream] = entry
     for k, limb in enumerate(LIMBS):
         stream = ORIENTATION_STREAMS[limb]

@@ -13,6 +13,7 @@ recording (replayed; in lockstep its outputs are the original's), or real camera
 from __future__ import annotations
 
 import dataclasses
+import gc
 import heapq
 import itertools
 from dataclasses import dataclass, field
@@ -172,11 +173,18 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
     orientation.warm_up(shift_events(setup.imu_history, offset))
     stages.append(orientation)
     board.step("tracking", RUNNING)
+    if not lockstep:
+        # What the set-up made (the session rendered ahead: many small objects) stays out of the
+        # garbage collector's full passes, which would otherwise stall the loop for tens of ms.
+        gc.collect()
+        gc.freeze()
     try:
         counts = run_loop(setup.events(offset), stages, outputs, clock, seconds=seconds,
                           stale_s=setup.frame_period_s, board=board, printer=printer, recorder=recorder,
                           timer=timer, hook=None if hook is None else (lambda e, now: hook(e, now, board)))
     finally:
+        if not lockstep:
+            gc.unfreeze()
         if executor is not None:
             executor.close()
         outputs.close()

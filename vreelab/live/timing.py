@@ -25,12 +25,13 @@ class StageTimer:
         return _Timed(self.samples[stage])
 
     def summary(self) -> dict:
-        """Per stage ``{"p50": ms, "p99": ms, "n": count}``."""
+        """Per stage ``{"p50": ms, "p99": ms, "max": ms, "n": count}``."""
         out = {}
         for stage, values in self.samples.items():
             values = np.asarray(values)
             out[stage] = {"p50": float(np.percentile(values, 50)),
-                          "p99": float(np.percentile(values, 99)), "n": len(values)}
+                          "p99": float(np.percentile(values, 99)), "max": float(values.max()),
+                          "n": len(values)}
         return out
 
 
