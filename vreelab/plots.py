@@ -730,7 +730,8 @@ def plot_live_session(fig, cameras, layout, details, summary):
 
     log, truth, offset = details["log"], details["truth"], details["truth_offset_s"]
     grid = fig.add_gridspec(3, 3)
-    front, top = fig.add_subplot(grid[0:2, 0]), fig.add_subplot(grid[0:2, 1])
+    front = fig.add_subplot(grid[0:2, 0])
+    top, height = fig.add_subplot(grid[0, 1]), fig.add_subplot(grid[1, 1])
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     t0 = min(m.t_s for messages in log.values() for m in messages)
     paths = {}
@@ -749,6 +750,10 @@ def plot_live_session(fig, cameras, layout, details, summary):
             ax.plot(xyz[:, i], xyz[:, j], ".", ms=1.5, color=colours[k], label=limb if ax is front else None)
     (x0, x1), (y0, y1) = layout.wall_x_mm, layout.wall_y_mm
     front.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], color="saddlebrown", lw=2)
+    # The climb, not the whole wall: the paths' extent and a margin.
+    low, high = np.nanmin(true_paths, axis=(0, 1)), np.nanmax(true_paths, axis=(0, 1))
+    front.set_xlim(low[0] - 250, high[0] + 250)
+    front.set_ylim(low[1] - 250, high[1] + 250)
     front.set_aspect("equal")
     front.set_xlabel("x (mm)")
     front.set_ylabel("y (mm)")
@@ -756,6 +761,13 @@ def plot_live_session(fig, cameras, layout, details, summary):
     front.legend(fontsize=7, markerscale=5)
     top.set_title("cameras and marker paths, top view", fontsize=9)
     top.legend(fontsize=6, loc="upper left", ncol=2)
+    for k, limb in enumerate(LIMBS):
+        t, xyz = paths[limb]
+        height.plot(times - t0, true_paths[:, k, 1], color="k", lw=0.6)
+        height.plot(t - t0, xyz[:, 1], ".", ms=1.5, color=colours[k])
+    height.set_xlabel("t (s)")
+    height.set_ylabel("y (mm)")
+    height.set_title("marker heights over time (dots) against truth (black)", fontsize=9)
     error = fig.add_subplot(grid[0, 2])
     for k, limb in enumerate(LIMBS):
         t, xyz = paths[limb]
@@ -813,6 +825,7 @@ def plot_live_session(fig, cameras, layout, details, summary):
     latency.set_yticks(y, [])
     latency.invert_yaxis()
     latency.set_xscale("log")
+    latency.xaxis.set_minor_formatter(plt.NullFormatter())
     latency.set_xlabel("latency, capture to datagram (ms)")
     latency.legend(fontsize=7)
     return fig
