@@ -39,10 +39,15 @@ BASE_PORT = 2000
 #: The port table: port -> (stream name, message type). One stream per UDP port: raw IMU
 #: samples for the magnetometer calibration (tracker ID 0), each tracker's orientation, each
 #: limb's optical position, each hand's pose, each limb's fused pose.
+#: limb -> its orientation stream (``Quat`` messages), limb -> its optical position stream
+#: (``Pos``), hand -> its hand-pose stream (``Hand``), in the order of LIMBS and HANDS.
+ORIENTATION_STREAMS = {limb: f"quat/{limb}" for limb in LIMBS}
+POSITION_STREAMS = {limb: f"pos/{limb}" for limb in LIMBS}
+HAND_STREAMS = {hand: f"hand/{hand}" for hand in HANDS}
 PORTS = {BASE_PORT: ("raw", "Raw")}
-PORTS.update({BASE_PORT + 1 + k: (f"quat/{limb}", "Quat") for k, limb in enumerate(LIMBS)})
-PORTS.update({BASE_PORT + 5 + k: (f"pos/{limb}", "Pos") for k, limb in enumerate(LIMBS)})
-PORTS.update({BASE_PORT + 9 + k: (f"hand/{hand}", "Hand") for k, hand in enumerate(HANDS)})
+PORTS.update({BASE_PORT + 1 + k: (ORIENTATION_STREAMS[limb], "Quat") for k, limb in enumerate(LIMBS)})
+PORTS.update({BASE_PORT + 5 + k: (POSITION_STREAMS[limb], "Pos") for k, limb in enumerate(LIMBS)})
+PORTS.update({BASE_PORT + 9 + k: (HAND_STREAMS[hand], "Hand") for k, hand in enumerate(HANDS)})
 PORTS.update({BASE_PORT + 11 + k: (f"pose/{limb}", "Pose") for k, limb in enumerate(LIMBS)})
 #: stream name -> port.
 STREAM_PORTS = {stream: port for port, (stream, _) in PORTS.items()}

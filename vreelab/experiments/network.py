@@ -26,7 +26,7 @@ import time
 import numpy as np
 import pandas as pd
 
-from ..conventions import BASE_PORT, LIMBS
+from ..conventions import BASE_PORT, LIMBS, POSITION_STREAMS
 from ..net import (
     PORTS,
     STREAM_PORTS,
@@ -46,9 +46,6 @@ RATES_HZ = {stream: rate for kind, rate in (("Pos", 60.0), ("Quat", 75.0), ("Han
 RAW_RATE_HZ = 75.0
 #: The raw IMU stream (tracker ID 0, the magnetometer calibration's).
 RAW_STREAM = PORTS[BASE_PORT][0]
-#: limb -> its optical position stream (``Pos`` messages), in the order of ``LIMBS``.
-POSITION_STREAMS = dict(zip(LIMBS, (stream for stream, message in PORTS.values() if message == "Pos"),
-                            strict=True))
 #: Thesis 6.4.2's stream: the position of the first limb.
 THESIS_STREAM = POSITION_STREAMS[LIMBS[0]]
 THESIS_RATE_HZ = 60.0

@@ -15,7 +15,6 @@ from .board import BoardPrinter, CameraMonitor, StatusBoard, StreamMonitor
 from .calibration import CalibrationReport, calibration_stage, simulated_calibration_frames
 from .clock import LockstepClock, RealTimeClock
 from .hand import (
-    HAND_STREAMS,
     HandJob,
     HandPoseProcess,
     HandPoseWorker,
@@ -28,18 +27,15 @@ from .hand import (
     hand_pose_stage,
 )
 from .loop import LoopCounts, run_loop, shift_events
-from .orientation import ORIENTATION_STREAMS, OrientationStage
+from .orientation import OrientationStage
 from .outputs import OutputStreams, SentMessage
-from .position import POSITION_STREAMS, PositionStage
+from .position import PositionStage
 from .session import Session, check_session, load_session, new_session, save_session
 from .summary import summarize
 from .system import track
 from .timing import StageTimer
 
 __all__ = [
-    "HAND_STREAMS",
-    "ORIENTATION_STREAMS",
-    "POSITION_STREAMS",
     "BoardPrinter",
     "CalibrationReport",
     "CameraMonitor",

@@ -20,6 +20,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from ..conventions import HAND_STREAMS
 from ..hand import HandPoseEstimator, HandPoseParameters, cut_window, hand_window
 from ..sources import Frame
 
@@ -199,8 +200,6 @@ def hand_pose_stage(camera, estimator: HandPoseEstimator | None = None,
 
 # --- the loop's hand stage ----------------------------------------------------------------------
 
-#: The hand-pose streams (``Hand`` messages), keyed by hand.
-HAND_STREAMS = {"left": "hand/left", "right": "hand/right"}
 #: A hand moves to another RGB camera when its own has delivered no frame holding it for this many
 #: frame periods (one missed frame is ordinary for a webcam; thesis Ch. 7).
 SWITCH_AFTER_PERIODS = 1.5

@@ -13,14 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..conventions import LIMBS
-from ..net import PORTS
+from ..conventions import ORIENTATION_STREAMS
 from ..sources import ImuSample
 from ..sources.firmware import FirmwareTracker
-
-#: limb -> its orientation stream (``Quat`` messages), in the order of ``LIMBS``.
-ORIENTATION_STREAMS = dict(zip(LIMBS, (stream for stream, message in PORTS.values() if message == "Quat"),
-                               strict=True))
 
 
 class OrientationStage:

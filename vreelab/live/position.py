@@ -12,12 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..conventions import FLAGS, LIMBS, LOST
-from ..net import PORTS
-
-#: limb -> its optical position stream (``Pos`` messages), in the order of ``LIMBS``.
-POSITION_STREAMS = dict(zip(LIMBS, (stream for stream, message in PORTS.values() if message == "Pos"),
-                            strict=True))
+from ..conventions import FLAGS, LIMBS, LOST, POSITION_STREAMS
 
 
 class PositionStage:

@@ -14,12 +14,18 @@ import math
 
 import numpy as np
 
-from ..conventions import FLAGS, HANDS, LIMBS, MEASURED, PREDICTED
+from ..conventions import (
+    FLAGS,
+    HAND_STREAMS,
+    HANDS,
+    LIMBS,
+    MEASURED,
+    ORIENTATION_STREAMS,
+    POSITION_STREAMS,
+    PREDICTED,
+)
 from ..metrics import error_statistics
 from ..rotations import quat_multiply
-from .hand import HAND_STREAMS
-from .orientation import ORIENTATION_STREAMS
-from .position import POSITION_STREAMS
 
 
 def _percentiles_ms(values_s) -> dict:

@@ -21,16 +21,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ..conventions import BASE_PORT
+from ..conventions import BASE_PORT, HAND_STREAMS, ORIENTATION_STREAMS, POSITION_STREAMS
 from ..net.transmitter import DEFAULT_BIND
 from ..optical import AsyncTracker, CorrespondenceParameters, TrackerParameters
 from .board import DONE, ERROR, RUNNING, BoardPrinter, CameraMonitor, StatusBoard
 from .clock import LockstepClock, RealTimeClock
-from .hand import HAND_STREAMS, HandPoseProcess, HandStage, InlineHandPose, ReplayHandStage
+from .hand import HandPoseProcess, HandStage, InlineHandPose, ReplayHandStage
 from .loop import run_loop, shift_events
-from .orientation import ORIENTATION_STREAMS, OrientationStage
+from .orientation import OrientationStage
 from .outputs import OutputStreams
-from .position import POSITION_STREAMS, PositionStage
+from .position import PositionStage
 from .summary import summarize
 from .timing import StageTimer
 

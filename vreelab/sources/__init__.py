@@ -1,12 +1,17 @@
-"""Sources of timestamped events: camera frames and IMU samples, from files, recordings or the simulator.
+"""Sources of timestamped events: camera frames and IMU samples, from cameras, files, recordings or the
+simulator.
 
-Every source yields :class:`Frame` (one camera image with its capture time; thesis 5.2.1 for
-the IR cameras, 5.2.2 for the RGB camera) or IMU samples (thesis 5.2.3) in time order:
-``frame`` (the frame), ``images`` (image files), ``imu`` (raw IMU files, the design's CSV or
-npz), ``recording`` (a recorded session written and read back, with the simulator's ground
-truth) and ``simulator`` (:class:`SimulatedWall`, frames of a simulated scene rendered when
-reached). ``vreelab.sources.firmware`` is the tracker firmware's side: its shared test vectors,
-the Python reference of its sample loop and its builds (used as a module).
+Every source yields :class:`Frame` (one camera image, or the region of it that was read out, with
+its capture time; thesis 5.2.1 for the IR cameras, 5.2.2 for the RGB camera) or
+:class:`ImuSample` (thesis 5.2.3) in time order: ``frame`` (the two events), ``images`` (image
+files), ``imu`` (raw IMU files, the design's CSV or npz), ``recording`` (a recorded session
+written and read back: format version 2 with IMU samples and the outputs sent, with the
+simulator's ground truth), ``simulator`` (:class:`SimulatedWall`, frames of a simulated scene
+rendered when reached), ``climb`` (:class:`SimulatedClimb`, one climber's IR frames, RGB hand
+regions and IMU samples, rendered ahead for real time) and ``cameras`` (:class:`CameraSource`,
+V4L2 webcams through ``cv2.VideoCapture``). ``vreelab.sources.firmware`` is the tracker
+firmware's side: its shared test vectors, the Python reference of its sample loop (one sample at
+a time, :class:`~vreelab.sources.firmware.FirmwareTracker`) and its builds (used as a module).
 """
 
 from .cameras import (
