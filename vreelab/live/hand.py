@@ -382,7 +382,10 @@ class HandStage:
     hand_position : callable
         ``hand_position(hand)`` -> the newest marker position (3,) mm of that hand, or None.
     frame_period_s : float
+        The RGB cameras' frame period, s (a hand changes camera after 1.5 of them without a frame).
     params : HandPoseParameters, optional
+    on_job : callable, optional
+        Called with each :class:`HandJob` whose result is sent (the recorder's ``hand_jobs.csv``).
     """
 
     name = "hand"
