@@ -7,7 +7,10 @@
   metric, the rest jitter and the table over trials (:func:`broad_table`), the noise of its
   rest segments beside the simulator's datasheet model, the magnetometer fit on its recordings;
 * the simulated resting tracker (thesis Fig. 6.8) and the rotating tracker with a magnetic
-  disturbance (Fig. 6.10) at scaled sensor noise.
+  disturbance (Fig. 6.10) at scaled sensor noise;
+* the simulated hard translations (shaking, slaps onto a hold, falls into the rope,
+  :mod:`vreelab.sim.hard_motion`) at BROAD's rate, with the accelerometer's range of the
+  tracker and a larger one (:func:`hard_translation_study`).
 """
 
 from __future__ import annotations
@@ -17,8 +20,9 @@ from dataclasses import replace
 import numpy as np
 import pandas as pd
 
-from ..inertial import ComplementaryFilter, MahonyFilter, MahonyParameters, fit_magnetometer
+from ..inertial import GRAVITY, ComplementaryFilter, MahonyFilter, MahonyParameters, fit_magnetometer
 from ..metrics import orientation_errors, rest_jitter
+from ..sim.hard_motion import HARD_SCENES
 from ..sim.imu import MagneticDisturbance, imu_scene, noise_density
 from ..sim.params import ImuModel
 
@@ -305,3 +309,81 @@ def magnetometer_table(trials) -> pd.DataFrame:
         row.update({k: v for k, v in result.quality.items() if k.endswith("percent")})
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+#: BROAD's sample rate (Laidig et al. 2021), Hz: the hard-translation class is simulated at the
+#: rate of the real recordings it stands in for.
+BROAD_RATE_HZ = 2000.0 / 7.0
+#: Accelerometer ranges of the hard-translation study, g: the tracker's FXOS8700CQ at +-8 g, and
+#: +-16 g (BROAD's recordings reach 10.7 g, so their sensor's range is above the filter's 8 g).
+HARD_RANGES_G = (8.0, 16.0)
+#: Gyroscope bias spread of the hard-translation study, rad/s: BROAD's sensor, not the tracker's
+#: (the rest segments of the four shipped trials average at most 0.5 deg/s per axis; the
+#: FXAS21002C's datasheet spread of 3.1 deg/s lies beyond VQF's default bias clip of 2 deg/s).
+HARD_GYR_BIAS_RAD_S = float(np.radians(0.5))
+#: Methods of the hard-translation study.
+HARD_METHODS = ("complementary", "mahony", "vqf")
+
+
+def hard_translation_study(seconds: float = 60.0, seeds=(0, 1, 2), scenes=HARD_SCENES,
+                           ranges_g=HARD_RANGES_G, rate_hz: float = BROAD_RATE_HZ,
+                           methods=HARD_METHODS, still_s: float = 5.0, dtype: str = "float64",
+                           gyr_bias_rad_s: float = HARD_GYR_BIAS_RAD_S):
+    """The filters on the simulated hard translations, against the truth, in one run.
+
+    Parameters
+    ----------
+    seconds : duration of each recording, s (the first ``still_s`` at rest)
+    seeds : one recording per scene, range and seed
+    scenes : names of :data:`vreelab.sim.hard_motion.HARD_SCENES`
+    ranges_g : accelerometer ranges of the simulated sensor, g (it clips each axis there)
+    rate_hz : sample rate, Hz
+    gyr_bias_rad_s : the simulated gyroscope's bias spread per axis, rad/s
+
+    Returns
+    -------
+    table : pandas.DataFrame
+        One row per scene, range, seed and method: ``scene``, ``range_g``, ``seed``,
+        ``method``, ``total_deg``, ``heading_deg``, ``inclination_deg`` (BROAD's metric
+        against the truth over the samples after ``still_s``), ``peak_g`` (largest
+        accelerometer norm over g), ``clipped_percent`` (samples with an axis at full scale),
+        ``ratio_to_vqf`` (total error over VQF's on the same recording).
+    summary : pandas.DataFrame
+        Per scene (and ``all``) and method: the mean ``total_deg``, its ratio to VQF's mean
+        (``ratio_of_means``) and the largest per-recording ``max_ratio``.
+    """
+    rows = []
+    for scene in scenes:
+        for range_g in ranges_g:
+            model = replace(ImuModel(rate_hz=rate_hz), acc_range_m_s2=range_g * GRAVITY,
+                            gyr_bias_rad_s=gyr_bias_rad_s)
+            for seed in seeds:
+                rec = imu_scene(scene, seconds, model, seed=seed, still_s=still_s)[0]
+                keep = rec.t >= still_s
+                norm = np.linalg.norm(rec.acc, axis=1)
+                clipped = np.any(np.abs(rec.acc) >= model.acc_range_m_s2, axis=1)
+                estimates = estimate_orientations(rec.gyr, rec.acc, rec.mag, 1.0 / rate_hz, methods, dtype)
+                for name, q in estimates.items():
+                    errors = orientation_errors(q[keep], rec.truth[keep])
+                    total, heading, inclination = (float(np.degrees(np.sqrt(np.mean(e**2)))) for e in errors)
+                    rows.append({"scene": scene, "range_g": range_g, "seed": seed, "method": name,
+                                 "total_deg": total, "heading_deg": heading, "inclination_deg": inclination,
+                                 "peak_g": float(norm.max() / GRAVITY),
+                                 "clipped_percent": 100.0 * float(clipped.mean())})
+    table = pd.DataFrame(rows)
+    key = ["scene", "range_g", "seed"]
+    if "vqf" in set(methods):
+        reference = table[table["method"] == "vqf"].set_index(key)["total_deg"]
+        table["ratio_to_vqf"] = table["total_deg"].to_numpy() / reference.loc[
+            pd.MultiIndex.from_frame(table[key])].to_numpy()
+    else:
+        table["ratio_to_vqf"] = np.nan
+    summary = []
+    for scene, part in [*table.groupby("scene", sort=False), ("all", table)]:
+        means = part.groupby("method", sort=False)["total_deg"].mean()
+        worst = part.groupby("method", sort=False)["ratio_to_vqf"].max()
+        for name in means.index:
+            summary.append({"scene": scene, "method": name, "total_deg": means[name],
+                            "ratio_of_means": means[name] / means["vqf"] if "vqf" in means else np.nan,
+                            "max_ratio": worst[name]})
+    return table, pd.DataFrame(summary)

@@ -15,8 +15,10 @@ East-North-Up; positions are in metres in ENU. The climbing wall's frame
 
 Scenes (:data:`IMU_SCENES`): ``resting-tracker`` (lying still, slightly tilted),
 ``rotating-tracker`` (turned about the vertical at a constant rate on the
-rotating platform of thesis 6.1) and ``climber`` (the four wrist and foot
-trackers of the optical simulator's climber, :mod:`vreelab.sim.climber`).
+rotating platform of thesis 6.1), ``climber`` (the four wrist and foot
+trackers of the optical simulator's climber, :mod:`vreelab.sim.climber`) and the hard
+translations of :mod:`vreelab.sim.hard_motion` (``shaking``, ``shaking-continuous``, ``slaps``,
+``falls``: accelerations of several g, beyond the accelerometer's range).
 """
 
 from __future__ import annotations
@@ -37,9 +39,10 @@ from ..rotations import (
     quat_normalize,
     quat_rotate,
 )
+from .hard_motion import HARD_SCENES, hard_motion
 from .params import ImuModel
 
-IMU_SCENES = ("resting-tracker", "rotating-tracker", "climber")
+IMU_SCENES = ("resting-tracker", "rotating-tracker", "climber", *HARD_SCENES)
 
 
 @dataclass(frozen=True)
@@ -309,8 +312,9 @@ def imu_scene(name: str, seconds: float = 10.0, model: ImuModel | None = None, s
               disturbances=(), still_s: float = 5.0) -> list:
     """Simulated IMU recordings of a scene of :data:`IMU_SCENES`.
 
-    The rotating tracker and the climber hold still for the first ``still_s`` seconds (as a
-    tracker does when it is switched on), then move for the rest of ``seconds``.
+    The rotating tracker, the climber and the hard translations hold still for the first
+    ``still_s`` seconds (as a tracker does when it is switched on), then move for the rest of
+    ``seconds``.
 
     Returns
     -------
@@ -326,6 +330,9 @@ def imu_scene(name: str, seconds: float = 10.0, model: ImuModel | None = None, s
     if name == "rotating-tracker":
         return [simulate_imu(_delayed(rotating_motion(), still_s), seconds, model, disturbances=disturbances,
                              name=name, rng=rng)]
+    if name in HARD_SCENES:
+        motion, _ = hard_motion(name, seconds, seed=seed, still_s=still_s)
+        return [simulate_imu(motion, seconds, model, disturbances=disturbances, name=name, rng=rng)]
     if name == "climber":
         from .climber import Climber
 
