@@ -22,7 +22,7 @@ int vf_ops_active;
 
 static const char *reasons[VF_SKIP_COUNT] = {
     "dt_invalid", "dt_jump", "gyr_invalid", "gyr_saturated", "acc_invalid", "acc_saturated",
-    "acc_rejected", "mag_invalid", "mag_saturated", "mag_disturbed", "q_nonfinite"};
+    "mag_invalid", "mag_saturated", "mag_disturbed", "q_nonfinite"};
 static const char *mahony_reasons[VF_MAHONY_SKIP_COUNT] = {
     "dt_invalid", "gyr_invalid", "acc_invalid", "mag_invalid", "q_nonfinite"};
 
@@ -55,7 +55,7 @@ int main(int argc, char **argv)
             FIELD(tau_acc_s); FIELD(tau_mag_s); FIELD(bias_clip_rad_s); FIELD(tau_bias_rest_s);
             FIELD(tau_bias_motion_slow_s); FIELD(tau_bias_motion_fast_s); FIELD(bias_forget_s);
             FIELD(rest_gyr_rad_s); FIELD(rest_acc_m_s2); FIELD(rest_min_s); FIELD(tau_rest_s);
-            FIELD(acc_reject_m_s2); FIELD(mag_norm_tolerance); FIELD(mag_dip_tolerance_rad);
+            FIELD(mag_norm_tolerance); FIELD(mag_dip_tolerance_rad);
             FIELD(tau_mag_current_s); FIELD(tau_mag_reference_s); FIELD(mag_min_undisturbed_s);
             FIELD(mag_new_field_s); FIELD(mag_max_rejection_s); FIELD(mag_rejection_factor);
             FIELD(mag_rest_factor); FIELD(max_dt_s); FIELD(gyr_range_rad_s); FIELD(acc_range_m_s2);

@@ -29,7 +29,6 @@ void vf_default_params(vf_params *p)
     p->rest_acc_m_s2 = 0.5;
     p->rest_min_s = 1.5;
     p->tau_rest_s = 0.5;
-    p->acc_reject_m_s2 = 4.0 * VF_GRAVITY;
     p->mag_norm_tolerance = 0.1;
     p->mag_dip_tolerance_rad = 10.0 * deg;
     p->tau_mag_current_s = 0.05;
@@ -100,7 +99,6 @@ void vf_init(vf_filter *f, const vf_params *params)
     k->rest_min = (float)p->rest_min_s;
     k->rest_min_ceil = ceil_float(p->rest_min_s);   /* at_rest: float(rest_time) >= rest_min_s */
     k->tau_rest = (float)p->tau_rest_s;
-    k->acc_reject = (float)p->acc_reject_m_s2;
     k->mag_norm_tol = (float)p->mag_norm_tolerance;
     k->mag_dip_tol = (float)p->mag_dip_tolerance_rad;
     k->tau_mag_current = (float)p->tau_mag_current_s;
@@ -124,12 +122,54 @@ static int finite_q(const float q[4])
     return isfinite(q[0]) && isfinite(q[1]) && isfinite(q[2]) && isfinite(q[3]);
 }
 
+/* The filter's state without its parameters and skip counts: what a sample may change. */
+typedef struct {
+    float q[4], bias[3], u[3], y[3], rest_gyr[3], rest_acc[3], rest_mag[3];
+    float rest_time, since_rest, mag_norm, mag_dip, ref_norm, ref_dip, cand_norm, cand_dip, cand_time;
+    float undisturbed_time, disturbed_time;
+    uint32_t rest_count, mag_count, acc_count;
+    uint8_t started, gyr_started, mag_started, restarted, still_since_start;
+} vf_saved;
+
+static void copy3(float *to, const float *from) { to[0] = from[0]; to[1] = from[1]; to[2] = from[2]; }
+
+/* save: 1 copies the filter's state to v, 0 copies v back to the filter. */
+static void swap_state(vf_filter *f, vf_saved *v, int save)
+{
+#define VF_MOVE(field) if (save) v->field = f->field; else f->field = v->field
+#define VF_MOVE3(field) if (save) copy3(v->field, f->field); else copy3(f->field, v->field)
+    VF_MOVE(q[0]); VF_MOVE(q[1]); VF_MOVE(q[2]); VF_MOVE(q[3]);
+    VF_MOVE3(bias); VF_MOVE3(u); VF_MOVE3(y); VF_MOVE3(rest_gyr); VF_MOVE3(rest_acc); VF_MOVE3(rest_mag);
+    VF_MOVE(rest_time); VF_MOVE(since_rest); VF_MOVE(mag_norm); VF_MOVE(mag_dip); VF_MOVE(ref_norm);
+    VF_MOVE(ref_dip); VF_MOVE(cand_norm); VF_MOVE(cand_dip); VF_MOVE(cand_time);
+    VF_MOVE(undisturbed_time); VF_MOVE(disturbed_time);
+    VF_MOVE(rest_count); VF_MOVE(mag_count); VF_MOVE(acc_count);
+    VF_MOVE(started); VF_MOVE(gyr_started); VF_MOVE(mag_started); VF_MOVE(restarted);
+    VF_MOVE(still_since_start);
+#undef VF_MOVE
+#undef VF_MOVE3
+}
+
+static int finite3(const float v[3]) { return isfinite(v[0]) && isfinite(v[1]) && isfinite(v[2]); }
+
+/* Every float of the state finite (the Python kernel's _finite over its state array). */
+static int finite_state(const vf_filter *f)
+{
+    return finite_q(f->q) && finite3(f->bias) && finite3(f->u) && finite3(f->y) && finite3(f->rest_gyr)
+           && finite3(f->rest_acc) && finite3(f->rest_mag) && isfinite(f->rest_time) && isfinite(f->since_rest)
+           && isfinite(f->mag_norm) && isfinite(f->mag_dip) && isfinite(f->ref_norm) && isfinite(f->ref_dip)
+           && isfinite(f->cand_norm) && isfinite(f->cand_dip) && isfinite(f->cand_time)
+           && isfinite(f->undisturbed_time) && isfinite(f->disturbed_time);
+}
+
 /* Python's min(a, b) and max(a, b): the first argument unless the second is smaller/larger. */
 static float pmin(float a, float b) { return b < a ? b : a; }
 static float pmax(float a, float b) { return b > a ? b : a; }
 
-/* ComplementaryFilter._valid: 1 and the values in out, or 0 (counted). */
-static int valid3(vf_filter *f, const float *v, float limit_ceil, int invalid, int saturated, float out[3])
+/* ComplementaryFilter._valid: 1 and the values in out, or 0 (counted). An axis at full scale is
+ * counted; the sample is still used when use_saturated (a clipped gyroscope or accelerometer). */
+static int valid3(vf_filter *f, const float *v, float limit_ceil, int invalid, int saturated,
+                  int use_saturated, float out[3])
 {
     if (!v) return 0;
     if (!(isfinite(v[0]) && isfinite(v[1]) && isfinite(v[2]))) {
@@ -138,7 +178,7 @@ static int valid3(vf_filter *f, const float *v, float limit_ceil, int invalid, i
     }
     if (fabsf(v[0]) >= limit_ceil || fabsf(v[1]) >= limit_ceil || fabsf(v[2]) >= limit_ceil) {
         f->skipped[saturated]++;
-        return 0;
+        if (!use_saturated) return 0;
     }
     out[0] = v[0]; out[1] = v[1]; out[2] = v[2];
     return 1;
@@ -375,7 +415,8 @@ void vf_update(vf_filter *f, const float *gyr, const float *acc, const float *ma
                float q_out[4])
 {
     const vf_constants *K = &f->k;
-    float g[3], a[3], m[3], dt, previous[4];
+    float g[3], a[3], m[3], dt;
+    vf_saved previous;
     int has_g, has_a, has_m, jump;
 
     if (!(isfinite(dt_in) && dt_in > 0.0f)) {
@@ -386,9 +427,9 @@ void vf_update(vf_filter *f, const float *gyr, const float *acc, const float *ma
     jump = dt_in > K->max_dt_floor;
     if (jump) f->skipped[VF_SKIP_DT_JUMP]++;
     dt = jump ? K->max_dt : dt_in;
-    has_g = valid3(f, gyr, K->gyr_range_ceil, VF_SKIP_GYR_INVALID, VF_SKIP_GYR_SATURATED, g);
-    has_a = valid3(f, acc, K->acc_range_ceil, VF_SKIP_ACC_INVALID, VF_SKIP_ACC_SATURATED, a);
-    has_m = valid3(f, mag, K->mag_range_ceil, VF_SKIP_MAG_INVALID, VF_SKIP_MAG_SATURATED, m);
+    has_g = valid3(f, gyr, K->gyr_range_ceil, VF_SKIP_GYR_INVALID, VF_SKIP_GYR_SATURATED, 1, g);
+    has_a = valid3(f, acc, K->acc_range_ceil, VF_SKIP_ACC_INVALID, VF_SKIP_ACC_SATURATED, 1, a);
+    has_m = valid3(f, mag, K->mag_range_ceil, VF_SKIP_MAG_INVALID, VF_SKIP_MAG_SATURATED, 0, m);
     if (has_a && !(a[0] * a[0] + a[1] * a[1] + a[2] * a[2] >= VF_MIN_NORM_SQ)) {
         f->skipped[VF_SKIP_ACC_INVALID]++;
         has_a = 0;
@@ -401,7 +442,7 @@ void vf_update(vf_filter *f, const float *gyr, const float *acc, const float *ma
         if (has_a) {
             start(f, a, has_m ? m : 0);
             if (has_m) start_mag(f, m);
-            if (!finite_q(f->q)) {
+            if (!finite_state(f)) {
                 /* Back to the unstarted state, keeping the counts. */
                 uint32_t kept[VF_SKIP_COUNT];
                 int i;
@@ -414,7 +455,7 @@ void vf_update(vf_filter *f, const float *gyr, const float *acc, const float *ma
         if (q_out) vf_quaternion(f, q_out);
         return;
     }
-    previous[0] = f->q[0]; previous[1] = f->q[1]; previous[2] = f->q[2]; previous[3] = f->q[3];
+    swap_state(f, &previous, 1);
 
     /* 2. strapdown integration */
     if (has_g && !jump) {
@@ -473,35 +514,31 @@ void vf_update(vf_filter *f, const float *gyr, const float *acc, const float *ma
         }
     }
 
-    /* 4. inclination from the accelerometer, low-passed in the inertial frame */
+    /* 4. inclination from the accelerometer, low-passed in the inertial frame (every sample:
+     * a translation averages out only over all of its samples) */
     if (has_a) {
-        const float norm_a = sqrtf(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
-        if (fabsf(norm_a - (float)VF_GRAVITY) > K->acc_reject) {
-            f->skipped[VF_SKIP_ACC_REJECTED]++;
-        } else {
-            float e[3], k, norm_y, *u = f->u, *y = f->y;
-            rotate(f->q, a[0], a[1], a[2], e);
-            k = pmin(F1, (float)VF_SQRT2 * dt / K->tau_acc);
-            f->acc_count++;
-            k = pmax(k, F1 / (float)f->acc_count);
-            u[0] = u[0] + k * (e[0] - u[0]);
-            u[1] = u[1] + k * (e[1] - u[1]);
-            u[2] = u[2] + k * (e[2] - u[2]);
-            y[0] = y[0] + k * (u[0] - y[0]);
-            y[1] = y[1] + k * (u[1] - y[1]);
-            y[2] = y[2] + k * (u[2] - y[2]);
-            norm_y = sqrtf(y[0] * y[0] + y[1] * y[1] + y[2] * y[2]);
-            if (norm_y > 1e-6f) {
-                /* Rotation taking y / |y| to up: quaternion (1 + cos, y x up) normalised. */
-                const float nx = y[0] / norm_y, ny = y[1] / norm_y, nz = y[2] / norm_y;
-                const float c0[4] = {F1 + nz, ny, -nx, F0};
-                float c[4];
-                normalized(c0, c);
-                turn(f, c);
-                if (!vf_at_rest(f)) {
-                    /* The correction's rotation vector (about 2 * vector part) in the world frame. */
-                    learn_bias(f, F2 * c[1], F2 * c[2], F0);
-                }
+        float e[3], k, norm_y, *u = f->u, *y = f->y;
+        rotate(f->q, a[0], a[1], a[2], e);
+        k = pmin(F1, (float)VF_SQRT2 * dt / K->tau_acc);
+        f->acc_count++;
+        k = pmax(k, F1 / (float)f->acc_count);
+        u[0] = u[0] + k * (e[0] - u[0]);
+        u[1] = u[1] + k * (e[1] - u[1]);
+        u[2] = u[2] + k * (e[2] - u[2]);
+        y[0] = y[0] + k * (u[0] - y[0]);
+        y[1] = y[1] + k * (u[1] - y[1]);
+        y[2] = y[2] + k * (u[2] - y[2]);
+        norm_y = sqrtf(y[0] * y[0] + y[1] * y[1] + y[2] * y[2]);
+        if (norm_y > 1e-6f) {
+            /* Rotation taking y / |y| to up: quaternion (1 + cos, y x up) normalised. */
+            const float nx = y[0] / norm_y, ny = y[1] / norm_y, nz = y[2] / norm_y;
+            const float c0[4] = {F1 + nz, ny, -nx, F0};
+            float c[4];
+            normalized(c0, c);
+            turn(f, c);
+            if (!vf_at_rest(f)) {
+                /* The correction's rotation vector (about 2 * vector part) in the world frame. */
+                learn_bias(f, F2 * c[1], F2 * c[2], F0);
             }
         }
     }
@@ -586,10 +623,11 @@ void vf_update(vf_filter *f, const float *gyr, const float *acc, const float *ma
             }
         }
     }
-    if (!finite_q(f->q)) {
-        /* Keep the previous orientation (ComplementaryFilter.update does the same). */
+    if (!finite_state(f)) {
+        /* A sample whose arithmetic overflowed: the state before it, the skip counts go on (as
+         * the Python kernel's step). */
         f->skipped[VF_SKIP_Q_NONFINITE]++;
-        f->q[0] = previous[0]; f->q[1] = previous[1]; f->q[2] = previous[2]; f->q[3] = previous[3];
+        swap_state(f, &previous, 0);
     }
     if (q_out) vf_quaternion(f, q_out);
 }
@@ -614,7 +652,6 @@ void vf_mahony_quaternion(const vf_mahony *m, float q_out[4])
     q_out[0] = c * (w - z); q_out[1] = c * (x - y); q_out[2] = c * (y + x); q_out[3] = c * (z + w);
 }
 
-static int finite3(const float v[3]) { return isfinite(v[0]) && isfinite(v[1]) && isfinite(v[2]); }
 
 /* A finite vector with a usable direction (squared norm finite and at least VF_MIN_NORM_SQ). */
 static int usable3(const float v[3])

@@ -16,10 +16,12 @@
 extern "C" {
 #endif
 
-/* Why a sample (or one sensor of it) was not used; the order of vreelab.inertial.SKIP_REASONS. */
+/* Why a sample (or one sensor of it) was not used; the order of vreelab.inertial.SKIP_REASONS.
+ * GYR_SATURATED and ACC_SATURATED count samples with an axis at full scale that are still used
+ * (as clipped values). */
 enum vf_skip_reason {
     VF_SKIP_DT_INVALID, VF_SKIP_DT_JUMP, VF_SKIP_GYR_INVALID, VF_SKIP_GYR_SATURATED,
-    VF_SKIP_ACC_INVALID, VF_SKIP_ACC_SATURATED, VF_SKIP_ACC_REJECTED, VF_SKIP_MAG_INVALID,
+    VF_SKIP_ACC_INVALID, VF_SKIP_ACC_SATURATED, VF_SKIP_MAG_INVALID,
     VF_SKIP_MAG_SATURATED, VF_SKIP_MAG_DISTURBED, VF_SKIP_Q_NONFINITE, VF_SKIP_COUNT
 };
 
@@ -31,7 +33,6 @@ typedef struct {
     double tau_acc_s, tau_mag_s;
     double bias_clip_rad_s, tau_bias_rest_s, tau_bias_motion_slow_s, tau_bias_motion_fast_s, bias_forget_s;
     double rest_gyr_rad_s, rest_acc_m_s2, rest_min_s, tau_rest_s;
-    double acc_reject_m_s2;
     double mag_norm_tolerance, mag_dip_tolerance_rad, tau_mag_current_s, tau_mag_reference_s;
     double mag_min_undisturbed_s, mag_new_field_s, mag_max_rejection_s, mag_rejection_factor;
     double mag_rest_factor;
@@ -43,7 +44,7 @@ typedef struct {
  * gives the same answer). */
 typedef struct {
     float tau_acc, tau_mag, bias_clip, tau_bias_rest, tau_bias_motion_fast, tau_bias_motion_span, bias_forget;
-    float rest_gyr_sq, rest_acc_sq, rest_min, rest_min_ceil, tau_rest, acc_reject;
+    float rest_gyr_sq, rest_acc_sq, rest_min, rest_min_ceil, tau_rest;
     float mag_norm_tol, mag_dip_tol, tau_mag_current, tau_mag_reference;
     float mag_min_undisturbed, mag_new_field, mag_max_rejection, mag_rejection_factor, mag_rest_factor;
     float max_dt, max_dt_floor, gyr_range_ceil, acc_range_ceil, mag_range_ceil;
