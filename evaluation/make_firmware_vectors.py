@@ -6,7 +6,8 @@ quaternions of the Python float32 reference. The inputs are real IMU data from f
 (``data/imu/broad/``: slow and fast rotation, fast translation, a stationary magnet) with
 synthetic segments and faults that reach every branch of the filter: start without a usable
 accelerometer, NaN and infinite samples, saturated sensors, a missing magnetometer, zero,
-negative, non-finite and too long time steps, shocks, a fluctuating field that stays
+negative, non-finite and too long time steps, shocks (used: every accelerometer sample enters the
+low-pass), readings far beyond the range (clipped), a fluctuating field that stays
 disturbed for more than ``mag_max_rejection_s``, and restarts (a row with dt =
 ``vreelab.sources.firmware.RESET_DT`` resets the filter): upside-down starts, a start without
 magnetometer, a new field that becomes the reference. The Mahony vectors are BROAD samples with
@@ -93,6 +94,9 @@ def make_inputs(seed: int = SEED):
         "acc_zero": lambda i: acc.__setitem__(i, 0.0),
         "acc_tiny": lambda i: acc.__setitem__(i, np.float32(1e-30)),
         "acc_shock": lambda i: acc.__setitem__(i, acc[i] * np.float32(6.0)),
+        # far beyond twice the full scale (a fault): clipped to range * range_margin
+        "gyr_far": lambda i: gyr.__setitem__((i, 0), np.float32(np.radians(-5000.0))),
+        "acc_far": lambda i: acc.__setitem__((i, 1), np.float32(40.0 * 9.80665)),
         "mag_nan": lambda i: mag.__setitem__((i, 2), np.nan),
         "mag_saturated": lambda i: mag.__setitem__((i, 0), np.float32(1200.0)),
         "mag_missing": lambda i: mag.__setitem__(i, 0.0),

@@ -80,23 +80,22 @@ def test_magnetic_disturbance_is_rejected():
     assert rms_deg(q_off[during], rec.truth[during]) > 2 * rms_deg(q[during], rec.truth[during])
 
 
-def test_shocks_are_rejected():
+def test_taps_enter_the_low_pass_and_average_out():
+    """Every accelerometer sample is used, however large (no shock threshold): taps of about 6 g
+    (a push and the stop that ends it, so that the tracker comes back to rest) move the estimate
+    by little, because the inertial-frame low-pass averages them out."""
     rec = imu_scene("resting-tracker", 20.0, seed=4)[0]
     acc = rec.acc.copy()
     hits = np.arange(10 * 75, 15 * 75, 40)
-    acc[hits] += [60.0, 0.0, 0.0]  # taps of about 6 g sideways
+    acc[hits] += [60.0, 0.0, 0.0]  # taps of about 6 g sideways ...
+    acc[hits + 1] -= [60.0, 0.0, 0.0]  # ... and their stops
     filt = ComplementaryFilter()
     q = filt.update_batch(rec.gyr, acc, rec.mag, rec.dt)
     clean = ComplementaryFilter().update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
-    accept_all = ComplementaryFilter(replace(ComplementaryParameters(), acc_reject_m_s2=1e3))
-    q_all = accept_all.update_batch(rec.gyr, acc, rec.mag, rec.dt)
-    assert filt.skipped["acc_rejected"] == len(hits)
-    assert accept_all.skipped["acc_rejected"] == 0
+    assert filt.skipped == ComplementaryFilter().skipped  # nothing left out
     late = slice(10 * 75, None)
     effect = np.degrees(orientation_errors(q[late], clean[late])[0])
-    effect_all = np.degrees(orientation_errors(q_all[late], clean[late])[0])
-    assert effect.max() < 0.15
-    assert effect_all.max() > 3 * effect.max()
+    assert 0.005 < effect.max() < 0.3
 
 
 def test_real_sample_times():
@@ -148,7 +147,7 @@ def test_float32_arithmetic_follows_float64():
     f32 = ComplementaryFilter(dtype="float32")
     q32 = f32.update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
     q64 = ComplementaryFilter().update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
-    assert all(isinstance(v, np.float32) for v in f32._q)
+    assert f32._s.dtype == np.float32
     assert np.max(np.abs(q32 - q64)) < 1e-3
 
 
@@ -215,19 +214,109 @@ def test_tiny_samples_are_invalid_not_a_division_by_zero(dtype, tiny):
     assert rms_deg(q[late], rec.truth[late]) < 1.5
 
 
-def test_a_non_finite_update_keeps_the_previous_quaternion_and_is_counted():
-    rec = imu_scene("rotating-tracker", 5.0, seed=6)[0]
-    filt = ComplementaryFilter()
-    filt.update_batch(rec.gyr[:100], rec.acc[:100], rec.mag[:100], rec.dt[:100])
-    before = filt.quaternion
-    filt._normalized = lambda q: [math.nan] * 4  # an arithmetic failure inside the update
-    q = filt.update(rec.gyr[100], rec.acc[100], rec.mag[100], rec.dt[100])
-    np.testing.assert_array_equal(q, before)
-    assert filt.skipped["q_nonfinite"] == 1
-    del filt._normalized
+@pytest.mark.parametrize("dtype, huge", [("float64", 1.5e308), ("float32", 3e38)])
+def test_a_reading_far_beyond_the_range_is_clipped(dtype, huge):
+    """A reading far beyond twice the full scale (a fault) counts as saturated and enters the
+    filter clipped there, exactly as the clipped value would; the filter goes on."""
+    rec = imu_scene("rotating-tracker", 20.0, seed=6)[0]
+    params = ComplementaryParameters()
+    filt, clipped = ComplementaryFilter(dtype=dtype), ComplementaryFilter(dtype=dtype)
+    for f in (filt, clipped):
+        f.update_batch(rec.gyr[:100], rec.acc[:100], rec.mag[:100], rec.dt[:100])
+    limit = params.acc_range_m_s2 * params.range_margin
+    q = filt.update(rec.gyr[100], [huge, huge, -huge], rec.mag[100], rec.dt[100])
+    np.testing.assert_array_equal(q, clipped.update(rec.gyr[100], [limit, limit, -limit], rec.mag[100],
+                                                    rec.dt[100]))
+    assert filt.state() == clipped.state()
+    assert filt.skipped["acc_saturated"] == 1 and filt.skipped["q_nonfinite"] == 0
     q = filt.update_batch(rec.gyr[101:], rec.acc[101:], rec.mag[101:], rec.dt[101:])
-    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-6)
     assert rms_deg(q[-100:], rec.truth[-100:]) < 3.0
+
+
+def faulty_recording(seed=8):
+    """A hard-translation recording with gaps, NaNs, saturated axes, bad steps and a magnetic
+    disturbance: every path of the step."""
+    model = replace(ImuModel(rate_hz=100.0), acc_range_m_s2=8.0 * 9.80665)
+    disturbance = MagneticDisturbance(14.0, 5.0, (30.0, 0.0, 10.0))
+    rec = imu_scene("shaking", 30.0, model, seed=seed, disturbances=(disturbance,))[0]
+    rng = np.random.default_rng(seed)
+    gyr, acc, mag, dt = rec.gyr.copy(), rec.acc.copy(), rec.mag.copy(), rec.dt.copy()
+    n = len(dt)
+    for array, value in ((gyr, np.nan), (acc, np.inf), (mag, np.nan), (gyr, 40.0), (mag, 1300.0), (acc, 0.0)):
+        rows = rng.choice(np.arange(5, n), 5, replace=False)
+        array[rows, rng.integers(0, 3, 5)] = value
+    dt[rng.choice(np.arange(5, n), 6, replace=False)] = [0.0, -0.01, np.nan, 0.5, 2.0, 1e-9]
+    acc[:3] = np.nan  # the start waits for a usable accelerometer
+    return rec, gyr, acc, mag, dt
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+@pytest.mark.parametrize("six_d", [False, True])
+def test_batch_is_the_per_sample_path_exactly(dtype, six_d):
+    _, gyr, acc, mag, dt = faulty_recording()
+    mag = None if six_d else mag
+    batch = ComplementaryFilter(dtype=dtype)
+    q_batch = batch.update_batch(gyr, acc, mag, dt)
+    single = ComplementaryFilter(dtype=dtype)
+    q_single = np.array([single.update(gyr[i], acc[i], None if mag is None else mag[i], dt[i])
+                         for i in range(len(dt))])
+    np.testing.assert_array_equal(q_batch, q_single)
+    assert batch.state() == single.state()
+    skipped = batch.skipped
+    assert skipped["acc_saturated"] > 0 and skipped["gyr_saturated"] > 0 and skipped["dt_invalid"] == 3
+    assert skipped["mag_disturbed"] > 0 or six_d
+    # a batch cut in two continues exactly
+    cut = len(dt) // 3
+    parts = ComplementaryFilter(dtype=dtype)
+    first = parts.update_batch(gyr[:cut], acc[:cut], None if mag is None else mag[:cut], dt[:cut])
+    second = parts.update_batch(gyr[cut:], acc[cut:], None if mag is None else mag[cut:], dt[cut:])
+    np.testing.assert_array_equal(np.concatenate([first, second]), q_batch)
+
+
+def test_hard_translations_match_vqf_and_beat_leaving_large_samples_out():
+    """The simulated hard translations (shaking beyond the +-8 g range, with and without pauses; a
+    sensor with +-16 g): our error at most 1.25 x VQF's on each scene's mean and never above 2 x
+    on one recording; leaving out the samples far from 1 g or with a clipped axis (as a shock
+    threshold of 4 g and a saturated-means-invalid rule do) tilts the estimate several times as much."""
+    from vreelab.experiments.orientation import BROAD_RATE_HZ, hard_translation_study
+
+    scenes = ("shaking", "shaking-continuous")
+    table, summary = hard_translation_study(seconds=30.0, seeds=(1,), scenes=scenes,
+                                            methods=("complementary", "vqf"))
+    ours = summary[summary["method"] == "complementary"].set_index("scene")
+    assert np.all(ours["ratio_of_means"] <= 1.25), ours
+    assert table[table["method"] == "complementary"]["ratio_to_vqf"].max() <= 2.0
+    assert table["clipped_percent"].max() > 1.0  # the class reaches beyond the sensor's range
+    # The same recordings with the large samples left out (given as invalid).
+    left_out, kept = [], []
+    for scene in scenes:
+        model = replace(ImuModel(rate_hz=BROAD_RATE_HZ), acc_range_m_s2=8.0 * 9.80665,
+                        gyr_bias_rad_s=math.radians(0.5))
+        rec = imu_scene(scene, 30.0, model, seed=1)[0]
+        acc = rec.acc.copy()
+        large = (np.abs(np.linalg.norm(acc, axis=1) - 9.80665) > 4 * 9.80665) | np.any(
+            np.abs(acc) >= model.acc_range_m_s2, axis=1)
+        acc[large] = np.nan
+        keep = rec.t >= 5.0
+        for target, a in ((left_out, acc), (kept, rec.acc)):
+            q = ComplementaryFilter().update_batch(rec.gyr, a, rec.mag, 1.0 / BROAD_RATE_HZ)
+            target.append(rms_deg(q[keep], rec.truth[keep]))
+    assert np.mean(left_out) > 3.0 * np.mean(kept), (left_out, kept)
+
+
+def test_a_larger_range_than_assumed_is_used_as_reported():
+    """A sensor with +-16 g read by a filter that assumes +-8 g: the samples beyond 8 g are counted
+    but used as they are, exactly as by a filter told the true range."""
+    model = replace(ImuModel(rate_hz=200.0), acc_range_m_s2=16.0 * 9.80665)
+    rec = imu_scene("shaking-continuous", 20.0, model, seed=2)[0]
+    assumed = ComplementaryFilter()
+    told = ComplementaryFilter(replace(ComplementaryParameters(), acc_range_m_s2=16.0 * 9.80665))
+    q = assumed.update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
+    np.testing.assert_array_equal(q, told.update_batch(rec.gyr, rec.acc, rec.mag, rec.dt))
+    beyond = np.any(np.abs(rec.acc) >= 8.0 * 9.80665, axis=1).sum()
+    assert assumed.skipped["acc_saturated"] == beyond > 0
+    assert told.skipped["acc_saturated"] == 0
 
 
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
@@ -241,7 +330,8 @@ def test_a_saved_state_continues_exactly(dtype):
     q_whole = whole.update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
     first = ComplementaryFilter(dtype=dtype)
     first.update_batch(rec.gyr[:cut], rec.acc[:cut], rec.mag[:cut], rec.dt[:cut])
-    assert first._restarted and first._mag_count > 0  # the state holds a rest and magnetometer corrections
+    # the state holds a rest and magnetometer corrections
+    assert first.state()["restarted"] and first.state()["mag_count"] > 0
     saved = json.loads(json.dumps(first.state()))
     second = ComplementaryFilter(dtype=dtype).from_state(saved)
     np.testing.assert_array_equal(second.quaternion, q_whole[cut - 1])

@@ -68,3 +68,16 @@ def test_live_benchmark_runs_the_whole_loop_both_ways():
     # Every datagram a run sent reached its receiver.
     assert (streams.sent == streams.received).all() and (streams.lost == 0).all()
     assert {"optical", "orientation", "blobs", "kalman"} <= set(result["stages"].stage)
+
+
+def test_orientation_benchmark_measures_each_method_on_the_same_samples():
+    table = load_script("bench_orientation").bench(seconds=2.0, repeats=1).set_index("method")
+    assert {"complementary update_batch (float64)", "complementary update_batch (float32)",
+            "complementary update per sample", "vqf updateBatch", "mahony update_batch"} == set(table.index)
+    n = table.loc["vqf updateBatch", "samples"]
+    assert n == 4 * 200  # the climber's four trackers, 2 s at 100 Hz
+    assert table.loc["complementary update_batch (float64)", "samples"] == n
+    assert 0 < table.loc["complementary update per sample", "samples"] < n
+    assert table.loc["vqf updateBatch", "ratio_to_vqf"] == 1.0
+    np.testing.assert_allclose(table["ratio_to_vqf"], table["samples_per_s"] / table.loc["vqf updateBatch",
+                                                                                         "samples_per_s"])

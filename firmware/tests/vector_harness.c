@@ -58,7 +58,7 @@ int main(int argc, char **argv)
             FIELD(mag_norm_tolerance); FIELD(mag_dip_tolerance_rad);
             FIELD(tau_mag_current_s); FIELD(tau_mag_reference_s); FIELD(mag_min_undisturbed_s);
             FIELD(mag_new_field_s); FIELD(mag_max_rejection_s); FIELD(mag_rejection_factor);
-            FIELD(mag_rest_factor); FIELD(max_dt_s); FIELD(gyr_range_rad_s); FIELD(acc_range_m_s2);
+            FIELD(mag_rest_factor); FIELD(range_margin); FIELD(max_dt_s); FIELD(gyr_range_rad_s); FIELD(acc_range_m_s2);
             FIELD(mag_range_ut);
             printf("}\n");
         }

@@ -38,6 +38,7 @@ void vf_default_params(vf_params *p)
     p->mag_max_rejection_s = 60.0;
     p->mag_rejection_factor = 0.5;
     p->mag_rest_factor = 1.0;
+    p->range_margin = 2.0;
     p->max_dt_s = 0.1;
     p->gyr_range_rad_s = 2000.0 * deg;
     p->acc_range_m_s2 = 8.0 * VF_GRAVITY;
@@ -113,6 +114,10 @@ void vf_init(vf_filter *f, const vf_params *params)
     k->gyr_range_ceil = ceil_float(p->gyr_range_rad_s); /* abs(float(x)) >= range */
     k->acc_range_ceil = ceil_float(p->acc_range_m_s2);
     k->mag_range_ceil = ceil_float(p->mag_range_ut);
+    k->gyr_limit = (float)(p->gyr_range_rad_s * p->range_margin);
+    k->gyr_limit_floor = floor_float(p->gyr_range_rad_s * p->range_margin); /* float(x) > limit */
+    k->acc_limit = (float)(p->acc_range_m_s2 * p->range_margin);
+    k->acc_limit_floor = floor_float(p->acc_range_m_s2 * p->range_margin);
     vf_reset(f);
 }
 
@@ -182,6 +187,17 @@ static int valid3(vf_filter *f, const float *v, float limit_ceil, int invalid, i
     }
     out[0] = v[0]; out[1] = v[1]; out[2] = v[2];
     return 1;
+}
+
+/* A reading beyond +-(range * range_margin) clipped to it (the kernel's _clip); floor: the largest
+ * float not above the limit in double, limit: the limit rounded to float. */
+static void clip3(float v[3], float floor_limit, float limit)
+{
+    int i;
+    for (i = 0; i < 3; i++) {
+        if (v[i] > floor_limit) v[i] = limit;
+        else if (-v[i] > floor_limit) v[i] = -limit;
+    }
 }
 
 /* v' = q v q* (ComplementaryFilter._rotate). */
@@ -429,6 +445,8 @@ void vf_update(vf_filter *f, const float *gyr, const float *acc, const float *ma
     dt = jump ? K->max_dt : dt_in;
     has_g = valid3(f, gyr, K->gyr_range_ceil, VF_SKIP_GYR_INVALID, VF_SKIP_GYR_SATURATED, 1, g);
     has_a = valid3(f, acc, K->acc_range_ceil, VF_SKIP_ACC_INVALID, VF_SKIP_ACC_SATURATED, 1, a);
+    if (has_g) clip3(g, K->gyr_limit_floor, K->gyr_limit);
+    if (has_a) clip3(a, K->acc_limit_floor, K->acc_limit);
     has_m = valid3(f, mag, K->mag_range_ceil, VF_SKIP_MAG_INVALID, VF_SKIP_MAG_SATURATED, 0, m);
     if (has_a && !(a[0] * a[0] + a[1] * a[1] + a[2] * a[2] >= VF_MIN_NORM_SQ)) {
         f->skipped[VF_SKIP_ACC_INVALID]++;

@@ -36,6 +36,7 @@ typedef struct {
     double mag_norm_tolerance, mag_dip_tolerance_rad, tau_mag_current_s, tau_mag_reference_s;
     double mag_min_undisturbed_s, mag_new_field_s, mag_max_rejection_s, mag_rejection_factor;
     double mag_rest_factor;
+    double range_margin;
     double max_dt_s, gyr_range_rad_s, acc_range_m_s2, mag_range_ut;
 } vf_params;
 
@@ -48,6 +49,7 @@ typedef struct {
     float mag_norm_tol, mag_dip_tol, tau_mag_current, tau_mag_reference;
     float mag_min_undisturbed, mag_new_field, mag_max_rejection, mag_rejection_factor, mag_rest_factor;
     float max_dt, max_dt_floor, gyr_range_ceil, acc_range_ceil, mag_range_ceil;
+    float gyr_limit, gyr_limit_floor, acc_limit, acc_limit_floor; /* range * range_margin */
 } vf_constants;
 
 typedef struct {

@@ -42,8 +42,8 @@ NN = N_SKIP + 10
  C_MAG_REST_FACTOR, C_MAX_DT, C_SQRT2, C_ZERO, C_ONE, C_TWO, C_HALF, C_QUARTER, C_MIN_NORM_SQ, C_TINY_ANGLE,
  C_EPS, C_NEVER) = range(31)
 NC = 31
-D_GYR_RANGE, D_ACC_RANGE, D_MAG_RANGE, D_MAX_DT, D_REST_MIN = range(5)
-NC64 = 5
+D_GYR_RANGE, D_ACC_RANGE, D_MAG_RANGE, D_MAX_DT, D_REST_MIN, D_GYR_LIMIT, D_ACC_LIMIT = range(7)
+NC64 = 7
 
 
 def constants(p, dtype) -> tuple[np.ndarray, np.ndarray]:
@@ -54,7 +54,8 @@ def constants(p, dtype) -> tuple[np.ndarray, np.ndarray]:
               p.tau_mag_current_s, p.tau_mag_reference_s, p.mag_min_undisturbed_s, p.mag_new_field_s,
               p.mag_max_rejection_s, p.mag_rejection_factor, p.mag_rest_factor, p.max_dt_s, math.sqrt(2.0),
               0.0, 1.0, 2.0, 0.5, 0.25, MIN_NORM_SQ, 1e-12, 1e-6, 1e6]
-    c64 = [p.gyr_range_rad_s, p.acc_range_m_s2, p.mag_range_ut, p.max_dt_s, p.rest_min_s]
+    c64 = [p.gyr_range_rad_s, p.acc_range_m_s2, p.mag_range_ut, p.max_dt_s, p.rest_min_s,
+           p.gyr_range_rad_s * p.range_margin, p.acc_range_m_s2 * p.range_margin]
     return np.array(values, dtype), np.array(c64, np.float64)
 
 
@@ -273,6 +274,16 @@ def _check(n, v, i, limit, invalid, saturated, use_saturated):
 
 
 @njit(cache=True)
+def _clip(x, limit, like):
+    """x (float64) within +-limit (float64), in the type of ``like``."""
+    if x > limit:
+        return _cast(limit, like)
+    if x < -limit:
+        return _cast(-limit, like)
+    return _cast(x, like)
+
+
+@njit(cache=True)
 def step(s, n, c, c64, gyr, acc, mag, present, i, dt_value, previous):
     """One sample: row i of gyr, acc, mag (N, 3) float64 (rad/s, m/s^2, uT), present (N, 3) bool
     (gyr, acc, mag given), dt_value float64 s; previous: scratch (NS,) of T."""
@@ -289,8 +300,9 @@ def step(s, n, c, c64, gyr, acc, mag, present, i, dt_value, previous):
     has_g = present[i, 0] and _check(n, gyr, i, c64[D_GYR_RANGE], K_GYR_INVALID, K_GYR_SATURATED, True)
     has_a = present[i, 1] and _check(n, acc, i, c64[D_ACC_RANGE], K_ACC_INVALID, K_ACC_SATURATED, True)
     has_m = present[i, 2] and _check(n, mag, i, c64[D_MAG_RANGE], K_MAG_INVALID, K_MAG_SATURATED, False)
-    gx, gy, gz = _cast(gyr[i, 0], zero), _cast(gyr[i, 1], zero), _cast(gyr[i, 2], zero)
-    ax, ay, az = _cast(acc[i, 0], zero), _cast(acc[i, 1], zero), _cast(acc[i, 2], zero)
+    lg, la = c64[D_GYR_LIMIT], c64[D_ACC_LIMIT]
+    gx, gy, gz = _clip(gyr[i, 0], lg, zero), _clip(gyr[i, 1], lg, zero), _clip(gyr[i, 2], lg, zero)
+    ax, ay, az = _clip(acc[i, 0], la, zero), _clip(acc[i, 1], la, zero), _clip(acc[i, 2], la, zero)
     mx, my, mz = _cast(mag[i, 0], zero), _cast(mag[i, 1], zero), _cast(mag[i, 2], zero)
     if has_a and not (ax * ax + ay * ay + az * az >= c[C_MIN_NORM_SQ]):
         n[K_ACC_INVALID] += 1

@@ -90,6 +90,10 @@ class ComplementaryParameters:
     # and used as reported: a clipped value is the best reading of a real motion (and a sensor
     # with a larger range than assumed here reports true values beyond it). A magnetometer at full
     # scale is a magnet at the sensor, not the Earth's field: left out.
+    # A gyroscope or accelerometer reading beyond this multiple of its full scale is clipped to it:
+    # up to it, a sensor with a larger range than assumed (BROAD's recordings reach 10.7 g, beyond
+    # the tracker's 8 g); far beyond it, a fault, whose weight in the low-passes the clip bounds.
+    range_margin: float = 2.0
     max_dt_s: float = 0.1  # a larger step is a time jump: no integration over it
     gyr_range_rad_s: float = math.radians(2000.0)  # FXAS21002C full scale (datasheet Table 1)
     acc_range_m_s2: float = 8.0 * GRAVITY  # FXOS8700CQ set to +-8 g (datasheet Table 1)
