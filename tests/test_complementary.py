@@ -279,29 +279,19 @@ def test_hard_translations_match_vqf_and_beat_leaving_large_samples_out():
     sensor with +-16 g): our error at most 1.25 x VQF's on each scene's mean and never above 2 x
     on one recording; leaving out the samples far from 1 g or with a clipped axis (as a shock
     threshold of 4 g and a saturated-means-invalid rule do) tilts the estimate several times as much."""
-    from vreelab.experiments.orientation import BROAD_RATE_HZ, hard_translation_study
+    from vreelab.experiments.orientation import LEFT_OUT_METHOD, hard_translation_study
 
     scenes = ("shaking", "shaking-continuous")
     table, summary = hard_translation_study(seconds=30.0, seeds=(1,), scenes=scenes,
-                                            methods=("complementary", "vqf"))
+                                            methods=("complementary", "vqf"), left_out=True)
     ours = summary[summary["method"] == "complementary"].set_index("scene")
+    assert set(ours.index) == {*scenes, "all"}
     assert np.all(ours["ratio_of_means"] <= 1.25), ours
     assert table[table["method"] == "complementary"]["ratio_to_vqf"].max() <= 2.0
     assert table["clipped_percent"].max() > 1.0  # the class reaches beyond the sensor's range
-    # The same recordings with the large samples left out (given as invalid).
-    left_out, kept = [], []
-    for scene in scenes:
-        model = replace(ImuModel(rate_hz=BROAD_RATE_HZ), acc_range_m_s2=8.0 * 9.80665,
-                        gyr_bias_rad_s=math.radians(0.5))
-        rec = imu_scene(scene, 30.0, model, seed=1)[0]
-        acc = rec.acc.copy()
-        large = (np.abs(np.linalg.norm(acc, axis=1) - 9.80665) > 4 * 9.80665) | np.any(
-            np.abs(acc) >= model.acc_range_m_s2, axis=1)
-        acc[large] = np.nan
-        keep = rec.t >= 5.0
-        for target, a in ((left_out, acc), (kept, rec.acc)):
-            q = ComplementaryFilter().update_batch(rec.gyr, a, rec.mag, 1.0 / BROAD_RATE_HZ)
-            target.append(rms_deg(q[keep], rec.truth[keep]))
+    # The former rule on the same recordings: the large samples left out (given as invalid).
+    left_out = table[table["method"] == LEFT_OUT_METHOD]["total_deg"].to_numpy()
+    kept = table[table["method"] == "complementary"]["total_deg"].to_numpy()
     assert np.mean(left_out) > 3.0 * np.mean(kept), (left_out, kept)
 
 

@@ -20,7 +20,14 @@ from dataclasses import replace
 import numpy as np
 import pandas as pd
 
-from ..inertial import GRAVITY, ComplementaryFilter, MahonyFilter, MahonyParameters, fit_magnetometer
+from ..inertial import (
+    GRAVITY,
+    ComplementaryFilter,
+    ComplementaryParameters,
+    MahonyFilter,
+    MahonyParameters,
+    fit_magnetometer,
+)
 from ..metrics import orientation_errors, rest_jitter
 from ..sim.hard_motion import HARD_SCENES
 from ..sim.imu import MagneticDisturbance, imu_scene, noise_density
@@ -325,10 +332,54 @@ HARD_GYR_BIAS_RAD_S = float(np.radians(0.5))
 HARD_METHODS = ("complementary", "mahony", "vqf")
 
 
+#: The former rule, for comparison: samples whose norm departs from 1 g by more than 4 g, or with an
+#: axis at the assumed full scale, left out of the filter (given as invalid).
+LEFT_OUT_METHOD = "complementary, large samples left out"
+
+
+def leave_out_large(acc, range_m_s2: float, reject_m_s2: float = 4.0 * GRAVITY) -> np.ndarray:
+    """acc (N, 3), m/s^2, with the samples far from 1 g or with a clipped axis set to NaN (the
+    former shock threshold and saturated-means-invalid rule), for the comparison."""
+    acc = np.array(acc, float)
+    norm = np.linalg.norm(acc, axis=1)
+    acc[(np.abs(norm - GRAVITY) > reject_m_s2) | np.any(np.abs(acc) >= range_m_s2, axis=1)] = np.nan
+    return acc
+
+
+def hard_translation_run(scene: str, seconds: float = 60.0, seed: int = 0, range_g: float = 8.0,
+                         rate_hz: float = BROAD_RATE_HZ, methods=HARD_METHODS, still_s: float = 5.0,
+                         gyr_bias_rad_s: float = HARD_GYR_BIAS_RAD_S, left_out: bool = False,
+                         dtype: str = "float64") -> dict:
+    """One simulated hard-translation recording and each method's estimate.
+
+    Parameters
+    ----------
+    scene : a name of :data:`vreelab.sim.hard_motion.HARD_SCENES`
+    range_g : the simulated accelerometer's range, g (it clips each axis there)
+    left_out : also run the complementary filter with the large samples left out
+        (:func:`leave_out_large`, as :data:`LEFT_OUT_METHOD`)
+
+    Returns
+    -------
+    dict: ``t`` (N,) s, ``truth`` (N, 4), ``estimates`` (name -> (N, 4), sensor to ENU),
+    ``recording`` (ImuRecording), ``moving`` (N,) bool (after ``still_s``), ``range_m_s2``.
+    """
+    model = replace(ImuModel(rate_hz=rate_hz), acc_range_m_s2=range_g * GRAVITY,
+                    gyr_bias_rad_s=gyr_bias_rad_s)
+    rec = imu_scene(scene, seconds, model, seed=seed, still_s=still_s)[0]
+    dt = 1.0 / rate_hz
+    estimates = estimate_orientations(rec.gyr, rec.acc, rec.mag, dt, methods, dtype)
+    if left_out:
+        acc = leave_out_large(rec.acc, ComplementaryParameters().acc_range_m_s2)
+        estimates[LEFT_OUT_METHOD] = ComplementaryFilter(dtype=dtype).update_batch(rec.gyr, acc, rec.mag, dt)
+    return {"t": rec.t, "truth": rec.truth, "estimates": estimates, "recording": rec,
+            "moving": rec.t >= still_s, "range_m_s2": model.acc_range_m_s2}
+
+
 def hard_translation_study(seconds: float = 60.0, seeds=(0, 1, 2), scenes=HARD_SCENES,
                            ranges_g=HARD_RANGES_G, rate_hz: float = BROAD_RATE_HZ,
                            methods=HARD_METHODS, still_s: float = 5.0, dtype: str = "float64",
-                           gyr_bias_rad_s: float = HARD_GYR_BIAS_RAD_S):
+                           gyr_bias_rad_s: float = HARD_GYR_BIAS_RAD_S, left_out: bool = False):
     """The filters on the simulated hard translations, against the truth, in one run.
 
     Parameters
@@ -339,6 +390,7 @@ def hard_translation_study(seconds: float = 60.0, seeds=(0, 1, 2), scenes=HARD_S
     ranges_g : accelerometer ranges of the simulated sensor, g (it clips each axis there)
     rate_hz : sample rate, Hz
     gyr_bias_rad_s : the simulated gyroscope's bias spread per axis, rad/s
+    left_out : also the former rule (:data:`LEFT_OUT_METHOD`, :func:`leave_out_large`)
 
     Returns
     -------
@@ -355,21 +407,18 @@ def hard_translation_study(seconds: float = 60.0, seeds=(0, 1, 2), scenes=HARD_S
     rows = []
     for scene in scenes:
         for range_g in ranges_g:
-            model = replace(ImuModel(rate_hz=rate_hz), acc_range_m_s2=range_g * GRAVITY,
-                            gyr_bias_rad_s=gyr_bias_rad_s)
             for seed in seeds:
-                rec = imu_scene(scene, seconds, model, seed=seed, still_s=still_s)[0]
-                keep = rec.t >= still_s
-                norm = np.linalg.norm(rec.acc, axis=1)
-                clipped = np.any(np.abs(rec.acc) >= model.acc_range_m_s2, axis=1)
-                estimates = estimate_orientations(rec.gyr, rec.acc, rec.mag, 1.0 / rate_hz, methods, dtype)
-                for name, q in estimates.items():
-                    errors = orientation_errors(q[keep], rec.truth[keep])
+                run = hard_translation_run(scene, seconds, seed, range_g, rate_hz, methods, still_s,
+                                           gyr_bias_rad_s, left_out, dtype)
+                acc, keep = run["recording"].acc, run["moving"]
+                peak = float(np.linalg.norm(acc, axis=1).max() / GRAVITY)
+                clipped = 100.0 * float(np.any(np.abs(acc) >= run["range_m_s2"], axis=1).mean())
+                for name, q in run["estimates"].items():
+                    errors = orientation_errors(q[keep], run["truth"][keep])
                     total, heading, inclination = (float(np.degrees(np.sqrt(np.mean(e**2)))) for e in errors)
                     rows.append({"scene": scene, "range_g": range_g, "seed": seed, "method": name,
                                  "total_deg": total, "heading_deg": heading, "inclination_deg": inclination,
-                                 "peak_g": float(norm.max() / GRAVITY),
-                                 "clipped_percent": 100.0 * float(clipped.mean())})
+                                 "peak_g": peak, "clipped_percent": clipped})
     table = pd.DataFrame(rows)
     key = ["scene", "range_g", "seed"]
     if "vqf" in set(methods):
