@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from vreelab.rotations import quat_conjugate, quat_rotate
+from vreelab.sim.hard_motion import HARD_SCENES, hard_motion, peak_g
 from vreelab.sim.imu import (
     IMU_SCENES,
     MagneticDisturbance,
@@ -65,9 +66,36 @@ def test_disturbance_and_scenes():
     assert [r.name for r in climber] == ["left_hand", "left_foot", "right_hand", "right_foot"]
     for rec in climber:
         assert np.all(np.isfinite(rec.gyr)) and np.all(np.isfinite(rec.acc))
-    assert set(IMU_SCENES) == {"resting-tracker", "rotating-tracker", "climber"}
+    assert set(IMU_SCENES) == {"resting-tracker", "rotating-tracker", "climber", "shaking",
+                               "shaking-continuous", "slaps", "falls"}
     with pytest.raises(ValueError, match="unknown IMU scene"):
         imu_scene("juggling")
     # The wall faces south by default: its outward normal (z) is ENU's -y.
     np.testing.assert_allclose(quat_rotate(wall_to_enu(), [0, 0, 1]), [0, -1, 0], atol=1e-12)
     np.testing.assert_allclose(quat_rotate(wall_to_enu(), [0, 1, 0]), [0, 0, 1], atol=1e-12)
+
+
+@pytest.mark.parametrize("scene", HARD_SCENES)
+def test_hard_translations_are_the_pulses_and_come_back_to_rest(scene):
+    """The accelerometer sees exactly the pulses' accelerations (the closed-form double integral
+    differentiated twice); every movement ends at rest; the class reaches beyond +-8 g."""
+    motion, pulses = hard_motion(scene, 40.0, seed=3)
+    t = np.linspace(0.0, 40.0, 4001)
+    h = 1e-4
+    p = [motion(t + k * h)[1] for k in (-1, 0, 1)]
+    np.testing.assert_allclose((p[2] - 2 * p[1] + p[0]) / h**2, pulses.acceleration(t), atol=0.05 * 9.80665)
+    velocity = (motion(np.array([40.0 + h]))[1] - motion(np.array([40.0 - h]))[1]) / (2 * h)
+    assert (pulses.start_s + pulses.width_s).max() < 40.0  # all movements end within the scene
+    np.testing.assert_allclose(velocity, 0.0, atol=1e-6)
+    assert np.all(np.abs(motion(t)[1] - motion(t[:1])[1]).max(axis=0) < 8.0)  # metres: it stays near
+    assert peak_g(pulses, 40.0) > 8.0 if scene != "falls" else peak_g(pulses, 40.0) > 3.0
+    model = replace(ImuModel(rate_hz=200.0), acc_range_m_s2=8.0 * 9.80665)
+    rec = imu_scene(scene, 40.0, model, seed=3)[0]
+    # still for the first seconds
+    np.testing.assert_allclose(np.linalg.norm(rec.acc[: 4 * 200], axis=1), 9.80665, atol=0.5)
+    assert np.abs(rec.acc).max() <= model.acc_range_m_s2
+    q, _ = motion(t)
+    np.testing.assert_allclose(rec.truth[::50], motion(rec.t[::50])[0], atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
+    with pytest.raises(ValueError, match="unknown hard-translation scene"):
+        hard_motion("juggling", 10.0)
