@@ -7,12 +7,21 @@ q_est * conj(q_truth). Also per method: the per-axis jitter on the rest segments
 (``vreelab.experiments.broad_rest_segments``) and the error in the first 5 s of each movement
 phase (how fast a filter follows motion out of rest).
 
+Then the class BROAD's shipped trials lack: simulated hard translations (shaking beyond the
++-8 g range with and without pauses, slaps onto holds, falls into the rope;
+``vreelab.experiments.orientation.hard_translation_study``) at BROAD's rate, with an accelerometer
+of +-8 g and one of +-16 g, the same three filters and the former rule (large samples left out)
+against the truth: per scene the mean error, its ratio to VQF's and the largest ratio on one
+recording.
+
 Reads the original ``.mat`` files when ``--source`` holds them (default ``../shared/data/imu/broad``
 beside the repository, if present), else the compact copies in ``data/imu/broad`` (float32 IMU
-samples, every 4th reference sample). Writes ``orientation_broad.csv`` into ``--out``
-(default ``evaluation/results``). ``VREELAB_QUICK=1`` runs the first 60 s of each trial.
+samples, every 4th reference sample). Writes ``orientation_broad.csv`` and
+``orientation_hard_translations.csv`` into ``--out`` (default ``evaluation/results``).
+``VREELAB_QUICK=1`` runs the first 60 s of each trial and 30 s of one seed per simulated scene.
 
-Usage: ``python evaluation/orientation_broad.py [--source FOLDER] [--dtype float32] [--out FOLDER]``.
+Usage: ``python evaluation/orientation_broad.py [--source FOLDER] [--dtype float32] [--out FOLDER]
+[--hard-seconds S] [--hard-seeds N]``.
 """
 
 from __future__ import annotations
@@ -25,6 +34,7 @@ import pandas as pd
 
 from vreelab.datasets import BROAD_TRIALS, load_broad_trial
 from vreelab.experiments import broad_table
+from vreelab.experiments.orientation import hard_translation_study
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_OUT = ROOT / "evaluation" / "results"
@@ -57,6 +67,9 @@ def main(argv=None) -> pd.DataFrame:
     parser.add_argument("--seconds", type=float, default=60.0 if quick else None,
                         help="only the first S seconds of each trial")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    parser.add_argument("--hard-seconds", type=float, default=30.0 if quick else 60.0,
+                        help="seconds of each simulated hard-translation recording (0: none)")
+    parser.add_argument("--hard-seeds", type=int, default=1 if quick else 3)
     args = parser.parse_args(argv)
     trials, origin = load_trials(args.source, args.seconds)
     table = broad_table(trials, dtype=args.dtype)
@@ -72,6 +85,16 @@ def main(argv=None) -> pd.DataFrame:
     jitter = table[table["trial"] == "mean"].set_index("method")[columns]
     print("rest jitter, error at rest and in the first 5 s of motion (deg, mean over the trials):")
     print(jitter.round(3).to_string())
+    if args.hard_seconds > 0:
+        seeds = tuple(range(args.hard_seeds))
+        hard, summary = hard_translation_study(args.hard_seconds, seeds, dtype=args.dtype, left_out=True)
+        hard.to_csv(args.out / "orientation_hard_translations.csv", index=False, float_format="%.4f")
+        print(f"simulated hard translations ({args.hard_seeds} seeds x {args.hard_seconds:g} s per scene and "
+              f"range, at BROAD's rate), total error against the truth (deg):")
+        print(summary.round(2).to_string(index=False))
+        ours = summary[summary["method"] == "complementary"]
+        print(f"complementary / vqf: ratio of means at most {ours['ratio_of_means'].max():.2f}, "
+              f"largest on one recording {ours['max_ratio'].max():.2f} (goal <= {GOAL_RATIO}, none above 2)")
     return table
 
 

@@ -9,17 +9,19 @@ It follows the ideas published for VQF (D. Laidig, T. Seel, "VQF: Highly accurat
 orientation estimation with bias estimation and magnetic disturbance rejection", Information
 Fusion 91, 2023) and x-io's Fusion library (initialisation, rejection, recovery): the
 accelerometer is low-pass filtered in the almost inertial frame of the strapdown integration,
-so that accelerations average out before they tilt the estimate; heading follows the
+so that accelerations average out before they tilt the estimate (every sample, however large:
+a translation averages out only over all of its samples); heading follows the
 magnetometer slowly and only while the field's norm and dip agree with a learned reference
 (the gate); the gyroscope bias is learned at rest and, more slowly, from the corrections in
 motion; the first accelerometer/magnetometer samples give the start; every sample carries its
 own time step. The code is vreelab's own.
 
 It runs per sample (``update(gyr, acc, mag, dt)``) and over arrays (``update_batch``) on the
-same code. The per-sample arithmetic is scalar (no arrays, no allocation, a few floats of
-state) so that it translates line by line to the tracker's C firmware
-(``firmware/vreetracker/vree_fusion.c``), and it runs in ``float32`` (``dtype="float32"``) so
-that the firmware can be checked against it by shared test vectors.
+same compiled step (:mod:`vreelab.inertial._complementary_kernel`, numba), so both give the same
+numbers bit for bit and a batch runs at compiled speed. The step's arithmetic is scalar (no
+allocation, a few floats of state) so that it translates line by line to the tracker's C
+firmware (``firmware/vreetracker/vree_fusion.c``), and it runs in ``float32``
+(``dtype="float32"``) so that the firmware can be checked against it by shared test vectors.
 """
 
 from __future__ import annotations
@@ -131,8 +133,10 @@ class ComplementaryFilter:
     1. checks: the time step (non-positive or non-finite: sample skipped;
        above ``max_dt_s``: no integration over the gap), each sensor's values
        (non-finite: that sensor is left out; a gyroscope or accelerometer axis at
-       full scale is counted and used as clipped; a magnetometer at full scale is
-       left out);
+       full scale is counted and used as reported, clipped only beyond
+       ``range_margin`` times the full scale; a magnetometer at full scale is
+       left out); a sample whose arithmetic overflows leaves the state as it was
+       (counted as ``q_nonfinite``);
     2. strapdown integration of the bias-corrected gyroscope;
     3. rest detection (gyroscope and accelerometer close to their low-pass
        for ``rest_min_s``); at rest the bias follows the low-passed gyroscope;
@@ -162,7 +166,8 @@ class ComplementaryFilter:
     ----------
     skipped : dict
         Count per reason in :data:`SKIP_REASONS` of samples (or a sensor of
-        a sample) not used.
+        a sample) not used, and of saturated gyroscope and accelerometer
+        samples (used).
     """
 
     def __init__(self, params: ComplementaryParameters | None = None, dtype: str = "float64"):
