@@ -10,9 +10,9 @@ A motion here is a sum of acceleration pulses (raised cosines, each with a direc
 and width) on top of a slow wobble of the orientation: the pulses are chosen so that every
 movement ends at rest again (the velocity gains sum to zero), their double integral is closed
 form (so the simulated accelerometer of :func:`vreelab.sim.imu.simulate_imu` sees exactly the
-accelerations of the pulses), and the sample rate resolves pulses down to about 15 ms. The
+accelerations of the pulses; the shortest, 20 ms, span several samples at BROAD's 286 Hz). The
 heights and widths are assumed from the physics of each motion (stated beside each one); the
-peak accelerations span 3 to 16 g so that the class reaches beyond the sensor's range.
+peak accelerations span about 2 to 25 g, so that the class reaches beyond the sensor's range.
 
 Scenes (:data:`HARD_SCENES`): ``shaking`` (back-and-forth shaking in bouts with pauses, as in
 BROAD's fast-translation trials with breaks), ``shaking-continuous`` (the same without pauses),
@@ -147,9 +147,10 @@ def fall_pulses(rng, seconds: float, start_s: float) -> Pulses:
     """Short falls into the rope.
 
     Free fall for 0.2-0.5 s (the specific force drops to nearly zero: a -g pulse of twice that
-    width has the same velocity gain), then the rope's catch over 0.15-0.35 s (peak 3-8 g,
-    assumed from the catch's duration and the fall's speed), a bounce (a third of the speed up
-    and caught again), a swing into the wall and back (0.3 s pulses of up to 3 m/s^2 horizontal),
+    width has the same velocity gain), then the rope's catch over 0.15-0.35 s (assumed; its peak,
+    from the fall's speed and the catch's duration, is about 2 to 17 g), a bounce (a third of the
+    speed up and caught again), a swing into the wall and back (0.3 s pulses of up to 6 m/s^2
+    horizontal),
     then 2-4 s hanging still while the belayer takes the rope back in (the climber rises by the
     fall's height over 2 s).
     """
@@ -166,7 +167,7 @@ def fall_pulses(rng, seconds: float, start_s: float) -> Pulses:
             _append(starts, widths, heights, directions, t, width, gain, down)
             t += width
         # Depth after the bounce: each pulse moves by gain * (time since its middle).
-        depth = sum(2.0 * h * w / 2.0 / 2.0 * (t - s - w / 2.0)
+        depth = sum(h * w / 2.0 * (t - s - w / 2.0)
                     for s, w, h in zip(starts[-3:], widths[-3:], heights[-3:], strict=True))
         swing = _unit(np.r_[rng.normal(size=2), 0.0])
         swing_speed = rng.uniform(0.2, 0.45)
