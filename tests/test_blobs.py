@@ -10,7 +10,7 @@ import pytest
 from vreelab import datasets
 from vreelab.camera import project_points, undistort_points
 from vreelab.experiments import ir_noise
-from vreelab.optical import Blobs, detect_blobs, interference_mask
+from vreelab.optical import THRESHOLD_DN, Blobs, adaptive_threshold, detect_blobs, interference_mask
 from vreelab.sim.markers import spot_profile
 from vreelab.sim.params import SimParameters
 from vreelab.sim.render import IRRenderer
@@ -251,10 +251,11 @@ def test_a_window_cutting_a_blob_measures_it_whole():
     image = np.zeros((200, 300), np.uint8)
     rows, cols = np.mgrid[0:200, 0:300]
     image[:] = np.clip(spot_profile(np.hypot(cols - 150.3, rows - 100.6), 9.0, 0.7, 300.0), 0, 255)
-    full = detect_blobs(image)
+    # A fixed threshold: the windows' own adaptive one would see other pixels than the frame's.
+    full = detect_blobs(image, threshold_dn=THRESHOLD_DN)
     assert len(full) == 1
     for center, radius in (((150, 100), 3), ((162, 100), 4), ((150, 90), 2.5)):
-        cut = detect_blobs(image, windows=[center], window_radius_px=radius)
+        cut = detect_blobs(image, threshold_dn=THRESHOLD_DN, windows=[center], window_radius_px=radius)
         np.testing.assert_allclose(cut.xy, full.xy, atol=1e-12)
         np.testing.assert_array_equal(cut.area, full.area)
     # A window beside the blob (not touching it) finds nothing.
@@ -365,8 +366,8 @@ def test_windows_match_the_reference_definition():
         centers = np.vstack([picked[:, :2] + rng.uniform(-6, 6, (len(picked), 2)),
                              rng.uniform(0, shape[::-1], (1, 2))])
         radius = rng.uniform(2, 12, len(centers))
-        blobs = detect_blobs(image, mask=mask, min_area_px=3, max_area_px=400, windows=centers,
-                             window_radius_px=radius, max_bright_fraction=1.0)
+        blobs = detect_blobs(image, threshold_dn=64, mask=mask, min_area_px=3, max_area_px=400,
+                             windows=centers, window_radius_px=radius, max_bright_fraction=1.0)
         rows, cols = np.mgrid[0:shape[0], 0:shape[1]]
         in_window = np.zeros(shape, bool)
         for (cx, cy), r in zip(centers, radius, strict=True):
@@ -393,7 +394,10 @@ def test_real_frames_one_blob_outside_the_overlay():
             blobs = detect_blobs(gray, mask=~overlay)
             assert len(blobs) == 1, (c, i)
             assert blobs.peak[0] >= 250
-            assert len(detect_blobs(gray)) > 1  # the overlay's text is bright too
+            # The overlay's text is bright too: a fixed low threshold picks it up, the adaptive
+            # one (a fraction of the way to the saturated marker) does not.
+            assert len(detect_blobs(gray, threshold_dn=THRESHOLD_DN)) > 1
+            assert len(detect_blobs(gray)) == 1
             fit = ir_noise.fit_spot(gray, ir_noise.find_spots(gray, overlay)[0], overlay)
             offsets.append(np.linalg.norm(blobs.xy[0] - fit.center))
     # The spot-model fit and the weighted centroid agree (the overlay's dot punches a hole

@@ -4,11 +4,12 @@ import numpy as np
 import pytest
 
 from vreelab.camera import Camera, look_at, project_points
-from vreelab.optical import CorrespondenceParameters, check_volume, inside_volume, tracking_volume
+from vreelab.optical import check_volume, inside_volume, tracking_volume
 from vreelab.sim.wall import build_cameras
 
 #: The correspondence's built-in box (fitted to the simulated wall), which the session replaces.
-OLD_BOX = CorrespondenceParameters().volume_mm
+# The simulator-wall box that was the correspondence default before the volume came from the cameras.
+OLD_BOX = ((-1700.0, 1700.0), (-1700.0, 1600.0), (-20.0, 1500.0))
 
 
 def views(cameras, points):

@@ -34,12 +34,34 @@ import numpy as np
 
 from ._blob_kernels import band_boxes, grow_box, measure_slots
 
-#: Binarisation threshold, DN (grey > threshold is foreground). The markers are saturated
-#: (the simulator's level 276 DN before clipping, fitted to the real spots); the sensor
-#: background sits at 0-2 DN (99.98 % zeros on the real frames). A quarter of full scale keeps
-#: the threshold "very low" for a marker (thesis 5.2.1) while rejecting the faint reflections
-#: (peaks of 50-110 DN, at most 5 px above 64 DN) and JPEG ringing of the real luo-3cam frames.
+#: A fixed binarisation threshold, DN (grey > threshold is foreground): what the operator may
+#: set instead of the adaptive one (``threshold_dn=THRESHOLD_DN``), and the live session's stored
+#: default. A quarter of full scale is "very low" for a saturated marker (thesis 5.2.1) on a
+#: black background; it does not adapt to a brighter background or to clutter below the marker's
+#: peak (see :func:`adaptive_threshold`, the detector's default).
 THRESHOLD_DN = 64
+#: The adaptive threshold sits this fraction of the way from the frame's background to its
+#: brightest pixel. The marker is an extended spot whose core saturates the 8-bit output (the
+#: LED's surface brightness is above full scale at tracking exposure, thesis 5.2.1, 5.1.2), so
+#: its core stays above any fraction of its own peak, while light that is not the LED's
+#: (reflections, coloured overlays, most ambient spots) peaks below saturation. Chosen by a
+#: simulated sweep over the class of real-like frames (background 0-60 DN, noise 2-10 DN,
+#: marker levels 260-600 DN, near and far, reflections, coloured text overlays, ambient
+#: spots; :func:`vreelab.experiments.clutter_sweep`): from 0.5 (the half maximum) up, text
+#: overlays of light colours pass, 0.9 starts losing far markers whose peak blurs below
+#: saturation; 0.8 rejects every coloured overlay up to a luma of 204 DN.
+PEAK_FRACTION = 0.8
+#: The adaptive threshold is at least this many noise standard deviations above the
+#: background: a frame without a bright spot yields noise specks only beyond 5 sigma (a
+#: Gaussian tail of 3e-7 per pixel, under one pixel per 1080p frame, far below ``MIN_AREA_PX``).
+NOISE_SIGMAS = 5.0
+#: Smallest noise standard deviation assumed, DN: one grey level, the 8-bit quantisation step.
+#: A background clipped at black (the real webcams: 99.98 % of pixels at 0) has a MAD of 0.
+NOISE_FLOOR_DN = 1.0
+#: Background statistics use every this-many-th pixel in x and in y (1/64 of the frame: 32 000
+#: samples of a 1080p frame, a median to well under a grey level) so that they cost a small
+#: fraction of the detector's pass over the frame.
+BACKGROUND_STRIDE_PX = 8
 #: Smallest blob kept, px above the threshold. A marker at 4 m covers about 29 px on the
 #: simulator's C920 (sphere radius 2.5 px); noise specks and overlay/JPEG leftovers on the
 #: real frames cover at most 5 px.
@@ -131,7 +153,7 @@ class Blobs:
 def detect_blobs(
     image,
     *,
-    threshold_dn: float = THRESHOLD_DN,
+    threshold_dn: float | None = None,
     mask=None,
     min_area_px: int = MIN_AREA_PX,
     max_area_px: int = MAX_AREA_PX,
@@ -150,8 +172,10 @@ def detect_blobs(
     ----------
     image : ndarray of shape (H, W), uint8
         IR frame, grey values (DN).
-    threshold_dn : float
-        Foreground is grey > ``threshold_dn``, DN.
+    threshold_dn : float or None
+        Foreground is grey > ``threshold_dn``, DN. None (default): :func:`adaptive_threshold`
+        of this frame (of the windows' pixels with ``windows``), from its background, noise and
+        brightest pixel; a number fixes it (the operator's choice, e.g. :data:`THRESHOLD_DN`).
     mask : ndarray of shape (H, W), bool, optional
         True where a pixel may be used (:mod:`vreelab.optical.masks`: ROI and interference mask).
         Masked pixels take no part in a blob, its fringe or its background.
@@ -212,6 +236,15 @@ def detect_blobs(
     """
     image = _check_image(image)
     height, width = image.shape
+    if mask is not None:
+        mask = _check_mask(mask, image)
+    block_max = None
+    if threshold_dn is None:
+        if windows is None:
+            block_max = _block_max(image)
+            threshold_dn = _adaptive(image, mask, None if mask is not None else int(block_max.max()))
+        else:
+            threshold_dn = _window_threshold(image, mask, windows, window_radius_px)
     try:
         threshold_dn = float(threshold_dn)
     except (TypeError, ValueError):
@@ -229,16 +262,10 @@ def detect_blobs(
         raise ValueError(f"centroid: expected one of {CENTROIDS}, got {centroid!r}")
     if not (0 < max_bright_fraction <= 1):
         raise ValueError(f"max_bright_fraction: expected a fraction in (0, 1], got {max_bright_fraction}")
-    if mask is not None:
-        mask = np.asarray(mask)
-        if mask.shape != image.shape:
-            raise ValueError(f"mask: expected shape {image.shape} (the image's), got {mask.shape}")
-        if mask.dtype != bool:
-            raise ValueError(f"mask: expected a bool array (True = usable), got {mask.dtype}")
     margin = FRINGE_PX + 1
     gap = 2 * margin + 1  # boxes closer than this are merged: their margins must stay dark
     if windows is None:
-        boxes = _frame_boxes(image, threshold, gap)
+        boxes = _frame_boxes(image, threshold, gap, block_max)
         area = sum(_area(box) for box in boxes)
         limit = max_bright_fraction * height * width
         if area > limit and _count_bright(image, boxes, threshold) > limit:
@@ -276,6 +303,96 @@ def detect_blobs(
     return Blobs(blobs.xy[keep], blobs.area[keep], blobs.peak[keep], blobs.flux[keep])
 
 
+def adaptive_threshold(image, mask=None) -> float:
+    """The detector's default threshold for one frame, DN: background, noise and brightest spot.
+
+    ``T = b + max(NOISE_SIGMAS * s, PEAK_FRACTION * (p - b))``, at most 254 (a saturated pixel
+    stays foreground), where ``b`` is the median grey of the frame (every
+    ``BACKGROUND_STRIDE_PX``-th pixel in x and y), ``s`` the noise, 1.4826 times the median
+    absolute deviation from ``b`` (at least ``NOISE_FLOOR_DN``), and ``p`` the brightest pixel.
+    A frame without a bright spot gets a threshold just above its noise; one with a saturated
+    marker keeps the marker's core and drops what peaks below ``PEAK_FRACTION`` of the way from
+    the background to it (reflections, coloured text overlays, dim ambient spots).
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W), uint8
+        IR frame, DN.
+    mask : ndarray of shape (H, W), bool, optional
+        True where a pixel may be used; the statistics and the peak use only those.
+
+    Returns
+    -------
+    float
+        The threshold, DN (foreground is grey > threshold).
+    """
+    image = _check_image(image)
+    if mask is not None:
+        mask = _check_mask(mask, image)
+    return _adaptive(image, mask, None)
+
+
+def _adaptive(image, mask, peak):
+    """:func:`adaptive_threshold` of checked inputs; ``peak`` when already known (no mask)."""
+    step = BACKGROUND_STRIDE_PX
+    sample = image[::step, ::step]
+    if mask is not None:
+        sample = sample[mask[::step, ::step]]
+        if peak is None:
+            peak = int(cv2.minMaxLoc(image, mask.view(np.uint8))[1]) if mask.any() else 0
+    elif peak is None:
+        peak = int(cv2.minMaxLoc(image)[1])
+    return _threshold_from(np.bincount(sample.ravel(), minlength=256), peak)
+
+
+def _threshold_from(hist, peak) -> float:
+    """The adaptive threshold from a grey-level histogram (256,) of background samples and the peak."""
+    n = int(hist.sum())
+    if n == 0:
+        return float(min(peak, 254))
+    cdf = np.cumsum(hist)
+    background = int(np.searchsorted(cdf, 0.5 * n))
+    # Histogram of |grey - background|: its median is the MAD.
+    low = hist[:background + 1][::-1]
+    high = hist[background:]
+    deviations = np.zeros(256, np.int64)
+    deviations[:len(low)] += low
+    deviations[:len(high)] += high
+    deviations[0] -= hist[background]  # counted in both halves
+    mad = int(np.searchsorted(np.cumsum(deviations), 0.5 * n))
+    noise = max(1.4826 * mad, NOISE_FLOOR_DN)
+    threshold = background + max(NOISE_SIGMAS * noise, PEAK_FRACTION * (peak - background))
+    return float(min(threshold, 254.0))
+
+
+def _window_threshold(image, mask, windows, radius):
+    """The adaptive threshold of the pixels in the search windows (their union's statistics)."""
+    height, width = image.shape
+    try:
+        centres = np.asarray(windows, float).reshape(-1, 2)
+        radii = np.broadcast_to(np.asarray(radius, float), (len(centres),))
+    except (TypeError, ValueError):
+        return THRESHOLD_DN  # the window checks below name the argument
+    hist = np.zeros(256, np.int64)
+    peak = 0
+    for (x, y), r in zip(centres, radii, strict=True):
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(r)):
+            continue
+        y0, y1 = max(int(y - r), 0), min(int(y + r) + 1, height)
+        x0, x1 = max(int(x - r), 0), min(int(x + r) + 1, width)
+        if y1 <= y0 or x1 <= x0:
+            continue
+        block = image[y0:y1, x0:x1]
+        keep = None if mask is None else mask[y0:y1, x0:x1]
+        # A window is small: every other pixel suffices for its background.
+        sample = block[::2, ::2] if keep is None else block[::2, ::2][keep[::2, ::2]]
+        hist += np.bincount(sample.ravel(), minlength=256)
+        values = block if keep is None else block[keep]
+        if values.size:
+            peak = max(peak, int(values.max()))
+    return _threshold_from(hist, peak)
+
+
 # --- input ---------------------------------------------------------------------------------
 
 def _check_image(image) -> np.ndarray:
@@ -290,6 +407,15 @@ def _check_image(image) -> np.ndarray:
     return image
 
 
+def _check_mask(mask, image) -> np.ndarray:
+    mask = np.asarray(mask)
+    if mask.shape != image.shape:
+        raise ValueError(f"mask: expected shape {image.shape} (the image's), got {mask.shape}")
+    if mask.dtype != bool:
+        raise ValueError(f"mask: expected a bool array (True = usable), got {mask.dtype}")
+    return mask
+
+
 # --- finding boxes around the bright pixels ------------------------------------------------
 
 def _runs(flags: np.ndarray, gap: int) -> list:
@@ -297,7 +423,7 @@ def _runs(flags: np.ndarray, gap: int) -> list:
     return [match.span() for match in _run_pattern(gap).finditer(flags.tobytes())]
 
 
-def _frame_boxes(image, threshold, gap):
+def _frame_boxes(image, threshold, gap, block_max=None):
     """Boxes (y0, y1, x0, x1) around the bright pixels of the whole frame, in about one pass.
 
     The maximum of every block of ``_BLOCK_ROWS`` rows finds the bright blocks (the one
@@ -306,13 +432,20 @@ def _frame_boxes(image, threshold, gap):
     runs closer than ``gap`` merged (a compiled loop over the bands). Every box is surrounded by at
     least ``gap // 2`` dark pixels or the image edge, so no blob leaves it.
     """
+    if block_max is None:
+        block_max = _block_max(image)
+    return [tuple(box) for box in band_boxes(image, block_max, _BLOCK_ROWS, threshold, gap).tolist()]
+
+
+def _block_max(image) -> np.ndarray:
+    """The largest grey value of every block of ``_BLOCK_ROWS`` rows (the last may be shorter)."""
     height, width = image.shape
     n_full = height // _BLOCK_ROWS
     blocks = image[:n_full * _BLOCK_ROWS].reshape(n_full, _BLOCK_ROWS * width)
     block_max = blocks.max(axis=1) if n_full else np.zeros(0, np.uint8)
     if n_full * _BLOCK_ROWS < height:  # the last rows, fewer than a block
         block_max = np.append(block_max, image[n_full * _BLOCK_ROWS:].max())
-    return [tuple(box) for box in band_boxes(image, block_max, _BLOCK_ROWS, threshold, gap).tolist()]
+    return block_max
 
 
 @functools.cache

@@ -14,6 +14,7 @@ two; the thesis' own rule (the two cameras of one rig) is ``same_rig_only``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from itertools import combinations
 
@@ -21,6 +22,26 @@ import numpy as np
 
 from ..camera import Camera, project_points, undistort_points
 from ._geometry_kernels import stack_cameras, triangulate, undistort
+from .volume import default_volume
+
+#: Per-view mean reprojection error assumed for a camera whose file stores none, px. Thesis
+#: 5.2.1 (Fig. 5.7, 5.8) keeps calibration views with a mean error up to 1 px; a camera's
+#: intrinsics and its pose are each calibrated to that, so a view of the tracking errs by up to
+#: sqrt(1^2 + 1^2) px.
+ASSUMED_CALIBRATION_ERROR_PX = math.sqrt(2.0)
+#: Noise of a sub-pixel centroid, px (the floor of the gates): a few times the weighted
+#: centroid's RMS error on simulated markers at double noise, 0.028 px (``evaluation/
+#: bench_blobs.py --centroids``), for real frames with JPEG artefacts.
+CENTROID_NOISE_PX = 0.1
+#: A correct view falls inside its gates with probability 99.9 %: the reprojection error is a
+#: 2-D Gaussian error's length (Rayleigh, sqrt(-2 ln 0.001) = 3.72 sigma), the epipolar distance
+#: a 1-D one over two views (two-sided, 3.29 sigma of the pair's combined error).
+REPROJECTION_SIGMAS = 3.72
+EPIPOLAR_SIGMAS = 3.29
+#: Camera-file fields read as a camera's calibration residual, px, in this order: the mean
+#: reprojection error of its extrinsic calibration (``calibrate extrinsics``' JSON name), else
+#: the RMS of its intrinsic calibration (``rms``, ``calibrate intrinsics``).
+RESIDUAL_FIELDS = ("reprojection_error_px", "rms")
 
 
 @dataclass(frozen=True)
@@ -29,24 +50,92 @@ class CorrespondenceParameters:
 
     Attributes
     ----------
-    epipolar_tolerance_px : float
+    epipolar_tolerance_px : float or None
         Largest distance of a blob from the epipolar line of its partner, px
-        (measured in the distortion-free image; a few times the centroid noise
-        plus the calibration error).
-    max_reprojection_error_px : float
-        Largest reprojection error of an accepted view, px.
-    volume_mm : tuple of three (min, max) pairs
-        The tracking volume in world x, y, z, mm (default: the 3 m x 3 m wall
-        and 1.5 m in front of it; thesis 5.2.1: positions behind the wall are
-        rejected).
+        (measured in the distortion-free image). None (default): from the two cameras'
+        calibration residuals (:func:`calibration_gates`).
+    max_reprojection_error_px : float or None
+        Largest reprojection error of an accepted view, px. None (default): from the
+        camera's calibration residual (:func:`calibration_gates`).
+    volume_mm : tuple of three (min, max) pairs, or None
+        The tracking volume in world x, y, z, mm (thesis 5.2.1: positions behind the wall are
+        rejected). None (default): the region the cameras see
+        (:func:`vreelab.optical.default_volume`).
     same_rig_only : bool
         Pair only cameras of the same rig (the thesis' rule).
     """
 
-    epipolar_tolerance_px: float = 3.0
-    max_reprojection_error_px: float = 2.5
-    volume_mm: tuple = ((-1700.0, 1700.0), (-1700.0, 1600.0), (-20.0, 1500.0))
+    epipolar_tolerance_px: float | None = None
+    max_reprojection_error_px: float | None = None
+    volume_mm: tuple | None = None
     same_rig_only: bool = False
+
+
+def calibration_error_px(camera: Camera) -> float:
+    """A camera's calibration residual as a per-axis standard deviation, px.
+
+    Read from the camera file's entry (``camera.extra``, :data:`RESIDUAL_FIELDS`): a mean
+    reprojection error ``m`` (the mean length of a 2-D Gaussian error) is ``m / sqrt(pi / 2)``,
+    an RMS ``r`` is ``r / sqrt(2)``; a camera that stores neither is taken at
+    :data:`ASSUMED_CALIBRATION_ERROR_PX` mean error. The centroid noise
+    (:data:`CENTROID_NOISE_PX`) is added in quadrature.
+
+    Raises
+    ------
+    ValueError
+        Naming the camera and field when a stored residual is not a finite non-negative number.
+    """
+    sigma = ASSUMED_CALIBRATION_ERROR_PX / math.sqrt(math.pi / 2)
+    for name in RESIDUAL_FIELDS:
+        if name in camera.extra:
+            value = camera.extra[name]
+            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) \
+                    or value < 0:
+                raise ValueError(f"camera {camera.name!r}: {name}: expected a non-negative number of px, "
+                                 f"got {value!r}")
+            mean = name == "reprojection_error_px"
+            sigma = value / math.sqrt(math.pi / 2) if mean else value / math.sqrt(2)
+            break
+    return math.hypot(sigma, CENTROID_NOISE_PX)
+
+
+def calibration_gates(cameras) -> tuple[np.ndarray, np.ndarray]:
+    """The default gates of a set of cameras, from their calibration residuals.
+
+    Parameters
+    ----------
+    cameras : sequence of Camera, length C
+
+    Returns
+    -------
+    epipolar_px : ndarray of shape (C, C)
+        Epipolar tolerance of each pair, px: ``EPIPOLAR_SIGMAS * sqrt(s_a^2 + s_b^2)``.
+    reprojection_px : ndarray of shape (C,)
+        Largest reprojection error of a view in each camera, px: ``REPROJECTION_SIGMAS * s``.
+        ``s`` is :func:`calibration_error_px`.
+    """
+    sigma = np.array([calibration_error_px(c) for c in cameras])
+    return EPIPOLAR_SIGMAS * np.hypot(sigma[:, None], sigma[None, :]), REPROJECTION_SIGMAS * sigma
+
+
+def resolved_gates(cameras, params: CorrespondenceParameters | None = None):
+    """The gates ``correspond`` uses: the parameters' numbers, else :func:`calibration_gates`.
+
+    Returns
+    -------
+    epipolar_px : ndarray of shape (C, C)
+    reprojection_px : ndarray of shape (C,)
+    volume_mm : tuple of three (min, max) pairs
+    """
+    params = params or CorrespondenceParameters()
+    cameras = list(cameras)
+    epipolar, reprojection = calibration_gates(cameras)
+    if params.epipolar_tolerance_px is not None:
+        epipolar = np.full_like(epipolar, float(params.epipolar_tolerance_px))
+    if params.max_reprojection_error_px is not None:
+        reprojection = np.full_like(reprojection, float(params.max_reprojection_error_px))
+    volume = params.volume_mm if params.volume_mm is not None else default_volume(cameras)
+    return epipolar, reprojection, volume
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,6 +239,7 @@ def correspond(cameras, blobs, params: CorrespondenceParameters | None = None) -
     if len(blobs) != len(cameras):
         raise ValueError(f"blobs: {len(blobs)} blob lists for {len(cameras)} cameras")
     n_cam = len(cameras)
+    epipolar, reprojection, volume = resolved_gates(cameras, params)
     normalized = [undistort(cam.K, cam.dist, b) for cam, b in zip(cameras, blobs, strict=True)]
     hypotheses = []
     for a, b in combinations(range(n_cam), 2):
@@ -158,7 +248,7 @@ def correspond(cameras, blobs, params: CorrespondenceParameters | None = None) -
         if len(blobs[a]) == 0 or len(blobs[b]) == 0:
             continue
         distance = _epipolar_distance(cameras[a], cameras[b], normalized[a], normalized[b])
-        ia, ib = np.nonzero(distance <= params.epipolar_tolerance_px)
+        ia, ib = np.nonzero(distance <= epipolar[a, b])
         if len(ia) == 0:
             continue
         uv = np.full((n_cam, len(ia), 2), np.nan)
@@ -172,9 +262,9 @@ def correspond(cameras, blobs, params: CorrespondenceParameters | None = None) -
     uv = np.concatenate([h[0] for h in hypotheses], axis=1)
     index = np.concatenate([h[1] for h in hypotheses], axis=0)
     if params.same_rig_only:
-        points, index, errors = _accept(cameras, blobs, uv, index, params, extend=False)
+        points, index, errors = _accept(cameras, blobs, uv, index, reprojection, volume, extend=False)
     else:
-        points, index, errors = _accept(cameras, blobs, uv, index, params, extend=True)
+        points, index, errors = _accept(cameras, blobs, uv, index, reprojection, volume, extend=True)
     return _select(cameras, points, index, errors)
 
 
@@ -187,10 +277,10 @@ def _triangulate(cameras, uv):
     return triangulate(*stack_cameras(cameras), shift, scale, np.ascontiguousarray(uv, float), 20)
 
 
-def _accept(cameras, blobs, uv, index, params, extend):
+def _accept(cameras, blobs, uv, index, reprojection, volume, extend):
     """Triangulate the pair hypotheses, gate them, add agreeing views, gate again."""
     points, errors = _triangulate(cameras, uv)
-    keep = _gate(points, errors, params)
+    keep = _gate(points, errors, reprojection, volume)
     points, index = points[keep], index[keep]
     if not len(points):
         return points, index, np.zeros((0, len(cameras)))
@@ -204,7 +294,7 @@ def _accept(cameras, blobs, uv, index, params, extend):
             projected = project_points(cam, points[free])  # (H, 2)
             d = np.linalg.norm(projected[:, None, :] - blobs[c][None, :, :], axis=2)
             nearest = np.argmin(d, axis=1)
-            close = d[np.arange(len(nearest)), nearest] <= params.max_reprojection_error_px
+            close = d[np.arange(len(nearest)), nearest] <= reprojection[c]
             rows = np.flatnonzero(free)[close]
             index[rows, c] = nearest[close]
         uv = np.full((len(cameras), len(points), 2), np.nan)
@@ -212,18 +302,20 @@ def _accept(cameras, blobs, uv, index, params, extend):
             used = index[:, c] >= 0
             uv[c, used] = blobs[c][index[used, c]]
         points, errors = _triangulate(cameras, uv)
-        keep = _gate(points, errors, params)
+        keep = _gate(points, errors, reprojection, volume)
         points, index = points[keep], index[keep]
         return points, index, errors[:, keep].T
     return points, index, errors[:, keep].T
 
 
-def _gate(points, errors_px, params):
-    (x0, x1), (y0, y1), (z0, z1) = params.volume_mm
+def _gate(points, errors_px, reprojection, volume):
+    (x0, x1), (y0, y1), (z0, z1) = volume
     inside = ((points[:, 0] >= x0) & (points[:, 0] <= x1) & (points[:, 1] >= y0)
               & (points[:, 1] <= y1) & (points[:, 2] >= z0) & (points[:, 2] <= z1))
-    worst = np.fmax.reduce(errors_px, axis=0)  # NaN (unused view) ignored; all-NaN stays NaN
-    return inside & (worst <= params.max_reprojection_error_px)
+    # Every used view within its camera's gate (NaN, an unused view, compares False).
+    over = errors_px > reprojection[:, None]
+    used = np.isfinite(errors_px)
+    return inside & used.any(axis=0) & ~over.any(axis=0)
 
 
 def _select(cameras, points, index, errors):

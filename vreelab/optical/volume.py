@@ -26,6 +26,13 @@ WALL_MARGIN_MM = 20.0
 VOLUME_STEP_MM = 100.0
 #: Fewest cameras that must see a point of the default volume (two views triangulate a marker).
 MIN_VIEWS = 2
+#: Radius of the marker's diffusing sphere, mm (thesis 5.1.2: a sphere of about 15 mm).
+MARKER_RADIUS_MM = 7.5
+#: Smallest image radius of a detectable marker, px: a disc of the blob detector's smallest
+#: area (``MIN_AREA_PX`` = 8 px, radius sqrt(8 / pi)). Beyond the distance where the sphere
+#: images this small no camera can find it, which bounds the volume of cameras that do not
+#: face a wall at the world's z = 0 (:func:`camera_volume`).
+MIN_MARKER_RADIUS_PX = 1.6
 
 
 def tracking_volume(cameras, wall_z_mm: float = 0.0, margin_mm: float = WALL_MARGIN_MM,
@@ -108,6 +115,85 @@ def tracking_volume(cameras, wall_z_mm: float = 0.0, margin_mm: float = WALL_MAR
     return ((float(xs[ix[0]] - half), float(xs[ix[-1]] + half)),
             (float(ys[iy[0]] - half), float(ys[iy[-1]] + half)),
             (float(max(zs[iz[0]] - half, z0)), float(min(zs[iz[-1]] + half, z1))))
+
+
+def camera_volume(cameras, min_views: int = MIN_VIEWS, step_mm: float = VOLUME_STEP_MM) -> tuple:
+    """The default volume of any set of cameras: the wall form where they face the wall, else
+    the region in their range that ``min_views`` of them see.
+
+    Cameras whose centres all lie in front of the world's z = 0 plane and look towards it
+    (the design's world: z out of the wall) get :func:`tracking_volume`. Others (a world whose
+    origin is one of the cameras, say) get the box around the samples of a grid (spacing
+    ``step_mm``) that lie in front of ``min_views`` cameras, inside their images and within each
+    such camera's marker range, the distance at which the marker's sphere (radius
+    :data:`MARKER_RADIUS_MM`) images to :data:`MIN_MARKER_RADIUS_PX`: ``f * 7.5 / 1.6``, mm.
+
+    Parameters
+    ----------
+    cameras : sequence of Camera
+        With extrinsics.
+    min_views : int
+    step_mm : float
+
+    Returns
+    -------
+    tuple of three (min, max) pairs of float
+        World mm.
+
+    Raises
+    ------
+    ValueError
+        As :func:`tracking_volume`, naming ``cameras``.
+    """
+    cameras = list(cameras)
+    if len(cameras) < min_views:
+        raise ValueError(f"cameras: {min_views} cameras must see the volume, got {len(cameras)}")
+    for k, camera in enumerate(cameras):
+        if not isinstance(camera, Camera):
+            raise ValueError(f"cameras[{k}]: expected a Camera, got {type(camera).__name__}")
+        if not camera.has_pose:
+            raise ValueError(f"cameras[{k}] ({camera.name!r}): no extrinsics (R, t) yet; calibrate "
+                             f"them before the volume")
+    facing = all(c.center[2] > WALL_MARGIN_MM + step_mm and c.R[2, 2] < 0 for c in cameras)
+    if facing:
+        return tracking_volume(cameras, step_mm=step_mm, min_views=min_views)
+    ranges = np.array([0.5 * (c.K[0, 0] + c.K[1, 1]) * MARKER_RADIUS_MM / MIN_MARKER_RADIUS_PX
+                       for c in cameras])
+    centers = np.array([c.center for c in cameras])
+    low = (centers - ranges[:, None]).min(axis=0)
+    high = (centers + ranges[:, None]).max(axis=0)
+    axes = [_axis(np.array([lo, hi]), step_mm) for lo, hi in zip(low, high, strict=True)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
+    views = sum((_sees(c, grid) & (np.linalg.norm(grid - c.center, axis=-1) <= r)).astype(np.int16)
+                for c, r in zip(cameras, ranges, strict=True))
+    seen = views >= min_views
+    if not seen.any():
+        raise ValueError(f"cameras: no point within the marker's range is seen by {min_views} cameras")
+    half = 0.5 * step_mm
+    index = [np.flatnonzero(seen.any(axis=axes_)) for axes_ in ((1, 2), (0, 2), (0, 1))]
+    return tuple((float(a[i[0]] - half), float(a[i[-1]] + half)) for a, i in zip(axes, index, strict=True))
+
+
+def default_volume(cameras) -> tuple:
+    """:func:`camera_volume` of ``cameras``, computed once per set of camera models (cached).
+
+    The correspondence search asks for it at every call; the cameras' intrinsics, distortion,
+    pose and image size are the key.
+    """
+    cameras = list(cameras)
+    key = tuple((c.image_size, c.K.tobytes(), c.dist.tobytes(),
+                 None if c.R is None else c.R.tobytes(), None if c.t is None else c.t.tobytes())
+                for c in cameras)
+    volume = _VOLUMES.get(key)
+    if volume is None:
+        volume = camera_volume(cameras)
+        if len(_VOLUMES) >= 64:  # a handful of camera sets in one process; never grow unbounded
+            _VOLUMES.clear()
+        _VOLUMES[key] = volume
+    return volume
+
+
+_VOLUMES: dict = {}
 
 
 def inside_volume(points, volume) -> np.ndarray:
