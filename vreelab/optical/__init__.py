@@ -19,6 +19,7 @@ from .allocation import (
 from .blobs import (
     BACKGROUND_STRIDE_PX,
     CENTROIDS,
+    EXTENT_FRACTION,
     FRINGE_PX,
     MAX_AREA_PX,
     MAX_BRIGHT_FRACTION,
@@ -91,6 +92,7 @@ __all__ = [
     "CENTROIDS",
     "CENTROID_NOISE_PX",
     "EPIPOLAR_SIGMAS",
+    "EXTENT_FRACTION",
     "FRINGE_PX",
     "INTERFERENCE_DILATE_PX",
     "INTERFERENCE_THRESHOLD_DN",

@@ -40,16 +40,23 @@ from ._blob_kernels import band_boxes, grow_box, measure_slots
 #: black background; it does not adapt to a brighter background or to clutter below the marker's
 #: peak (see :func:`adaptive_threshold`, the detector's default).
 THRESHOLD_DN = 64
-#: The adaptive threshold sits this fraction of the way from the frame's background to its
-#: brightest pixel. The marker is an extended spot whose core saturates the 8-bit output (the
-#: LED's surface brightness is above full scale at tracking exposure, thesis 5.2.1, 5.1.2), so
-#: its core stays above any fraction of its own peak, while light that is not the LED's
-#: (reflections, coloured overlays, most ambient spots) peaks below saturation. Chosen by a
-#: simulated sweep over the class of real-like frames (background 0-60 DN, noise 2-10 DN,
-#: marker levels 260-600 DN, near and far, reflections, coloured text overlays, ambient
-#: spots; :func:`vreelab.experiments.clutter_sweep`): from 0.5 (the half maximum) up, text
-#: overlays of light colours pass, 0.9 starts losing far markers whose peak blurs below
-#: saturation; 0.8 rejects every coloured overlay up to a luma of 204 DN.
+#: The adaptive threshold (a blob's extent) sits this fraction of the way from the frame's
+#: background to its brightest pixel: the half maximum. A blurred disc crosses its half maximum
+#: at its own radius whatever the blur (the edge of a disc convolved with a symmetric PSF), so
+#: the blob above it is the marker's disc, the size ``MIN_AREA_PX`` and the volume's range
+#: (:data:`vreelab.optical.MIN_MARKER_RADIUS_PX`) are defined by, and half the frame's dynamic
+#: range stays between the background and the threshold for noise and a raised background.
+EXTENT_FRACTION = 0.5
+#: A blob is kept when its peak lies above this fraction of the way from the background to the
+#: frame's brightest pixel. The marker is an extended spot whose core saturates the 8-bit output
+#: (the LED's surface brightness is above full scale at tracking exposure: thesis 5.2.1, 5.1.2;
+#: the simulator's level of 276 DN), so its peak is at the frame's peak, within the blur of a
+#: small far spot; light that is not the LED's (reflections, coloured text overlays, dim ambient
+#: spots) peaks below saturation. 0.8 keeps far markers whose blurred core falls to 0.8 of
+#: saturation (a disc of 1.6 px radius, the smallest the detector keeps, at the simulator's
+#: level and blur peaks at 0.87) and drops coloured overlays up to a luma of 204 DN (all but
+#: the yellows). The sweep over the class of real-like frames
+#: (:func:`vreelab.experiments.clutter_sweep`) shows the effect of the choice.
 PEAK_FRACTION = 0.8
 #: The adaptive threshold is at least this many noise standard deviations above the
 #: background: a frame without a bright spot yields noise specks only beyond 5 sigma (a
@@ -161,6 +168,7 @@ def detect_blobs(
     windows=None,
     window_radius_px=WINDOW_RADIUS_PX,
     max_bright_fraction: float = MAX_BRIGHT_FRACTION,
+    min_peak_dn: float | None = None,
 ) -> Blobs:
     """Find the bright blobs (the IR markers) in one grey frame.
 
@@ -175,7 +183,8 @@ def detect_blobs(
     threshold_dn : float or None
         Foreground is grey > ``threshold_dn``, DN. None (default): :func:`adaptive_threshold`
         of this frame (of the windows' pixels with ``windows``), from its background, noise and
-        brightest pixel; a number fixes it (the operator's choice, e.g. :data:`THRESHOLD_DN`).
+        brightest pixel, and blobs whose peak is not above its ``min_peak_dn`` are dropped; a
+        number fixes the threshold (the operator's choice, e.g. :data:`THRESHOLD_DN`).
     mask : ndarray of shape (H, W), bool, optional
         True where a pixel may be used (:mod:`vreelab.optical.masks`: ROI and interference mask).
         Masked pixels take no part in a blob, its fringe or its background.
@@ -207,6 +216,9 @@ def detect_blobs(
         If more than this fraction of the frame is foreground (before masking), the camera
         is blinded (glare, overexposure): no blobs are returned, without labelling it (an
         all-white frame costs two passes, not a labelling of millions of pixels).
+    min_peak_dn : float, optional
+        Keep only blobs whose peak is above this, DN (default: none with a fixed threshold, the
+        adaptive one's with ``threshold_dn=None``).
 
     Returns
     -------
@@ -242,9 +254,19 @@ def detect_blobs(
     if threshold_dn is None:
         if windows is None:
             block_max = _block_max(image)
-            threshold_dn = _adaptive(image, mask, None if mask is not None else int(block_max.max()))
+            threshold_dn, adaptive_peak = _adaptive(image, mask, None if mask is not None
+                                                    else int(block_max.max()))
         else:
-            threshold_dn = _window_threshold(image, mask, windows, window_radius_px)
+            threshold_dn, adaptive_peak = _window_threshold(image, mask, windows, window_radius_px)
+        if min_peak_dn is None:
+            min_peak_dn = adaptive_peak
+    if min_peak_dn is not None:
+        try:
+            min_peak_dn = float(min_peak_dn)
+        except (TypeError, ValueError):
+            raise ValueError(f"min_peak_dn: expected a grey level, got {min_peak_dn!r}") from None
+        if not 0 <= min_peak_dn < 255:
+            raise ValueError(f"min_peak_dn: expected a grey level in [0, 255), got {min_peak_dn}")
     try:
         threshold_dn = float(threshold_dn)
     except (TypeError, ValueError):
@@ -276,16 +298,16 @@ def detect_blobs(
                   or box[1] - box[0] > 2 * _BLOCK_ROWS else [box])]
         if not boxes:
             return Blobs.empty()
-        return _measure(image, mask, boxes, None, threshold, min_area_px, max_area_px, centroid,
-                        margin)[0]
+        return _bright_enough(_measure(image, mask, boxes, None, threshold, min_area_px, max_area_px,
+                                       centroid, margin)[0], min_peak_dn)
     boxes, regions, open_sides, squares = _window_boxes(image, windows, window_radius_px, threshold, gap,
                                                         max_area_px)
     if not boxes:
         return Blobs.empty()
     if all(region in squares for region in regions):
         # No window grew or merged: every blob found lies inside its window.
-        return _measure(image, mask, boxes, None, threshold, min_area_px, max_area_px, centroid,
-                        margin)[0]
+        return _bright_enough(_measure(image, mask, boxes, None, threshold, min_area_px, max_area_px,
+                                       centroid, margin)[0], min_peak_dn)
     blobs, extents, keep = _measure(image, mask, boxes, squares, threshold, min_area_px, max_area_px,
                                     centroid, margin)
     if len(blobs) == 0:
@@ -300,19 +322,34 @@ def detect_blobs(
                     | (cut[2] & (left < c0 + gap)) | (cut[3] & (right > c1 - gap)))
         overlap = (top < r1) & (bottom > r0) & (left < c1) & (right > c0)
         keep &= ~(near_cut & overlap).any(axis=1)
+    return _bright_enough(Blobs(blobs.xy[keep], blobs.area[keep], blobs.peak[keep], blobs.flux[keep]),
+                          min_peak_dn)
+
+
+def _bright_enough(blobs: Blobs, min_peak_dn) -> Blobs:
+    """The blobs whose peak is above ``min_peak_dn`` (all of them for None)."""
+    if min_peak_dn is None or len(blobs) == 0:
+        return blobs
+    keep = blobs.peak > min_peak_dn
+    if keep.all():
+        return blobs
     return Blobs(blobs.xy[keep], blobs.area[keep], blobs.peak[keep], blobs.flux[keep])
 
 
-def adaptive_threshold(image, mask=None) -> float:
-    """The detector's default threshold for one frame, DN: background, noise and brightest spot.
+def adaptive_threshold(image, mask=None) -> tuple[float, float]:
+    """The detector's default threshold and peak test for one frame, DN.
 
-    ``T = b + max(NOISE_SIGMAS * s, PEAK_FRACTION * (p - b))``, at most 254 (a saturated pixel
-    stays foreground), where ``b`` is the median grey of the frame (every
-    ``BACKGROUND_STRIDE_PX``-th pixel in x and y), ``s`` the noise, 1.4826 times the median
-    absolute deviation from ``b`` (at least ``NOISE_FLOOR_DN``), and ``p`` the brightest pixel.
-    A frame without a bright spot gets a threshold just above its noise; one with a saturated
-    marker keeps the marker's core and drops what peaks below ``PEAK_FRACTION`` of the way from
-    the background to it (reflections, coloured text overlays, dim ambient spots).
+    With the background ``b`` (the median grey of every ``BACKGROUND_STRIDE_PX``-th pixel in x
+    and y), the noise ``s`` (1.4826 times their median absolute deviation from ``b``, at least
+    ``NOISE_FLOOR_DN``) and the brightest pixel ``p``:
+
+    * threshold ``T = b + max(NOISE_SIGMAS * s, EXTENT_FRACTION * (p - b))``: the blobs' extent;
+    * peak test ``P = max(T, b + PEAK_FRACTION * (p - b))``: a blob is kept when its peak is
+      above ``P`` (the marker's saturated core is at the frame's peak; reflections, coloured
+      text overlays and dim ambient spots are not).
+
+    Both are at most 254 (a saturated pixel stays foreground). A frame without a bright spot
+    gets a threshold just above its noise.
 
     Parameters
     ----------
@@ -323,8 +360,8 @@ def adaptive_threshold(image, mask=None) -> float:
 
     Returns
     -------
-    float
-        The threshold, DN (foreground is grey > threshold).
+    threshold_dn, min_peak_dn : float
+        Foreground is grey > ``threshold_dn``; kept blobs have a peak > ``min_peak_dn``.
     """
     image = _check_image(image)
     if mask is not None:
@@ -345,11 +382,13 @@ def _adaptive(image, mask, peak):
     return _threshold_from(np.bincount(sample.ravel(), minlength=256), peak)
 
 
-def _threshold_from(hist, peak) -> float:
-    """The adaptive threshold from a grey-level histogram (256,) of background samples and the peak."""
+def _threshold_from(hist, peak) -> tuple[float, float]:
+    """The adaptive threshold and peak test from a grey-level histogram (256,) of background
+    samples and the brightest pixel."""
     n = int(hist.sum())
     if n == 0:
-        return float(min(peak, 254))
+        level = float(min(peak, 254))
+        return level, level
     cdf = np.cumsum(hist)
     background = int(np.searchsorted(cdf, 0.5 * n))
     # Histogram of |grey - background|: its median is the MAD.
@@ -361,8 +400,10 @@ def _threshold_from(hist, peak) -> float:
     deviations[0] -= hist[background]  # counted in both halves
     mad = int(np.searchsorted(np.cumsum(deviations), 0.5 * n))
     noise = max(1.4826 * mad, NOISE_FLOOR_DN)
-    threshold = background + max(NOISE_SIGMAS * noise, PEAK_FRACTION * (peak - background))
-    return float(min(threshold, 254.0))
+    span = max(peak - background, 0)
+    threshold = min(background + max(NOISE_SIGMAS * noise, EXTENT_FRACTION * span), 254.0)
+    min_peak = min(max(threshold, background + PEAK_FRACTION * span), 254.0)
+    return float(threshold), float(min_peak)
 
 
 def _window_threshold(image, mask, windows, radius):
@@ -372,7 +413,7 @@ def _window_threshold(image, mask, windows, radius):
         centres = np.asarray(windows, float).reshape(-1, 2)
         radii = np.broadcast_to(np.asarray(radius, float), (len(centres),))
     except (TypeError, ValueError):
-        return THRESHOLD_DN  # the window checks below name the argument
+        return float(THRESHOLD_DN), None  # the window checks below name the argument
     hist = np.zeros(256, np.int64)
     peak = 0
     for (x, y), r in zip(centres, radii, strict=True):

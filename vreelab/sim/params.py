@@ -254,6 +254,34 @@ class ImuModel:
 
 
 @dataclass(frozen=True)
+class IRClutter:
+    """What real IR webcam frames hold besides the markers (the class the detector's defaults are
+    tested on; :func:`vreelab.sim.render.render_marker_frames`).
+
+    The defaults add nothing. Each field is a (low, high) range drawn per frame or per item;
+    all are assumed (they span what real webcam frames show, not a fit): a room lit with IR
+    lifts the black background and its noise, lamps and windows make ambient spots, shiny holds
+    and walls make dim extended reflections, and recording tools draw coloured text into the
+    frame before it is saved.
+    """
+
+    background_dn: tuple = (0.0, 0.0)  # added to the sensor's background, DN
+    read_noise_dn: tuple = (0.0, 0.0)  # replaces the sensor's read noise when above it, DN
+    ambient_spots: tuple = (0, 0)  # ambient IR spots per frame (a count range)
+    ambient_radius_px: tuple = (2.0, 8.0)
+    ambient_level_dn: tuple = (120.0, 400.0)  # as the simulator's interference (before clipping)
+    reflections: tuple = (0, 0)  # dim extended reflections per frame
+    reflection_radius_px: tuple = (6.0, 20.0)
+    reflection_level_dn: tuple = (40.0, 160.0)
+    # Text overlay: lines of text drawn in a colour whose BT.601 luma lies in this range, DN:
+    # from pure blue (0.114 * 255 = 29) to pure yellow (0.886 * 255 = 226), the coloured ones
+    # (a white overlay is as bright as a saturated marker; only geometry can reject it).
+    overlay_lines: tuple = (0, 0)
+    overlay_luma_dn: tuple = (29.0, 226.0)
+    jpeg_quality: int | None = None  # compress the frame (a C920 sends 1080p30 as MJPEG)
+
+
+@dataclass(frozen=True)
 class SimParameters:
     """All parameters of the simulated wall."""
 

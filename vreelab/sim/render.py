@@ -25,7 +25,7 @@ same, bit for bit.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -383,3 +383,78 @@ def random_interference(sim_camera: SimCamera, params: SimParameters, rng: np.ra
             flicker=flickering and k == 0,
         ))
     return spots
+
+
+def render_marker_frames(cameras, points, params: SimParameters | None = None, clutter=None, seed: int = 0,
+                         visible=None) -> dict:
+    """One still IR frame per camera of markers at fixed positions, with the clutter of real frames.
+
+    The markers are drawn as by the simulated wall (:class:`IRRenderer`: extended spots that
+    saturate, lens blur, read and shot noise, 8-bit output); ``clutter``
+    (:class:`vreelab.sim.params.IRClutter`) adds a raised background and noise, ambient IR
+    spots, dim reflections, coloured text overlays and JPEG compression, each drawn at random.
+
+    Parameters
+    ----------
+    cameras : sequence of Camera
+        The true cameras (any layout; a landscape readout is assumed).
+    points : array_like of shape (M, 3)
+        Marker positions, world mm.
+    params : SimParameters, optional
+    clutter : IRClutter, optional
+        Default: none.
+    seed : int
+    visible : array_like of bool of shape (C, M), optional
+        Which camera sees which marker (default all).
+
+    Returns
+    -------
+    dict of camera name -> ndarray of shape (H, W), uint8
+    """
+    from .params import IRClutter
+
+    params = params or SimParameters()
+    clutter = clutter or IRClutter()
+    points = np.asarray(points, float).reshape(-1, 3)
+    seeds = np.random.SeedSequence(seed).spawn(len(cameras))
+    frames = {}
+    for k, camera in enumerate(cameras):
+        rng = np.random.default_rng(seeds[k])
+        background = float(rng.uniform(*clutter.background_dn))
+        noise = max(float(rng.uniform(*clutter.read_noise_dn)), params.noise.read_noise_dn)
+        # A raised background is a real level: the sensor's offset below black no longer clips it.
+        level = params.noise.background_dn + background if background > 0 else params.noise.background_dn
+        variant = replace(params, noise=replace(params.noise, background_dn=level, read_noise_dn=noise,
+                                                jpeg_quality=None))
+        width, height = camera.image_size
+        spots = []
+        kinds = ((clutter.ambient_spots, clutter.ambient_radius_px, clutter.ambient_level_dn),
+                 (clutter.reflections, clutter.reflection_radius_px, clutter.reflection_level_dn))
+        for count, radius, level_dn in kinds:
+            for _ in range(int(rng.integers(count[0], count[1] + 1))):
+                spots.append(StaticSpot((float(rng.uniform(0.03, 0.97) * width),
+                                         float(rng.uniform(0.03, 0.97) * height)),
+                                        float(rng.uniform(*radius)), float(rng.uniform(*level_dn))))
+        sim_camera = SimCamera(camera, "rows", params.camera.line_time_s)
+        renderer = IRRenderer(sim_camera, variant, rng.integers(2**32), interference=spots)
+        shown = None if visible is None else np.asarray(visible, bool)[k]
+        frame = renderer.render(0.0, lambda t: np.broadcast_to(points, (len(t), *points.shape)), shown,
+                                frame_key=0)
+        for _ in range(int(rng.integers(clutter.overlay_lines[0], clutter.overlay_lines[1] + 1))):
+            _draw_text(frame, rng, float(rng.uniform(*clutter.overlay_luma_dn)))
+        if clutter.jpeg_quality:
+            _, encoded = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, int(clutter.jpeg_quality)])
+            frame = cv2.imdecode(encoded, cv2.IMREAD_GRAYSCALE)
+        frames[camera.name] = frame
+    return frames
+
+
+def _draw_text(frame, rng, luma_dn):
+    """A line of text, as a recording tool draws a label into the frame (anti-aliased)."""
+    height, width = frame.shape
+    scale = float(rng.uniform(0.4, 1.0)) * max(width, height) / 640
+    text = "(" + ", ".join(str(int(v)) for v in rng.integers(0, 1000, 2)) + ")"
+    origin = (int(rng.uniform(0.02, 0.6) * width), int(rng.uniform(0.1, 0.95) * height))
+    thickness = max(1, round(scale * 1.5))
+    cv2.putText(frame, text, origin, cv2.FONT_HERSHEY_SIMPLEX, scale, round(luma_dn), thickness,
+                cv2.LINE_AA)

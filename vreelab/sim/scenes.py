@@ -22,6 +22,7 @@ hand for the RGB camera's view (:class:`vreelab.sim.hand.HandState`).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -172,3 +173,121 @@ def checkerboard_poses(sim_camera, params: SimParameters, n: int, rng: np.random
         t_world = camera.R.T @ (t_cam - camera.t)
         poses.append((R_world, t_world))
     return poses
+
+
+# --- still frame sets of other camera layouts ------------------------------------------------
+
+#: The independent wall: 3 m x 3 m with the world's origin at the board's corner at the wall's
+#: upper left (the design's convention: x right, y up, z out of the wall), so the wall spans
+#: x 0..3000 mm and y -3000..0 mm.
+INDEPENDENT_WALL_MM = ((0.0, 3000.0), (-3000.0, 0.0))
+
+
+def independent_cameras(seed: int = 0) -> list:
+    """Four IR cameras of a layout unlike the simulator's rigs, in front of the independent wall.
+
+    Landscape 1280 x 720 webcams (focal length for a 78 degree diagonal field, as the C920) in
+    one row 3.5 m from the wall, at alternating heights, each aimed near the wall's centre
+    (assumed: a second climbing room; only the world convention is shared with the simulator).
+
+    Returns
+    -------
+    list of Camera
+        Named ``cam-a`` .. ``cam-d``, role ``ir``, with true poses.
+    """
+    from ..camera import Camera, look_at
+
+    rng = np.random.default_rng(seed)
+    width, height = 1280, 720
+    focal = math.hypot(width, height) / 2 / math.tan(math.radians(78.0) / 2)
+    layout = (("cam-a", (300.0, -300.0, 3500.0), (1400.0, -1600.0, 0.0)),
+              ("cam-b", (1100.0, -2700.0, 3500.0), (1500.0, -1400.0, 0.0)),
+              ("cam-c", (1900.0, -300.0, 3500.0), (1500.0, -1600.0, 0.0)),
+              ("cam-d", (2700.0, -2700.0, 3500.0), (1600.0, -1400.0, 0.0)))
+    cameras = []
+    for name, center, aim in layout:
+        cx = (width - 1) / 2 + rng.normal(0, 8.0)
+        cy = (height - 1) / 2 + rng.normal(0, 8.0)
+        R, t = look_at(center, aim)
+        cameras.append(Camera(name, [[focal, 0, cx], [0, focal, cy], [0, 0, 1]],
+                              [0.08, -0.2, 0.0, 0.0, 0.1], (width, height), R, t, rig="", role="ir"))
+    return cameras
+
+
+def independent_markers(n: int = 12, seed: int = 0) -> np.ndarray:
+    """``n`` markers spread over the independent wall: a jittered grid over its whole face,
+    50-600 mm out from it (hands and feet on holds), (n, 3) world mm."""
+    rng = np.random.default_rng(seed)
+    (x0, x1), (y0, y1) = INDEPENDENT_WALL_MM
+    columns = max(1, round(math.sqrt(n)))
+    rows = math.ceil(n / columns)
+    cells = [(i, j) for j in range(rows) for i in range(columns)][:n]
+    points = []
+    for i, j in cells:
+        x = x0 + (i + rng.uniform(0.15, 0.85)) * (x1 - x0) / columns
+        y = y0 + (j + rng.uniform(0.15, 0.85)) * (y1 - y0) / rows
+        points.append((x, y, rng.uniform(50.0, 600.0)))
+    return np.array(points)
+
+
+def webcam_triplet(seed: int = 0) -> list:
+    """Three 640 x 480 IR webcams like the shipped real set's: the world is the first camera's
+    frame, the others about 0.7-0.9 m to its sides, all aimed at a point 1 m in front of it
+    (assumed; the layout of a desk-top capture of one marker).
+
+    Returns
+    -------
+    list of Camera
+        Named ``web-0`` .. ``web-2``, role ``ir``, with true poses.
+    """
+    from ..camera import Camera, look_at
+
+    rng = np.random.default_rng(seed)
+    width, height = 640, 480
+    aim = (0.0, 0.0, 1000.0)
+    cameras = []
+    for k, center in enumerate(((0.0, 0.0, 0.0), (-750.0, -300.0, 350.0), (800.0, 250.0, 300.0))):
+        focal = 500.0 * (1 + rng.normal(0, 0.01))
+        # The first camera's frame has y down, so the world's up is -y.
+        R, t = (np.eye(3), np.zeros(3)) if k == 0 else look_at(center, aim, up=(0.0, -1.0, 0.0))
+        cameras.append(Camera(f"web-{k}", [[focal, 0, 315.0 + rng.normal(0, 5)],
+                                           [0, focal, 240.0 + rng.normal(0, 5)], [0, 0, 1]],
+                              [0.05, -0.2, 0.0, 0.0, 0.1], (width, height), R, t, role="ir"))
+    return cameras
+
+
+def triplet_markers(n: int = 1, seed: int = 0, depth_mm=(700.0, 1300.0)) -> np.ndarray:
+    """``n`` markers in the space all three :func:`webcam_triplet` cameras see, (n, 3) world mm:
+    depth ``depth_mm`` in front of the first camera, within a third of its field of view."""
+    rng = np.random.default_rng(seed)
+    z = rng.uniform(*depth_mm, n)
+    return np.column_stack([rng.uniform(-0.2, 0.2, n) * z, rng.uniform(-0.15, 0.15, n) * z, z])
+
+
+def miscalibrated(cameras, error_px: float, seed: int = 0) -> list:
+    """The cameras as a calibration with errors of about ``error_px`` would give them.
+
+    Each camera's rotation is turned by a random small angle and its principal point moved, so
+    that a world point reprojects off its true image by about ``error_px`` (a mean), px.
+
+    Returns
+    -------
+    list of Camera
+        Same names, the calibration's (wrong) K and R; t keeps the camera centre.
+    """
+    from dataclasses import replace as replace_field
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for camera in cameras:
+        focal = 0.5 * (camera.K[0, 0] + camera.K[1, 1])
+        # Half of the error from the pose, half from the principal point (per axis).
+        angle = rng.normal(0, error_px / math.sqrt(2) / focal, 3)
+        turn, _ = cv2.Rodrigues(angle)
+        R = turn @ camera.R
+        center = camera.center
+        t = -R @ center
+        K = camera.K.copy()
+        K[:2, 2] += rng.normal(0, error_px / math.sqrt(2) / math.sqrt(2), 2)
+        out.append(replace_field(camera, K=K, R=R, t=t))
+    return out
