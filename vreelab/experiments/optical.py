@@ -33,7 +33,10 @@ from ..optical import (
     PairedTracker,
     SingleMarkerAllocator,
     TrackerParameters,
+    adaptive_threshold,
     detect_all,
+    detect_blobs,
+    frame_levels,
     interference_mask,
     locate_frame_set,
     pair_frames,
@@ -50,11 +53,10 @@ TRACKERS = {"paired": "thesis pairing", "async": "asynchronous (SCAAT)"}
 #: and its 3-D "±0.8 mm".
 THESIS_RESTING_HALF_RANGE_MM = (0.4, 0.26, 0.75)
 THESIS_RESTING_3D_MM = 0.8
-#: Blob threshold on the real IR frames, DN: their burned-in text overlay peaks at about
-#: 198 DN in grey, the marker saturates.
+#: Hand-tuned settings of earlier versions for the real IR frames (kept for side-by-side runs;
+#: the detector's defaults need none): a blob threshold above the burned-in text overlay
+#: (about 198 DN in grey; the marker saturates), DN, and gates wider than the simulator's.
 REAL_IR_THRESHOLD_DN = 220
-#: The real set's cameras reproject to a pixel or two, so its gates are wider than the
-#: simulator's defaults (px).
 REAL_IR_CORRESPONDENCE = CorrespondenceParameters(epipolar_tolerance_px=6.0, max_reprojection_error_px=4.0)
 
 
@@ -457,39 +459,46 @@ def located_points_table(found, truth, marker_names) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def locate_real_frames(images=range(5), threshold_dn: float = REAL_IR_THRESHOLD_DN,
-                       params: CorrespondenceParameters = REAL_IR_CORRESPONDENCE) -> pd.DataFrame:
+def locate_real_frames(images=range(5), threshold_dn: float | None = None,
+                       params: CorrespondenceParameters | None = None) -> pd.DataFrame:
     """The real IR frame sets of ``data/ir/luo-3cam`` located with the set's calibration.
 
     Parameters
     ----------
     images : iterable of int
         Frame-set numbers (``image_<k>.jpg`` of each of the three cameras).
-    threshold_dn : float
-        Blob threshold, DN.
-    params : CorrespondenceParameters
+    threshold_dn : float, optional
+        Blob threshold, DN (default: the detector's adaptive one).
+    params : CorrespondenceParameters, optional
+        Default: the defaults (gates from the cameras' calibration, volume from the cameras).
 
     Returns
     -------
     pandas.DataFrame
-        Per located point: ``image``, ``blobs per camera`` (list), ``cameras used``, ``x``,
-        ``y``, ``z`` (mm, the set's world frame) and ``mean reprojection (px)``.
+        Per frame set and located point: ``image``, ``blobs per camera`` (list), ``cameras used``,
+        ``x``, ``y``, ``z`` (mm, the set's world frame) and ``mean reprojection (px)``; a frame set
+        without a point has one row with NaN position and 0 cameras.
     """
     folder = data_path("ir", "luo-3cam")
     cameras = load_cameras(folder / "cameras.json")
-    tracker = TrackerParameters(blob_options={"threshold_dn": threshold_dn}, correspondence=params)
+    options = {} if threshold_dn is None else {"threshold_dn": threshold_dn}
+    tracker = TrackerParameters(blob_options=options, correspondence=params or CorrespondenceParameters())
     rows = []
     for image_index in images:
         frames = {c.name: Frame(c.name, image_index, 0.0,
                                 read_gray(folder / c.name / f"image_{image_index}.jpg")) for c in cameras}
         blobs = detect_all(frames, {}, tracker)
         located = locate_frame_set(cameras, frames, {}, tracker, blobs=blobs)
+        counts = [len(blobs[c.name]) for c in cameras]
         for k in range(len(located)):
             used = located.blob_index[k] >= 0
-            rows.append({"image": image_index, "blobs per camera": [len(blobs[c.name]) for c in cameras],
+            rows.append({"image": image_index, "blobs per camera": counts,
                          "cameras used": int(used.sum()),
                          "x": located.points[k, 0], "y": located.points[k, 1], "z": located.points[k, 2],
                          "mean reprojection (px)": float(np.nanmean(located.errors_px[k]))})
+        if not len(located):
+            rows.append({"image": image_index, "blobs per camera": counts, "cameras used": 0,
+                         "x": math.nan, "y": math.nan, "z": math.nan, "mean reprojection (px)": math.nan})
     return pd.DataFrame(rows)
 
 
@@ -531,3 +540,261 @@ def delivery_intervals(seconds: float, params=None, seed: int = 1, hosts=(2, 3, 
         out[load] = {"intervals_ms": np.diff(delivered) * 1000,
                      "dropped_percent": 100 * (1 - schedule.delivered.mean())}
     return out
+
+# ------------------------------------------- the detector's defaults on other frames and rooms
+#: A located point within this distance of a true marker is that marker, mm: the marker's
+#: diameter (thesis 5.1.2: a sphere of about 15 mm); farther from every true marker, a ghost.
+MATCH_MM = 15.0
+#: The gates and volume of earlier versions, fitted to the simulator (for side-by-side runs):
+#: 3 px epipolar, 2.5 px reprojection, the simulated wall's box.
+SIMULATOR_TUNED = CorrespondenceParameters(epipolar_tolerance_px=3.0, max_reprojection_error_px=2.5,
+                                           volume_mm=((-1700.0, 1700.0), (-1700.0, 1600.0), (-20.0, 1500.0)))
+#: The methods compared by :func:`clutter_sweep` and :func:`independent_scene`: blob options and
+#: correspondence parameters.
+METHODS = {
+    "defaults": ({}, CorrespondenceParameters()),
+    "simulator-tuned (64 DN, 3 / 2.5 px, wall box)": ({"threshold_dn": 64.0}, SIMULATOR_TUNED),
+}
+
+
+def clutter_conditions() -> dict:
+    """The class of real-like frame sets, one entry per condition (each varies one thing from
+    the clean dark frame; ``real-like`` has all the clutter at once).
+
+    Returns
+    -------
+    dict of name -> dict
+        ``clutter`` (:class:`vreelab.sim.params.IRClutter`), ``level_dn`` (the marker's level
+        before clipping, DN; None: the simulator's) and ``depth_mm`` (the markers' range of
+        distance in front of the first camera).
+    """
+    from ..sim.params import IRClutter
+
+    near, usual, far = (500.0, 700.0), (700.0, 1300.0), (1700.0, 2200.0)
+    return {
+        "clean": {"clutter": IRClutter(), "level_dn": None, "depth_mm": usual},
+        "bright background": {"clutter": IRClutter(background_dn=(20.0, 60.0), read_noise_dn=(3.0, 6.0)),
+                              "level_dn": None, "depth_mm": usual},
+        "noisy": {"clutter": IRClutter(background_dn=(5.0, 20.0), read_noise_dn=(6.0, 10.0)),
+                  "level_dn": None, "depth_mm": usual},
+        "ambient spots": {"clutter": IRClutter(ambient_spots=(2, 5)), "level_dn": None, "depth_mm": usual},
+        "reflections": {"clutter": IRClutter(reflections=(2, 5)), "level_dn": None, "depth_mm": usual},
+        "text overlay": {"clutter": IRClutter(overlay_lines=(1, 3)), "level_dn": None, "depth_mm": usual},
+        "JPEG": {"clutter": IRClutter(jpeg_quality=75), "level_dn": None, "depth_mm": usual},
+        "short exposure": {"clutter": IRClutter(), "level_dn": 230.0, "depth_mm": usual},
+        # A short exposure dims the ambient spots as much as the markers; lamps brighter than the
+        # marker stay saturated.
+        "short exposure, lamps": {"clutter": IRClutter(ambient_spots=(1, 3), ambient_level_dn=(300.0, 600.0)),
+                                  "level_dn": 230.0, "depth_mm": usual},
+        "long exposure": {"clutter": IRClutter(), "level_dn": 600.0, "depth_mm": usual},
+        "near markers": {"clutter": IRClutter(), "level_dn": None, "depth_mm": near},
+        "far markers": {"clutter": IRClutter(), "level_dn": None, "depth_mm": far},
+        "real-like": {"clutter": IRClutter(background_dn=(0.0, 40.0), read_noise_dn=(2.0, 6.0),
+                                           ambient_spots=(1, 4), reflections=(1, 3), overlay_lines=(1, 3),
+                                           jpeg_quality=85),
+                      "level_dn": None, "depth_mm": usual},
+    }
+
+
+def match_points(points, truth, names=None) -> dict:
+    """Each located point beside its nearest true marker.
+
+    Parameters
+    ----------
+    points : array_like of shape (N, 3)
+        Located points, mm.
+    truth : array_like of shape (M, 3)
+        True marker positions, mm.
+    names : sequence of M str, optional
+
+    Returns
+    -------
+    dict
+        ``nearest`` (N,) index of the nearest true marker, ``error_mm`` (N,) the distance to it,
+        ``ghost`` (N,) bool (farther than :data:`MATCH_MM`), ``found`` (M,) bool (a point within
+        :data:`MATCH_MM`), and with ``names`` ``limb`` (N,) the nearest marker's name.
+    """
+    points = np.asarray(points, float).reshape(-1, 3)
+    truth = np.asarray(truth, float).reshape(-1, 3)
+    if not len(points) or not len(truth):
+        out = {"nearest": np.zeros(len(points), int), "error_mm": np.full(len(points), np.nan),
+               "ghost": np.ones(len(points), bool), "found": np.zeros(len(truth), bool)}
+    else:
+        distance = np.linalg.norm(points[:, None] - truth[None], axis=2)
+        nearest = np.argmin(distance, axis=1)
+        error = distance[np.arange(len(points)), nearest]
+        found = np.zeros(len(truth), bool)
+        found[nearest[error <= MATCH_MM]] = True
+        out = {"nearest": nearest, "error_mm": error, "ghost": error > MATCH_MM, "found": found}
+    if names is not None:
+        out["limb"] = [names[k] for k in out["nearest"]] if len(truth) else [None] * len(points)
+    return out
+
+
+def _locate_still(believed, frames, blob_options, correspondence):
+    """Blobs and correspondence of one still frame set: (Correspondences, blobs per camera).
+
+    ``blob_options``: keyword arguments of :func:`vreelab.optical.detect_blobs`, or a callable
+    ``options(image)`` giving them per frame."""
+    tracker = TrackerParameters(correspondence=correspondence)
+    blobs = {c.name: detect_blobs(frames[c.name], **(blob_options(frames[c.name]) if callable(blob_options)
+                                                     else blob_options)) for c in believed}
+    located = locate_frame_set(believed, None, None, tracker, blobs=blobs)
+    return located, [len(blobs[c.name]) for c in believed]
+
+
+def _seed(*keys) -> int:
+    """A seed from a tuple of non-negative integers (the same on every run and machine)."""
+    return int(np.random.SeedSequence(list(keys)).generate_state(1)[0])
+
+
+def clutter_sweep(trials: int = 20, seed: int = 0, n_markers: int = 2, calibration_error_px: float = 1.0,
+                  conditions: dict | None = None, methods: dict | None = None) -> pd.DataFrame:
+    """Markers found and ghosts on simulated real-like frame sets of three webcams, per condition.
+
+    Each trial draws ``n_markers`` markers in front of the three 640 x 480 webcams of
+    :func:`vreelab.sim.scenes.webcam_triplet` (the world is the first camera's frame, as in the
+    real set), renders the three frames with the condition's clutter
+    (:func:`vreelab.sim.render.render_marker_frames`) and locates them with cameras calibrated
+    to about ``calibration_error_px`` (:func:`vreelab.sim.scenes.miscalibrated`; their file
+    stores no residual, so the default gates assume one), by every method.
+
+    Parameters
+    ----------
+    trials : int
+        Frame sets per condition.
+    seed : int
+    n_markers : int
+    calibration_error_px : float
+    conditions : dict, optional
+        Default :func:`clutter_conditions`.
+    methods : dict of name -> (blob options, CorrespondenceParameters), optional
+        Default :data:`METHODS`.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Per condition and method: ``frame sets``, ``markers``, ``found``, ``ghosts``, ``blobs per
+        camera`` (mean), ``mean reprojection (px)`` and ``error (mm)`` (RMS over found markers).
+    """
+    from ..sim.params import MarkerOptics
+    from ..sim.render import render_marker_frames
+    from ..sim.scenes import miscalibrated, triplet_markers, webcam_triplet
+
+    conditions = clutter_conditions() if conditions is None else conditions
+    methods = METHODS if methods is None else methods
+    cameras = webcam_triplet(seed)
+    rows = []
+    for c_index, (name, condition) in enumerate(conditions.items()):
+        params = SimParameters()
+        if condition["level_dn"] is not None:
+            params = replace(params, marker=replace(MarkerOptics(), level_dn=float(condition["level_dn"])))
+        tallies = {m: {"found": 0, "ghosts": 0, "blobs": [], "reprojection": [], "errors": []}
+                   for m in methods}
+        for trial in range(trials):
+            points = triplet_markers(n_markers, seed=_seed(seed, c_index, trial, 0),
+                                     depth_mm=condition["depth_mm"])
+            frames = render_marker_frames(cameras, points, params, condition["clutter"],
+                                          seed=_seed(seed, c_index, trial, 1))
+            believed = miscalibrated(cameras, calibration_error_px, seed=_seed(seed, c_index, trial, 2))
+            for method, (blob_options, correspondence) in methods.items():
+                found, counts = _locate_still(believed, frames, blob_options, correspondence)
+                match = match_points(found.points, points)
+                tally = tallies[method]
+                tally["found"] += int(match["found"].sum())
+                tally["ghosts"] += int(match["ghost"].sum())
+                tally["blobs"].extend(counts)
+                tally["reprojection"].extend(np.nanmean(found.errors_px, axis=1)[~match["ghost"]].tolist())
+                tally["errors"].extend(match["error_mm"][~match["ghost"]].tolist())
+        for method, tally in tallies.items():
+            rows.append({"condition": name, "method": method, "frame sets": trials,
+                         "markers": trials * n_markers, "found": tally["found"], "ghosts": tally["ghosts"],
+                         "blobs per camera": float(np.mean(tally["blobs"])),
+                         "mean reprojection (px)": float(np.mean(tally["reprojection"]))
+                         if tally["reprojection"] else math.nan,
+                         "error (mm)": float(np.sqrt(np.mean(np.square(tally["errors"]))))
+                         if tally["errors"] else math.nan})
+    return pd.DataFrame(rows)
+
+
+def independent_scene(n_markers: int = 12, seed: int = 0, calibration_error_px: float = 0.5, clutter=None,
+                      methods: dict | None = None) -> dict:
+    """Markers spread over a wall seen by four cameras unlike the simulator's rigs, located once.
+
+    The world's origin is the board's corner at the wall's upper left (the design's convention),
+    so the wall lies at x 0..3000, y -3000..0 mm (:func:`vreelab.sim.scenes.independent_cameras`,
+    :func:`vreelab.sim.scenes.independent_markers`); the cameras are calibrated to about
+    ``calibration_error_px``.
+
+    Returns
+    -------
+    dict
+        ``truth`` (M, 3) mm, ``names`` (M,), ``cameras`` (the calibrated ones), ``frames`` (camera
+        name -> image), and per method name a dict ``points`` (pandas.DataFrame: ``x``, ``y``,
+        ``z`` mm, ``cameras used``, ``mean reprojection (px)``, ``limb`` (nearest marker),
+        ``error (mm)``, ``ghost``), ``found`` (of M), ``ghosts``, ``error_mm`` (RMS over found).
+    """
+    from ..sim.render import render_marker_frames
+    from ..sim.scenes import independent_cameras, independent_markers, miscalibrated
+
+    methods = METHODS if methods is None else methods
+    cameras = independent_cameras(seed)
+    truth = independent_markers(n_markers, seed)
+    names = [f"marker-{k + 1}" for k in range(n_markers)]
+    frames = render_marker_frames(cameras, truth, clutter=clutter, seed=seed)
+    believed = miscalibrated(cameras, calibration_error_px, seed=seed + 1)
+    out = {"truth": truth, "names": names, "cameras": believed, "frames": frames}
+    for method, (blob_options, correspondence) in methods.items():
+        found, _ = _locate_still(believed, frames, blob_options, correspondence)
+        match = match_points(found.points, truth, names)
+        table = pd.DataFrame({"x": found.points[:, 0], "y": found.points[:, 1], "z": found.points[:, 2],
+                              "cameras used": (found.blob_index >= 0).sum(axis=1),
+                              "mean reprojection (px)": np.nanmean(found.errors_px, axis=1)
+                              if len(found) else np.zeros(0),
+                              "limb": match["limb"], "error (mm)": match["error_mm"],
+                              "ghost": match["ghost"]})
+        good = ~match["ghost"]
+        rms = float(np.sqrt(np.mean(match["error_mm"][good] ** 2))) if good.any() else math.nan
+        out[method] = {"points": table, "found": int(match["found"].sum()),
+                       "ghosts": int(match["ghost"].sum()), "error_mm": rms}
+    return out
+
+
+def peak_fraction_options(fraction: float):
+    """Blob options (a callable per frame, for :func:`clutter_sweep`'s ``methods``) with the
+    adaptive threshold and the peak test at ``fraction`` of the way from the background to the
+    frame's brightest pixel instead of :data:`vreelab.optical.PEAK_FRACTION`."""
+    def options(image):
+        threshold, _ = adaptive_threshold(image)
+        background, _, peak = frame_levels(image)
+        return {"threshold_dn": threshold,
+                "min_peak_dn": min(max(threshold, background + fraction * (peak - background)), 254.0)}
+
+    return options
+
+
+def peak_fraction_sweep(fractions=(0.5, 0.6, 0.7, 0.8, 0.9, 0.95), trials: int = 20,
+                        seed: int = 0) -> pd.DataFrame:
+    """:func:`clutter_sweep` with the peak test at each of ``fractions`` (the gates and volume the
+    defaults), summed over the conditions.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Per fraction: ``markers``, ``found``, ``ghosts``, and the conditions where a marker was
+        missed (``missed in``) or a ghost appeared (``ghosts in``).
+    """
+    methods = {f: (peak_fraction_options(f), CorrespondenceParameters()) for f in fractions}
+    table = clutter_sweep(trials=trials, seed=seed, methods=methods)
+    rows = []
+    for fraction, group in table.groupby("method", sort=True):
+        missed = group[group["found"] < group["markers"]]
+        ghosts = group[group["ghosts"] > 0]
+        rows.append({"peak fraction": fraction, "markers": int(group["markers"].sum()),
+                     "found": int(group["found"].sum()), "ghosts": int(group["ghosts"].sum()),
+                     "missed in": ", ".join(f"{c} ({m - f})" for c, m, f in
+                                            zip(missed["condition"], missed["markers"], missed["found"],
+                                                strict=True)),
+                     "ghosts in": ", ".join(f"{c} ({g})" for c, g in
+                                            zip(ghosts["condition"], ghosts["ghosts"], strict=True))})
+    return pd.DataFrame(rows)

@@ -32,6 +32,7 @@ from .blobs import (
     Blobs,
     adaptive_threshold,
     detect_blobs,
+    frame_levels,
 )
 from .correspondence import (
     ASSUMED_CALIBRATION_ERROR_PX,
@@ -139,6 +140,7 @@ __all__ = [
     "detect_all",
     "detect_blobs",
     "epipolar_distance_px",
+    "frame_levels",
     "gate_distance",
     "inside_volume",
     "interference_mask",

@@ -56,8 +56,8 @@ EXTENT_FRACTION = 0.5
 #: saturation (a disc of 1.6 px radius, the smallest the detector keeps, at the simulator's
 #: level and blur peaks at 0.87) and drops coloured overlays up to a luma of 204 DN (all but
 #: the yellows). The sweep over the class of real-like frames
-#: (:func:`vreelab.experiments.clutter_sweep`) shows the effect of the choice.
-PEAK_FRACTION = 0.8
+#: (:func:`vreelab.experiments.optical.clutter_sweep`) shows the effect of the choice.
+PEAK_FRACTION = 0.9
 #: The adaptive threshold is at least this many noise standard deviations above the
 #: background: a frame without a bright spot yields noise specks only beyond 5 sigma (a
 #: Gaussian tail of 3e-7 per pixel, under one pixel per 1080p frame, far below ``MIN_AREA_PX``).
@@ -382,13 +382,40 @@ def _adaptive(image, mask, peak):
     return _threshold_from(np.bincount(sample.ravel(), minlength=256), peak)
 
 
-def _threshold_from(hist, peak) -> tuple[float, float]:
-    """The adaptive threshold and peak test from a grey-level histogram (256,) of background
-    samples and the brightest pixel."""
+def frame_levels(image, mask=None) -> tuple[float, float, float]:
+    """The frame's background, noise and brightest pixel, as :func:`adaptive_threshold` sees them.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W), uint8
+    mask : ndarray of shape (H, W), bool, optional
+
+    Returns
+    -------
+    background_dn, noise_dn, peak_dn : float
+        Median grey of every ``BACKGROUND_STRIDE_PX``-th pixel in x and y, 1.4826 times their
+        median absolute deviation (at least ``NOISE_FLOOR_DN``), and the largest grey value, DN.
+    """
+    image = _check_image(image)
+    if mask is not None:
+        mask = _check_mask(mask, image)
+    step = BACKGROUND_STRIDE_PX
+    sample = image[::step, ::step]
+    if mask is not None:
+        sample = sample[mask[::step, ::step]]
+        peak = int(cv2.minMaxLoc(image, mask.view(np.uint8))[1]) if mask.any() else 0
+    else:
+        peak = int(cv2.minMaxLoc(image)[1])
+    background, noise = _background(np.bincount(sample.ravel(), minlength=256))
+    return float(background), float(noise), float(peak)
+
+
+def _background(hist):
+    """Median and robust noise (1.4826 MAD, at least ``NOISE_FLOOR_DN``) of a grey-level
+    histogram (256,), DN; (0, NOISE_FLOOR_DN) for an empty one."""
     n = int(hist.sum())
     if n == 0:
-        level = float(min(peak, 254))
-        return level, level
+        return 0, NOISE_FLOOR_DN
     cdf = np.cumsum(hist)
     background = int(np.searchsorted(cdf, 0.5 * n))
     # Histogram of |grey - background|: its median is the MAD.
@@ -399,7 +426,16 @@ def _threshold_from(hist, peak) -> tuple[float, float]:
     deviations[:len(high)] += high
     deviations[0] -= hist[background]  # counted in both halves
     mad = int(np.searchsorted(np.cumsum(deviations), 0.5 * n))
-    noise = max(1.4826 * mad, NOISE_FLOOR_DN)
+    return background, max(1.4826 * mad, NOISE_FLOOR_DN)
+
+
+def _threshold_from(hist, peak) -> tuple[float, float]:
+    """The adaptive threshold and peak test from a grey-level histogram (256,) of background
+    samples and the brightest pixel."""
+    if int(hist.sum()) == 0:
+        level = float(min(peak, 254))
+        return level, level
+    background, noise = _background(hist)
     span = max(peak - background, 0)
     threshold = min(background + max(NOISE_SIGMAS * noise, EXTENT_FRACTION * span), 254.0)
     min_peak = min(max(threshold, background + PEAK_FRACTION * span), 254.0)
