@@ -798,3 +798,102 @@ def peak_fraction_sweep(fractions=(0.5, 0.6, 0.7, 0.8, 0.9, 0.95), trials: int =
                      "ghosts in": ", ".join(f"{c} ({g})" for c, g in
                                             zip(ghosts["condition"], ghosts["ghosts"], strict=True))})
     return pd.DataFrame(rows)
+
+
+# ------------------------------------------------------------- locating one moment of a recording
+def recording_frame_set(recording, t: float, cameras=None) -> dict:
+    """The frame nearest ``t`` of each camera of a recording (the same index is not the same
+    moment: the webcams are not synchronised and drop frames).
+
+    Parameters
+    ----------
+    recording : vreelab.sources.recording.Recording
+    t : float
+        Time on the recording's frame clock (``frames.csv``'s ``timestamp_s``), s.
+    cameras : sequence of Camera, optional
+        The cameras to take frames of (default the recording's IR cameras).
+
+    Returns
+    -------
+    dict of camera name -> dict
+        ``index``, ``timestamp_s`` and ``path`` (the image file) of the chosen frame, or
+        ``error`` (str) for a camera without a usable frame.
+    """
+    table = recording.frame_table
+    cameras = [c for c in recording.cameras if c.role == "ir"] if cameras is None else list(cameras)
+    chosen = {}
+    for camera in cameras:
+        rows = table[(table["camera"] == camera.name) & (table["path"] != "")]
+        if not len(rows):
+            chosen[camera.name] = {"error": f"{recording.folder / 'frames.csv'}: camera {camera.name!r}: "
+                                            f"no stored frame images"}
+            continue
+        k = int(np.argmin(np.abs(rows["timestamp_s"].to_numpy(float) - float(t))))
+        row = rows.iloc[k]
+        chosen[camera.name] = {"index": int(row["index"]), "timestamp_s": float(row["timestamp_s"]),
+                               "path": str(recording.folder / row["path"])}
+    return chosen
+
+
+def recording_truth(recording, frame_set: dict, t: float):
+    """The true marker positions at the moment of a :func:`recording_frame_set`, or None.
+
+    The moment is the mean of the chosen frames' true mid-exposure times at their middle line
+    (the truth's frame table), or ``t`` when the recording has no such table.
+
+    Returns
+    -------
+    tuple (positions (M, 3) mm, marker names, moment s, spread s) or None
+        ``spread``: the largest difference between the chosen frames' moments (how far apart in
+        time the views are), s. None for a recording without truth.
+    """
+    if recording.truth_markers is None:
+        return None
+    moments = []
+    frames = recording.truth_frames
+    if frames is not None:
+        sizes = {c.name: c.image_size for c in recording.cameras}
+        for name, chosen in frame_set.items():
+            if "index" not in chosen:
+                continue
+            row = frames[(frames["camera"] == name) & (frames["index"] == chosen["index"])]
+            if not len(row):
+                continue
+            row = row.iloc[0]
+            width, height = sizes[name]
+            lines = height if row["readout"] == "rows" else width
+            moments.append(float(row["exposure_start_s"]) + 0.5 * float(row["exposure_s"])
+                           + 0.5 * (lines - 1) * float(row["line_time_s"]))
+    moment = float(np.mean(moments)) if moments else float(t)
+    spread = float(np.ptp(moments)) if moments else 0.0
+    return recording.marker_positions([moment])[0], list(recording.marker_names), moment, spread
+
+
+def camera_names_in_path(path, names) -> list:
+    """The camera names that a file's path names (a folder called so, or the name in the file
+    name set off by non-alphanumeric characters), innermost component first; case-insensitive.
+
+    A name that is part of another named one (``left`` in ``left-high``) does not count.
+
+    Parameters
+    ----------
+    path : str or Path
+    names : sequence of str
+
+    Returns
+    -------
+    list of str
+        The names of the innermost component that names any camera; empty when none does.
+    """
+    import re
+    from pathlib import PurePath
+
+    parts = PurePath(path).parts
+    components = [PurePath(parts[-1]).stem, *reversed(parts[:-1])] if parts else []
+    for component in components:
+        found = [n for n in names if re.search(rf"(?<![a-z0-9]){re.escape(n.lower())}(?![a-z0-9])",
+                                                 component.lower())]
+        found = [n for n in found if not any(n != m and n.lower() in m.lower() for m in found)]
+        if found:
+            return found
+    return []

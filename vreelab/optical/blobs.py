@@ -50,13 +50,14 @@ EXTENT_FRACTION = 0.5
 #: A blob is kept when its peak lies above this fraction of the way from the background to the
 #: frame's brightest pixel. The marker is an extended spot whose core saturates the 8-bit output
 #: (the LED's surface brightness is above full scale at tracking exposure: thesis 5.2.1, 5.1.2;
-#: the simulator's level of 276 DN), so its peak is at the frame's peak, within the blur of a
-#: small far spot; light that is not the LED's (reflections, coloured text overlays, dim ambient
-#: spots) peaks below saturation. 0.8 keeps far markers whose blurred core falls to 0.8 of
-#: saturation (a disc of 1.6 px radius, the smallest the detector keeps, at the simulator's
-#: level and blur peaks at 0.87) and drops coloured overlays up to a luma of 204 DN (all but
-#: the yellows). The sweep over the class of real-like frames
-#: (:func:`vreelab.experiments.optical.clutter_sweep`) shows the effect of the choice.
+#: the simulator's level of 276 DN), so its peak is at the frame's peak: a disc of 1.6 px radius,
+#: the smallest the detector keeps, blurred by the simulator's PSF (0.667 px) keeps 94 % of its
+#: level at its centre, 260 DN before clipping. Light that is not the LED's (reflections, coloured
+#: text overlays, dim ambient spots) peaks below saturation. Chosen by the sweep over the class of
+#: real-like frames (:func:`vreelab.experiments.optical.peak_fraction_sweep`, 20 frame sets of 13
+#: conditions): ghosts fall from 72 at 0.5 to 18 at 0.8 and 14 at 0.9 with 513 of 520 markers
+#: found at every fraction up to 0.9; at 0.95 markers of a short exposure beside saturated lamps
+#: are lost (509). 0.9 of 255 DN is 229.5 DN: coloured overlays up to that luma are dropped.
 PEAK_FRACTION = 0.9
 #: The adaptive threshold is at least this many noise standard deviations above the
 #: background: a frame without a bright spot yields noise specks only beyond 5 sigma (a
