@@ -44,7 +44,8 @@ def add_parser(subparsers) -> None:
                         help="largest reprojection error of a used view, px (default: from the "
                              "cameras' calibration residuals)")
     parser.add_argument("--volume", type=str, default=None, metavar="XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX",
-                        help="tracking volume, world mm (default: the region two cameras see)")
+                        help="tracking volume, world mm (default: the region two cameras see); "
+                             "write --volume=-500,... when the first number is negative")
     add_json(parser)
     parser.set_defaults(run=run)
 
