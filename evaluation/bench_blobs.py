@@ -8,6 +8,9 @@ round-robin in one run so that they share the machine's state:
 * ``detect_blobs`` over the full frame against a bare ``cv2.threshold`` of the frame
   (goal: at most 3x) and against ``cv2.threshold`` + ``cv2.connectedComponentsWithStats``,
   the textbook full-frame labelling (goal: ``detect_blobs`` at least 10x faster);
+* ``detect_blobs`` with its default, adaptive threshold (the frame's background, noise and
+  brightest pixel, :func:`vreelab.optical.adaptive_threshold`) against the same call with the
+  fixed threshold ``THRESHOLD_DN``: the cost of adapting, per frame, as a ratio;
 * ``detect_blobs`` with the interference mask (the tracking configuration);
 * ``detect_blobs`` searching only 4 windows around the markers (as the Kalman filter's
   predictions would place them) against the full frame.
@@ -33,7 +36,7 @@ import cv2
 import numpy as np
 
 from vreelab.camera import project_points, undistort_points
-from vreelab.optical import THRESHOLD_DN, detect_blobs, interference_mask
+from vreelab.optical import THRESHOLD_DN, adaptive_threshold, detect_blobs, interference_mask
 from vreelab.sim.params import SimParameters
 from vreelab.sim.render import IRRenderer
 from vreelab.sim.wall import build_cameras
@@ -79,20 +82,26 @@ def time_round_robin(functions: dict, repeats: int, block: int = 10) -> dict:
 def run_timing(repeats: int) -> dict:
     image, mask, uv, n_spots = benchmark_frame()
     threshold = THRESHOLD_DN
-    full = detect_blobs(image, mask=mask)
+    full = detect_blobs(image, threshold_dn=threshold, mask=mask)
     functions = {
         "cv2.threshold": lambda: cv2.threshold(image, threshold, 255, cv2.THRESH_BINARY),
         "cv2.threshold + connectedComponentsWithStats": lambda: cv2.connectedComponentsWithStats(
             cv2.threshold(image, threshold, 255, cv2.THRESH_BINARY)[1], connectivity=8),
-        "detect_blobs, full frame": lambda: detect_blobs(image),
-        "detect_blobs, full frame, interference mask": lambda: detect_blobs(image, mask=mask),
-        "detect_blobs, 4 windows (r = 40 px)": lambda: detect_blobs(image, mask=mask, windows=uv),
+        "detect_blobs, full frame": lambda: detect_blobs(image, threshold_dn=threshold),
+        "detect_blobs, full frame, adaptive threshold": lambda: detect_blobs(image),
+        "detect_blobs, full frame, interference mask": lambda: detect_blobs(image, threshold_dn=threshold,
+                                                                            mask=mask),
+        "detect_blobs, full frame, mask, adaptive": lambda: detect_blobs(image, mask=mask),
+        "detect_blobs, 4 windows (r = 40 px)": lambda: detect_blobs(image, threshold_dn=threshold, mask=mask,
+                                                                    windows=uv),
     }
     median = time_round_robin(functions, repeats)
     height, width = image.shape
     print(f"OpenCV threads: {cv2.getNumThreads()}; frame {width} x {height}, {len(uv)} markers, "
-          f"{n_spots} interference spots; {len(detect_blobs(image))} blobs without the mask, "
-          f"{len(full)} with it; median of {repeats} round-robin repeats")
+          f"{n_spots} interference spots; {len(detect_blobs(image, threshold_dn=threshold))} blobs "
+          f"without the mask, {len(full)} with it ({threshold} DN), {len(detect_blobs(image))} with the "
+          f"adaptive threshold ({adaptive_threshold(image)[0]:.1f} DN, peak test "
+          f"{adaptive_threshold(image)[1]:.1f} DN); median of {repeats} round-robin repeats")
     print(f"  {'method':48s} {'time, us':>10s} {'ratio to threshold':>19s}")
     base = median["cv2.threshold"]
     for name, seconds in median.items():
@@ -103,6 +112,10 @@ def run_timing(repeats: int) -> dict:
         / median["detect_blobs, full frame"],
         "windows / full": median["detect_blobs, 4 windows (r = 40 px)"]
         / median["detect_blobs, full frame, interference mask"],
+        "adaptive / fixed": median["detect_blobs, full frame, adaptive threshold"]
+        / median["detect_blobs, full frame"],
+        "adaptive / fixed, masked": median["detect_blobs, full frame, mask, adaptive"]
+        / median["detect_blobs, full frame, interference mask"],
     }
     print("goals:")
     print(f"  full-frame detect_blobs / cv2.threshold = {ratios['full / threshold']:.2f} (goal <= 3: "
@@ -110,6 +123,8 @@ def run_timing(repeats: int) -> dict:
     print(f"  threshold + labelling / detect_blobs = {ratios['labelling / full']:.1f} (goal >= 10: "
           f"{'met' if ratios['labelling / full'] >= 10 else 'NOT met'})")
     print(f"  4 windows / full frame (both masked) = {ratios['windows / full']:.2f}")
+    print(f"  adaptive / fixed threshold = {ratios['adaptive / fixed']:.2f} (masked: "
+          f"{ratios['adaptive / fixed, masked']:.2f})")
     return {"median_s": median, "ratios": ratios}
 
 
@@ -168,9 +183,12 @@ def run_centroids(n_per_camera: int, seed: int = 1) -> None:
                     for name, xy in patch_estimates(image, uv, THRESHOLD_DN, fringe).items():
                         errors.setdefault(f"{name}, {fringe} px fringe", []).append(xy - uv)
                 for centroid in ("weighted", "binary", "integer"):
-                    blobs = detect_blobs(image, centroid=centroid)
+                    blobs = detect_blobs(image, threshold_dn=THRESHOLD_DN, centroid=centroid)
                     nearest = np.argmin(np.linalg.norm(blobs.xy - uv, axis=1))
                     errors.setdefault(f"detect_blobs {centroid}", []).append(blobs.xy[nearest] - uv)
+                blobs = detect_blobs(image)  # the adaptive threshold, weighted
+                nearest = np.argmin(np.linalg.norm(blobs.xy - uv, axis=1))
+                errors.setdefault("detect_blobs weighted, adaptive", []).append(blobs.xy[nearest] - uv)
         results[label] = {name: float(np.sqrt(np.mean(np.sum(np.square(e), axis=1))))
                           for name, e in errors.items()}
     names = list(next(iter(results.values())))

@@ -469,3 +469,77 @@ def test_blobs_container():
         blobs.xy[0, 0] = 7.0  # read-only
     with pytest.raises(ValueError, match="area"):
         Blobs([[1.0, 2.0]], [5, 6], [255], [10.0])
+
+
+# --- the adaptive threshold ------------------------------------------------------------------
+
+def test_adaptive_threshold_follows_background_noise_and_peak():
+    rng = np.random.default_rng(5)
+    for background, noise in ((0.0, 0.0), (40.0, 4.0), (90.0, 8.0)):
+        image = np.clip(np.rint(background + noise * rng.standard_normal((480, 640))), 0, 255)
+        image[200:210, 300:310] = 255  # a saturated spot
+        image = image.astype(np.uint8)
+        threshold, min_peak = adaptive_threshold(image)
+        b, s, p = background, max(1.4826 * round(0.6745 * noise), 1.0), 255.0
+        np.testing.assert_allclose(threshold, b + max(5 * s, 0.5 * (p - b)), atol=1.5)
+        np.testing.assert_allclose(min_peak, b + 0.9 * (p - b), atol=1.5)
+        blobs = detect_blobs(image)
+        np.testing.assert_allclose(blobs.xy, [[304.5, 204.5]], atol=0.05)
+
+
+def test_adaptive_threshold_without_a_spot_stays_above_the_noise():
+    rng = np.random.default_rng(6)
+    image = np.clip(np.rint(30 + 6 * rng.standard_normal((1080, 1920))), 0, 255).astype(np.uint8)
+    threshold, _ = adaptive_threshold(image)
+    assert threshold > 30 + 4 * 6  # 5 robust sigmas (the MAD rounds to whole grey levels)
+    assert len(detect_blobs(image)) == 0
+    assert len(detect_blobs(image, threshold_dn=THRESHOLD_DN)) == 0  # noise alone, no spot
+
+
+def test_peak_test_drops_what_peaks_below_the_saturated_marker():
+    image = np.zeros((200, 300), np.uint8)
+    rows, cols = np.mgrid[0:200, 0:300]
+    image[:] = np.clip(spot_profile(np.hypot(cols - 60.3, rows - 50.6), 4.0, 0.667, 276.0), 0, 255)
+    image[120:126, 100:140] = 195  # a text-like bar of an overlay, below the marker's core
+    image[150:170, 200:220] = np.maximum(image[150:170, 200:220], 120)  # a dim reflection
+    blobs = detect_blobs(image)
+    np.testing.assert_allclose(blobs.xy, [[60.3, 50.6]], atol=0.02)
+    assert len(detect_blobs(image, threshold_dn=THRESHOLD_DN)) == 3
+    # The operator may fix the threshold and still ask for the peak test.
+    assert len(detect_blobs(image, threshold_dn=THRESHOLD_DN, min_peak_dn=200)) == 1
+
+
+def test_adaptive_threshold_with_a_mask_uses_the_usable_pixels():
+    image = np.zeros((256, 256), np.uint8)
+    image[20:30, 20:30] = 255  # a masked lamp
+    image[150:158, 150:158] = 180  # the only usable spot: the peak test follows it
+    mask = np.ones(image.shape, bool)
+    mask[10:40, 10:40] = False
+    threshold, min_peak = adaptive_threshold(image, mask)
+    np.testing.assert_allclose((threshold, min_peak), (90.0, 162.0))
+    np.testing.assert_allclose(detect_blobs(image, mask=mask).xy, [[153.5, 153.5]])
+    assert adaptive_threshold(image) == (127.5, 229.5)
+
+
+def test_windows_take_the_adaptive_threshold_of_their_pixels():
+    image = np.zeros((300, 300), np.uint8)
+    rows, cols = np.mgrid[0:300, 0:300]
+    image[:] = np.clip(spot_profile(np.hypot(cols - 100.4, rows - 80.2), 5.0, 0.667, 300.0), 0, 255)
+    full = detect_blobs(image)
+    cut = detect_blobs(image, windows=[(102, 78)], window_radius_px=20)
+    np.testing.assert_allclose(cut.xy, full.xy, atol=1e-9)
+
+
+def test_simulated_real_like_class_found_without_ghosts_on_defaults():
+    from vreelab.experiments.optical import METHODS, clutter_conditions, clutter_sweep
+
+    kept = ("bright background", "noisy", "text overlay", "reflections", "JPEG", "far markers")
+    conditions = {k: v for k, v in clutter_conditions().items() if k in kept}
+    table = clutter_sweep(trials=3, seed=2, conditions=conditions).set_index(["condition", "method"])
+    defaults = table.xs("defaults", level="method")
+    tuned = table.xs(next(k for k in METHODS if k != "defaults"), level="method")
+    assert (defaults["found"] >= defaults["markers"] - 1).all()
+    assert defaults["ghosts"].sum() == 0
+    # The earlier simulator-tuned defaults: ghosts from the overlay, far markers outside the box.
+    assert tuned.loc["text overlay", "ghosts"] > 0
+    assert tuned.loc["far markers", "found"] < defaults.loc["far markers", "found"]

@@ -108,3 +108,55 @@ def test_empty_and_mismatched_input():
     assert len(correspond(CAMERAS, [np.zeros((0, 2))] * 4)) == 0
     with pytest.raises(ValueError, match="blobs"):
         correspond(CAMERAS, [np.zeros((0, 2))] * 3)
+
+
+# --- gates from the calibration ----------------------------------------------------------------
+
+def test_gates_follow_the_stored_residual():
+    from dataclasses import replace
+
+    from vreelab.optical import calibration_error_px, calibration_gates, resolved_gates
+
+    good = replace(CAMERAS[0], extra={"reprojection_error_px": 0.25})
+    rms = replace(CAMERAS[1], extra={"rms": 0.5})
+    unknown = CAMERAS[2]
+    sigma = [calibration_error_px(c) for c in (good, rms, unknown)]
+    np.testing.assert_allclose(sigma, np.hypot([0.25 / np.sqrt(np.pi / 2), 0.5 / np.sqrt(2),
+                                                1.0 / np.sqrt(np.pi / 2)], 0.1))
+    epipolar, reprojection = calibration_gates([good, rms, unknown])
+    np.testing.assert_allclose(reprojection, 3.72 * np.array(sigma))
+    np.testing.assert_allclose(epipolar[0, 2], 3.29 * np.hypot(sigma[0], sigma[2]))
+    # Numbers in the parameters win.
+    epipolar, reprojection, volume = resolved_gates([good, unknown], CorrespondenceParameters(
+        epipolar_tolerance_px=2.0, max_reprojection_error_px=1.5, volume_mm=((0, 1), (0, 1), (0, 1))))
+    assert np.all(epipolar == 2.0) and np.all(reprojection == 1.5) and volume == ((0, 1), (0, 1), (0, 1))
+    with pytest.raises(ValueError, match="'left-high': reprojection_error_px"):
+        calibration_error_px(replace(CAMERAS[0], extra={"reprojection_error_px": "bad"}))
+
+
+def test_default_volume_comes_from_the_cameras():
+    # A marker 1.8 m out from the wall, which the simulator's old box (z <= 1500) dropped.
+    point = np.array([[0.0, -300.0, 1800.0]])
+    blobs = [project_points(c, point) for c in CAMERAS]
+    assert len(correspond(CAMERAS, blobs)) == 1
+    old = CorrespondenceParameters(volume_mm=((-1700.0, 1700.0), (-1700.0, 1600.0), (-20.0, 1500.0)))
+    assert len(correspond(CAMERAS, blobs, old)) == 0
+
+
+def test_a_calibration_a_pixel_off_keeps_every_marker():
+    from vreelab.experiments.optical import match_points
+    from vreelab.sim.scenes import miscalibrated
+
+    rng = np.random.default_rng(3)
+    points = np.column_stack([rng.uniform(-1200, 1200, 30), rng.uniform(-1400, 1200, 30),
+                              rng.uniform(50, 1000, 30)])
+    found = ghosts = 0
+    for k in range(10):
+        believed = miscalibrated(CAMERAS, 1.0, seed=k)
+        blobs, _ = observe(points[3 * k:3 * k + 3], rng, noise_px=0.1)
+        # The file stores no residual: the gates assume the thesis' 1 px (3 px with the old
+        # fixed gate of 2.5 px would drop views).
+        match = match_points(correspond(believed, blobs).points, points[3 * k:3 * k + 3])
+        found += int(match["found"].sum())
+        ghosts += int(match["ghost"].sum())
+    assert found >= 29 and ghosts == 0

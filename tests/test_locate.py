@@ -123,9 +123,10 @@ def test_default_volume_and_gates_are_reported(capsys):
     (x0, x1), (y0, y1), (z0, z1) = result["volume_mm"]
     x, y, z = result["points"][0]["xyz"]
     assert x0 < x < x1 and y0 < y < y1 and z0 < z < z1
-    # The file stores no residual: the assumed 1.41 px mean error, 99.9 % gates.
-    assert result["max_reprojection_error_px"]["camera_0"] == pytest.approx(4.2, abs=0.05)
-    assert result["epipolar_tolerance_px"]["camera_0/camera_1"] == pytest.approx(5.26, abs=0.05)
+    # The file stores no residual: the assumed 1 px mean error (sigma 0.80 px with the centroid
+    # noise), 99.9 % gates: 3.72 sigma and 3.29 sqrt(2) sigma.
+    assert result["max_reprojection_error_px"]["camera_0"] == pytest.approx(2.99, abs=0.01)
+    assert result["epipolar_tolerance_px"]["camera_0/camera_1"] == pytest.approx(3.74, abs=0.01)
 
 
 def test_recording_at_a_time_reports_error_and_limb(recording, capsys):

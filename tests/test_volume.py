@@ -7,9 +7,9 @@ from vreelab.camera import Camera, look_at, project_points
 from vreelab.optical import check_volume, inside_volume, tracking_volume
 from vreelab.sim.wall import build_cameras
 
-#: The correspondence's built-in box (fitted to the simulated wall), which the session replaces.
 # The simulator-wall box that was the correspondence default before the volume came from the cameras.
 OLD_BOX = ((-1700.0, 1700.0), (-1700.0, 1600.0), (-20.0, 1500.0))
+VOLUME_STEP = 100.0
 
 
 def views(cameras, points):
@@ -126,3 +126,27 @@ def test_bad_cameras_and_parameters(sim_cameras):
         tracking_volume(sim_cameras, step_mm=0.0)
     with pytest.raises(ValueError, match="margin_mm"):
         tracking_volume(sim_cameras, margin_mm=-1.0)
+
+
+def test_cameras_that_do_not_face_a_wall_get_their_range():
+    from vreelab.optical import MARKER_RADIUS_MM, MIN_MARKER_RADIUS_PX, camera_volume
+    from vreelab.sim.scenes import triplet_markers, webcam_triplet
+
+    cameras = webcam_triplet()  # the world is the first camera's frame, as in the real set
+    volume = camera_volume(cameras)
+    assert np.all(inside_volume(triplet_markers(200, seed=1, depth_mm=(400.0, 2000.0))[
+        views(cameras, triplet_markers(200, seed=1, depth_mm=(400.0, 2000.0))) >= 2], volume))
+    reach = 500.0 * MARKER_RADIUS_MM / MIN_MARKER_RADIUS_PX
+    assert volume[2][1] <= reach + 400 + VOLUME_STEP  # no deeper than the marker's range allows
+    assert not inside_volume([0.0, 0.0, 5000.0], volume)
+
+
+def test_independent_wall_keeps_every_marker():
+    from vreelab.optical import default_volume
+    from vreelab.sim.scenes import independent_cameras, independent_markers
+
+    cameras = independent_cameras()
+    markers = independent_markers(12)
+    assert np.all(views(cameras, markers) >= 2)
+    assert np.all(inside_volume(markers, default_volume(cameras)))
+    assert np.sum(~inside_volume(markers, OLD_BOX)) >= 4  # the simulator's box drops them

@@ -66,10 +66,11 @@ NOISE_SIGMAS = 5.0
 #: Smallest noise standard deviation assumed, DN: one grey level, the 8-bit quantisation step.
 #: A background clipped at black (the real webcams: 99.98 % of pixels at 0) has a MAD of 0.
 NOISE_FLOOR_DN = 1.0
-#: Background statistics use every this-many-th pixel in x and in y (1/64 of the frame: 32 000
-#: samples of a 1080p frame, a median to well under a grey level) so that they cost a small
-#: fraction of the detector's pass over the frame.
-BACKGROUND_STRIDE_PX = 8
+#: Background statistics use every this-many-th pixel in x and in y: 8 100 samples of a 1080p
+#: frame (1 200 of a 640 x 480 one) put the median within 0.02 (0.04) noise standard deviations
+#: (1.25 sigma / sqrt(n)), far under a grey level, at a small fraction of the cost of the
+#: detector's pass over the frame (``evaluation/bench_blobs.py``).
+BACKGROUND_STRIDE_PX = 16
 #: Smallest blob kept, px above the threshold. A marker at 4 m covers about 29 px on the
 #: simulator's C920 (sphere radius 2.5 px); noise specks and overlay/JPEG leftovers on the
 #: real frames cover at most 5 px.
@@ -255,8 +256,7 @@ def detect_blobs(
     if threshold_dn is None:
         if windows is None:
             block_max = _block_max(image)
-            threshold_dn, adaptive_peak = _adaptive(image, mask, None if mask is not None
-                                                    else int(block_max.max()))
+            threshold_dn, adaptive_peak = _adaptive(image, mask, block_max)
         else:
             threshold_dn, adaptive_peak = _window_threshold(image, mask, windows, window_radius_px)
         if min_peak_dn is None:
@@ -370,17 +370,37 @@ def adaptive_threshold(image, mask=None) -> tuple[float, float]:
     return _adaptive(image, mask, None)
 
 
-def _adaptive(image, mask, peak):
-    """:func:`adaptive_threshold` of checked inputs; ``peak`` when already known (no mask)."""
+def _adaptive(image, mask, block_max):
+    """:func:`adaptive_threshold` of checked inputs; ``block_max``, the maxima of the blocks of
+    rows (:func:`_block_max`), when already known."""
+    if block_max is None:
+        block_max = _block_max(image)
+    background, noise = _background(_sample_histogram(image, mask))
+    if mask is None:
+        peak = int(block_max.max())
+    else:
+        # The blocks from the brightest down, until no block can beat the masked peak so far.
+        usable = mask.view(np.uint8)
+        peak = 0
+        for k in np.argsort(block_max)[::-1]:
+            if block_max[k] <= peak:
+                break
+            rows = slice(k * _BLOCK_ROWS, (k + 1) * _BLOCK_ROWS)
+            if usable[rows].any():
+                peak = max(peak, int(cv2.minMaxLoc(image[rows], usable[rows])[1]))
+    return _levels(background, noise, peak)
+
+
+def _sample_histogram(image, mask):
+    """Grey-level histogram (256,) of every ``BACKGROUND_STRIDE_PX``-th pixel in x and y (that
+    the mask keeps)."""
     step = BACKGROUND_STRIDE_PX
-    sample = image[::step, ::step]
+    sample = np.ascontiguousarray(image[::step, ::step])
     if mask is not None:
-        sample = sample[mask[::step, ::step]]
-        if peak is None:
-            peak = int(cv2.minMaxLoc(image, mask.view(np.uint8))[1]) if mask.any() else 0
-    elif peak is None:
-        peak = int(cv2.minMaxLoc(image)[1])
-    return _threshold_from(np.bincount(sample.ravel(), minlength=256), peak)
+        sample = sample[mask[::step, ::step]].reshape(1, -1)
+        if sample.size == 0:
+            return np.zeros(256, np.int64)
+    return cv2.calcHist([sample], [0], None, [256], [0, 256]).ravel().astype(np.int64)
 
 
 def frame_levels(image, mask=None) -> tuple[float, float, float]:
@@ -400,14 +420,11 @@ def frame_levels(image, mask=None) -> tuple[float, float, float]:
     image = _check_image(image)
     if mask is not None:
         mask = _check_mask(mask, image)
-    step = BACKGROUND_STRIDE_PX
-    sample = image[::step, ::step]
-    if mask is not None:
-        sample = sample[mask[::step, ::step]]
-        peak = int(cv2.minMaxLoc(image, mask.view(np.uint8))[1]) if mask.any() else 0
-    else:
+    background, noise = _background(_sample_histogram(image, mask))
+    if mask is None:
         peak = int(cv2.minMaxLoc(image)[1])
-    background, noise = _background(np.bincount(sample.ravel(), minlength=256))
+    else:
+        peak = int(cv2.minMaxLoc(image, mask.view(np.uint8))[1]) if mask.any() else 0
     return float(background), float(noise), float(peak)
 
 
@@ -436,7 +453,11 @@ def _threshold_from(hist, peak) -> tuple[float, float]:
     if int(hist.sum()) == 0:
         level = float(min(peak, 254))
         return level, level
-    background, noise = _background(hist)
+    return _levels(*_background(hist), peak)
+
+
+def _levels(background, noise, peak) -> tuple[float, float]:
+    """The adaptive threshold and peak test from the background, noise and peak, DN."""
     span = max(peak - background, 0)
     threshold = min(background + max(NOISE_SIGMAS * noise, EXTENT_FRACTION * span), 254.0)
     min_peak = min(max(threshold, background + PEAK_FRACTION * span), 254.0)

@@ -24,11 +24,9 @@ from ..camera import Camera, project_points, undistort_points
 from ._geometry_kernels import stack_cameras, triangulate, undistort
 from .volume import default_volume
 
-#: Per-view mean reprojection error assumed for a camera whose file stores none, px. Thesis
-#: 5.2.1 (Fig. 5.7, 5.8) keeps calibration views with a mean error up to 1 px; a camera's
-#: intrinsics and its pose are each calibrated to that, so a view of the tracking errs by up to
-#: sqrt(1^2 + 1^2) px.
-ASSUMED_CALIBRATION_ERROR_PX = math.sqrt(2.0)
+#: Per-view mean reprojection error assumed for a camera whose file stores none, px: thesis
+#: 5.2.1 (Fig. 5.7, 5.8) keeps the calibration views with a mean error up to 1 px.
+ASSUMED_CALIBRATION_ERROR_PX = 1.0
 #: Noise of a sub-pixel centroid, px (the floor of the gates): a few times the weighted
 #: centroid's RMS error on simulated markers at double noise, 0.028 px (``evaluation/
 #: bench_blobs.py --centroids``), for real frames with JPEG artefacts.
@@ -38,6 +36,10 @@ CENTROID_NOISE_PX = 0.1
 #: a 1-D one over two views (two-sided, 3.29 sigma of the pair's combined error).
 REPROJECTION_SIGMAS = 3.72
 EPIPOLAR_SIGMAS = 3.29
+#: A further view joins a point when its blob lies within this many times its reprojection gate
+#: of the point's projection: the point, triangulated from views that it fits, carries their
+#: errors into the new view (about the same variance again as the view's own: sqrt(2)).
+EXTENSION_FACTOR = math.sqrt(2.0)
 #: Camera-file fields read as a camera's calibration residual, px, in this order: the mean
 #: reprojection error of its extrinsic calibration (``calibrate extrinsics``' JSON name), else
 #: the RMS of its intrinsic calibration (``rms``, ``calibrate intrinsics``).
@@ -294,7 +296,10 @@ def _accept(cameras, blobs, uv, index, reprojection, volume, extend):
             projected = project_points(cam, points[free])  # (H, 2)
             d = np.linalg.norm(projected[:, None, :] - blobs[c][None, :, :], axis=2)
             nearest = np.argmin(d, axis=1)
-            close = d[np.arange(len(nearest)), nearest] <= reprojection[c]
+            # The point of two views fits them exactly, so a third view sees their errors too:
+            # about twice the variance of its own (the final gate, after triangulating all
+            # views, is the camera's own).
+            close = d[np.arange(len(nearest)), nearest] <= EXTENSION_FACTOR * reprojection[c]
             rows = np.flatnonzero(free)[close]
             index[rows, c] = nearest[close]
         uv = np.full((len(cameras), len(points), 2), np.nan)
