@@ -26,6 +26,7 @@ from ..datasets import data_path
 from ..live import StageTimer
 from ..metrics import error_statistics, jitter_statistics
 from ..optical import (
+    THRESHOLD_DN,
     AllocationParameters,
     AsyncTracker,
     CorrespondenceParameters,
@@ -93,7 +94,11 @@ def resting_marker(seconds: float, seed: int = 0, params=None, centroid: str = "
     wall = SimulatedWall("resting-marker", seconds=seconds, seed=seed, params=params)
     masks = interference_masks(seed, params)
     cameras = [c for c in wall.cameras if c.role == "ir"]
-    tracker = TrackerParameters(blob_options={"centroid": centroid})
+    # The thesis' detector binarised at a fixed, very low threshold (5.2.1); where its rounded
+    # centroids fall into bins (Fig. 6.3) depends on that threshold, so this experiment keeps the
+    # fixed one. The weighted centroid's jitter is the same with the adaptive default (0.0188 vs
+    # 0.0189 mm in x over 4 positions of ``resting_positions(4, 1.0, seed=3)``).
+    tracker = TrackerParameters(blob_options={"centroid": centroid, "threshold_dn": THRESHOLD_DN})
     rigs = {rig: [c for c in cameras if c.rig == rig] for rig in ("left", "right")}
     out = {rig: {"points": [], "t": []} for rig in rigs}
     blob_xy = {c.name: [] for c in cameras}
