@@ -68,3 +68,13 @@ def test_live_benchmark_runs_the_whole_loop_both_ways():
     # Every datagram a run sent reached its receiver.
     assert (streams.sent == streams.received).all() and (streams.lost == 0).all()
     assert {"optical", "orientation", "blobs", "kalman"} <= set(result["stages"].stage)
+
+
+def test_blob_benchmark_measures_the_adaptive_threshold_beside_the_fixed_one(capsys):
+    figures = load_script("bench_blobs").run_timing(repeats=10)
+    out = capsys.readouterr().out
+    # Both thresholds timed in the same run; the figure is their ratio (not checked: wall clock).
+    assert {"detect_blobs, full frame", "detect_blobs, full frame, adaptive threshold",
+            "detect_blobs, full frame, mask, adaptive"} <= set(figures["median_s"])
+    assert np.isfinite(figures["ratios"]["adaptive / fixed"]) and figures["ratios"]["adaptive / fixed"] > 0
+    assert "adaptive / fixed threshold" in out and "peak test 229.5 DN" in out
