@@ -18,6 +18,14 @@ every remaining blob. Two findings of the thesis shape this module:
   here is sub-pixel and intensity-weighted; ``centroid="integer"`` keeps the
   thesis' rounded variant so the notebooks can show the difference.
 
+The thesis' "very low threshold" was set by hand for its cameras. Real frames differ from one
+set-up to the next (a lit room lifts the background, lamps and reflections add spots, recording
+tools draw text into the frame), so the default threshold adapts to each frame
+(:func:`adaptive_threshold`): from the frame's background and robust noise, a blob's extent is
+taken at half the way to the brightest pixel and a blob is kept only when it peaks near that
+brightest pixel, the marker's saturated core. A fixed ``threshold_dn`` is still the operator's
+choice.
+
 Pixel coordinates: x is the column and y the row, with pixel centres at integer
 coordinates (OpenCV's and :func:`vreelab.camera.project_points`' convention).
 """
@@ -55,9 +63,9 @@ EXTENT_FRACTION = 0.5
 #: level at its centre, 260 DN before clipping. Light that is not the LED's (reflections, coloured
 #: text overlays, dim ambient spots) peaks below saturation. Chosen by the sweep over the class of
 #: real-like frames (:func:`vreelab.experiments.optical.peak_fraction_sweep`, 20 frame sets of 13
-#: conditions): ghosts fall from 72 at 0.5 to 18 at 0.8 and 14 at 0.9 with 513 of 520 markers
-#: found at every fraction up to 0.9; at 0.95 markers of a short exposure beside saturated lamps
-#: are lost (509). 0.9 of 255 DN is 229.5 DN: coloured overlays up to that luma are dropped.
+#: conditions, two markers each): ghosts fall from 65 at 0.5 to 11 at 0.8 and 9 at 0.9, with
+#: 511-513 of 520 markers found up to 0.9; at 0.95 markers of a short exposure beside saturated
+#: lamps are lost (508). 0.9 of 255 DN is 229.5 DN: coloured overlays up to that luma drop out.
 PEAK_FRACTION = 0.9
 #: The adaptive threshold is at least this many noise standard deviations above the
 #: background: a frame without a bright spot yields noise specks only beyond 5 sigma (a
