@@ -81,3 +81,13 @@ def test_orientation_benchmark_measures_each_method_on_the_same_samples():
     assert table.loc["vqf updateBatch", "ratio_to_vqf"] == 1.0
     np.testing.assert_allclose(table["ratio_to_vqf"], table["samples_per_s"] / table.loc["vqf updateBatch",
                                                                                          "samples_per_s"])
+
+
+def test_blob_benchmark_measures_the_adaptive_threshold_beside_the_fixed_one(capsys):
+    figures = load_script("bench_blobs").run_timing(repeats=10)
+    out = capsys.readouterr().out
+    # Both thresholds timed in the same run; the figure is their ratio (not checked: wall clock).
+    assert {"detect_blobs, full frame", "detect_blobs, full frame, adaptive threshold",
+            "detect_blobs, full frame, mask, adaptive"} <= set(figures["median_s"])
+    assert np.isfinite(figures["ratios"]["adaptive / fixed"]) and figures["ratios"]["adaptive / fixed"] > 0
+    assert "adaptive / fixed threshold" in out and "peak test 229.5 DN" in out

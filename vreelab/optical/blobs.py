@@ -18,6 +18,14 @@ every remaining blob. Two findings of the thesis shape this module:
   here is sub-pixel and intensity-weighted; ``centroid="integer"`` keeps the
   thesis' rounded variant so the notebooks can show the difference.
 
+The thesis' "very low threshold" was set by hand for its cameras. Real frames differ from one
+set-up to the next (a lit room lifts the background, lamps and reflections add spots, recording
+tools draw text into the frame), so the default threshold adapts to each frame
+(:func:`adaptive_threshold`): from the frame's background and robust noise, a blob's extent is
+taken at half the way to the brightest pixel and a blob is kept only when it peaks near that
+brightest pixel, the marker's saturated core. A fixed ``threshold_dn`` is still the operator's
+choice.
+
 Pixel coordinates: x is the column and y the row, with pixel centres at integer
 coordinates (OpenCV's and :func:`vreelab.camera.project_points`' convention).
 """
@@ -34,12 +42,43 @@ import numpy as np
 
 from ._blob_kernels import band_boxes, grow_box, measure_slots
 
-#: Binarisation threshold, DN (grey > threshold is foreground). The markers are saturated
-#: (the simulator's level 276 DN before clipping, fitted to the real spots); the sensor
-#: background sits at 0-2 DN (99.98 % zeros on the real frames). A quarter of full scale keeps
-#: the threshold "very low" for a marker (thesis 5.2.1) while rejecting the faint reflections
-#: (peaks of 50-110 DN, at most 5 px above 64 DN) and JPEG ringing of the real luo-3cam frames.
+#: A fixed binarisation threshold, DN (grey > threshold is foreground): what the operator may
+#: set instead of the adaptive one (``threshold_dn=THRESHOLD_DN``), and the live session's stored
+#: default. A quarter of full scale is "very low" for a saturated marker (thesis 5.2.1) on a
+#: black background; it does not adapt to a brighter background or to clutter below the marker's
+#: peak (see :func:`adaptive_threshold`, the detector's default).
 THRESHOLD_DN = 64
+#: The adaptive threshold (a blob's extent) sits this fraction of the way from the frame's
+#: background to its brightest pixel: the half maximum. A blurred disc crosses its half maximum
+#: at its own radius whatever the blur (the edge of a disc convolved with a symmetric PSF), so
+#: the blob above it is the marker's disc, the size ``MIN_AREA_PX`` and the volume's range
+#: (:data:`vreelab.optical.MIN_MARKER_RADIUS_PX`) are defined by, and half the frame's dynamic
+#: range stays between the background and the threshold for noise and a raised background.
+EXTENT_FRACTION = 0.5
+#: A blob is kept when its peak lies above this fraction of the way from the background to the
+#: frame's brightest pixel. The marker is an extended spot whose core saturates the 8-bit output
+#: (the LED's surface brightness is above full scale at tracking exposure: thesis 5.2.1, 5.1.2;
+#: the simulator's level of 276 DN), so its peak is at the frame's peak: a disc of 1.6 px radius,
+#: the smallest the detector keeps, blurred by the simulator's PSF (0.667 px) keeps 94 % of its
+#: level at its centre, 260 DN before clipping. Light that is not the LED's (reflections, coloured
+#: text overlays, dim ambient spots) peaks below saturation. Chosen by the sweep over the class of
+#: real-like frames (:func:`vreelab.experiments.optical.peak_fraction_sweep`, 20 frame sets of 13
+#: conditions, two markers each): ghosts fall from 65 at 0.5 to 11 at 0.8 and 9 at 0.9, with
+#: 511-513 of 520 markers found up to 0.9; at 0.95 markers of a short exposure beside saturated
+#: lamps are lost (508). 0.9 of 255 DN is 229.5 DN: coloured overlays up to that luma drop out.
+PEAK_FRACTION = 0.9
+#: The adaptive threshold is at least this many noise standard deviations above the
+#: background: a frame without a bright spot yields noise specks only beyond 5 sigma (a
+#: Gaussian tail of 3e-7 per pixel, under one pixel per 1080p frame, far below ``MIN_AREA_PX``).
+NOISE_SIGMAS = 5.0
+#: Smallest noise standard deviation assumed, DN: one grey level, the 8-bit quantisation step.
+#: A background clipped at black (the real webcams: 99.98 % of pixels at 0) has a MAD of 0.
+NOISE_FLOOR_DN = 1.0
+#: Background statistics use every this-many-th pixel in x and in y: 8 100 samples of a 1080p
+#: frame (1 200 of a 640 x 480 one) put the median within 0.02 (0.04) noise standard deviations
+#: (1.25 sigma / sqrt(n)), far under a grey level, at a small fraction of the cost of the
+#: detector's pass over the frame (``evaluation/bench_blobs.py``).
+BACKGROUND_STRIDE_PX = 16
 #: Smallest blob kept, px above the threshold. A marker at 4 m covers about 29 px on the
 #: simulator's C920 (sphere radius 2.5 px); noise specks and overlay/JPEG leftovers on the
 #: real frames cover at most 5 px.
@@ -131,7 +170,7 @@ class Blobs:
 def detect_blobs(
     image,
     *,
-    threshold_dn: float = THRESHOLD_DN,
+    threshold_dn: float | None = None,
     mask=None,
     min_area_px: int = MIN_AREA_PX,
     max_area_px: int = MAX_AREA_PX,
@@ -139,6 +178,7 @@ def detect_blobs(
     windows=None,
     window_radius_px=WINDOW_RADIUS_PX,
     max_bright_fraction: float = MAX_BRIGHT_FRACTION,
+    min_peak_dn: float | None = None,
 ) -> Blobs:
     """Find the bright blobs (the IR markers) in one grey frame.
 
@@ -150,8 +190,11 @@ def detect_blobs(
     ----------
     image : ndarray of shape (H, W), uint8
         IR frame, grey values (DN).
-    threshold_dn : float
-        Foreground is grey > ``threshold_dn``, DN.
+    threshold_dn : float or None
+        Foreground is grey > ``threshold_dn``, DN. None (default): :func:`adaptive_threshold`
+        of this frame (of the windows' pixels with ``windows``), from its background, noise and
+        brightest pixel, and blobs whose peak is not above its ``min_peak_dn`` are dropped; a
+        number fixes the threshold (the operator's choice, e.g. :data:`THRESHOLD_DN`).
     mask : ndarray of shape (H, W), bool, optional
         True where a pixel may be used (:mod:`vreelab.optical.masks`: ROI and interference mask).
         Masked pixels take no part in a blob, its fringe or its background.
@@ -183,6 +226,9 @@ def detect_blobs(
         If more than this fraction of the frame is foreground (before masking), the camera
         is blinded (glare, overexposure): no blobs are returned, without labelling it (an
         all-white frame costs two passes, not a labelling of millions of pixels).
+    min_peak_dn : float, optional
+        Keep only blobs whose peak is above this, DN (default: none with a fixed threshold, the
+        adaptive one's with ``threshold_dn=None``).
 
     Returns
     -------
@@ -212,6 +258,24 @@ def detect_blobs(
     """
     image = _check_image(image)
     height, width = image.shape
+    if mask is not None:
+        mask = _check_mask(mask, image)
+    block_max = None
+    if threshold_dn is None:
+        if windows is None:
+            block_max = _block_max(image)
+            threshold_dn, adaptive_peak = _adaptive(image, mask, block_max)
+        else:
+            threshold_dn, adaptive_peak = _window_threshold(image, mask, windows, window_radius_px)
+        if min_peak_dn is None:
+            min_peak_dn = adaptive_peak
+    if min_peak_dn is not None:
+        try:
+            min_peak_dn = float(min_peak_dn)
+        except (TypeError, ValueError):
+            raise ValueError(f"min_peak_dn: expected a grey level, got {min_peak_dn!r}") from None
+        if not 0 <= min_peak_dn < 255:
+            raise ValueError(f"min_peak_dn: expected a grey level in [0, 255), got {min_peak_dn}")
     try:
         threshold_dn = float(threshold_dn)
     except (TypeError, ValueError):
@@ -229,16 +293,10 @@ def detect_blobs(
         raise ValueError(f"centroid: expected one of {CENTROIDS}, got {centroid!r}")
     if not (0 < max_bright_fraction <= 1):
         raise ValueError(f"max_bright_fraction: expected a fraction in (0, 1], got {max_bright_fraction}")
-    if mask is not None:
-        mask = np.asarray(mask)
-        if mask.shape != image.shape:
-            raise ValueError(f"mask: expected shape {image.shape} (the image's), got {mask.shape}")
-        if mask.dtype != bool:
-            raise ValueError(f"mask: expected a bool array (True = usable), got {mask.dtype}")
     margin = FRINGE_PX + 1
     gap = 2 * margin + 1  # boxes closer than this are merged: their margins must stay dark
     if windows is None:
-        boxes = _frame_boxes(image, threshold, gap)
+        boxes = _frame_boxes(image, threshold, gap, block_max)
         area = sum(_area(box) for box in boxes)
         limit = max_bright_fraction * height * width
         if area > limit and _count_bright(image, boxes, threshold) > limit:
@@ -249,16 +307,16 @@ def detect_blobs(
                   or box[1] - box[0] > 2 * _BLOCK_ROWS else [box])]
         if not boxes:
             return Blobs.empty()
-        return _measure(image, mask, boxes, None, threshold, min_area_px, max_area_px, centroid,
-                        margin)[0]
+        return _bright_enough(_measure(image, mask, boxes, None, threshold, min_area_px, max_area_px,
+                                       centroid, margin)[0], min_peak_dn)
     boxes, regions, open_sides, squares = _window_boxes(image, windows, window_radius_px, threshold, gap,
                                                         max_area_px)
     if not boxes:
         return Blobs.empty()
     if all(region in squares for region in regions):
         # No window grew or merged: every blob found lies inside its window.
-        return _measure(image, mask, boxes, None, threshold, min_area_px, max_area_px, centroid,
-                        margin)[0]
+        return _bright_enough(_measure(image, mask, boxes, None, threshold, min_area_px, max_area_px,
+                                       centroid, margin)[0], min_peak_dn)
     blobs, extents, keep = _measure(image, mask, boxes, squares, threshold, min_area_px, max_area_px,
                                     centroid, margin)
     if len(blobs) == 0:
@@ -273,7 +331,173 @@ def detect_blobs(
                     | (cut[2] & (left < c0 + gap)) | (cut[3] & (right > c1 - gap)))
         overlap = (top < r1) & (bottom > r0) & (left < c1) & (right > c0)
         keep &= ~(near_cut & overlap).any(axis=1)
+    return _bright_enough(Blobs(blobs.xy[keep], blobs.area[keep], blobs.peak[keep], blobs.flux[keep]),
+                          min_peak_dn)
+
+
+def _bright_enough(blobs: Blobs, min_peak_dn) -> Blobs:
+    """The blobs whose peak is above ``min_peak_dn`` (all of them for None)."""
+    if min_peak_dn is None or len(blobs) == 0:
+        return blobs
+    keep = blobs.peak > min_peak_dn
+    if keep.all():
+        return blobs
     return Blobs(blobs.xy[keep], blobs.area[keep], blobs.peak[keep], blobs.flux[keep])
+
+
+def adaptive_threshold(image, mask=None) -> tuple[float, float]:
+    """The detector's default threshold and peak test for one frame, DN.
+
+    With the background ``b`` (the median grey of every ``BACKGROUND_STRIDE_PX``-th pixel in x
+    and y), the noise ``s`` (1.4826 times their median absolute deviation from ``b``, at least
+    ``NOISE_FLOOR_DN``) and the brightest pixel ``p``:
+
+    * threshold ``T = b + max(NOISE_SIGMAS * s, EXTENT_FRACTION * (p - b))``: the blobs' extent;
+    * peak test ``P = max(T, b + PEAK_FRACTION * (p - b))``: a blob is kept when its peak is
+      above ``P`` (the marker's saturated core is at the frame's peak; reflections, coloured
+      text overlays and dim ambient spots are not).
+
+    Both are at most 254 (a saturated pixel stays foreground). A frame without a bright spot
+    gets a threshold just above its noise.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W), uint8
+        IR frame, DN.
+    mask : ndarray of shape (H, W), bool, optional
+        True where a pixel may be used; the statistics and the peak use only those.
+
+    Returns
+    -------
+    threshold_dn, min_peak_dn : float
+        Foreground is grey > ``threshold_dn``; kept blobs have a peak > ``min_peak_dn``.
+    """
+    image = _check_image(image)
+    if mask is not None:
+        mask = _check_mask(mask, image)
+    return _adaptive(image, mask, None)
+
+
+def _adaptive(image, mask, block_max):
+    """:func:`adaptive_threshold` of checked inputs; ``block_max``, the maxima of the blocks of
+    rows (:func:`_block_max`), when already known."""
+    if block_max is None:
+        block_max = _block_max(image)
+    background, noise = _background(_sample_histogram(image, mask))
+    if mask is None:
+        peak = int(block_max.max())
+    else:
+        # The blocks from the brightest down, until no block can beat the masked peak so far.
+        usable = mask.view(np.uint8)
+        peak = 0
+        for k in np.argsort(block_max)[::-1]:
+            if block_max[k] <= peak:
+                break
+            rows = slice(k * _BLOCK_ROWS, (k + 1) * _BLOCK_ROWS)
+            if usable[rows].any():
+                peak = max(peak, int(cv2.minMaxLoc(image[rows], usable[rows])[1]))
+    return _levels(background, noise, peak)
+
+
+def _sample_histogram(image, mask):
+    """Grey-level histogram (256,) of every ``BACKGROUND_STRIDE_PX``-th pixel in x and y (that
+    the mask keeps)."""
+    step = BACKGROUND_STRIDE_PX
+    sample = np.ascontiguousarray(image[::step, ::step])
+    if mask is not None:
+        sample = sample[mask[::step, ::step]].reshape(1, -1)
+        if sample.size == 0:
+            return np.zeros(256, np.int64)
+    return cv2.calcHist([sample], [0], None, [256], [0, 256]).ravel().astype(np.int64)
+
+
+def frame_levels(image, mask=None) -> tuple[float, float, float]:
+    """The frame's background, noise and brightest pixel, as :func:`adaptive_threshold` sees them.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W), uint8
+    mask : ndarray of shape (H, W), bool, optional
+
+    Returns
+    -------
+    background_dn, noise_dn, peak_dn : float
+        Median grey of every ``BACKGROUND_STRIDE_PX``-th pixel in x and y, 1.4826 times their
+        median absolute deviation (at least ``NOISE_FLOOR_DN``), and the largest grey value, DN.
+    """
+    image = _check_image(image)
+    if mask is not None:
+        mask = _check_mask(mask, image)
+    background, noise = _background(_sample_histogram(image, mask))
+    if mask is None:
+        peak = int(cv2.minMaxLoc(image)[1])
+    else:
+        peak = int(cv2.minMaxLoc(image, mask.view(np.uint8))[1]) if mask.any() else 0
+    return float(background), float(noise), float(peak)
+
+
+def _background(hist):
+    """Median and robust noise (1.4826 MAD, at least ``NOISE_FLOOR_DN``) of a grey-level
+    histogram (256,), DN; (0, NOISE_FLOOR_DN) for an empty one."""
+    n = int(hist.sum())
+    if n == 0:
+        return 0, NOISE_FLOOR_DN
+    cdf = np.cumsum(hist)
+    background = int(np.searchsorted(cdf, 0.5 * n))
+    # Histogram of |grey - background|: its median is the MAD.
+    low = hist[:background + 1][::-1]
+    high = hist[background:]
+    deviations = np.zeros(256, np.int64)
+    deviations[:len(low)] += low
+    deviations[:len(high)] += high
+    deviations[0] -= hist[background]  # counted in both halves
+    mad = int(np.searchsorted(np.cumsum(deviations), 0.5 * n))
+    return background, max(1.4826 * mad, NOISE_FLOOR_DN)
+
+
+def _threshold_from(hist, peak) -> tuple[float, float]:
+    """The adaptive threshold and peak test from a grey-level histogram (256,) of background
+    samples and the brightest pixel."""
+    if int(hist.sum()) == 0:
+        level = float(min(peak, 254))
+        return level, level
+    return _levels(*_background(hist), peak)
+
+
+def _levels(background, noise, peak) -> tuple[float, float]:
+    """The adaptive threshold and peak test from the background, noise and peak, DN."""
+    span = max(peak - background, 0)
+    threshold = min(background + max(NOISE_SIGMAS * noise, EXTENT_FRACTION * span), 254.0)
+    min_peak = min(max(threshold, background + PEAK_FRACTION * span), 254.0)
+    return float(threshold), float(min_peak)
+
+
+def _window_threshold(image, mask, windows, radius):
+    """The adaptive threshold of the pixels in the search windows (their union's statistics)."""
+    height, width = image.shape
+    try:
+        centres = np.asarray(windows, float).reshape(-1, 2)
+        radii = np.broadcast_to(np.asarray(radius, float), (len(centres),))
+    except (TypeError, ValueError):
+        return float(THRESHOLD_DN), None  # the window checks below name the argument
+    hist = np.zeros(256, np.int64)
+    peak = 0
+    for (x, y), r in zip(centres, radii, strict=True):
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(r)):
+            continue
+        y0, y1 = max(int(y - r), 0), min(int(y + r) + 1, height)
+        x0, x1 = max(int(x - r), 0), min(int(x + r) + 1, width)
+        if y1 <= y0 or x1 <= x0:
+            continue
+        block = image[y0:y1, x0:x1]
+        keep = None if mask is None else mask[y0:y1, x0:x1]
+        # A window is small: every other pixel suffices for its background.
+        sample = block[::2, ::2] if keep is None else block[::2, ::2][keep[::2, ::2]]
+        hist += np.bincount(sample.ravel(), minlength=256)
+        values = block if keep is None else block[keep]
+        if values.size:
+            peak = max(peak, int(values.max()))
+    return _threshold_from(hist, peak)
 
 
 # --- input ---------------------------------------------------------------------------------
@@ -290,6 +514,15 @@ def _check_image(image) -> np.ndarray:
     return image
 
 
+def _check_mask(mask, image) -> np.ndarray:
+    mask = np.asarray(mask)
+    if mask.shape != image.shape:
+        raise ValueError(f"mask: expected shape {image.shape} (the image's), got {mask.shape}")
+    if mask.dtype != bool:
+        raise ValueError(f"mask: expected a bool array (True = usable), got {mask.dtype}")
+    return mask
+
+
 # --- finding boxes around the bright pixels ------------------------------------------------
 
 def _runs(flags: np.ndarray, gap: int) -> list:
@@ -297,7 +530,7 @@ def _runs(flags: np.ndarray, gap: int) -> list:
     return [match.span() for match in _run_pattern(gap).finditer(flags.tobytes())]
 
 
-def _frame_boxes(image, threshold, gap):
+def _frame_boxes(image, threshold, gap, block_max=None):
     """Boxes (y0, y1, x0, x1) around the bright pixels of the whole frame, in about one pass.
 
     The maximum of every block of ``_BLOCK_ROWS`` rows finds the bright blocks (the one
@@ -306,13 +539,20 @@ def _frame_boxes(image, threshold, gap):
     runs closer than ``gap`` merged (a compiled loop over the bands). Every box is surrounded by at
     least ``gap // 2`` dark pixels or the image edge, so no blob leaves it.
     """
+    if block_max is None:
+        block_max = _block_max(image)
+    return [tuple(box) for box in band_boxes(image, block_max, _BLOCK_ROWS, threshold, gap).tolist()]
+
+
+def _block_max(image) -> np.ndarray:
+    """The largest grey value of every block of ``_BLOCK_ROWS`` rows (the last may be shorter)."""
     height, width = image.shape
     n_full = height // _BLOCK_ROWS
     blocks = image[:n_full * _BLOCK_ROWS].reshape(n_full, _BLOCK_ROWS * width)
     block_max = blocks.max(axis=1) if n_full else np.zeros(0, np.uint8)
     if n_full * _BLOCK_ROWS < height:  # the last rows, fewer than a block
         block_max = np.append(block_max, image[n_full * _BLOCK_ROWS:].max())
-    return [tuple(box) for box in band_boxes(image, block_max, _BLOCK_ROWS, threshold, gap).tolist()]
+    return block_max
 
 
 @functools.cache
