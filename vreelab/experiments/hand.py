@@ -4,7 +4,10 @@
   renderer's truth (:func:`hand_session`, :func:`hand_session_table`);
 * the same per Monk Skin Tone, fixed thresholds against the self-calibrating skin model
   (:func:`skin_tone_study`);
-* the labelled real photos of ``data/hands`` (:func:`photo_study`).
+* the labelled real photos of ``data/hands`` (:func:`photo_study`);
+* window estimators side by side (the colour pipeline, the learned backend) on simulated windows
+  with confusers beside or behind the hand, per skin tone (:func:`confuser_study`), and on the
+  photos (:func:`photo_backends`, :func:`photo_backend_summary`).
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from ..hand import (
     hand_window,
     seed_skin_model,
 )
-from ..sim.hand import HandMotion, HandRenderer
+from ..sim.hand import CONFUSERS, HandMotion, HandRenderer
 from ..sim.params import SimParameters
 from ..sim.wall import build_cameras
 from ..sources.images import read_image
@@ -259,3 +262,158 @@ def photo_separation(table: pd.DataFrame) -> list[dict]:
                      "separated": bool(o["open"].min() > o["closed"].max()),
                      "missing": int(o.isna().sum()), "photos": len(o)})
     return rows
+
+
+def openness_auc(openness, is_open) -> float:
+    """Area under the ROC curve of openness as a score of "open" against "closed" (the Mann-Whitney
+    statistic, ties counted half); a window without a hand (NaN) scores below every hand.
+
+    Parameters
+    ----------
+    openness : array_like of shape (N,)
+        NaN where no hand was found.
+    is_open : array_like of shape (N,), bool
+        True for the open windows, False for the closed ones.
+
+    Returns
+    -------
+    float
+        In [0, 1]; NaN without both classes.
+    """
+    score = np.nan_to_num(np.asarray(openness, float), nan=-1.0)
+    is_open = np.asarray(is_open, bool)
+    positive, negative = score[is_open], score[~is_open]
+    if len(positive) == 0 or len(negative) == 0:
+        return float("nan")
+    greater = (positive[:, None] > negative[None, :]).sum()
+    ties = (positive[:, None] == negative[None, :]).sum()
+    return float((greater + 0.5 * ties) / (len(positive) * len(negative)))
+
+
+#: The simulated classes of :func:`confuser_study`: a hand this open or more is "open", this closed
+#: or less "closed" (the photos' partial class, 2-3 fingers, lies between).
+OPEN_FROM, CLOSED_UP_TO = 0.7, 0.3
+
+
+def confuser_windows(kind: str, tone: int, n: int, seed: int = 0, params=None) -> list[dict]:
+    """Simulated windows of one hand with a confuser, centred on the hand as ``handpose --box`` gets them.
+
+    The hand of the ``hand`` scene at a random instant and a random openness (half of the windows
+    open, at least :data:`OPEN_FROM`, half closed, at most :data:`CLOSED_UP_TO`), a
+    :func:`vreelab.sim.hand.confuser_scene` of ``kind`` around it, in the left RGB camera; the window
+    is the marker window's size, centred on the hand's true skin (a labelled box's centre).
+
+    Returns
+    -------
+    list of dict
+        ``image`` (BGR uint8), ``truth`` (:class:`vreelab.sim.hand.HandTruth`), ``open`` (bool),
+        ``kind``, ``tone``.
+    """
+    from ..sim.hand import confuser_scene
+
+    if kind not in CONFUSERS:
+        raise ValueError(f"kind: expected one of {', '.join(CONFUSERS)}, got {kind!r}")
+    params = params or SimParameters()
+    camera = next(c.camera for c in build_cameras(params, 0) if c.name == "left-rgb")
+    rng = np.random.default_rng([seed, int(tone), CONFUSERS.index(kind)])
+    motion = HandMotion(tone=int(tone))
+    out = []
+    for k in range(n):
+        is_open = k % 2 == 0
+        openness = rng.uniform(OPEN_FROM, 1.0) if is_open else rng.uniform(0.0, CLOSED_UP_TO)
+        state = replace(motion.at(float(rng.uniform(0.0, motion.sway_period_s))), openness=float(openness),
+                        velocity_mm_s=np.zeros(3))
+        scene_params, confusers, hands = confuser_scene(kind, state, rng, params)
+        renderer = HandRenderer(camera, scene_params, int(rng.integers(2 ** 31)), confusers)
+        box, _, _ = hand_window(camera, state.marker_mm)
+        _, truths = renderer.render(hands, box)
+        ys, xs = np.nonzero(truths[0].mask)
+        if len(xs):
+            half = (box[2] - box[0]) // 2
+            cx = box[0] + (xs.min() + xs.max() + 1) // 2
+            cy = box[1] + (ys.min() + ys.max() + 1) // 2
+            box = (cx - half, cy - half, cx + half, cy + half)
+        image, truths = renderer.render(hands, box)
+        out.append({"image": image, "truth": truths[0], "open": is_open, "kind": kind, "tone": int(tone)})
+    return out
+
+
+def confuser_study(estimators: dict, tones=(1, 3, 5, 7, 10), kinds=CONFUSERS, n: int = 20,
+                   seed: int = 0) -> pd.DataFrame:
+    """Openness AUC (open against closed), "no hand" rate and opening-width error per skin tone and
+    confuser, of window estimators on the same simulated windows (:func:`confuser_windows`).
+
+    Parameters
+    ----------
+    estimators : dict of str -> callable
+        ``estimate(window_bgr)`` -> HandPose (e.g. :func:`vreelab.hand.estimate_window_pose`, or a
+        :class:`vreelab.hand.LearnedHandPose`'s ``estimate``).
+    tones : sequence of int
+        Monk Skin Tones.
+    kinds : sequence of str
+        Of :data:`vreelab.sim.hand.CONFUSERS`.
+    n : int
+        Windows per tone and kind (half open, half closed).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Per method, kind and tone: ``windows``, ``auc``, ``no_hand`` (fraction), ``open_fingertips``
+        and ``closed_fingertips`` (median count), ``width_error_px`` (median absolute error where
+        found).
+    """
+    rows = []
+    for kind in kinds:
+        for tone in tones:
+            windows = confuser_windows(kind, tone, n, seed)
+            for name, estimate in estimators.items():
+                poses = [estimate(w["image"]) for w in windows]
+                is_open = np.array([w["open"] for w in windows])
+                found = np.array([p.found for p in poses])
+                openness = np.array([p.openness if p.found else np.nan for p in poses])
+                tips = np.array([len(p.fingertips) for p in poses])
+                error = np.array([abs(p.opening_width_px - w["truth"].opening_width_px)
+                                  for p, w in zip(poses, windows, strict=True) if p.found])
+                rows.append({"method": name, "kind": kind, "tone": int(tone), "windows": len(windows),
+                             "auc": openness_auc(openness, is_open), "no_hand": float(np.mean(~found)),
+                             "open_fingertips": float(np.median(tips[is_open])),
+                             "closed_fingertips": float(np.median(tips[~is_open])),
+                             "width_error_px": float(np.median(error)) if len(error) else float("nan")})
+    return pd.DataFrame(rows)
+
+
+def photo_backends(estimators: dict, window_px: int = 480) -> pd.DataFrame:
+    """The labelled photos (``data/hands``) in fixed windows through window estimators side by side.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Per photo and method: ``photo``, ``class``, ``fingers``, ``method``, ``found``, ``openness``,
+        ``fingertips``.
+    """
+    rows = []
+    for photo in hand_photos():
+        window, valid = cut_window(read_image(photo["path"]), photo_window(photo["box"], window_px))
+        for name, estimate in estimators.items():
+            pose = estimate(window, valid)
+            rows.append({"photo": photo["path"].name, "class": photo["label"], "fingers": photo["fingers"],
+                         "method": name, "found": bool(pose.found),
+                         "openness": float(pose.openness) if pose.found else float("nan"),
+                         "fingertips": len(pose.fingertips)})
+    return pd.DataFrame(rows)
+
+
+def photo_backend_summary(table: pd.DataFrame) -> pd.DataFrame:
+    """Per method of :func:`photo_backends`: AUC open against closed, "no hand" count, median openness
+    per class and the finger-count error (median absolute)."""
+    rows = []
+    for name, part in table.groupby("method", sort=False):
+        chosen = part[part["class"].isin(["open", "closed"])]
+        row = {"method": name, "photos": len(part),
+               "auc": openness_auc(chosen["openness"], chosen["class"] == "open"),
+               "no_hand": int((~part["found"]).sum()),
+               "finger_count_error": float(np.median(np.abs(part["fingertips"] - part["fingers"])))}
+        for label in ("closed", "partial", "open"):
+            row[f"openness {label}"] = float(part.loc[part["class"] == label, "openness"].median())
+        rows.append(row)
+    return pd.DataFrame(rows)

@@ -10,10 +10,22 @@ The stages of the thesis' RGB tracker (Fig. 4.5), one module each:
   scale-free openness in one window (:func:`estimate_hand_pose`);
 * :mod:`~vreelab.hand.estimator`: :class:`HandPoseEstimator`, the same over a session,
   learning and updating the participant's skin colour;
-* :mod:`~vreelab.hand.parameters`: :class:`HandPoseParameters`, shared by the stages.
+* :mod:`~vreelab.hand.parameters`: :class:`HandPoseParameters`, shared by the stages;
+* :mod:`~vreelab.hand.learned`: the learned backend (a hand-landmark network on the same
+  window, the optional extra ``pip install -e .[learned]``), behind the same :class:`HandPose`.
 """
 
-from .estimator import HandPoseEstimator
+from .estimator import HandPoseEstimator, estimate_window_pose
+from .learned import (
+    BACKENDS,
+    LEARNED_EXTRA,
+    LearnedHandPose,
+    LearnedHandPoseEstimator,
+    finger_extension,
+    hand_pose_estimator,
+    learned_available,
+    pose_from_landmarks,
+)
 from .parameters import HandPoseParameters
 from .pose import MAX_WINDOW_PX, HandPose, estimate_hand_pose, hand_component, skeleton_endpoints
 from .skin import (
@@ -29,10 +41,14 @@ from .skin import (
 from .window import calibration_disc, circular_mask, cut_window, hand_window
 
 __all__ = [
+    "BACKENDS",
+    "LEARNED_EXTRA",
     "MAX_WINDOW_PX",
     "HandPose",
     "HandPoseEstimator",
     "HandPoseParameters",
+    "LearnedHandPose",
+    "LearnedHandPoseEstimator",
     "SkinModel",
     "SkinModelParameters",
     "SkinThresholds",
@@ -41,8 +57,13 @@ __all__ = [
     "circular_mask",
     "cut_window",
     "estimate_hand_pose",
+    "estimate_window_pose",
+    "finger_extension",
     "hand_component",
+    "hand_pose_estimator",
     "hand_window",
+    "learned_available",
+    "pose_from_landmarks",
     "seed_pixels",
     "seed_skin_model",
     "segment_skin",

@@ -13,7 +13,7 @@ from .._state import check_state
 from . import skin
 from .parameters import HandPoseParameters
 from .pose import HandPose, estimate_hand_pose, hand_component
-from .skin import SkinModel, SkinModelParameters, SkinThresholds
+from .skin import SkinModel, SkinModelParameters, SkinThresholds, seed_skin_model
 
 
 class HandPoseEstimator:
@@ -107,3 +107,36 @@ class HandPoseEstimator:
         radii = [None] * n if expected_palm_radius_px is None else expected_palm_radius_px
         return [self.update(w, m, expected_palm_radius_px=r)
                 for w, m, r in zip(windows, markers_px, radii, strict=True)]
+
+
+def estimate_window_pose(window_bgr, valid=None, fixed_thresholds: bool = False,
+                         params: HandPoseParameters | None = None, marker_px=None) -> HandPose:
+    """The colour pipeline on one window without a session (a photo, ``handpose --box``).
+
+    The skin colour is learned from a disc at the window's centre (where the hand is: the
+    window is centred on it), restricted to the pixels the fixed thresholds accept when they
+    are a third of it or more (:func:`~vreelab.hand.seed_skin_model`); a disc with nothing to
+    learn from (black) falls back to the fixed thresholds.
+
+    Parameters
+    ----------
+    window_bgr : ndarray of shape (H, W, 3), uint8
+    valid : ndarray of shape (H, W), optional
+        Nonzero where the window lies inside the image.
+    fixed_thresholds : bool
+        The thesis' fixed thresholds only.
+    params : HandPoseParameters, optional
+    marker_px : array_like of shape (2,), optional
+        The marker in the window, px (default: the hand is looked for nearest the centre).
+
+    Returns
+    -------
+    HandPose
+    """
+    skin_model = SkinThresholds()
+    if not fixed_thresholds:
+        try:
+            skin_model = seed_skin_model(window_bgr, prior=SkinThresholds())
+        except ValueError:
+            skin_model = SkinThresholds()  # the window's centre is black: nothing to learn from
+    return estimate_hand_pose(window_bgr, skin_model, marker_px, valid, params=params)

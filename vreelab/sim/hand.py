@@ -221,13 +221,21 @@ class HandRenderer:
     params : SimParameters, optional
     seed : int
         Fixes the wall's holds and the noise stream.
+    confusers : sequence of Face or SkinArea
+        Skin-coloured things that stay put behind the hands (a face, a bare arm or body),
+        drawn on the wall after the holds (:func:`confuser_scene`).
     """
 
-    def __init__(self, camera: Camera, params: SimParameters | None = None, seed: int = 0):
+    def __init__(self, camera: Camera, params: SimParameters | None = None, seed: int = 0,
+                 confusers=()):
         if not camera.has_pose:
             raise ValueError(f"camera {camera.name!r}: needs a pose to render the hand")
         self.camera = camera
         self.params = params or SimParameters()
+        for item in confusers:
+            if not isinstance(item, (Face, SkinArea)):
+                raise ValueError(f"confusers: expected Face or SkinArea items, got {type(item).__name__}")
+        self.confusers = tuple(confusers)
         streams = np.random.SeedSequence(seed).spawn(2)
         self._noise_rng = np.random.default_rng(streams[1])
         self.holds = _random_holds(self.params, np.random.default_rng(streams[0]))
@@ -377,6 +385,8 @@ class HandRenderer:
         canvas = np.empty((height * s, width * s, 3), np.float32)
         canvas.reshape(height * s, -1)[:] = np.tile(self._wall, width * s)
         self._draw_holds(canvas, x0, y0, s)
+        for item in self.confusers:
+            self._draw_confuser(canvas, item, x0, y0, s)
         texture = cv2.resize(texture.astype(np.float32), (width * s, height * s))
         cv2.multiply(canvas, cv2.merge([texture, texture, texture]), dst=canvas)
         return canvas
@@ -392,6 +402,42 @@ class HandRenderer:
             axes = (round(r_px[k] * 16), round(0.75 * r_px[k] * 16))
             cv2.ellipse(canvas, center, axes, float(37 * k % 180), 0, 360, colors[k], -1,
                         cv2.LINE_AA, shift=4)
+
+    def _draw_confuser(self, canvas, item, x0, y0, s):
+        """Paint a face or a bare skin part (flat, facing the camera) into the background canvas."""
+        hp = self.params.hand
+        skin = (_srgb_to_linear(np.array(hp.skin_tones_srgb[item.tone - 1][::-1], float))
+                * hp.skin_gain).tolist()
+        if isinstance(item, SkinArea):
+            ends = np.array([item.a_mm, item.b_mm], float)
+            depth = float(world_to_camera(self.camera, ends.mean(axis=0)[None])[0, 2])
+            uv = self._canvas_px(project_points(self.camera, ends), x0, y0, s)
+            width = max(1, round(2 * self._focal_px * item.radius_mm / depth * s))
+            cv2.line(canvas, tuple(round(v * 16) for v in uv[0]), tuple(round(v * 16) for v in uv[1]), skin,
+                     width, cv2.LINE_AA, shift=4)
+            return
+        center = np.asarray(item.center_mm, float)
+        depth = float(world_to_camera(self.camera, center[None])[0, 2])
+        uv = self._canvas_px(project_points(self.camera, center[None])[0], x0, y0, s)
+        k = self._focal_px / depth * s  # canvas px per mm at the face
+        w, h = item.half_width_mm * k, item.half_height_mm * k
+
+        def ellipse(dx, dy, ax, ay, srgb=None, color=None):
+            color = color or _srgb_to_linear(np.array(srgb[::-1], float)).tolist()
+            c = (round((uv[0] + dx) * 16), round((uv[1] + dy) * 16))
+            cv2.ellipse(canvas, c, (max(1, round(ax * 16)), max(1, round(ay * 16))), 0.0, 0, 360, color, -1,
+                        cv2.LINE_AA, shift=4)
+
+        # Proportions of a face seen from the front (assumed, after the usual drawing canons: eyes
+        # halfway down the head, brows a little above, the mouth a third of the way from the nose
+        # to the chin).
+        ellipse(0.0, -0.22 * h, 1.08 * w, 0.85 * h, item.hair_srgb)
+        ellipse(0.0, 0.0, w, h, color=skin)
+        for side in (-1.0, 1.0):
+            ellipse(side * 0.38 * w, -0.05 * h, 0.2 * w, 0.07 * h, (235, 235, 230))
+            ellipse(side * 0.38 * w, -0.05 * h, 0.08 * w, 0.07 * h, (45, 35, 30))
+            ellipse(side * 0.38 * w, -0.2 * h, 0.24 * w, 0.03 * h, item.hair_srgb)
+        ellipse(0.0, 0.5 * h, 0.3 * w, 0.07 * h, item.lips_srgb)
 
     def _hand_geometry(self, state):
         """One hand's parts in image px, in painting order, and its colours (all windows share them)."""
@@ -584,6 +630,137 @@ def _linear_to_srgb(c):
 
 #: Linear light (4096 steps) to sRGB DN, a lookup table.
 _LINEAR_TO_SRGB = (_linear_to_srgb(np.linspace(0.0, 1.0, 4096)) * 255.0).astype(np.float32)
+
+
+# ------------------------------------------------------------------ confusers
+
+
+@dataclass(frozen=True)
+class Face:
+    """A face and head facing the camera, drawn flat: a skin ellipse with hair, eyes, brows and lips.
+
+    Attributes
+    ----------
+    center_mm : tuple of float
+        The face's centre, mm, world.
+    tone : int
+        Monk Skin Tone 1 to 10.
+    half_width_mm, half_height_mm : float
+        Half the face's breadth and height, mm: a head about 150 mm broad and a face (chin to
+        hairline) about 190 mm high (adult anthropometry, e.g. the ANSUR survey's head breadth
+        of 145-155 mm; assumed round figures).
+    hair_srgb, lips_srgb : tuple of int
+        sRGB colours (assumed).
+    """
+
+    center_mm: tuple
+    tone: int = 3
+    half_width_mm: float = 72.0
+    half_height_mm: float = 95.0
+    hair_srgb: tuple = (45, 32, 25)
+    lips_srgb: tuple = (165, 85, 80)
+
+    def __post_init__(self):
+        _check_tone(self.tone)
+
+
+@dataclass(frozen=True)
+class SkinArea:
+    """A bare skin part behind the hands (a forearm, an upper arm, a bare body), a flat capsule.
+
+    Attributes
+    ----------
+    a_mm, b_mm : tuple of float
+        The capsule's ends, mm, world.
+    radius_mm : float
+    tone : int
+        Monk Skin Tone 1 to 10.
+    """
+
+    a_mm: tuple
+    b_mm: tuple
+    radius_mm: float
+    tone: int = 3
+
+    def __post_init__(self):
+        _check_tone(self.tone)
+
+
+#: The confuser scenes of :func:`confuser_scene`.
+CONFUSERS = ("none", "face", "second hand", "body", "wood wall")
+
+#: A plywood wall and wooden holds, sRGB (assumed: birch plywood and oiled beech or ash holds,
+#: the colours of unstained wood): they share skin's chroma, the confuser of a home wall.
+PLYWOOD_SRGB = (214, 182, 138)
+WOOD_HOLDS_SRGB = ((176, 128, 80), (150, 100, 60), (200, 160, 110), (120, 80, 48))
+
+
+def wood_wall(params: SimParameters | None = None) -> SimParameters:
+    """The simulator's parameters with a plywood wall and wooden holds (a grain-like texture twice
+    as strong as the painted panels', assumed)."""
+    params = params or SimParameters()
+    hand = replace(params.hand, wall_srgb=PLYWOOD_SRGB, hold_colors_srgb=WOOD_HOLDS_SRGB,
+                   wall_texture=2 * params.hand.wall_texture)
+    return replace(params, hand=hand)
+
+
+def confuser_scene(kind: str, state: HandState, rng: np.random.Generator,
+                   params: SimParameters | None = None):
+    """What stands beside or behind a hand in one of the :data:`CONFUSERS` scenes.
+
+    The positions are drawn around the hand (the palm's centre about 50 mm from the wrist along
+    the hand): a face beside the hand (its edge from 20 mm over the hand's edge to 60 mm away),
+    the other hand beside it (same tone, any openness), a bare arm or body behind the wrist and
+    lower palm (its axis 0-100 mm below the palm centre), or a plywood wall with wooden holds.
+
+    Parameters
+    ----------
+    kind : str
+        One of :data:`CONFUSERS`.
+    state : HandState
+        The hand the window is around.
+    rng : numpy Generator
+    params : SimParameters, optional
+
+    Returns
+    -------
+    params : SimParameters
+        The renderer's parameters (the wood wall's for ``"wood wall"``).
+    confusers : tuple of Face or SkinArea
+        For :class:`HandRenderer`'s ``confusers``.
+    hands : list of HandState
+        The hands to draw, the given one first.
+    """
+    if kind not in CONFUSERS:
+        raise ValueError(f"kind: expected one of {', '.join(CONFUSERS)}, got {kind!r}")
+    params = params or SimParameters()
+    wrist = np.asarray(state.wrist_mm, float)
+    palm = wrist + 50.0 * _unit(state.hand_axis)
+    side = rng.choice([-1.0, 1.0])
+    if kind == "face":
+        # The face's centre: its half breadth plus the hand's (about 45 mm) plus the gap to the hand.
+        offset = np.array([side * (72.0 + 45.0 + rng.uniform(-20.0, 60.0)), rng.uniform(-40.0, 40.0),
+                           -rng.uniform(20.0, 150.0)])
+        face = Face(tuple(palm + offset), tone=state.tone)
+        return params, (face,), [state]
+    if kind == "second hand":
+        offset = np.array([side * rng.uniform(140.0, 200.0), rng.uniform(-50.0, 50.0),
+                           -rng.uniform(0.0, 80.0)])
+        other = replace(state, wrist_mm=wrist + offset, elbow_mm=np.asarray(state.elbow_mm) + offset,
+                        marker_mm=np.asarray(state.marker_mm) + offset, openness=float(rng.uniform(0.0, 1.0)),
+                        side="right" if state.side == "left" else "left", velocity_mm_s=np.zeros(3))
+        return params, (), [state, other]
+    if kind == "body":
+        y = palm[1] - rng.uniform(0.0, 100.0)
+        z = palm[2] - rng.uniform(60.0, 150.0)
+        tilt = rng.uniform(-40.0, 40.0)
+        # A forearm is about 35-45 mm in radius, a body broader (assumed).
+        area = SkinArea((palm[0] - 260.0, y - tilt, z), (palm[0] + 260.0, y + tilt, z),
+                        rng.uniform(40.0, 70.0), state.tone)
+        return params, (area,), [state]
+    if kind == "wood wall":
+        return wood_wall(params), (), [state]
+    return params, (), [state]
 
 
 # --------------------------------------------------------------------- motions
