@@ -15,7 +15,7 @@ The stages of the thesis' RGB tracker (Fig. 4.5), one module each:
   window, the optional extra ``pip install -e .[learned]``), behind the same :class:`HandPose`.
 """
 
-from .estimator import HandPoseEstimator, estimate_window_pose
+from .estimator import HandPoseEstimator, estimate_window_pose, search_hand_window, window_skin_model
 from .learned import (
     BACKENDS,
     LEARNED_EXTRA,
@@ -33,6 +33,7 @@ from .skin import (
     SkinModelParameters,
     SkinThresholds,
     background_pixels,
+    foreground_pixels,
     seed_pixels,
     seed_skin_model,
     segment_skin,
@@ -59,14 +60,17 @@ __all__ = [
     "estimate_hand_pose",
     "estimate_window_pose",
     "finger_extension",
+    "foreground_pixels",
     "hand_component",
     "hand_pose_estimator",
     "hand_window",
     "learned_available",
     "pose_from_landmarks",
+    "search_hand_window",
     "seed_pixels",
     "seed_skin_model",
     "segment_skin",
     "skeleton_endpoints",
     "to_ycrcb",
+    "window_skin_model",
 ]

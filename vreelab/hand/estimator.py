@@ -135,8 +135,96 @@ def estimate_window_pose(window_bgr, valid=None, fixed_thresholds: bool = False,
     """
     skin_model = SkinThresholds()
     if not fixed_thresholds:
-        try:
-            skin_model = seed_skin_model(window_bgr, prior=SkinThresholds())
-        except ValueError:
-            skin_model = SkinThresholds()  # the window's centre is black: nothing to learn from
+        skin_model = window_skin_model(window_bgr, valid)
     return estimate_hand_pose(window_bgr, skin_model, marker_px, valid, params=params)
+
+
+def window_skin_model(window_bgr, valid=None, skin_params: SkinModelParameters | None = None):
+    """The skin model of a window centred on the hand (:func:`estimate_window_pose`).
+
+    Learned from the pixels of the central disc (a sixth of the window side in radius: an adult
+    palm, 0.09 of the window side, anywhere within a palm radius of the centre) that the window's
+    rim does not explain (:func:`~vreelab.hand.skin.foreground_pixels`), and of those the ones the
+    fixed thresholds accept when they are a third or more; with fewer than a tenth of the disc in
+    the foreground (a hand the colour of its background), the disc's own main colour, as before.
+    The fixed thresholds when there is nothing to learn from (a black centre).
+    """
+    ycrcb = skin.to_ycrcb(window_bgr)
+    height, width = ycrcb.shape[:2]
+    center = np.array([(width - 1) / 2, (height - 1) / 2])
+    side = min(width, height)
+    pixels = skin.foreground_pixels(ycrcb, center, side / 6, valid)
+    disc = skin.seed_pixels(ycrcb, center, side / 6)
+    try:
+        if len(pixels) < 0.1 * len(disc):
+            return seed_skin_model(window_bgr, prior=SkinThresholds(), params=skin_params)
+        inside = SkinThresholds().classify(pixels[None]).ravel() > 0
+        if inside.sum() >= max(10, len(pixels) / 3):
+            pixels = pixels[inside]
+        return SkinModel.fit(pixels, skin_params)
+    except ValueError:
+        return SkinThresholds()  # nothing bright enough to learn from
+
+
+def search_hand_window(image_bgr, estimate, side_px: int | None = None, stride_fraction: float = 0.25):
+    """The window of a whole image that holds the hand a user means, when no box is given.
+
+    Square windows of ``side_px`` on a grid (a quarter of the side apart) are estimated; the
+    window kept is the one whose hand is the most confident (ties: the palm nearest its window's
+    centre), then centred again on that hand's segment (or palm) and estimated once more, as a
+    labelled box's window would be.
+
+    Parameters
+    ----------
+    image_bgr : ndarray of shape (H, W, 3), uint8
+    estimate : callable
+        ``estimate(window_bgr, valid)`` -> HandPose (a backend).
+    side_px : int, optional
+        Default: 0.8 of the image's smaller side, even (480 px of an 800 x 600 photo, the
+        photos' fixed window).
+    stride_fraction : float
+        Grid step over the side.
+
+    Returns
+    -------
+    box : tuple of int or None
+        (xmin, ymin, xmax, ymax), px; None when no window holds a hand.
+    pose : HandPose or None
+        The pose in that window.
+    """
+    from .window import cut_window
+
+    height, width = image_bgr.shape[:2]
+    side = side_px or max(16, 2 * round(0.4 * min(height, width)))
+    step = max(1, round(stride_fraction * side))
+
+    def starts(length):
+        last = max(0, length - side)
+        return sorted({*range(0, last + 1, step), last})
+
+    best = None
+    for y0 in starts(height):
+        for x0 in starts(width):
+            box = (x0, y0, x0 + side, y0 + side)
+            window, valid = cut_window(image_bgr, box)
+            pose = estimate(window, valid)
+            if not pose.found:
+                continue
+            off = float(np.hypot(*(pose.palm_center - (side - 1) / 2)))
+            key = (round(float(pose.confidence), 2), -off)
+            if best is None or key > best[0]:
+                best = (key, box, pose)
+    if best is None:
+        return None, None
+    _, box, pose = best
+    if pose.mask is not None and pose.mask.any():
+        ys, xs = np.nonzero(pose.mask)
+        center = np.array([(xs.min() + xs.max() + 1) / 2, (ys.min() + ys.max() + 1) / 2])
+    else:
+        center = pose.palm_center
+    cx, cy = round(box[0] + center[0]), round(box[1] + center[1])
+    half = side // 2
+    box = (cx - half, cy - half, cx + half, cy + half)
+    window, valid = cut_window(image_bgr, box)
+    again = estimate(window, valid)
+    return box, again

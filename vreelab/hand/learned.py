@@ -51,6 +51,12 @@ FINGER_CHAINS = ((1, 2, 3, 4), (0, 5, 6, 7, 8), (0, 9, 10, 11, 12), (0, 13, 14, 
 #: 50 and IP 80 degrees; finger MCP 90, PIP 100, DIP 90 degrees).
 FIST_FLEXION_RAD = tuple(np.radians(v) for v in (50 + 80, 90 + 100 + 90, 90 + 100 + 90, 90 + 100 + 90,
                                                  90 + 100 + 90))
+#: The second region tried, a central square of this fraction of the window side (see
+#: :meth:`LearnedHandPose.landmarks`).
+CENTRE_ROI_FRACTION = 0.6
+#: The refined region's side over the landmarks' extent: MediaPipe's own crop around a hand is
+#: about 1.5 to 2 times its extent (its palm box scaled 2.6 times); 1.6 is within that.
+REFINE_MARGIN = 1.6
 #: A finger at least this extended counts as a fingertip (halfway between a fist and straight).
 TIP_EXTENSION = 0.5
 _TIPS = (4, 8, 12, 16, 20)
@@ -118,13 +124,12 @@ class LearnedHandPose:
         self.params = params or HandPoseParameters()
         self.model_complexity = model_complexity
         text_format, calculator_pb2, rect_pb2, packet_type, solution = _import_mediapipe()
+        self._rect = rect_pb2.NormalizedRect
         graph = text_format.Parse(_GRAPH, calculator_pb2.CalculatorGraphConfig())
         proto = packet_type.PROTO
         self._graph = solution(graph_config=graph, side_inputs={"model_complexity": model_complexity},
                                stream_type_hints={"roi": proto, "landmarks": proto,
                                                   "world_landmarks": proto, "handedness": proto})
-        # The region of interest is the whole window, upright: the window is the crop.
-        self._roi = rect_pb2.NormalizedRect(x_center=0.5, y_center=0.5, width=1.0, height=1.0, rotation=0.0)
 
     def close(self) -> None:
         """Release the network's graph."""
@@ -157,14 +162,44 @@ class LearnedHandPose:
         if self._graph is None:
             raise ValueError("LearnedHandPose: closed")
         height, width = window_bgr.shape[:2]
+        if min(height, width) < 16:
+            raise ValueError(f"window: expected at least 16 x 16 px, got {width} x {height}")
         rgb = np.ascontiguousarray(window_bgr[..., ::-1])
-        out = self._graph.process({"image": rgb, "roi": self._roi})
-        if out.landmarks is None or out.world_landmarks is None:
+        found = None
+        # The whole window first, then its centre: the network is trained on crops a hand fills
+        # (MediaPipe's region around a detected palm); a hand 190 mm long fills 0.6 of the
+        # 440 mm marker window with a margin of about a third (HandPoseParameters.window_radius_mm).
+        for roi in ((0.5, 0.5, 1.0), (0.5, 0.5, CENTRE_ROI_FRACTION)):
+            found = self._run(rgb, *roi)
+            if found is not None:
+                break
+        if found is None:
             return None, None
+        # Once more on the square around the landmarks (as MediaPipe's tracking crops the next
+        # frame), so the crop is the one the network expects whatever the hand's size in the window.
+        image = found[0]
+        low, high = image.min(axis=0), image.max(axis=0)
+        center = 0.5 * (low + high)
+        side = REFINE_MARGIN * float(np.max(high - low))
+        if side >= 8:
+            again = self._run(rgb, center[0] / width, center[1] / height, side / max(width, height))
+            if again is not None:
+                found = again
+        return found
+
+    def _run(self, rgb, x_center, y_center, size):
+        """The network on the square region of ``size`` (of the window side) at a normalised centre:
+        (image px (21, 2), hand m (21, 3)) or None."""
+        height, width = rgb.shape[:2]
+        roi = self._rect(x_center=float(x_center), y_center=float(y_center), width=float(size),
+                                      height=float(size), rotation=0.0)
+        out = self._graph.process({"image": rgb, "roi": roi})
+        if out.landmarks is None or out.world_landmarks is None:
+            return None
         image = np.array([(p.x * width, p.y * height) for p in out.landmarks.landmark], float)
         hand = np.array([(p.x, p.y, p.z) for p in out.world_landmarks.landmark], float)
-        if image.shape != (21, 2) or not np.all(np.isfinite(image)):
-            return None, None
+        if image.shape != (21, 2) or hand.shape != (21, 3) or not np.all(np.isfinite(image)):
+            return None
         return image, hand
 
     def estimate(self, window_bgr, marker_px=None, valid=None,

@@ -56,6 +56,24 @@ class HandPoseParameters:
         off the back of the wrist, so wrist skin shows a little beyond its image. 0.3 is
         the smallest margin that leaves the medium tones' IoU on the simulated hand as it
         was without the cut (0.2 loses 0.002, 0 loses 0.015).
+    reach_fraction : float
+        Farthest a hand reaches from its palm centre, palm radii: the middle fingertip of a
+        straight hand lies half a palm length (46 mm) plus the middle finger (80 mm) from the palm
+        centre, 3.2 radii of a 40 mm palm (the simulator's hand, after Winter's anthropometry);
+        3.5 leaves a margin for spread fingers and a palm radius found a little small. What lies
+        farther is cut off (something joined to the hand); 0 cuts nothing.
+    palm_anchor_weight : float
+        Without a marker (a photo's window centred on the hand), the palm is the inscribed disc
+        that maximises its radius minus this times its distance to the window centre (0: the
+        largest disc, the thesis' way). A face beside the hand has a disc about 1.7 times the
+        palm's (72 mm against 40 mm) whose centre lies at least 3 palm radii from the hand's
+        centre: any weight above 0.25 prefers the palm; 0.5 also keeps a palm 1.5 radii off the
+        centre against such a face.
+    max_finger_fraction : float
+        Thickest a fingertip's part may be halfway between the palm circle and its end, palm
+        radii (distance to its edge): a finger's radius is about 0.25 palm radii (10 mm against
+        40 mm), two fingers held together 0.5; 0.6 keeps both and rejects a lump of a face or a
+        body joined to the hand, or the curled fingers of a fist.
     max_edge_fraction : float
         Largest fraction of the circular mask's edge a hand's segment covers: only the
         forearm leaves the circle, about 70 mm wide (assumed) against the circle's 1380 mm
@@ -82,6 +100,9 @@ class HandPoseParameters:
     calibration_offset_mm: tuple = (0.0, 60.0, -50.0)
     calibration_radius_mm: float = 22.0
     wrist_margin_fraction: float = 0.3
+    reach_fraction: float = 3.5
+    palm_anchor_weight: float = 0.5
+    max_finger_fraction: float = 0.6
     max_edge_fraction: float = 0.2
     border_fraction: float = 0.1
 

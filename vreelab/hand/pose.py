@@ -190,7 +190,19 @@ def estimate_hand_pose(window_bgr: np.ndarray, skin=None, marker_px=None, valid=
     crop = np.zeros((bh + 2, bw + 2), np.uint8)
     crop[1:-1, 1:-1] = component[by:by + bh, bx:bx + bw]
     distance = _distance_transform(crop)
-    _, radius, _, (px, py) = cv2.minMaxLoc(distance)
+    if marker_px is None and params.palm_anchor_weight > 0:
+        # Without a marker the window is centred on the hand: the palm is the large inscribed disc
+        # near the centre, not the largest one of the segment (a face or a body joined to the hand
+        # has a larger one farther away).
+        px, py, radius = _palm_near(distance, anchor - (bx - 1, by - 1), params.palm_anchor_weight)
+    else:
+        _, radius, _, (px, py) = cv2.minMaxLoc(distance)
+    if params.reach_fraction > 0 and radius > 0:
+        # Nothing of a hand lies farther from the palm centre than its longest finger reaches: what
+        # does is something else joined to it (a face, the other hand, a wall of skin's colour).
+        crop, distance = _within_reach(crop, distance, (px, py), params.reach_fraction * radius)
+        component = np.zeros_like(component)
+        component[by:by + bh, bx:bx + bw] = crop[1:-1, 1:-1]
     px, py = px + bx - 1, py + by - 1
     center = np.array([px, py], float)
     plausible = 1.0
@@ -216,7 +228,10 @@ def estimate_hand_pose(window_bgr: np.ndarray, skin=None, marker_px=None, valid=
     skeleton, endpoints = _thin(shape_crop, component.shape, (bx - 1, by - 1),
                                 max(1, int(radius // params.thinning_radius_px)))
     # At most ``params.fingers`` tips, the farthest: the width and the openness use the same ones.
-    tips = _fingertips(endpoints, center, radius, arm, params)[:params.fingers]
+    # A finger's thickness is measured on the silhouette, holes filled: the threads of a segment
+    # full of holes (a fist whose highlights the skin model missed) are no fingers.
+    tips = _fingertips(endpoints, center, radius, arm, params, _distance_transform(_filled(crop)),
+                       (bx - 1, by - 1))[:params.fingers]
     distances = np.hypot(*(tips - center).T) if len(tips) else np.zeros(0)
     width_px = float(np.median(distances) - radius) if len(tips) else 0.0
     extension = np.clip((distances / radius - params.closed_ratio)
@@ -305,6 +320,54 @@ def hand_component(mask, anchor, min_area):
     component = np.zeros_like(mask)
     component[by:by + bh, bx:bx + bw] = labels == labels[nearest]
     return component
+
+
+def _filled(crop):
+    """A segment's crop (with its background rim) with its holes filled: the hand's silhouette."""
+    outside = crop.copy()
+    mask = np.zeros((crop.shape[0] + 2, crop.shape[1] + 2), np.uint8)
+    cv2.floodFill(outside, mask, (0, 0), 2)
+    return (outside != 2).view(np.uint8)
+
+
+def _palm_near(distance, anchor, weight):
+    """The palm's inscribed disc near ``anchor``: chosen as the pixel (x, y) of a distance transform
+    (H, W) that maximises its distance minus ``weight`` times its distance to the anchor, then moved
+    to the largest distance within that disc; its x, y and distance."""
+    h, w = distance.shape
+    dx2 = (np.arange(w) - anchor[0]) ** 2
+    dy2 = (np.arange(h) - anchor[1]) ** 2
+    score = distance - weight * np.sqrt(np.add.outer(dy2, dx2)).astype(np.float32)
+    score[distance <= 0] = -np.inf
+    y, x = np.unravel_index(np.argmax(score), score.shape)
+    # The weight only chooses the disc: its centre is the largest disc's within it (the anchor
+    # would otherwise pull the palm centre towards itself).
+    for _ in range(3):
+        r = float(distance[y, x])
+        near = (np.arange(h)[:, None] - y) ** 2 + (np.arange(w)[None, :] - x) ** 2 <= r * r
+        local = np.where(near, distance, -1.0)
+        ny, nx = np.unravel_index(np.argmax(local), local.shape)
+        if local[ny, nx] <= r:
+            break
+        y, x = ny, nx
+    return int(x), int(y), float(distance[y, x])
+
+
+def _within_reach(crop, distance, center, reach):
+    """The part of a segment's crop (with its background rim) within ``reach`` px of ``center``
+    (x, y of the crop) and joined to it, and its distance transform."""
+    h, w = crop.shape
+    ys, xs = np.ogrid[:h, :w]
+    part = crop.copy()
+    part[(xs - center[0]) ** 2 + (ys - center[1]) ** 2 > reach ** 2] = 0
+    if np.array_equal(part, crop):
+        return crop, distance
+    _, labels = cv2.connectedComponents(part, connectivity=8)
+    label = labels[int(center[1]), int(center[0])]
+    if label == 0:
+        return crop, distance
+    part = (labels == label).astype(np.uint8)
+    return part, _distance_transform(part)
 
 
 def _palm_center(component):
@@ -486,8 +549,15 @@ def _thin(crop, shape, offset, factor=1):
     return skeleton, ends + np.array([x, y], float)
 
 
-def _fingertips(endpoints, center, radius, arm, params):
-    """Endpoints above the palm centre once the arm points down, merged, farthest first."""
+def _fingertips(endpoints, center, radius, arm, params, distance_map=None, offset=(0, 0)):
+    """Endpoints above the palm centre once the arm points down, merged, farthest first.
+
+    With the distance transform ``distance_map`` of the segment's silhouette (holes filled; its
+    crop at ``offset`` x, y of the window), only real protrusions count: an endpoint at least
+    ``params.closed_ratio`` palm radii from the palm centre (beyond the knuckles of a fist) on a
+    part no thicker than ``params.max_finger_fraction`` palm radii halfway between the palm
+    circle and the endpoint.
+    """
     if len(endpoints) == 0:
         return _EMPTY_POINTS
     # Rotate the points (not the image) so that the arm points along +y (down in the image).
@@ -497,6 +567,15 @@ def _fingertips(endpoints, center, radius, arm, params):
     distance = np.hypot(rotated[:, 0], rotated[:, 1])
     # Above the palm centre, and outside the palm's inscribed circle (nothing inside it sticks out).
     keep = (rotated[:, 1] < 0) & (distance > radius)
+    if distance_map is not None:
+        keep &= distance >= params.closed_ratio * radius
+        # Halfway between where the part leaves the palm circle and its end: a finger is there a
+        # finger's half-width thick, a lump of something else joined to the hand far more.
+        direction = (endpoints - center) / np.maximum(distance, 1e-9)[:, None]
+        middle = center + direction * (0.5 * (distance + radius))[:, None] - np.asarray(offset, float)
+        ix = np.clip(np.rint(middle[:, 0]).astype(int), 0, distance_map.shape[1] - 1)
+        iy = np.clip(np.rint(middle[:, 1]).astype(int), 0, distance_map.shape[0] - 1)
+        keep &= distance_map[iy, ix] <= params.max_finger_fraction * radius
     candidates = endpoints[keep][np.argsort(-distance[keep])]
     tips = []
     for p in candidates:

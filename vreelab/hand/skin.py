@@ -419,6 +419,54 @@ def seed_skin_model(window_bgr, center_px=None, radius_px=None,
     return SkinModel.fit(pixels, params)
 
 
+def foreground_pixels(ycrcb, center_px, radius_px, valid=None, border_fraction: float = 0.1,
+                      luma_step: int = 16) -> np.ndarray:
+    """The pixels of a disc that the window's rim does not explain: the hand's, in a window centred on it.
+
+    Only the forearm leaves the window's circle (``HandPoseParameters.max_edge_fraction``), so the
+    circle's outer ring (``border_fraction`` of its radius wide) shows the background. A colour
+    whose density in the disc is higher than in the ring is more than the background there (a
+    likelihood ratio above 1 with the disc's own background share at most 1): the hand's. Colours
+    are binned by (Y // ``luma_step``, Cr, Cb) and the densities smoothed over one chroma DN
+    (about the sensor's and JPEG's chroma noise).
+
+    Parameters
+    ----------
+    ycrcb : ndarray of shape (H, W, 3), uint8
+    center_px : array_like of shape (2,)
+        The disc's centre, px.
+    radius_px : float
+    valid : ndarray of shape (H, W), optional
+        Nonzero where the window lies inside the image.
+    border_fraction : float
+    luma_step : int
+        Width of a luma bin, DN: the shading over a hand spans tens of DN.
+
+    Returns
+    -------
+    ndarray of shape (N, 3), uint8
+        Y, Cr, Cb of the disc's foreground pixels (none when the ring is empty).
+    """
+    disc = seed_pixels(ycrcb, center_px, radius_px)
+    ring = _border_pixels(ycrcb, valid, border_fraction)
+    if len(ring) == 0 or len(disc) == 0:
+        return disc[:0]
+    levels = 256 // luma_step + 1
+
+    def density(pixels):
+        index = (pixels[:, 0].astype(np.intp) // luma_step) * 65536 + pixels[:, 1].astype(np.intp) * 256 \
+            + pixels[:, 2]
+        counts = np.bincount(index, minlength=levels * 65536).astype(np.float32).reshape(levels, 256, 256)
+        for plane in counts:
+            cv2.GaussianBlur(plane, (0, 0), 1.0, dst=plane)
+        return counts / len(pixels), index
+
+    inside, index = density(disc)
+    outside, _ = density(ring)
+    flat_inside, flat_outside = inside.reshape(-1), outside.reshape(-1)
+    return disc[flat_inside[index] > flat_outside[index]]
+
+
 def _border_pixels(ycrcb, valid, width_fraction):
     """The pixels (N, 3) of the circle's outer ring, ``width_fraction`` of its radius wide."""
     ring = circular_mask(ycrcb.shape)
