@@ -106,7 +106,9 @@ BASE = {"version": 1, "cameras": "cameras.json"}
 
 
 @pytest.mark.parametrize("change, field", [
-    ({"version": 2}, "version"),
+    ({"version": 3}, "version"),
+    ({"hand_backend": "learned"}, "hand_backend"),  # version 1 has no backend
+    ({"version": 2, "hand_backend": "neural"}, "hand_backend"),
     ({"cameras": 3}, "cameras"),
     ({"colour": 1}, "colour"),
     ({"kind": "camera file"}, "kind"),
@@ -311,3 +313,22 @@ def test_cli_bad_input_exits_2_naming_the_field(capsys, tmp_path, cams_file):
     assert exit_info.value.code == 2
     code, _, err = run(capsys, "session", "new", tmp_path / "t.json")
     assert code == 2 and "--cameras" in err
+
+
+def test_hand_backend_is_read_written_and_checked(tmp_path, monkeypatch):
+    # Version 1 files stay readable (colour backend); version 2 holds the backend and keeps it.
+    assert session_from_dict(BASE).hand_backend == "colour"
+    session = session_from_dict({**BASE, "version": 2, "hand_backend": "learned"}, tmp_path / "s.json")
+    assert session.hand_backend == "learned"
+    data = session.to_dict()
+    assert data["version"] == 2 and data["hand_backend"] == "learned"
+    assert session_from_dict(data).hand_backend == "learned"
+    # Without the extra installed, check_session names the field and the install command.
+    import vreelab.hand.learned as learned
+    from vreelab.live.session import check_session, save_session
+
+    path = tmp_path / "learned.json"
+    save_session(path, session)
+    monkeypatch.setattr(learned, "learned_available", lambda: False)
+    problems = check_session(path)
+    assert any("hand_backend" in p and "pip install -e .[learned]" in p for p in problems), problems

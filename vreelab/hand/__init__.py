@@ -22,7 +22,7 @@ from .learned import (
     LearnedHandPose,
     LearnedHandPoseEstimator,
     finger_extension,
-    hand_pose_estimator,
+    hand_estimator,
     learned_available,
     pose_from_landmarks,
 )
@@ -62,7 +62,7 @@ __all__ = [
     "finger_extension",
     "foreground_pixels",
     "hand_component",
-    "hand_pose_estimator",
+    "hand_estimator",
     "hand_window",
     "learned_available",
     "pose_from_landmarks",

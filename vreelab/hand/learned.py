@@ -40,7 +40,7 @@ from .window import _check_window, _valid_mask
 #: The extra that installs the learned backend.
 LEARNED_EXTRA = "pip install -e .[learned]"
 
-#: The backends of :func:`hand_pose_estimator` and ``handpose --backend``.
+#: The backends of :func:`hand_estimator` and ``handpose --backend``.
 BACKENDS = ("colour", "learned")
 
 #: The 21 landmarks' chains per finger, thumb first (MediaPipe's numbering: 0 wrist, then four
@@ -361,7 +361,7 @@ class LearnedHandPoseEstimator:
         self.network.close()
 
 
-def hand_pose_estimator(backend: str = "colour", params: HandPoseParameters | None = None):
+def hand_estimator(backend: str = "colour", params: HandPoseParameters | None = None):
     """The session estimator of a backend: ``"colour"`` (:class:`~vreelab.hand.HandPoseEstimator`,
     the thesis' pipeline) or ``"learned"`` (:class:`LearnedHandPoseEstimator`).
 

@@ -8,8 +8,10 @@ as dropped), and a frame is processed with the newest marker position. The
 latency of each result is measured from the RGB frame's capture time.
 
 The worker does no maths: it calls a ``process(frame, marker)`` function, for
-example :func:`hand_pose_stage` (window selection and
-:class:`vreelab.hand.HandPoseEstimator`). Frames are :class:`vreelab.sources.Frame`: an RGB
+example :func:`hand_pose_stage` (window selection and the estimator of the session's
+backend: :class:`vreelab.hand.HandPoseEstimator`, the colour pipeline, or
+:class:`vreelab.hand.LearnedHandPoseEstimator`, the optional learned backend; the session
+file's ``hand_backend``). Frames are :class:`vreelab.sources.Frame`: an RGB
 frame, or the window of it that was read out (``origin``).
 """
 
@@ -21,7 +23,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from ..conventions import HAND_STREAMS
-from ..hand import HandPoseEstimator, HandPoseParameters, cut_window, hand_window
+from ..hand import BACKENDS, HandPoseEstimator, HandPoseParameters, cut_window, hand_estimator, hand_window
 from ..sources import Frame
 
 
@@ -167,8 +169,18 @@ class HandPoseWorker:
 
 
 def hand_pose_stage(camera, estimator: HandPoseEstimator | None = None,
-                    params: HandPoseParameters | None = None) -> Callable:
+                    params: HandPoseParameters | None = None, backend: str = "colour") -> Callable:
     """The live stage for one hand: window around the projected marker, then the estimator.
+
+    Parameters
+    ----------
+    camera : Camera
+        The RGB camera (with pose).
+    estimator : HandPoseEstimator or LearnedHandPoseEstimator, optional
+        Default: a new one of ``backend``.
+    params : HandPoseParameters, optional
+    backend : str
+        ``"colour"`` or ``"learned"`` (:data:`vreelab.hand.BACKENDS`), when no estimator is given.
 
     Returns
     -------
@@ -178,7 +190,7 @@ def hand_pose_stage(camera, estimator: HandPoseEstimator | None = None,
     """
     from ..hand import HandPose
 
-    estimator = estimator or HandPoseEstimator(params)
+    estimator = estimator or hand_estimator(backend, params)
     params = estimator.params
 
     def process(frame: Frame, marker_mm):
@@ -230,17 +242,27 @@ class HandResult:
 
 
 class HandEstimators:
-    """One :func:`hand_pose_stage` per (hand, RGB camera): each learns its hand's skin in its view."""
+    """One :func:`hand_pose_stage` per (hand, RGB camera): each learns its hand's skin in its view.
 
-    def __init__(self, cameras, params: HandPoseParameters | None = None):
+    Parameters
+    ----------
+    cameras : sequence of Camera
+    params : HandPoseParameters, optional
+    backend : str
+        ``"colour"`` or ``"learned"`` (the session's ``hand_backend``).
+    """
+
+    def __init__(self, cameras, params: HandPoseParameters | None = None, backend: str = "colour"):
         self.cameras = {c.name: c for c in cameras}
         self.params = params
+        self.backend = _checked_backend(backend)
         self.stages = {}
 
     def run(self, job: HandJob) -> HandResult:
         key = (job.hand, job.frame.camera)
         if key not in self.stages:
-            self.stages[key] = hand_pose_stage(self.cameras[job.frame.camera], params=self.params)
+            self.stages[key] = hand_pose_stage(self.cameras[job.frame.camera], params=self.params,
+                                               backend=self.backend)
         pose = self.stages[key](job.frame, job.marker_mm)
         found = bool(pose.found)
         return HandResult(job.hand, job.frame.camera, job.frame.index, job.frame.timestamp_s, found,
@@ -248,11 +270,24 @@ class HandEstimators:
                           float(pose.openness) if found else 0.0, float(pose.confidence) if found else 0.0)
 
 
+def _checked_backend(backend):
+    """The backend, or ValueError naming it; ImportError naming the extra when ``"learned"`` is
+    not installed (before a worker process starts)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"hand_backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
+    if backend == "learned":
+        from ..hand import LEARNED_EXTRA, learned_available
+
+        if not learned_available():
+            raise ImportError(f"hand_backend: the learned backend needs the optional extra: {LEARNED_EXTRA}")
+    return backend
+
+
 class InlineHandPose:
     """Runs each job at once in the loop's own thread (lockstep: every frame, deterministic)."""
 
-    def __init__(self, cameras, params=None):
-        self.estimators = HandEstimators(cameras, params)
+    def __init__(self, cameras, params=None, backend: str = "colour"):
+        self.estimators = HandEstimators(cameras, params, backend)
         self._done: list[HandResult] = []
         self.dropped = 0
         self.errors = 0
@@ -272,10 +307,10 @@ class InlineHandPose:
         pass
 
 
-def _hand_process_main(connection, cameras, params):
+def _hand_process_main(connection, cameras, params, backend="colour"):
     """The hand-pose process: jobs in, results out, one at a time (the parent sends a job only when
     this process is idle, always the newest)."""
-    estimators = HandEstimators(cameras, params)
+    estimators = HandEstimators(cameras, params, backend)
     connection.send("ready")
     while True:
         job = connection.recv()
@@ -293,15 +328,18 @@ class HandPoseProcess:
     The loop submits jobs as frames come; only the newest job per hand waits (an older one it
     replaces is dropped and counted), and the process is given the hand that has waited longest as
     soon as it is idle, so the latency never grows with a queue (the thesis' RGB tracker queued
-    every position, 6.5).
+    every position, 6.5). ``backend`` is the session's ``hand_backend`` (``"colour"`` or
+    ``"learned"``), checked here, before the process starts.
     """
 
-    def __init__(self, cameras, params=None, start_timeout_s: float = 120.0):
+    def __init__(self, cameras, params=None, start_timeout_s: float = 120.0, backend: str = "colour"):
         import multiprocessing
 
+        backend = _checked_backend(backend)
         context = multiprocessing.get_context("spawn")
         self._connection, child = context.Pipe()
-        self.process = context.Process(target=_hand_process_main, args=(child, list(cameras), params),
+        self.process = context.Process(target=_hand_process_main,
+                                       args=(child, list(cameras), params, backend),
                                        name="hand-pose", daemon=True)
         self.process.start()
         child.close()

@@ -4,7 +4,8 @@ The thesis' operator GUI (5.2.1, Fig. 5.17) loads per camera rig the parameters 
 between sessions, and offers each step of the calibration stage (extrinsic calibration from
 the wall board, ROI selection, IR interference filtering) either loaded from a file or redone;
 the inertial trackers' magnetometers are recalibrated before each session (5.1.2). The session
-file (JSON, ``"version": 1``, ``docs/session.md``) gathers these:
+file (JSON, ``"version": 2``, ``docs/session.md``; version 1 files, without ``hand_backend``,
+are still read) gathers these:
 
 * ``cameras``: the camera file (:func:`vreelab.camera.load_cameras`), a path relative to the
   session file;
@@ -24,7 +25,10 @@ file (JSON, ``"version": 1``, ``docs/session.md``) gathers these:
 * ``camera_ids``: per camera name its stable device identity (a ``/dev/v4l/by-id`` name or a
   serial) for real cameras;
 * ``camera_settings``: per stage (``calibration``, ``tracking``; thesis 5.2.1 "Camera Mode")
-  the device settings of Table 5.1 (exposure, gain, brightness, contrast, focus, saturation).
+  the device settings of Table 5.1 (exposure, gain, brightness, contrast, focus, saturation);
+* ``hand_backend``: the hand-pose backend of the live loop, ``"colour"`` (the thesis' skin-colour
+  pipeline, default) or ``"learned"`` (a hand-landmark network, the optional extra;
+  :data:`vreelab.hand.BACKENDS`); version 2.
 
 :func:`load_session` validates the file itself (one error naming the file and the field);
 :func:`check_session` also opens everything it references and lists the problems.
@@ -46,7 +50,9 @@ from ..conventions import LIMBS
 from ..inertial import alignment_from_json, mag_calibration_from_json
 from ..optical import THRESHOLD_DN, check_volume, roi_mask, tracking_volume
 
-SESSION_VERSION = 1
+SESSION_VERSION = 2
+#: The versions read: 1 is 2 without ``hand_backend``.
+SESSION_VERSIONS = (1, 2)
 SESSION_KIND = "session"
 #: The camera modes of the thesis' GUI, each with its own device settings (thesis 5.2.1).
 CAMERA_STAGES = ("calibration", "tracking")
@@ -58,7 +64,7 @@ TRACKER_IDS = tuple(range(1, len(LIMBS) + 1))
 DEFAULT_TRACKER_IDS = {limb: k for limb, k in zip(LIMBS, TRACKER_IDS, strict=True)}
 
 _FIELDS = ("version", "kind", "cameras", "masks", "volume_mm", "threshold_dn", "tracker_ids",
-           "magcal", "alignment", "camera_ids", "camera_settings")
+           "magcal", "alignment", "camera_ids", "camera_settings", "hand_backend")
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,6 +99,8 @@ class Session:
         Camera name -> stable device identity (real cameras).
     camera_settings : dict of str -> dict of str -> float
         Stage -> setting -> value (device units).
+    hand_backend : str
+        The hand-pose backend, ``"colour"`` or ``"learned"`` (:data:`vreelab.hand.BACKENDS`).
     """
 
     cameras_file: str
@@ -106,6 +114,7 @@ class Session:
     alignment: str | dict | None = None
     camera_ids: dict = field(default_factory=dict)
     camera_settings: dict = field(default_factory=dict)
+    hand_backend: str = "colour"
 
     @property
     def folder(self) -> Path:
@@ -201,6 +210,7 @@ class Session:
             data["camera_ids"] = dict(self.camera_ids)
         if self.camera_settings:
             data["camera_settings"] = {stage: dict(values) for stage, values in self.camera_settings.items()}
+        data["hand_backend"] = self.hand_backend
         return data
 
     @property
@@ -251,8 +261,11 @@ def session_from_dict(data, source=None) -> Session:
             fail(key, f"unknown field (known: {', '.join(_FIELDS)})")
     if "version" not in data:
         fail("version", "missing")
-    if not _is_int(data["version"]) or data["version"] != SESSION_VERSION:
-        fail("version", f"unsupported version {data['version']!r} (expected {SESSION_VERSION})")
+    if not _is_int(data["version"]) or data["version"] not in SESSION_VERSIONS:
+        fail("version", f"unsupported version {data['version']!r} (expected one of "
+                        f"{', '.join(map(str, SESSION_VERSIONS))})")
+    if data["version"] < 2 and "hand_backend" in data:
+        fail("hand_backend", "needs version 2")
     if data.get("kind", SESSION_KIND) != SESSION_KIND:
         fail("kind", f"expected {SESSION_KIND!r}, got {data['kind']!r}")
     if "cameras" not in data:
@@ -354,12 +367,19 @@ def session_from_dict(data, source=None) -> Session:
             if not _is_number(value):
                 fail(f"camera_settings.{stage}.{setting}", f"expected a finite number, got {value!r}")
 
+    from ..hand.learned import BACKENDS
+
+    hand_backend = data.get("hand_backend", "colour")
+    if hand_backend not in BACKENDS:
+        fail("hand_backend", f"expected one of {', '.join(BACKENDS)}, got {hand_backend!r}")
+
     return Session(cameras_file=cameras_file, path=Path(source) if source is not None else None,
                    rois=rois, interference=interference, volume_mm=volume,
                    threshold_dn=float(threshold), tracker_ids=dict(tracker_ids), magcal=magcal,
                    alignment=alignment, camera_ids=dict(camera_ids),
                    camera_settings={stage: {k: float(v) for k, v in values.items()}
-                                    for stage, values in settings.items()})
+                                    for stage, values in settings.items()},
+                   hand_backend=hand_backend)
 
 
 def save_session(path, session: Session) -> Session:
@@ -397,7 +417,8 @@ def rebase_session(session: Session, path) -> Session:
 
 
 def new_session(cameras_file, path, *, volume=None, threshold_dn: float = THRESHOLD_DN, magcal=None,
-                tracker_ids=None, alignment=None, camera_ids=None, camera_settings=None) -> Session:
+                tracker_ids=None, alignment=None, camera_ids=None, camera_settings=None,
+                hand_backend: str = "colour") -> Session:
     """Write a session for a camera file and return it.
 
     Parameters
@@ -417,6 +438,8 @@ def new_session(cameras_file, path, *, volume=None, threshold_dn: float = THRESH
     alignment : path or dict, optional
     camera_ids : dict of str -> str, optional
     camera_settings : dict of str -> dict, optional
+    hand_backend : str
+        ``"colour"`` (default) or ``"learned"``.
 
     Raises
     ------
@@ -440,6 +463,7 @@ def new_session(cameras_file, path, *, volume=None, threshold_dn: float = THRESH
         data["camera_ids"] = dict(camera_ids)
     if camera_settings:
         data["camera_settings"] = camera_settings
+    data["hand_backend"] = hand_backend
     names = {c.name for c in cameras}
     for name in data.get("camera_ids", {}):
         if name not in names:
@@ -470,6 +494,11 @@ def check_session(path) -> list:
         return [str(exc)]
     problems = []
     source = str(path)
+    if session.hand_backend == "learned":
+        from ..hand.learned import LEARNED_EXTRA, learned_available
+
+        if not learned_available():
+            problems.append(f"{source}: hand_backend: the learned backend is not installed ({LEARNED_EXTRA})")
     try:
         cameras = session.load_cameras()
     except ValueError as exc:
