@@ -32,7 +32,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args):
-    from ..hand import cut_window, search_hand_window
+    from ..hand import HandPose, cut_window, search_hand_window
     from ..sources.images import read_image
 
     image = read_image(args.image)
@@ -56,9 +56,9 @@ def run(args):
         finder = estimate if args.backend == "learned" else _estimator(args, "learned")
         box, _ = search_hand_window(image, finder)
         if box is None:
-            raise ValueError(f"{args.image}: no window of the image holds a hand; give the window "
-                             f"around it with --box xmin,ymin,xmax,ymax (px, e.g. a 480 px square "
-                             f"centred on the hand)")
+            result = {**HandPose(False).to_dict(), "box": None, "window": "searched", "backend": args.backend}
+            return result, ("no hand in the image; give the window around it with --box "
+                            "xmin,ymin,xmax,ymax (px, e.g. a 480 px square centred on the hand)")
         window, valid = cut_window(image, box)
         pose = estimate(window, valid)
         searched = True

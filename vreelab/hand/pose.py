@@ -332,13 +332,16 @@ def _filled(crop):
 
 def _palm_near(distance, anchor, weight):
     """The palm's inscribed disc near ``anchor``: chosen as the pixel (x, y) of a distance transform
-    (H, W) that maximises its distance minus ``weight`` times its distance to the anchor, then moved
+    (H, W), among those at least half its maximum, that maximises its distance minus ``weight``
+    times its distance to the anchor, then moved
     to the largest distance within that disc; its x, y and distance."""
     h, w = distance.shape
     dx2 = (np.arange(w) - anchor[0]) ** 2
     dy2 = (np.arange(h) - anchor[1]) ** 2
     score = distance - weight * np.sqrt(np.add.outer(dy2, dx2)).astype(np.float32)
-    score[distance <= 0] = -np.inf
+    # Only discs at least half the largest count: a face's or a body's disc is at most about twice
+    # a palm's (72 mm and 70 mm against 40 mm); smaller ones are fingers or threads of the segment.
+    score[distance < 0.5 * float(distance.max())] = -np.inf
     y, x = np.unravel_index(np.argmax(score), score.shape)
     # The weight only chooses the disc: its centre is the largest disc's within it (the anchor
     # would otherwise pull the palm centre towards itself).
