@@ -21,10 +21,12 @@ From the 21 landmarks:
   a fist is the normal active range of motion (American Academy of Orthopaedic Surgeons,
   "Joint Motion: Method of Measuring and Recording", 1965): fingers MCP 90, PIP 100, DIP 90
   degrees; thumb MCP 50, IP 80 degrees (0 fist, 1 straight, as the colour pipeline's openness);
-* ``fingertips``: the tips of the fingers at least half extended, farthest from the palm first;
+* ``fingertips``: the tips of the fingers at least half extended that lie outside the palm
+  circle, farthest from the palm centre first;
 * ``palm_center``: the mean of the wrist and the four finger MCP joints in the window, px;
-  ``palm_radius_px``: the distance from it to the nearest side of the palm's outline (wrist,
-  thumb CMC, the four MCPs), the landmark counterpart of the colour pipeline's inscribed circle;
+  ``palm_radius_px``: half the palm's breadth, from the distance of the index and little MCP
+  joints (:data:`MCP_SPAN_FRACTION` of the breadth), the counterpart of the colour pipeline's
+  inscribed circle (about half the palm's breadth);
 * ``opening_width_px``: the thesis' definition on these points: median distance palm centre to
   fingertip minus palm radius (0 without fingertips).
 """
@@ -51,9 +53,12 @@ FINGER_CHAINS = ((1, 2, 3, 4), (0, 5, 6, 7, 8), (0, 9, 10, 11, 12), (0, 13, 14, 
 #: 50 and IP 80 degrees; finger MCP 90, PIP 100, DIP 90 degrees).
 FIST_FLEXION_RAD = tuple(np.radians(v) for v in (50 + 80, 90 + 100 + 90, 90 + 100 + 90, 90 + 100 + 90,
                                                  90 + 100 + 90))
-#: The second region tried, a central square of this fraction of the window side (see
+#: The side of the regions tried after the whole window, a fraction of the window side (see
 #: :meth:`LearnedHandPose.landmarks`).
 CENTRE_ROI_FRACTION = 0.6
+#: The centres of the regions tried after the whole window, as offsets of the window side from the
+#: anchor: itself, then a palm's distance from the marker (0.14, rounded down) up, down, left, right.
+ROI_OFFSETS = ((0.0, 0.0), (0.0, -0.12), (0.0, 0.12), (-0.12, 0.0), (0.12, 0.0))
 #: The refined region's side over the landmarks' extent: MediaPipe's own crop around a hand is
 #: about 1.5 to 2 times its extent (its palm box scaled 2.6 times); 1.6 is within that.
 REFINE_MARGIN = 1.6
@@ -61,7 +66,9 @@ REFINE_MARGIN = 1.6
 TIP_EXTENSION = 0.5
 _TIPS = (4, 8, 12, 16, 20)
 _PALM = (0, 5, 9, 13, 17)
-_PALM_OUTLINE = (0, 1, 5, 9, 13, 17)
+#: The distance of the index and little MCP joints over the palm's breadth (assumed, as the
+#: simulator's hand: finger bases at +-3/8 of the palm's width).
+MCP_SPAN_FRACTION = 0.75
 
 _GRAPH = """
 input_stream: "image"
@@ -143,12 +150,14 @@ class LearnedHandPose:
     def __exit__(self, *exc):
         self.close()
 
-    def landmarks(self, window_bgr):
+    def landmarks(self, window_bgr, anchor_px=None):
         """The 21 landmarks of the hand in a window.
 
         Parameters
         ----------
         window_bgr : ndarray of shape (H, W, 3), uint8
+        anchor_px : array_like of shape (2,), optional
+            Where the hand is expected, px (the marker); default the window's centre.
 
         Returns
         -------
@@ -166,10 +175,15 @@ class LearnedHandPose:
             raise ValueError(f"window: expected at least 16 x 16 px, got {width} x {height}")
         rgb = np.ascontiguousarray(window_bgr[..., ::-1])
         found = None
-        # The whole window first, then its centre: the network is trained on crops a hand fills
-        # (MediaPipe's region around a detected palm); a hand 190 mm long fills 0.6 of the
-        # 440 mm marker window with a margin of about a third (HandPoseParameters.window_radius_mm).
-        for roi in ((0.5, 0.5, 1.0), (0.5, 0.5, CENTRE_ROI_FRACTION)):
+        # The whole window first, then squares of 0.6 of it at the centre and a palm's offset
+        # around it: the network is trained on crops a hand fills (MediaPipe's region around a
+        # detected palm); a hand 190 mm long fills 0.6 of the 440 mm marker window with a margin
+        # of about a third (HandPoseParameters.window_radius_mm), and its palm centre lies about
+        # 60 mm, 0.14 of the window, from the wrist marker, in a direction not known yet.
+        centre = np.array([0.5, 0.5]) if anchor_px is None else \
+            (np.asarray(anchor_px, float).reshape(2) + 0.5) / (width, height)
+        rois = [(0.5, 0.5, 1.0)] + [(*(centre + offset), CENTRE_ROI_FRACTION) for offset in ROI_OFFSETS]
+        for roi in rois:
             found = self._run(rgb, *roi)
             if found is not None:
                 break
@@ -206,13 +220,14 @@ class LearnedHandPose:
                  expected_palm_radius_px: float | None = None) -> HandPose:
         """The hand pose in one window (the arguments of :func:`~vreelab.hand.estimate_hand_pose`).
 
-        ``marker_px`` only sets the arm direction (the window is the crop); ``valid`` (nonzero
+        ``marker_px`` is where the regions the network looks at are placed around, and sets the
+        arm direction; ``valid`` (nonzero
         inside the image) rejects a hand whose palm centre lies outside the image; a palm far
         off ``expected_palm_radius_px`` (``params.palm_radius_tolerance``) is no hand.
         """
         _check_window(window_bgr)
         valid = _valid_mask(valid, window_bgr.shape)
-        image, hand = self.landmarks(window_bgr)
+        image, hand = self.landmarks(window_bgr, marker_px)
         if image is None:
             return HandPose(False)
         return pose_from_landmarks(image, hand, marker_px, valid, expected_palm_radius_px, self.params)
@@ -273,9 +288,9 @@ def pose_from_landmarks(image_px, hand_m, marker_px=None, valid=None,
         x, y = round(center[0]), round(center[1])
         if not (0 <= y < valid.shape[0] and 0 <= x < valid.shape[1]) or not valid[y, x]:
             return HandPose(False)
-    outline = image[list(_PALM_OUTLINE)]
-    radius = float(min(_distance_to_segment(center, outline[k], outline[(k + 1) % len(outline)])
-                       for k in range(len(outline))))
+    # Half the palm's breadth: the index and little MCP joints lie about 3/8 of the palm breadth
+    # either side of its midline (the simulator's hand), so their distance is 0.75 of it.
+    radius = float(np.hypot(*(image[5] - image[17]))) / (2 * MCP_SPAN_FRACTION)
     if not radius > 0:
         return HandPose(False)
     plausible = 1.0
@@ -286,7 +301,10 @@ def pose_from_landmarks(image_px, hand_m, marker_px=None, valid=None,
         plausible = float(np.exp(-0.5 * (np.log(ratio) / np.log(params.palm_radius_tolerance)) ** 2))
     extension = finger_extension(hand_m)
     tips_all = image[list(_TIPS)]
-    tips = tips_all[extension >= TIP_EXTENSION]
+    # As the colour pipeline's fingertips: fingers at least half extended whose tips lie outside
+    # the palm circle.
+    out = np.hypot(*(tips_all - center).T) > radius
+    tips = tips_all[(extension >= TIP_EXTENSION) & out]
     distances = np.hypot(*(tips - center).T) if len(tips) else np.zeros(0)
     order = np.argsort(-distances)
     tips, distances = tips[order].reshape(-1, 2), distances[order]
@@ -300,13 +318,6 @@ def pose_from_landmarks(image_px, hand_m, marker_px=None, valid=None,
     arm = arm / norm if norm > 1.0 else np.array([0.0, 1.0])
     return HandPose(True, width_px, openness, plausible, center, radius,
                     tips if len(tips) else _EMPTY_POINTS, arm, None, None, None, tips_all)
-
-
-def _distance_to_segment(p, a, b) -> float:
-    """Distance of point p (2,) to the segment a-b, px."""
-    d = b - a
-    t = float(np.clip(np.dot(p - a, d) / max(np.dot(d, d), 1e-12), 0.0, 1.0))
-    return float(np.hypot(*(p - (a + t * d))))
 
 
 class LearnedHandPoseEstimator:
