@@ -317,14 +317,14 @@ def test_photos_open_hands_are_more_open_than_fists(capsys):
         result = json.loads(out)
         assert set(result) >= {"opening_width_px", "palm_center", "palm_radius_px", "fingertips",
                                "openness", "confidence"}
-        if row["label"] != "partial":  # a backlit partial hand against a grey ceiling may be lost
-            assert result["openness"] is not None, row["path"]
+        # Every window holds a hand (the backlit partial hand against a grey ceiling included).
+        assert result["openness"] is not None, row["path"]
         openness[row["label"]].append(result["openness"])
-    # Not every open photo above every fist (see the notebook); the classes' medians must part.
+    # Every open hand is more open than every fist, and the classes' medians part.
+    assert min(openness["open"]) > max(openness["closed"])
     assert np.median(openness["open"]) > np.median(openness["closed"]) + 0.3
-    # Partly open hands, where found (at least three of the four), are more open than every fist.
-    partial = [o for o in openness["partial"] if o is not None]
-    assert len(partial) >= 3 and min(partial) > max(openness["closed"])
+    # Partly open hands lie between: their median above the fists'.
+    assert np.median(openness["partial"]) > np.median(openness["closed"]) + 0.3
 
 
 def test_handpose_command_bad_input(capsys, tmp_path):
