@@ -22,10 +22,17 @@ wide), it prints, measured round-robin in one run:
   real time: 30 fps frames of both hands for ``--seconds`` (default 600, the
   thesis' 10 minutes), latency from each frame's capture time, 50th and 99th
   percentile overall and per minute (it must not grow), frames processed and
-  dropped.
+  dropped;
+* the two backends side by side (the colour pipeline and the learned hand-landmark network,
+  as ``handpose --box`` runs them): AUC of openness, open against closed, "no hand" count and
+  finger-count error on the shipped photos; AUC and "no hand" rate per skin tone and per
+  simulated confuser (:func:`vreelab.experiments.confuser_study`); ms per window of each on
+  the same windows, measured round-robin in one run, and their ratio (``--backends-only``:
+  this part alone; the learned part needs the extra, ``pip install -e .[learned]``).
 
 Usage: ``python evaluation/bench_handpose.py [--repeats N] [--seconds S] [--against DIR]
-[--rounds R]``; ``VREELAB_QUICK=1`` runs fewer repeats and a 10 s session.
+[--rounds R] [--backends-only] [--windows-per-case N]``; ``VREELAB_QUICK=1`` runs fewer
+repeats, fewer simulated windows and a 10 s session.
 """
 
 from __future__ import annotations
@@ -211,6 +218,80 @@ def live_session(cameras, motions, seconds, fps=30.0):
     return {side: (np.array(r, float).reshape(-1, 3), workers[side], start) for side, r in results.items()}
 
 
+def backend_estimators():
+    """The backends as ``estimate(window, valid=None)``, the learned one when its extra is installed."""
+    from vreelab.hand import LearnedHandPose, estimate_window_pose, learned_available
+
+    estimators = {"colour": lambda window, valid=None: estimate_window_pose(window, valid)}
+    if learned_available():
+        network = LearnedHandPose()
+        estimators["learned"] = lambda window, valid=None: network.estimate(window, valid=valid)
+    return estimators
+
+
+def _one_argument(estimate):
+    """``estimate(window)`` of an ``estimate(window, valid)``."""
+    return lambda window: estimate(window)
+
+
+def backends_side_by_side(n_windows, repeats, tones=(1, 3, 5, 7, 10)):
+    """Accuracy and speed of the backends on the same windows; prints them and returns the tables.
+
+    Returns
+    -------
+    dict
+        ``photos`` (:func:`vreelab.experiments.photo_backend_summary`), ``simulated`` (per method, kind
+        and tone: :func:`vreelab.experiments.confuser_study`), ``ms`` (method -> ms per window:
+        ``photos``, ``simulated``), ``ratio`` (learned over colour, per set of windows; when both run).
+    """
+    from vreelab.datasets import hand_photos, photo_window
+    from vreelab.experiments import confuser_study, confuser_windows, photo_backend_summary, photo_backends
+    from vreelab.hand import cut_window
+    from vreelab.sources.images import read_image
+
+    estimators = backend_estimators()
+    photos = photo_backend_summary(photo_backends(estimators))
+    print("backends side by side (handpose --box: fixed 480 px windows on the photos; windows centred on "
+          "the simulated hand)")
+    print("  shipped photos (12: 4 open, 4 partial, 4 closed):")
+    for row in photos.itertuples(index=False):
+        print(f"    {row.method:8s} AUC open/closed {row.auc:.3f}, no hand {row.no_hand} of {row.photos}, "
+              f"finger count error (median) {row.finger_count_error:.1f}, openness median closed "
+              f"{row[5]:.2f} / partial {row[6]:.2f} / open {row[7]:.2f}")
+    simulated = confuser_study({name: _one_argument(f) for name, f in estimators.items()}, tones=tones,
+                               n=n_windows)
+    print(f"  simulated windows ({n_windows} per tone and confuser, half open >= 0.7, half closed <= 0.3):")
+    for by in ("kind", "tone"):
+        table = simulated.groupby(["method", by])[["auc", "no_hand"]].mean().unstack(by)
+        for method in table.index:
+            parts = [f"{key} {table.loc[method, ('auc', key)]:.2f}/{table.loc[method, ('no_hand', key)]:.2f}"
+                     for key in table.columns.levels[1]]
+            print(f"    {method:8s} by {by} (AUC/no-hand rate): " + ", ".join(parts))
+    for method, part in simulated.groupby("method", sort=False):
+        error = part["width_error_px"].median()
+        print(f"    {method:8s} all: AUC {part['auc'].mean():.3f}, no-hand rate "
+              f"{part['no_hand'].mean():.3f}, opening-width error (median) {error:.1f} px")
+    # Speed: the same windows through every backend, round-robin (CPU time of this process).
+    photo_windows = [cut_window(read_image(p["path"]), photo_window(p["box"], 480)) for p in hand_photos()]
+    sim_windows = [(w["image"], None) for w in confuser_windows("face", 5, max(4, n_windows))]
+    ms = {}
+    for label, windows in (("photos", photo_windows), ("simulated", sim_windows)):
+        for name, value in time_methods(estimators, windows, repeats).items():
+            ms.setdefault(name, {})[label] = value
+    ratio = {}
+    print(f"  ms per window (CPU time, median of {repeats} round-robin repeats, OpenCV threads "
+          f"{cv2.getNumThreads()}):")
+    for label in ("photos", "simulated"):
+        text = ", ".join(f"{name} {ms[name][label]:.1f}" for name in ms)
+        if "learned" in ms:
+            ratio[label] = ms["learned"][label] / ms["colour"][label]
+            text += f"; learned / colour = {ratio[label]:.2f}x"
+        print(f"    {label:9s} {text}")
+    if "learned" not in estimators:
+        print("  the learned backend is not installed (pip install -e .[learned]): colour only")
+    return {"photos": photos, "simulated": simulated, "ms": ms, "ratio": ratio}
+
+
 def main(argv=None):
     quick = os.environ.get("VREELAB_QUICK") == "1"
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -223,8 +304,14 @@ def main(argv=None):
     parser.add_argument("--rounds", type=int, default=2 if quick else 3,
                         help="alternating rounds of --against (default 3; quick 2)")
     parser.add_argument("--timing-json", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--backends-only", action="store_true",
+                        help="only the backends side by side (accuracy and ms per window)")
+    parser.add_argument("--windows-per-case", type=int, default=4 if quick else 20,
+                        help="simulated windows per skin tone and confuser (default 20; quick 4)")
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
+    if args.backends_only:
+        return backends_side_by_side(args.windows_per_case, args.repeats)
     cameras = {c.camera.name.split("-")[0]: c.camera for c in build_cameras(seed=0) if c.camera.role == "rgb"}
     motions = {side: hand_at_distance(cameras[side], side, tone=5) for side in ("left", "right")}
     if args.timing_json:
@@ -271,6 +358,7 @@ def main(argv=None):
             part = latency_ms[minutes == minute]
             print(f"    minute {int(minute) + 1}: p50 {np.percentile(part, 50):.1f} ms, "
                   f"p99 {np.percentile(part, 99):.1f} ms ({len(part)} results)")
+    return backends_side_by_side(args.windows_per_case, args.repeats)
 
 
 if __name__ == "__main__":

@@ -68,3 +68,17 @@ def test_live_benchmark_runs_the_whole_loop_both_ways():
     # Every datagram a run sent reached its receiver.
     assert (streams.sent == streams.received).all() and (streams.lost == 0).all()
     assert {"optical", "orientation", "blobs", "kalman"} <= set(result["stages"].stage)
+
+
+def test_handpose_bench_puts_both_backends_side_by_side(capsys):
+    bench = load_script("bench_handpose")
+    result = bench.main(["--backends-only", "--windows-per-case", "2", "--repeats", "1"])
+    out = capsys.readouterr().out
+    assert "learned / colour" in out
+    photos = result["photos"].set_index("method")
+    assert list(photos.index) == ["colour", "learned"] and set(photos["photos"]) == {12}
+    # The shipped photos: every open hand above every fist with both backends, no window without a hand.
+    assert np.all(photos["auc"] == 1.0) and np.all(photos["no_hand"] == 0)
+    simulated = result["simulated"]
+    assert set(simulated["method"]) == {"colour", "learned"} and simulated["auc"].between(0, 1).all()
+    assert set(result["ratio"]) == {"photos", "simulated"} and all(r > 0 for r in result["ratio"].values())

@@ -24,8 +24,8 @@ from ..hand import (
     calibration_disc,
     cut_window,
     estimate_hand_pose,
+    estimate_window_pose,
     hand_window,
-    seed_skin_model,
 )
 from ..sim.hand import CONFUSERS, HandMotion, HandRenderer
 from ..sim.params import SimParameters
@@ -215,7 +215,8 @@ def skin_tone_study(tones=range(1, 11), seconds: float = 4.0, fps: float = 6.0, 
 
 def photo_study(window_px: int = 480) -> tuple[pd.DataFrame, list]:
     """The labelled real hand photos (``data/hands``), each in a fixed window around its box,
-    with a skin model learned from the window and with the fixed thresholds.
+    with a skin model learned from the window (:func:`vreelab.hand.estimate_window_pose`, as
+    ``handpose --box``) and with the fixed thresholds.
 
     Parameters
     ----------
@@ -234,7 +235,7 @@ def photo_study(window_px: int = 480) -> tuple[pd.DataFrame, list]:
     rows, results = [], []
     for photo in hand_photos():
         window, valid = cut_window(read_image(photo["path"]), photo_window(photo["box"], window_px))
-        learned = estimate_hand_pose(window, seed_skin_model(window, prior=SkinThresholds()), valid=valid)
+        learned = estimate_window_pose(window, valid)
         fixed = estimate_hand_pose(window, SkinThresholds(), valid=valid)
         results.append((photo, window, learned))
         rows.append({"photo": photo["path"].name, "class": photo["label"], "fingers": photo["fingers"],
