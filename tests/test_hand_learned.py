@@ -207,3 +207,18 @@ def test_live_stage_with_the_learned_backend():
     assert openness[1] > openness[0] + 0.3, openness
     with pytest.raises(ValueError, match="hand_backend"):
         InlineHandPose([camera], backend="neural")
+
+
+def test_hand_session_runs_both_backends_on_the_same_frames():
+    from vreelab.experiments import hand_session
+
+    run = hand_session({"colour": hand_estimator("colour"), "learned": hand_estimator("learned")},
+                       seconds=2.0, fps=2.0, tone=6)
+    learned = run["learned"]
+    assert learned["found"].mean() >= 0.75 and np.all(np.isnan(learned["iou"][learned["found"]]))
+    assert np.all(run["colour"]["iou"] > 0.5)
+    # Both follow the hand: the open frames (truth >= 0.5) are read more open than the closed ones.
+    open_frames = run["truth"]["openness"] >= 0.5
+    for name in ("colour", "learned"):
+        o = run[name]["openness"]
+        assert np.nanmean(o[open_frames]) > np.nanmean(o[~open_frames]), name

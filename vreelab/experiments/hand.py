@@ -59,7 +59,8 @@ def hand_session(estimators: dict, seconds: float = 4.0, fps: float = 30.0, tone
     dict
         ``t`` (N,) s; ``truth``: ``opening_width_px``, ``openness``, ``palm_radius_px`` (N,);
         per estimator name: ``opening_width_px``, ``openness``, ``confidence``, ``fingertips``
-        (count), ``found`` (bool), ``iou`` (segmentation against the truth mask) (N,).
+        (count), ``found`` (bool), ``iou`` (segmentation against the truth mask; NaN for a backend
+        that gives no segment) (N,).
     """
     params = params or SimParameters()
     if not 1 <= int(tone) <= len(params.hand.skin_tones_srgb):
@@ -91,6 +92,8 @@ def hand_session(estimators: dict, seconds: float = 4.0, fps: float = 30.0, tone
             row["fingertips"][i] = len(pose.fingertips)
             row["opening_width_px"][i] = pose.opening_width_px
             row["openness"][i] = pose.openness
+            if pose.found and pose.mask is None:
+                continue  # a backend without a segment (the learned one): no IoU
             found = pose.mask > 0 if pose.found else np.zeros_like(true.mask)
             row["iou"][i] = np.sum(found & true.mask) / max(1, np.sum(found | true.mask))
     return {"t": times, "truth": truth, **out}

@@ -28,7 +28,10 @@ From the 21 landmarks:
   joints (:data:`MCP_SPAN_FRACTION` of the breadth), the counterpart of the colour pipeline's
   inscribed circle (about half the palm's breadth);
 * ``opening_width_px``: the thesis' definition on these points: median distance palm centre to
-  fingertip minus palm radius (0 without fingertips).
+  fingertip minus palm radius (0 without fingertips);
+* ``confidence``: the palm size's plausibility against the expected palm radius, as in the colour
+  pipeline (1 without one): the network's own hand-presence score only gates the landmarks
+  (at 0.5) inside its graph and is not given out.
 """
 
 from __future__ import annotations
