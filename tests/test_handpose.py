@@ -162,15 +162,22 @@ def test_segment_over_the_whole_circle_learns_the_rim_as_background():
 def test_segment_that_stays_over_the_circle_is_no_hand():
     # Skin colour all around the circle's rim (nothing to learn there as background): the
     # segment runs round the window, no hand; without the rule its endpoints become fingertips.
-    image, _, _ = synthetic_hand(size=241)
+    # With the marker (the live loop's window) the rule judges the whole segment.
+    image, marker, ends = synthetic_hand(size=241)
     cv2.circle(image, (120, 120), 116, SKIN_BGR, 12)
     image = np.clip(image + np.random.default_rng(1).normal(0, 1.5, image.shape), 0, 255).astype(np.uint8)
     model = seed_skin_model(image, (120, 130), 20)
-    assert estimate_hand_pose(image, model, params=HandPoseParameters(max_edge_fraction=1.0)).found
-    pose = estimate_hand_pose(image, model)
+    assert estimate_hand_pose(image, model, marker, params=HandPoseParameters(max_edge_fraction=1.0)).found
+    pose = estimate_hand_pose(image, model, marker)
     assert not pose.found and np.isnan(pose.openness)
     # The fixed thresholds keep the thesis' rule set.
-    assert estimate_hand_pose(image, SkinThresholds()).found
+    assert estimate_hand_pose(image, SkinThresholds(), marker).found
+    # A window centred on the hand (a photo's): the ring lies beyond the hand's reach of its palm
+    # and is cut off before the rule judges what is left, the hand itself.
+    centred = estimate_hand_pose(image, model)
+    assert centred.found and len(centred.fingertips) == 5
+    error = np.linalg.norm(centred.fingertips[:, None] - ends[None], axis=-1).min(axis=0)
+    assert np.all(error < 8), error
 
 
 def test_window_at_the_image_border():
@@ -649,7 +656,11 @@ def test_stripe_through_the_window_is_no_hand():
     image = np.clip(image + np.random.default_rng(4).normal(0, 1.5, image.shape), 0, 255).astype(np.uint8)
     model = seed_skin_model(image, (120, 120), 15)
     for skin in (SkinThresholds(), model):
-        assert not estimate_hand_pose(image, skin).found, type(skin).__name__
+        assert not estimate_hand_pose(image, skin, marker_px=(120, 120)).found, type(skin).__name__
+        # A window centred on it as on a hand (a photo's, no marker): what is within a hand's
+        # reach of the centre is judged, a closed hand without fingers.
+        pose = estimate_hand_pose(image, skin)
+        assert pose.found and pose.openness == 0.0 and len(pose.fingertips) == 0, type(skin).__name__
     # The hand with its arm leaving the circle once is still found.
     hand, marker, _ = synthetic_hand()
     assert estimate_hand_pose(hand, marker_px=marker).found

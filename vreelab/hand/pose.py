@@ -127,7 +127,10 @@ def estimate_hand_pose(window_bgr: np.ndarray, skin=None, marker_px=None, valid=
         At most ``params.fingers`` fingertips (the farthest). No hand when the segment
         covers much of the edge of the circle's part inside the image (with a skin model),
         passes through the circle (leaves it in two places along a straight run), or its
-        palm is too small or too large for the circle's part inside the image.
+        palm is too small or too large for the circle's part inside the image. Without a
+        marker (a window centred on the hand) the first two are judged on the part of the
+        segment within the hand's reach of its palm (``params.reach_fraction``): a face, an arm
+        or a wall joined to the hand is cut off first.
 
     Raises
     ------
@@ -167,6 +170,9 @@ def estimate_hand_pose(window_bgr: np.ndarray, skin=None, marker_px=None, valid=
     side = _valid_side(valid, side)
     min_radius = params.min_palm_radius_fraction * side
     component = hand_component(mask, anchor, np.pi * min_radius ** 2)
+    # A window centred on the hand (no marker): what is joined to the hand is cut off beyond its
+    # reach first, and the rules on the circle's edge judge what is left.
+    centred = marker_px is None and params.palm_anchor_weight > 0 and params.reach_fraction > 0
     if (component is not None and isinstance(skin, SkinModel)
             and _edge_fraction(component, valid) > params.max_edge_fraction):
         # The model also accepts the background that surrounds the hand: the circle's rim
@@ -175,9 +181,10 @@ def estimate_hand_pose(window_bgr: np.ndarray, skin=None, marker_px=None, valid=
         if retry is not skin:
             raw, mask = segment_skin(ycrcb, retry, valid, params)
             component = hand_component(mask, anchor, np.pi * min_radius ** 2)
-        if component is not None and _edge_fraction(component, valid) > params.max_edge_fraction:
+        if (not centred and component is not None
+                and _edge_fraction(component, valid) > params.max_edge_fraction):
             return HandPose(False, skin=raw, mask=component)
-    if component is not None and _passes_through(component, valid):
+    if not centred and component is not None and _passes_through(component, valid):
         # Only the forearm leaves the circle: a segment that leaves it in two separate places
         # along a straight run is an arm passing through or a skin-coloured stripe, no hand.
         return HandPose(False, skin=raw, mask=component)
@@ -203,6 +210,9 @@ def estimate_hand_pose(window_bgr: np.ndarray, skin=None, marker_px=None, valid=
         crop, distance = _within_reach(crop, distance, (px, py), params.reach_fraction * radius)
         component = np.zeros_like(component)
         component[by:by + bh, bx:bx + bw] = crop[1:-1, 1:-1]
+    if centred and (_edge_fraction(component, valid) > params.max_edge_fraction
+                    or _passes_through(component, valid)):
+        return HandPose(False, skin=raw, mask=component)
     px, py = px + bx - 1, py + by - 1
     center = np.array([px, py], float)
     plausible = 1.0
