@@ -88,11 +88,11 @@ def test_colour_pipeline_separates_open_from_closed_hands_among_confusers():
     # (AUC 0.9, at most 1 in 12 windows without a hand) on the simulated ones.
     table = confuser_study({"colour": estimate_window_pose}, tones=(1, 5, 10), n=8, seed=1)
     by_kind = table.groupby("kind")[["auc", "no_hand"]].mean()
-    # Measured here: AUC 0.86 over all, 1.0 without confusers and with a face beside the hand,
-    # 0.64 with a bare arm behind a dark hand (the weakest case); see notebook 03.
-    assert table["auc"].mean() >= 0.85, table
-    assert by_kind.loc[["none", "face"], "auc"].min() >= 0.9, by_kind
-    assert table["no_hand"].mean() <= 0.1, table
+    # Measured here: AUC 0.93 over all (0.95 without confusers, 1.0 with a face beside the hand,
+    # 0.82 on the plywood wall, the weakest case), 1 window in 30 without a hand; see notebook 03.
+    assert table["auc"].mean() >= 0.9, table
+    assert by_kind.loc[["none", "face", "body"], "auc"].min() >= 0.9, by_kind
+    assert table["no_hand"].mean() <= 1 / 12, table
     # A closed hand is read with at most two fingertips (no fist with five).
     assert table["closed_fingertips"].max() <= 2, table
 
