@@ -113,10 +113,10 @@ def estimate_window_pose(window_bgr, valid=None, fixed_thresholds: bool = False,
                          params: HandPoseParameters | None = None, marker_px=None) -> HandPose:
     """The colour pipeline on one window without a session (a photo, ``handpose --box``).
 
-    The skin colour is learned from a disc at the window's centre (where the hand is: the
-    window is centred on it), restricted to the pixels the fixed thresholds accept when they
-    are a third of it or more (:func:`~vreelab.hand.seed_skin_model`); a disc with nothing to
-    learn from (black) falls back to the fixed thresholds.
+    The skin colour is learned from what the window's centre holds and its rim does not
+    (:func:`window_skin_model`: the window is centred on the hand); the palm is the disc near
+    the window's centre and the rules of :func:`~vreelab.hand.estimate_hand_pose` without a
+    marker apply.
 
     Parameters
     ----------
@@ -171,8 +171,11 @@ def search_hand_window(image_bgr, estimate, side_px: int | None = None, stride_f
 
     Square windows of ``side_px`` on a grid (a quarter of the side apart) are estimated; the
     window kept is the one whose hand is the most confident (ties: the palm nearest its window's
-    centre), then centred again on that hand's segment (or palm) and estimated once more, as a
-    labelled box's window would be.
+    centre), then centred again on that hand's segment (or, for a backend without a segment, its
+    palm) and estimated once more, as a labelled box's window would be. With the learned
+    backend's network as ``estimate`` it finds the hand of 11 of the 12 shipped photos; with
+    the colour pipeline only 5 (a face or a wall looks as confident), so ``handpose`` uses the
+    network for the search.
 
     Parameters
     ----------
