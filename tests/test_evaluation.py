@@ -91,3 +91,17 @@ def test_blob_benchmark_measures_the_adaptive_threshold_beside_the_fixed_one(cap
             "detect_blobs, full frame, mask, adaptive"} <= set(figures["median_s"])
     assert np.isfinite(figures["ratios"]["adaptive / fixed"]) and figures["ratios"]["adaptive / fixed"] > 0
     assert "adaptive / fixed threshold" in out and "peak test 229.5 DN" in out
+
+
+def test_handpose_bench_puts_both_backends_side_by_side(capsys):
+    bench = load_script("bench_handpose")
+    result = bench.main(["--backends-only", "--windows-per-case", "2", "--repeats", "1"])
+    out = capsys.readouterr().out
+    assert "learned / colour" in out
+    photos = result["photos"].set_index("method")
+    assert list(photos.index) == ["colour", "learned"] and set(photos["photos"]) == {12}
+    # The shipped photos: every open hand above every fist with both backends, no window without a hand.
+    assert np.all(photos["auc"] == 1.0) and np.all(photos["no_hand"] == 0)
+    simulated = result["simulated"]
+    assert set(simulated["method"]) == {"colour", "learned"} and simulated["auc"].between(0, 1).all()
+    assert set(result["ratio"]) == {"photos", "simulated"} and all(r > 0 for r in result["ratio"].values())
