@@ -6,6 +6,7 @@ import threading
 import time
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from vreelab.conventions import LIMBS
@@ -142,6 +143,34 @@ def test_replay_from_stored_frames(tmp_path):
     replay = tmp_path / "replay"
     track(str(folder), seconds=None, lockstep=True, base_port=find_free_base(), record=replay)
     assert (folder / "outputs.csv").read_bytes() == (replay / "outputs.csv").read_bytes()
+
+
+def test_the_sessions_hand_backend_and_threshold_reach_the_stages_and_the_replay(tmp_path):
+    """The session's hand backend runs the hand stage (a replay runs it again from the recording) and
+    its fixed threshold replaces the adaptive one; the default session adapts."""
+    import json
+
+    from vreelab.live import Session
+
+    runs = {}
+    for backend in ("colour", "learned"):
+        folder = tmp_path / backend
+        session = Session("<simulator>", threshold_dn=64.0, hand_backend=backend)
+        track("sim", seconds=0.8, lockstep=True, seed=5, base_port=find_free_base(), record=folder,
+              session=session)
+        live = json.loads((folder / "recording.json").read_text())["live"]
+        assert live["hand_backend"] == backend and live["threshold_dn"] == 64.0
+        outputs = pd.read_csv(folder / "outputs.csv")
+        runs[backend] = outputs[outputs.stream.str.startswith("hand/")].datagram.tolist()
+        assert runs[backend]
+    # The two backends' estimates differ, and the replay of the learned run gives the learned ones.
+    assert runs["colour"] != runs["learned"]
+    replay = tmp_path / "replay"
+    track(str(tmp_path / "learned"), seconds=None, lockstep=True, base_port=find_free_base(), record=replay)
+    assert (tmp_path / "learned" / "outputs.csv").read_bytes() == (replay / "outputs.csv").read_bytes()
+    default = tmp_path / "default"
+    track("sim", seconds=0.3, lockstep=True, seed=5, base_port=find_free_base(), record=default)
+    assert json.loads((default / "recording.json").read_text())["live"]["threshold_dn"] is None
 
 
 # --- parts -----------------------------------------------------------------------------------------

@@ -21,7 +21,6 @@ from vreelab.live.session import (
     save_session,
     session_from_dict,
 )
-from vreelab.optical import THRESHOLD_DN
 from vreelab.sources import SimulatedWall
 
 SEED = 0
@@ -90,7 +89,7 @@ def test_round_trip(tmp_path, cams_file):
 def test_defaults_and_new_session(tmp_path, cams_file, wall):
     session = new_session(cams_file, tmp_path / "s.json")
     assert session.tracker_ids == DEFAULT_TRACKER_IDS == {limb: k + 1 for k, limb in enumerate(LIMBS)}
-    assert session.threshold_dn == THRESHOLD_DN
+    assert session.threshold_dn is None  # the adaptive threshold
     # The default volume is that of the file's IR cameras (the RGB cameras do not triangulate).
     from vreelab.optical import tracking_volume
 
@@ -302,7 +301,7 @@ def test_cli_bad_input_exits_2_naming_the_field(capsys, tmp_path, cams_file):
     path.write_text(json.dumps({**BASE, "threshold_dn": -1}))
     code, out, err = run(capsys, "session", "show", path)
     assert code == 2 and err.strip() == (f"vreelab: error: {path}: threshold_dn: expected a grey level "
-                                         f"between 0 and 255, DN, got -1")
+                                         f"between 0 and 255, DN, or null, got -1")
     path.write_text(json.dumps({**BASE, "magcal": {"2": "none.json"}}))
     code, out, err = run(capsys, "session", "check", path, "--json")
     assert code == 2 and len(err.strip().splitlines()) == 1 and "magcal.2" in err

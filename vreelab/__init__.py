@@ -6,7 +6,7 @@ them; each subpackage holds one module per pipeline stage:
 ``camera``       the camera model, triangulation, sensor timing, camera and mask files
 ``calibration``  boards, intrinsics, stereo and rig poses, wall-board extrinsics (4.3.2, 5.1.1)
 ``optical``      masks, blobs, correspondence, allocation, Kalman filter, trackers (4.3.3, 5.2.1)
-``hand``         hand window, skin models, palm, fingertips, opening width (4.4, 5.2.2)
+``hand``         hand window, skin models, palm, fingertips, opening width (4.4, 5.2.2), learned backend
 ``inertial``     Mahony and the gated complementary filter, magnetometer calibration, alignment (5.2.3)
 ``net``          the wire protocol, transmitters, the receiver and its statistics, a lossy relay (5.3)
 ``sources``      frames and samples: image files, IMU files, recordings, the simulated wall
@@ -40,9 +40,11 @@ _NAMES = {
     "detect_blobs": "optical", "Blobs": "optical", "correspond": "optical", "roi_mask": "optical",
     "interference_mask": "optical", "apply_mask": "optical", "LimbAllocator": "optical",
     "SingleMarkerAllocator": "optical", "MarkerFilter": "optical", "PairedTracker": "optical",
-    "AsyncTracker": "optical", "TrackerParameters": "optical",
+    "AsyncTracker": "optical", "TrackerParameters": "optical", "adaptive_threshold": "optical",
+    "default_volume": "optical",
     "HandPoseEstimator": "hand", "HandPoseParameters": "hand", "HandPose": "hand",
     "estimate_hand_pose": "hand", "hand_window": "hand", "segment_skin": "hand", "SkinModel": "hand",
+    "LearnedHandPoseEstimator": "hand",
     "MahonyFilter": "inertial", "ComplementaryFilter": "inertial", "fit_magnetometer": "inertial",
     "MagCalibration": "inertial", "Alignment": "inertial",
     "encode": "net", "decode": "net",

@@ -53,7 +53,6 @@ def add_parser(subparsers) -> None:
 def run_new(args):
     from ..camera import save_cameras
     from ..live.session import new_session
-    from ..optical import THRESHOLD_DN
 
     if args.file.exists() and args.file.is_dir():
         raise ValueError(f"{args.file}: is a folder, not a session file")
@@ -69,7 +68,7 @@ def run_new(args):
         cameras_file = args.cameras
     magcal = dict(args.magcal or [])
     session = new_session(cameras_file, args.file, volume=args.volume,
-                          threshold_dn=THRESHOLD_DN if args.threshold is None else args.threshold,
+                          threshold_dn=args.threshold,
                           magcal=magcal, alignment=args.alignment)
     result = _summary(session)
     result["written"] = str(args.file)
@@ -127,7 +126,9 @@ def _text(result) -> str:
                                    ", ".join(f"{a} {lo:g}..{hi:g}" for a, (lo, hi) in zip("xyz", volume,
                                                                                           strict=True))
                                    + " mm"))
-    lines.append(f"  threshold {data['threshold_dn']:g} DN")
+    threshold = data["threshold_dn"]
+    lines.append("  threshold " + ("adaptive (each frame's background, noise and brightest spot)"
+                                   if threshold is None else f"{threshold:g} DN"))
     masks = data["masks"]
     lines.append("  masks     " + (", ".join(f"{name}: {'+'.join(entry)}" for name, entry in masks.items())
                                    or "none stored (whole image, no interference filter until calibrated)"))

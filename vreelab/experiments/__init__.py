@@ -9,13 +9,15 @@ of the thesis' evaluation (Ch. 6):
 * :mod:`~vreelab.experiments.optical`: interference masks (5.2.1), the resting marker's
   accuracy and precision (6.2.1, 6.2.2, Fig. 6.3), tracking a simulated scene against the
   truth and the rotating platform with unsynchronised cameras (6.1, Fig. 6.5), the real IR
-  frame sets located;
+  frame sets located on the defaults, a simulated class of real-like frames with clutter and an
+  independent four-camera wall, one moment of a recording located;
 * :mod:`~vreelab.experiments.ir_noise`: the simulator's background and marker-spot parameters
   fitted to the real IR webcam frames (the provenance of :mod:`vreelab.sim.render`'s noise);
-* :mod:`~vreelab.experiments.hand`: the hand-pose sessions, skin tones and real photos (5.2.2,
-  6.5, Ch. 7);
+* :mod:`~vreelab.experiments.hand`: the hand-pose sessions, skin tones, skin-coloured
+  confusers and real photos, both backends (5.2.2, 6.5, Ch. 7);
 * :mod:`~vreelab.experiments.orientation`: the orientation filters on BROAD and on the simulated
-  resting and rotating trackers, the magnetometer fit (5.2.3, 6.2.3, Fig. 6.8-6.10, 3.9);
+  resting and rotating trackers, hard translations beyond the accelerometer's range, the
+  magnetometer fit (5.2.3, 6.2.3, Fig. 6.8-6.10, 3.9);
 * :mod:`~vreelab.experiments.network`: packet loss, reordering and latency of the UDP streams on
   loopback and through a lossy relay (6.4.2, 5.2.1, 6.3.2).
 """
@@ -122,14 +124,23 @@ from .optical import (
     THESIS_RESTING_3D_MM,
     THESIS_RESTING_HALF_RANGE_MM,
     TRACKERS,
+    camera_names_in_path,
+    clutter_conditions,
+    clutter_sweep,
     delivery_intervals,
+    independent_scene,
     interference_masks,
     locate_real_frames,
     located_points_table,
+    match_points,
     measured_path,
     noise_sensitivity,
     noise_variants,
+    peak_fraction_options,
+    peak_fraction_sweep,
     platform_table,
+    recording_frame_set,
+    recording_truth,
     resting_error_propagation,
     resting_marker,
     resting_positions,
@@ -148,6 +159,9 @@ from .orientation import (
     broad_rest_segments,
     broad_table,
     estimate_orientations,
+    hard_translation_run,
+    hard_translation_study,
+    leave_out_large,
     magnetometer_table,
     orientation_figures,
     orientation_on_scene,
@@ -199,7 +213,10 @@ __all__ = [
     "broad_table",
     "calibration_study",
     "calibration_window",
+    "camera_names_in_path",
     "censor_sensitivity",
+    "clutter_conditions",
+    "clutter_sweep",
     "compare_gray_rules",
     "confuser_study",
     "confuser_windows",
@@ -216,10 +233,14 @@ __all__ = [
     "hand_session",
     "hand_session_table",
     "hand_windows",
+    "hard_translation_run",
+    "hard_translation_study",
+    "independent_scene",
     "interference_masks",
     "intrinsics_row",
     "jpeg_block_mask",
     "latency_table",
+    "leave_out_large",
     "level_fractions",
     "link_totals",
     "load_real_frames",
@@ -227,6 +248,7 @@ __all__ = [
     "located_points_table",
     "loss_over_time",
     "magnetometer_table",
+    "match_points",
     "measured_path",
     "message_fields",
     "netem_status",
@@ -239,6 +261,8 @@ __all__ = [
     "orientation_figures",
     "orientation_on_scene",
     "overlay_mask",
+    "peak_fraction_options",
+    "peak_fraction_sweep",
     "photo_backend_summary",
     "photo_backends",
     "photo_separation",
@@ -248,6 +272,8 @@ __all__ = [
     "quantized_normal_log_probability",
     "radial_profile",
     "read_reference",
+    "recording_frame_set",
+    "recording_truth",
     "reduce_to_gray",
     "relay_table",
     "relay_truth",

@@ -115,8 +115,10 @@ def calibration_stage(session, cameras, board_frames=None, empty_frames=None, re
     board_frames = _by_camera(board_frames)
     empty_frames = dict(empty_frames or {})
     new_rois = dict(rois or {})
-    # The interference threshold keeps its ratio to the blob threshold (see the constant).
-    threshold = session.threshold_dn * INTERFERENCE_THRESHOLD_DN / THRESHOLD_DN
+    # The interference threshold keeps its ratio to a fixed blob threshold (see the constant); with
+    # the adaptive one, the constant itself.
+    threshold = INTERFERENCE_THRESHOLD_DN if session.threshold_dn is None else \
+        session.threshold_dn * INTERFERENCE_THRESHOLD_DN / THRESHOLD_DN
     steps, kept, masks, computed_rois, computed_interference, left_out = {}, [], {}, {}, {}, []
     for camera in cameras:
         name = camera.name

@@ -14,8 +14,9 @@ are still read) gathers these:
   valid while the cameras stay put, the interference filter is recorded again whenever the
   lighting changes; the tracker uses their combination (:func:`vreelab.optical.combine_masks`);
 * ``volume_mm``: the tracking volume, x, y, z (min, max), mm, or null for the default
-  (:func:`vreelab.optical.tracking_volume` of the calibrated cameras);
-* ``threshold_dn``: the blob threshold (:data:`vreelab.optical.THRESHOLD_DN` by default);
+  (:func:`vreelab.optical.default_volume` of the calibrated cameras);
+* ``threshold_dn``: the blob threshold, DN, or null (the default) for the detector's own, which
+  adapts to each frame (:func:`vreelab.optical.adaptive_threshold`);
 * ``tracker_ids``: limb -> tracker ID 1-4 (default the wire protocol's order,
   :data:`vreelab.conventions.LIMBS`);
 * ``magcal``: tracker ID -> magnetometer calibration (:func:`vreelab.inertial.mag_calibration_from_json`),
@@ -48,7 +49,7 @@ import numpy as np
 from ..camera import load_cameras, load_mask, mask_for_camera
 from ..conventions import LIMBS
 from ..inertial import alignment_from_json, mag_calibration_from_json
-from ..optical import THRESHOLD_DN, check_volume, roi_mask, tracking_volume
+from ..optical import check_volume, default_volume, roi_mask
 
 SESSION_VERSION = 2
 #: The versions read: 1 is 2 without ``hand_backend``.
@@ -85,10 +86,10 @@ class Session:
     interference : dict of str -> str
         Camera name -> interference mask PNG.
     volume_mm : tuple of three (min, max) pairs, or None
-        The tracking volume, world mm; None: :func:`vreelab.optical.tracking_volume` of the
+        The tracking volume, world mm; None: :func:`vreelab.optical.default_volume` of the
         calibrated cameras.
-    threshold_dn : float
-        Blob threshold, DN.
+    threshold_dn : float or None
+        Blob threshold, DN; None: the detector's threshold, adapted to each frame.
     tracker_ids : dict of str -> int
         Limb -> tracker ID, all four limbs, IDs 1-4 once each.
     magcal : dict of int -> str or dict
@@ -108,7 +109,7 @@ class Session:
     rois: dict = field(default_factory=dict)
     interference: dict = field(default_factory=dict)
     volume_mm: tuple | None = None
-    threshold_dn: float = float(THRESHOLD_DN)
+    threshold_dn: float | None = None
     tracker_ids: dict = field(default_factory=lambda: dict(DEFAULT_TRACKER_IDS))
     magcal: dict = field(default_factory=dict)
     alignment: str | dict | None = None
@@ -187,7 +188,7 @@ class Session:
         """The stored volume, or the default one of the calibrated IR ``cameras``."""
         if self.volume_mm is not None:
             return self.volume_mm
-        return tracking_volume([c for c in cameras if c.role == "ir"])
+        return default_volume([c for c in cameras if c.role == "ir"])
 
     def to_dict(self) -> dict:
         """The session file's JSON object (paths as written)."""
@@ -302,9 +303,9 @@ def session_from_dict(data, source=None) -> Session:
             fail("volume_mm", "expected three (min, max) pairs of numbers, mm, for x, y and z")
         volume = tuple((float(lo), float(hi)) for lo, hi in bounds)
 
-    threshold = data.get("threshold_dn", THRESHOLD_DN)
-    if not _is_number(threshold) or not 0 < threshold < 255:
-        fail("threshold_dn", f"expected a grey level between 0 and 255, DN, got {threshold!r}")
+    threshold = data.get("threshold_dn")
+    if threshold is not None and (not _is_number(threshold) or not 0 < threshold < 255):
+        fail("threshold_dn", f"expected a grey level between 0 and 255, DN, or null, got {threshold!r}")
 
     tracker_ids = data.get("tracker_ids", DEFAULT_TRACKER_IDS)
     if not isinstance(tracker_ids, dict):
@@ -375,7 +376,8 @@ def session_from_dict(data, source=None) -> Session:
 
     return Session(cameras_file=cameras_file, path=Path(source) if source is not None else None,
                    rois=rois, interference=interference, volume_mm=volume,
-                   threshold_dn=float(threshold), tracker_ids=dict(tracker_ids), magcal=magcal,
+                   threshold_dn=None if threshold is None else float(threshold),
+                   tracker_ids=dict(tracker_ids), magcal=magcal,
                    alignment=alignment, camera_ids=dict(camera_ids),
                    camera_settings={stage: {k: float(v) for k, v in values.items()}
                                     for stage, values in settings.items()},
@@ -416,7 +418,7 @@ def rebase_session(session: Session, path) -> Session:
                    else move(session.alignment))
 
 
-def new_session(cameras_file, path, *, volume=None, threshold_dn: float = THRESHOLD_DN, magcal=None,
+def new_session(cameras_file, path, *, volume=None, threshold_dn: float | None = None, magcal=None,
                 tracker_ids=None, alignment=None, camera_ids=None, camera_settings=None,
                 hand_backend: str = "colour") -> Session:
     """Write a session for a camera file and return it.
@@ -428,9 +430,10 @@ def new_session(cameras_file, path, *, volume=None, threshold_dn: float = THRESH
     path : str or Path
         The session file to write.
     volume : tuple of three (min, max) pairs, optional
-        The tracking volume, mm; default :func:`vreelab.optical.tracking_volume` of the file's
+        The tracking volume, mm; default :func:`vreelab.optical.default_volume` of the file's
         IR cameras when they all have extrinsics, else null (computed once they are calibrated).
-    threshold_dn : float
+    threshold_dn : float, optional
+        Blob threshold, DN; default None: the detector's, adapted to each frame.
     magcal : dict of int -> path or dict, optional
         Tracker ID -> magnetometer calibration file (path from the working directory) or object.
     tracker_ids : dict of str -> int, optional
@@ -449,7 +452,7 @@ def new_session(cameras_file, path, *, volume=None, threshold_dn: float = THRESH
     cameras = load_cameras(cameras_file)
     ir = [c for c in cameras if c.role == "ir"]
     if volume is None and len(ir) >= 2 and all(c.has_pose for c in ir):
-        volume = tracking_volume(ir)
+        volume = default_volume(ir)
     draft = Session(cameras_file=str(cameras_file), path=None)
     data = draft.to_dict()
     data.update({"volume_mm": None if volume is None else [list(p) for p in volume],
@@ -532,7 +535,7 @@ def check_session(path) -> list:
         ir = [c for c in cameras if c.role == "ir"]
         if session.volume_mm is None and ir and all(c.has_pose for c in ir):
             try:
-                tracking_volume(ir)
+                default_volume(ir)
             except ValueError as exc:
                 problems.append(f"{source}: volume_mm: no default volume: {exc}")
     for tracker_id in session.magcal:

@@ -55,7 +55,7 @@ class Setup:
     rgb_cameras: list
     masks: dict
     volume_mm: tuple | None
-    threshold_dn: float
+    threshold_dn: float | None  # None: the detector's adaptive threshold
     tracker_ids: dict
     magnetometer: dict
     alignment: dict
@@ -69,6 +69,7 @@ class Setup:
     imu_history: list = field(default_factory=list)  # simulated trackers' samples before the session
     calibration: dict = field(default_factory=dict)
     close: object = None
+    hand_backend: str = "colour"  # the session's (vreelab.hand.BACKENDS)
 
 
 def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool = False, seed: int = 0,
@@ -130,7 +131,8 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
     board.cameras = {c.name: CameraMonitor(c.name, setup.frame_period_s)
                      for c in (*setup.ir_cameras, *setup.rgb_cameras)}
     timer = StageTimer()
-    params = TrackerParameters(blob_options={"threshold_dn": setup.threshold_dn},
+    params = TrackerParameters(blob_options={} if setup.threshold_dn is None else
+                               {"threshold_dn": setup.threshold_dn},
                                correspondence=CorrespondenceParameters(
                                    **({"volume_mm": setup.volume_mm} if setup.volume_mm else {})))
     tracker = AsyncTracker(setup.ir_cameras, masks=setup.masks, params=params, timer=timer,
@@ -143,7 +145,8 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
     in_process = (not lockstep) if hand_in_process is None else bool(hand_in_process)
     executor = None
     if setup.rgb_cameras:
-        executor = HandPoseProcess(setup.rgb_cameras) if in_process else InlineHandPose(setup.rgb_cameras)
+        runner = HandPoseProcess if in_process else InlineHandPose
+        executor = runner(setup.rgb_cameras, backend=setup.hand_backend)
     # The clock starts now: everything that takes long (rendering ahead, the hand process) is ready.
     offset = 0.0 if lockstep or setup.source != "sim" else clock.now() + START_LEAD_S
     setup.meta["clock_offset_s"] = offset
@@ -320,7 +323,7 @@ def _setup_sim(seconds, seed, session, outages, lockstep, board, prepare_progres
                     "params": dataclasses.asdict(climb.params)}}
     setup = Setup("sim", kept, rgb, masks, report.volume_mm, session.threshold_dn, dict(session.tracker_ids),
                   magnetometer, {}, None, climb.params.camera.frame_period_s, climb.imu_rate_hz,
-                  truth=climb, meta=meta, calibration=report.to_dict())
+                  truth=climb, meta=meta, calibration=report.to_dict(), hand_backend=session.hand_backend)
     setup.events = lambda offset: shift_events(climb.events(), offset) if offset else climb.events()
     setup.imu_history = climb.imu_history()
     setup.meta["live"] = _live_meta(setup)
@@ -344,6 +347,7 @@ def _live_meta(setup) -> dict:
     """What a replay needs to rebuild the stages as they were (recording.json ``live``)."""
     return {"volume_mm": None if setup.volume_mm is None else [list(p) for p in setup.volume_mm],
             "threshold_dn": setup.threshold_dn, "tracker_ids": setup.tracker_ids,
+            "hand_backend": setup.hand_backend,
             "magnetometer": {str(k): [np.asarray(h, float).tolist(),
                                       None if s is None else np.asarray(s, float).tolist()]
                              for k, (h, s) in setup.magnetometer.items()},
@@ -374,10 +378,11 @@ def _setup_recording(folder: Path, board) -> Setup:
     magnetometer = {int(k): (np.asarray(h, float), None if s is None else np.asarray(s, float))
                     for k, (h, s) in live.get("magnetometer", {}).items()}
     setup = Setup(str(folder), ir, rgb, masks, None if volume is None else tuple(tuple(p) for p in volume),
-                  float(live["threshold_dn"]), {k: int(v) for k, v in live["tracker_ids"].items()},
+                  None if live["threshold_dn"] is None else float(live["threshold_dn"]),
+                  {k: int(v) for k, v in live["tracker_ids"].items()},
                   magnetometer, {int(k): v for k, v in live.get("alignment", {}).items()}, None,
                   float(live["frame_period_s"]), float(live["imu_rate_hz"]), meta=dict(meta),
-                  hand_jobs=recording.hand_jobs())
+                  hand_jobs=recording.hand_jobs(), hand_backend=str(live.get("hand_backend", "colour")))
     setup.meta.pop("version", None)
     setup.meta.pop("frames_stored", None)
     imu = recording.imu_samples()
@@ -470,7 +475,8 @@ def _setup_cameras(session, board) -> Setup:
     kept_names = {c.name for c in kept}
     setup = Setup("cameras", [c for c in kept if c.role == "ir"], [c for c in kept if c.role == "rgb"], masks,
                   report.volume_mm, session.threshold_dn, dict(session.tracker_ids), {}, {}, None,
-                  meta=meta, calibration=report.to_dict(), close=source.close)
+                  meta=meta, calibration=report.to_dict(), close=source.close,
+                  hand_backend=session.hand_backend)
     setup.events = lambda offset: (f for f in source.frames() if f.camera in kept_names)
     setup.meta["live"] = _live_meta(setup)
     return setup
