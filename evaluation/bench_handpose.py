@@ -218,17 +218,6 @@ def live_session(cameras, motions, seconds, fps=30.0):
     return {side: (np.array(r, float).reshape(-1, 3), workers[side], start) for side, r in results.items()}
 
 
-def backend_estimators():
-    """The backends as ``estimate(window, valid=None)``, the learned one when its extra is installed."""
-    from vreelab.hand import LearnedHandPose, estimate_window_pose, learned_available
-
-    estimators = {"colour": lambda window, valid=None: estimate_window_pose(window, valid)}
-    if learned_available():
-        network = LearnedHandPose()
-        estimators["learned"] = lambda window, valid=None: network.estimate(window, valid=valid)
-    return estimators
-
-
 def _one_argument(estimate):
     """``estimate(window)`` of an ``estimate(window, valid)``."""
     return lambda window: estimate(window)
@@ -245,7 +234,13 @@ def backends_side_by_side(n_windows, repeats, tones=(1, 3, 5, 7, 10)):
         ``photos``, ``simulated``), ``ratio`` (learned over colour, per set of windows; when both run).
     """
     from vreelab.datasets import hand_photos, photo_window
-    from vreelab.experiments import confuser_study, confuser_windows, photo_backend_summary, photo_backends
+    from vreelab.experiments import (
+        backend_estimators,
+        confuser_study,
+        confuser_windows,
+        photo_backend_summary,
+        photo_backends,
+    )
     from vreelab.hand import cut_window
     from vreelab.sources.images import read_image
 

@@ -708,6 +708,30 @@ def plot_delivery_intervals(ax, intervals: dict, bins=None):
 THESIS_LIVE = {"pos": 60.0, "quat": 75.0, "latency_ms": 7.5}
 
 
+def plot_located_front_view(ax, truth, located: dict, cameras, wall=None):
+    """Located markers against the truth seen from the front (world x, y), with the camera centres.
+
+    Parameters
+    ----------
+    truth : ndarray of shape (N, 3), mm
+    located : dict of str -> DataFrame with columns ``x``, ``y`` (mm)
+        Per method, its located points.
+    cameras : sequence of Camera
+    wall : (x0, y0, width, height), mm, optional
+        The wall's outline.
+    """
+    if wall is not None:
+        ax.add_patch(plt.Rectangle(wall[:2], wall[2], wall[3], fill=False, color="0.5"))
+    truth = np.asarray(truth, float)
+    ax.scatter(truth[:, 0], truth[:, 1], s=120, facecolors="none", edgecolors="k", label="truth")
+    for (method, points), marker in zip(located.items(), ("+", "x", "1", "2"), strict=False):
+        ax.scatter(points["x"], points["y"], marker=marker, s=60, label=method)
+    centers = np.array([c.center for c in cameras])
+    ax.scatter(centers[:, 0], centers[:, 1], marker="s", color="tab:red", label="cameras (x, y)")
+    ax.set(xlabel="x (mm)", ylabel="y (mm)", aspect="equal")
+    ax.legend(loc="upper right", fontsize=8)
+
+
 def plot_live_session(fig, cameras, layout, details, summary):
     """A live run on one figure (3 x 3 panels): the room with the cameras and the climber's marker paths
     against truth (front and top views), position error over time, hand openness against truth,

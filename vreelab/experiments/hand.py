@@ -386,6 +386,19 @@ def confuser_study(estimators: dict, tones=(1, 3, 5, 7, 10), kinds=CONFUSERS, n:
     return pd.DataFrame(rows)
 
 
+def backend_estimators() -> dict:
+    """The hand-pose backends as window estimators ``estimate(window, valid=None)`` -> HandPose:
+    ``"colour"`` (:func:`vreelab.hand.estimate_window_pose`) and, when its extra is installed,
+    ``"learned"`` (:class:`vreelab.hand.LearnedHandPose`)."""
+    from ..hand import LearnedHandPose, estimate_window_pose, learned_available
+
+    estimators = {"colour": lambda window, valid=None: estimate_window_pose(window, valid)}
+    if learned_available():
+        network = LearnedHandPose()
+        estimators["learned"] = lambda window, valid=None: network.estimate(window, valid=valid)
+    return estimators
+
+
 def photo_backends(estimators: dict, window_px: int = 480) -> pd.DataFrame:
     """The labelled photos (``data/hands``) in fixed windows through window estimators side by side.
 

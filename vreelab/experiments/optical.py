@@ -464,6 +464,32 @@ def located_points_table(found, truth, marker_names) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def real_frame_levels(images=range(5), fixed_threshold_dn: float = THRESHOLD_DN) -> pd.DataFrame:
+    """What the adaptive threshold sees in each real IR frame of ``data/ir/luo-3cam``.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Per camera and image: ``background (DN)``, ``noise (DN)``, ``peak (DN)``
+        (:func:`vreelab.optical.frame_levels`), ``threshold (DN)`` and ``peak test (DN)``
+        (:func:`vreelab.optical.adaptive_threshold`), ``blobs`` found on the defaults and
+        ``blobs at <fixed> DN`` at ``fixed_threshold_dn``.
+    """
+    folder = data_path("ir", "luo-3cam")
+    rows = []
+    for camera in load_cameras(folder / "cameras.json"):
+        for k in images:
+            image = read_gray(folder / camera.name / f"image_{k}.jpg")
+            background, noise, peak = frame_levels(image)
+            threshold, min_peak = adaptive_threshold(image)
+            rows.append({"camera": camera.name, "image": k, "background (DN)": background,
+                         "noise (DN)": noise, "peak (DN)": peak, "threshold (DN)": threshold,
+                         "peak test (DN)": min_peak, "blobs": len(detect_blobs(image)),
+                         f"blobs at {fixed_threshold_dn:g} DN": len(detect_blobs(image,
+                                                                            threshold_dn=fixed_threshold_dn))})
+    return pd.DataFrame(rows)
+
+
 def locate_real_frames(images=range(5), threshold_dn: float | None = None,
                        params: CorrespondenceParameters | None = None) -> pd.DataFrame:
     """The real IR frame sets of ``data/ir/luo-3cam`` located with the set's calibration.
