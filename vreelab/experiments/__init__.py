@@ -39,6 +39,7 @@ from .calibration import (
 from .hand import (
     CLOSED_UP_TO,
     OPEN_FROM,
+    backend_estimators,
     calibration_window,
     confuser_study,
     confuser_windows,
@@ -207,6 +208,7 @@ __all__ = [
     "TRACKERS",
     "BackgroundFit",
     "SpotFit",
+    "backend_estimators",
     "background_exclusion",
     "broad_figures",
     "broad_rest_segments",
