@@ -107,18 +107,12 @@ def reset(s, n):
 @njit(cache=True)
 def _rotate(s, q, x, y, z, c):
     """v' = q v q* for the unit quaternion in s[q:q + 4]."""
-    w, a, b, d = s[q], s[q + 1], s[q + 2], s[q + 3]
-    two = c[C_TWO]
-    tx = two * (b * z - d * y)
-    ty = two * (d * x - a * z)
-    tz = two * (a * y - b * x)
-    return (x + w * tx + (b * tz - d * ty),
-            y + w * ty + (d * tx - a * tz),
-            z + w * tz + (a * ty - b * tx))
+    return _rotate_by(s[q], s[q + 1], s[q + 2], s[q + 3], x, y, z, c)
 
 
 @njit(cache=True)
 def _rotate_by(w, a, b, d, x, y, z, c):
+    """v' = q v q* for the unit quaternion (w, a, b, d)."""
     two = c[C_TWO]
     tx = two * (b * z - d * y)
     ty = two * (d * x - a * z)

@@ -81,14 +81,7 @@ def tracking_volume(cameras, wall_z_mm: float = 0.0, margin_mm: float = WALL_MAR
             raise ValueError(f"{name}: expected {what}, mm, got {value!r}")
     if not isinstance(min_views, int | np.integer) or min_views < 1:
         raise ValueError(f"min_views: expected a positive integer, got {min_views!r}")
-    if len(cameras) < min_views:
-        raise ValueError(f"cameras: {min_views} cameras must see the volume, got {len(cameras)}")
-    for k, camera in enumerate(cameras):
-        if not isinstance(camera, Camera):
-            raise ValueError(f"cameras[{k}]: expected a Camera, got {type(camera).__name__}")
-        if not camera.has_pose:
-            raise ValueError(f"cameras[{k}] ({camera.name!r}): no extrinsics (R, t) yet; calibrate "
-                             f"them before the volume")
+    _check_cameras(cameras, min_views)
     depths = np.array([c.center[2] for c in cameras])
     z0 = float(wall_z_mm) - float(margin_mm)
     z1 = float(depths.min())
@@ -146,14 +139,7 @@ def camera_volume(cameras, min_views: int = MIN_VIEWS, step_mm: float = VOLUME_S
         As :func:`tracking_volume`, naming ``cameras``.
     """
     cameras = list(cameras)
-    if len(cameras) < min_views:
-        raise ValueError(f"cameras: {min_views} cameras must see the volume, got {len(cameras)}")
-    for k, camera in enumerate(cameras):
-        if not isinstance(camera, Camera):
-            raise ValueError(f"cameras[{k}]: expected a Camera, got {type(camera).__name__}")
-        if not camera.has_pose:
-            raise ValueError(f"cameras[{k}] ({camera.name!r}): no extrinsics (R, t) yet; calibrate "
-                             f"them before the volume")
+    _check_cameras(cameras, min_views)
     facing = all(c.center[2] > WALL_MARGIN_MM + step_mm and c.R[2, 2] < 0 for c in cameras)
     if facing:
         return tracking_volume(cameras, step_mm=step_mm, min_views=min_views)
@@ -237,6 +223,18 @@ def check_volume(volume, name: str = "volume") -> np.ndarray:
 
 
 # --- internals -----------------------------------------------------------------------------
+
+def _check_cameras(cameras: list, min_views: int) -> None:
+    """ValueError naming ``cameras`` when fewer than ``min_views`` are given or one has no pose."""
+    if len(cameras) < min_views:
+        raise ValueError(f"cameras: {min_views} cameras must see the volume, got {len(cameras)}")
+    for k, camera in enumerate(cameras):
+        if not isinstance(camera, Camera):
+            raise ValueError(f"cameras[{k}]: expected a Camera, got {type(camera).__name__}")
+        if not camera.has_pose:
+            raise ValueError(f"cameras[{k}] ({camera.name!r}): no extrinsics (R, t) yet; calibrate "
+                             f"them before the volume")
+
 
 def _is_real(value) -> bool:
     return isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
