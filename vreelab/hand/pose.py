@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from skimage.graph import MCP_Geometric
 from skimage.morphology import skeletonize
 
 from .parameters import HandPoseParameters
@@ -204,10 +205,24 @@ def estimate_hand_pose(window_bgr: np.ndarray, skin=None, marker_px=None, valid=
         px, py, radius = _palm_near(distance, anchor - (bx - 1, by - 1), params.palm_anchor_weight)
     else:
         _, radius, _, (px, py) = cv2.minMaxLoc(distance)
+    # Where the segment is cut rather than ends (crop px, 0/1): a finger ends in a rounded tip inside
+    # the view, so an endpoint at a cut is the end of something that goes on beyond it.
+    cuts = np.zeros_like(crop)
+    edge = None
+    if params.cut_tip_fraction > 0:
+        # The edge of the circle's part inside the image: the circular mask cuts what leaves the
+        # window (the forearm, a frame's edge, a strip; the window keeps an open hand's fingertips
+        # inside it, ``window_radius_mm``), the image's border what leaves the view.
+        band = _edge_band(component.shape[:2], valid)
+        edge = np.zeros_like(crop)
+        edge[1:-1, 1:-1] = band[by:by + bh, bx:bx + bw]
     if params.reach_fraction > 0 and radius > 0:
         # Nothing of a hand lies farther from the palm centre than its longest finger reaches: what
         # does is something else joined to it (a face, the other hand, a wall of skin's colour).
+        before = crop
         crop, distance = _within_reach(crop, distance, (px, py), params.reach_fraction * radius)
+        if edge is not None and crop is not before:
+            cuts |= _reach_cuts(before, crop, (px, py), radius, edge, params)
         component = np.zeros_like(component)
         component[by:by + bh, bx:bx + bw] = crop[1:-1, 1:-1]
     if centred and (_edge_fraction(component, valid) > params.max_edge_fraction
@@ -240,8 +255,11 @@ def estimate_hand_pose(window_bgr: np.ndarray, skin=None, marker_px=None, valid=
     # At most ``params.fingers`` tips, the farthest: the width and the openness use the same ones.
     # A finger's thickness is measured on the silhouette, holes filled: the threads of a segment
     # full of holes (a fist whose highlights the skin model missed) are no fingers.
-    tips = _fingertips(endpoints, center, radius, arm, params, _distance_transform(_filled(crop)),
-                       (bx - 1, by - 1))[:params.fingers]
+    if edge is not None:
+        cuts |= edge & crop
+    silhouette = _filled(crop)
+    tips = _fingertips(endpoints, center, radius, arm, params, _distance_transform(silhouette),
+                       (bx - 1, by - 1), cuts if cuts.any() else None, silhouette)[:params.fingers]
     distances = np.hypot(*(tips - center).T) if len(tips) else np.zeros(0)
     width_px = float(np.median(distances) - radius) if len(tips) else 0.0
     extension = np.clip((distances / radius - params.closed_ratio)
@@ -381,6 +399,32 @@ def _within_reach(crop, distance, center, reach):
         return crop, distance
     part = (labels == label).astype(np.uint8)
     return part, _distance_transform(part)
+
+
+def _reach_cuts(before, part, center, radius, edge, params):
+    """The pixels (crop, uint8 0/1) of ``part`` (a segment's crop within its reach, see
+    :func:`_within_reach`) next to the pieces the reach cut removed from ``before`` that go on:
+    those that leave the view (touch ``edge``), are thicker than a finger (an inscribed radius
+    over ``params.max_finger_fraction`` palm radii: a face, a board, a body) or longer than a whole
+    finger beyond the cut (``reach_fraction - 1`` palm radii, a bar). The end of a real finger just
+    past the reach (spread fingers, a palm found small or foreshortened) is none of these."""
+    removed = before & (1 - part)
+    n, labels = cv2.connectedComponents(removed, connectivity=8)
+    if n <= 1:
+        return np.zeros_like(part)
+    going_on = np.zeros(n, bool)
+    going_on[np.unique(labels[(edge > 0) & (removed > 0)])] = True
+    thick = _distance_transform(removed) > params.max_finger_fraction * radius
+    going_on[np.unique(labels[thick])] = True
+    h, w = part.shape
+    ys, xs = np.ogrid[:h, :w]
+    far = (xs - center[0]) ** 2 + (ys - center[1]) ** 2 > ((2 * params.reach_fraction - 1) * radius) ** 2
+    going_on[np.unique(labels[far & (removed > 0)])] = True
+    going_on[0] = False
+    if not going_on.any():
+        return np.zeros_like(part)
+    rest = going_on[labels].view(np.uint8)
+    return cv2.dilate(rest, np.ones((3, 3), np.uint8)) & part
 
 
 def _palm_center(component):
@@ -562,14 +606,44 @@ def _thin(crop, shape, offset, factor=1):
     return skeleton, ends + np.array([x, y], float)
 
 
-def _fingertips(endpoints, center, radius, arm, params, distance_map=None, offset=(0, 0)):
+def _along_silhouette(silhouette, start, points, radius):
+    """Length of the shortest path within ``silhouette`` (H, W, 0/1) from ``start`` (x, y) to each of
+    ``points`` (K, 2) x, y, px; inf where none. Measured at a resolution that keeps the palm radius
+    ``radius`` about 6 px (8-connected steps; paths come out a few per cent long)."""
+    factor = max(1, int(radius // 6))
+    h, w = silhouette.shape
+    small = silhouette
+    if factor > 1:
+        small = cv2.resize(silhouette, (max(1, w // factor), max(1, h // factor)),
+                           interpolation=cv2.INTER_AREA)
+    # Close the reduced copy by a cell: a finger a cell or two wide stays joined.
+    small = cv2.dilate(small, np.ones((3, 3), np.uint8))
+    sh, sw = small.shape
+    costs = np.where(small > 0, 1.0, np.inf)
+    sx, sy = (np.clip(np.rint(np.asarray(start, float) / factor).astype(int), 0, [sw - 1, sh - 1]))
+    if not np.isfinite(costs[sy, sx]):
+        return np.full(len(points), np.inf)
+    lengths, _ = MCP_Geometric(costs, fully_connected=True).find_costs([(sy, sx)])
+    # The smallest over each point's 3 x 3 cells: a reduced endpoint may fall just off the copy.
+    lengths = cv2.erode(np.where(np.isfinite(lengths), lengths, 1e9).astype(np.float32),
+                        np.ones((3, 3), np.uint8))
+    ix = np.clip(np.rint(points[:, 0] / factor).astype(int), 0, sw - 1)
+    iy = np.clip(np.rint(points[:, 1] / factor).astype(int), 0, sh - 1)
+    return lengths[iy, ix].astype(float) * factor
+
+
+def _fingertips(endpoints, center, radius, arm, params, distance_map=None, offset=(0, 0), cuts=None,
+                silhouette=None):
     """Endpoints above the palm centre once the arm points down, merged, farthest first.
 
     With the distance transform ``distance_map`` of the segment's silhouette (holes filled; its
     crop at ``offset`` x, y of the window), only real protrusions count: an endpoint at least
     ``params.closed_ratio`` palm radii from the palm centre (beyond the knuckles of a fist) on a
     part no thicker than ``params.max_finger_fraction`` palm radii halfway between the palm
-    circle and the endpoint.
+    circle and the endpoint. With ``cuts`` (the same crop, 0/1: where the segment was cut, not
+    ended), no endpoint within ``params.cut_tip_fraction`` palm radii of a cut counts. With the
+    ``silhouette`` (the same crop, 0/1), no endpoint farther than ``params.reach_fraction`` palm
+    radii from the palm centre along the silhouette counts.
     """
     if len(endpoints) == 0:
         return _EMPTY_POINTS
@@ -589,6 +663,22 @@ def _fingertips(endpoints, center, radius, arm, params, distance_map=None, offse
         ix = np.clip(np.rint(middle[:, 0]).astype(int), 0, distance_map.shape[1] - 1)
         iy = np.clip(np.rint(middle[:, 1]).astype(int), 0, distance_map.shape[0] - 1)
         keep &= distance_map[iy, ix] <= params.max_finger_fraction * radius
+    if cuts is not None and keep.any():
+        # The thinned end of a part cut squarely lies up to its half breadth short of the cut (or at
+        # its corners); a finger's end is its own rounded tip, not a cut.
+        to_cut = _distance_transform((cuts == 0).view(np.uint8))
+        local = endpoints - np.asarray(offset, float)
+        ix = np.clip(np.rint(local[:, 0]).astype(int), 0, to_cut.shape[1] - 1)
+        iy = np.clip(np.rint(local[:, 1]).astype(int), 0, to_cut.shape[0] - 1)
+        keep &= to_cut[iy, ix] > params.cut_tip_fraction * radius
+    if silhouette is not None and params.reach_fraction > 0 and keep.any():
+        # A finger's reach holds along the hand too: the tip of a straight finger is as far from the
+        # palm centre along the hand as in a straight line. What lies farther along the silhouette
+        # is reached round a bend (a frame's edge or a strip joined to the hand elsewhere, an L of
+        # a window frame) or along a bar longer than any finger.
+        along = _along_silhouette(silhouette, center - np.asarray(offset, float), endpoints[keep]
+                                  - np.asarray(offset, float), radius)
+        keep[np.flatnonzero(keep)[along > params.reach_fraction * radius]] = False
     candidates = endpoints[keep][np.argsort(-distance[keep])]
     tips = []
     for p in candidates:

@@ -221,8 +221,8 @@ class HandRenderer:
     params : SimParameters, optional
     seed : int
         Fixes the wall's holds and the noise stream.
-    confusers : sequence of Face or SkinArea
-        Skin-coloured things that stay put behind the hands (a face, a bare arm or body),
+    confusers : sequence of Face, SkinArea or Strip
+        Skin-coloured things that stay put behind the hands (a face, a bare arm or body, a frame edge),
         drawn on the wall after the holds (:func:`confuser_scene`).
     """
 
@@ -233,8 +233,9 @@ class HandRenderer:
         self.camera = camera
         self.params = params or SimParameters()
         for item in confusers:
-            if not isinstance(item, (Face, SkinArea)):
-                raise ValueError(f"confusers: expected Face or SkinArea items, got {type(item).__name__}")
+            if not isinstance(item, (Face, SkinArea, Strip)):
+                raise ValueError(f"confusers: expected Face, SkinArea or Strip items, "
+                                 f"got {type(item).__name__}")
         self.confusers = tuple(confusers)
         streams = np.random.SeedSequence(seed).spawn(2)
         self._noise_rng = np.random.default_rng(streams[1])
@@ -404,8 +405,19 @@ class HandRenderer:
                         cv2.LINE_AA, shift=4)
 
     def _draw_confuser(self, canvas, item, x0, y0, s):
-        """Paint a face or a bare skin part (flat, facing the camera) into the background canvas."""
+        """Paint a face, a bare skin part or a strip (flat, facing the camera) into the background canvas."""
         hp = self.params.hand
+        if isinstance(item, Strip):
+            ends = np.array([item.a_mm, item.b_mm], float)
+            depth = float(world_to_camera(self.camera, ends.mean(axis=0)[None])[0, 2])
+            uv = self._canvas_px(project_points(self.camera, ends), x0, y0, s)
+            half = 0.5 * self._focal_px * item.width_mm / depth * s
+            along = uv[1] - uv[0]
+            normal = np.array([-along[1], along[0]]) / max(1e-9, float(np.hypot(*along))) * half
+            corners = np.array([uv[0] + normal, uv[1] + normal, uv[1] - normal, uv[0] - normal])
+            color = (_srgb_to_linear(np.array(item.srgb[::-1], float)) * item.gain).tolist()
+            cv2.fillPoly(canvas, [np.round(corners * 16).astype(np.int32)], color, cv2.LINE_AA, shift=4)
+            return
         skin = (_srgb_to_linear(np.array(hp.skin_tones_srgb[item.tone - 1][::-1], float))
                 * hp.skin_gain).tolist()
         if isinstance(item, SkinArea):
@@ -686,8 +698,31 @@ class SkinArea:
         _check_tone(self.tone)
 
 
+@dataclass(frozen=True)
+class Strip:
+    """A straight flat strip with square ends behind the hands (a door or window frame, a board's
+    edge, a wooden hold's edge), drawn flat facing the camera.
+
+    Attributes
+    ----------
+    a_mm, b_mm : tuple of float
+        The ends of its centre line, mm, world.
+    width_mm : float
+    srgb : tuple of int
+        Its colour, sRGB.
+    gain : float
+        Brightness factor on the linear colour (the renderer's ``skin_gain`` for a skin tone).
+    """
+
+    a_mm: tuple
+    b_mm: tuple
+    width_mm: float
+    srgb: tuple
+    gain: float = 1.0
+
+
 #: The confuser scenes of :func:`confuser_scene`.
-CONFUSERS = ("none", "face", "second hand", "body", "wood wall")
+CONFUSERS = ("none", "face", "second hand", "body", "wood wall", "strip", "bare forearm")
 
 #: A plywood wall and wooden holds, sRGB (assumed: birch plywood and oiled beech or ash holds,
 #: the colours of unstained wood): they share skin's chroma, the confuser of a home wall.
@@ -711,7 +746,11 @@ def confuser_scene(kind: str, state: HandState, rng: np.random.Generator,
     The positions are drawn around the hand (the palm's centre about 50 mm from the wrist along
     the hand): a face beside the hand (its edge from 20 mm over the hand's edge to 60 mm away),
     the other hand beside it (same tone, any openness), a bare arm or body behind the wrist and
-    lower palm (its axis 0-100 mm below the palm centre), or a plywood wall with wooden holds.
+    lower palm (its axis 0-100 mm below the palm centre), a plywood wall with wooden holds, a
+    straight strip touching the hand (``"strip"``: a frame edge or board 15-110 mm wide at any angle,
+    of the hand's skin tone or of wood, its edge from 25 mm over the fist's outline to 5 mm off it,
+    running out of the window), or a bare forearm (``"bare forearm"``: sleeve and band of the
+    hand's skin, the arm leaving the window).
 
     Parameters
     ----------
@@ -726,7 +765,7 @@ def confuser_scene(kind: str, state: HandState, rng: np.random.Generator,
     -------
     params : SimParameters
         The renderer's parameters (the wood wall's for ``"wood wall"``).
-    confusers : tuple of Face or SkinArea
+    confusers : tuple of Face, SkinArea or Strip
         For :class:`HandRenderer`'s ``confusers``.
     hands : list of HandState
         The hands to draw, the given one first.
@@ -760,6 +799,29 @@ def confuser_scene(kind: str, state: HandState, rng: np.random.Generator,
         return params, (area,), [state]
     if kind == "wood wall":
         return wood_wall(params), (), [state]
+    if kind == "strip":
+        # Widths from a finger's breadth (15-20 mm, the thinnest strip a finger could be taken for) to a
+        # broad board; the fist's half breadth about 45 mm (a palm breadth of 80-90 mm, ANSUR).
+        width = float(rng.uniform(15.0, 110.0))
+        angle = float(rng.uniform(0.0, np.pi))
+        direction = np.array([np.cos(angle), np.sin(angle), 0.0])
+        normal = np.array([-np.sin(angle), np.cos(angle), 0.0]) * side
+        offset = 45.0 + 0.5 * width - rng.uniform(-5.0, 25.0)
+        centre = palm + offset * normal - np.array([0.0, 0.0, rng.uniform(20.0, 120.0)])
+        wood = rng.random() < 0.5
+        srgb = WOOD_HOLDS_SRGB[int(rng.integers(len(WOOD_HOLDS_SRGB)))] if wood else \
+            params.hand.skin_tones_srgb[state.tone - 1]
+        # 800 mm each way: it runs out of any window (220 mm to the side at the hand).
+        strip = Strip(tuple(centre - 800.0 * direction), tuple(centre + 800.0 * direction), width,
+                      tuple(srgb), 1.0 if wood else params.hand.skin_gain)
+        return params, (strip,), [state]
+    if kind == "bare forearm":
+        # A bare forearm: the sleeve and the band take the skin's colour (dimmed as the skin is).
+        skin = np.asarray(params.hand.skin_tones_srgb[state.tone - 1], float)
+        dim = _linear_to_srgb(_srgb_to_linear(skin) * params.hand.skin_gain)
+        dim = tuple(int(v) for v in np.round(255.0 * dim))
+        hand = replace(params.hand, sleeve_colors_srgb=(dim,), band_srgb=dim)
+        return replace(params, hand=hand), (), [replace(state, sleeve=0)]
     return params, (), [state]
 
 
