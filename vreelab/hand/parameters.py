@@ -75,16 +75,17 @@ class HandPoseParameters:
         40 mm), two fingers held together 0.5; 0.6 keeps both and rejects a lump of a face or a
         body joined to the hand, or the curled fingers of a fist.
     cut_tip_fraction : float
-        No fingertip lies within this many palm radii of where the hand's segment is cut rather
-        than ends: the edge of the circle's part inside the image, and the reach cut
-        (``reach_fraction``) where the piece cut off goes on (it leaves the view, is thicker than a
-        finger or longer than one). A finger ends in a rounded tip inside the view, while a frame's
-        edge, a strip, a bar or the forearm goes on out of it, and the thinned end of a part cut
-        squarely lies up to its half breadth short of the cut: a forearm's near the wrist is about
-        30-35 mm (wrist breadth about 60-70 mm against a palm breadth of 80-90 mm, ANSUR-type hand
-        anthropometry), 0.8-0.9 palm radii. 0.9; on the simulated confusers
-        (:func:`vreelab.experiments.confuser_study`, 5 tones x 20 windows per kind) 0.6, 0.9 and 1.2
-        gave a mean AUC of 0.954, 0.957 and 0.955 (0: no such rule).
+        No fingertip lies within this many palm radii, along the hand's silhouette, of where its
+        segment is cut rather than ends: the edge of the circle's part inside the image, and the
+        reach cut (``reach_fraction``) where the piece cut off goes on (it leaves the view, is
+        thicker than a finger or longer than one). A finger ends in a rounded tip inside the view,
+        while a frame's edge, a strip, a bar or the forearm goes on out of it, and the thinned end
+        of a part cut squarely lies up to its half breadth short of the cut: a forearm's near the
+        wrist is about 30-35 mm (wrist breadth about 60-70 mm against a palm breadth of 80-90 mm,
+        ANSUR-type hand anthropometry), 0.8-0.9 palm radii. 0.9; on the simulated confusers
+        (:func:`vreelab.experiments.confuser_study`, 7 kinds, 5 tones x 20 windows each) 0.6 and 0.9
+        gave a mean AUC of 0.954 and 0.957, fists with two or more fingertips in 4.6 % and 4.3 %
+        of windows (0: no such rule).
     max_edge_fraction : float
         Largest fraction of the circular mask's edge a hand's segment covers: only the
         forearm leaves the circle, about 70 mm wide (assumed) against the circle's 1380 mm

@@ -606,24 +606,27 @@ def _thin(crop, shape, offset, factor=1):
     return skeleton, ends + np.array([x, y], float)
 
 
-def _along_silhouette(silhouette, start, points, radius):
-    """Length of the shortest path within ``silhouette`` (H, W, 0/1) from ``start`` (x, y) to each of
-    ``points`` (K, 2) x, y, px; inf where none. Measured at a resolution that keeps the palm radius
-    ``radius`` about 6 px (8-connected steps; paths come out a few per cent long)."""
-    factor = max(1, int(radius // 6))
+def _along_silhouette(silhouette, starts, points, radius, cells=6.0, close=True):
+    """Length of the shortest path within ``silhouette`` (H, W, 0/1) from the nearest of ``starts``
+    (N, 2) x, y to each of ``points`` (K, 2) x, y, px; inf where none. Measured at a resolution that
+    keeps the palm radius ``radius`` about ``cells`` px (8-connected steps; paths come out a few per
+    cent long); ``close``: the reduced copy closed by a cell (a finger a cell wide stays joined)."""
+    factor = max(1, int(radius // cells))
     h, w = silhouette.shape
     small = silhouette
     if factor > 1:
         small = cv2.resize(silhouette, (max(1, w // factor), max(1, h // factor)),
                            interpolation=cv2.INTER_AREA)
-    # Close the reduced copy by a cell: a finger a cell or two wide stays joined.
-    small = cv2.dilate(small, np.ones((3, 3), np.uint8))
+    if close:
+        small = cv2.dilate(small, np.ones((3, 3), np.uint8))
     sh, sw = small.shape
     costs = np.where(small > 0, 1.0, np.inf)
-    sx, sy = (np.clip(np.rint(np.asarray(start, float) / factor).astype(int), 0, [sw - 1, sh - 1]))
-    if not np.isfinite(costs[sy, sx]):
+    cells_of = np.rint(np.asarray(starts, float).reshape(-1, 2) / factor).astype(int)
+    cells_of = np.unique(np.clip(cells_of, 0, [sw - 1, sh - 1]), axis=0)
+    cells_of = cells_of[np.isfinite(costs[cells_of[:, 1], cells_of[:, 0]])]
+    if len(cells_of) == 0:
         return np.full(len(points), np.inf)
-    lengths, _ = MCP_Geometric(costs, fully_connected=True).find_costs([(sy, sx)])
+    lengths, _ = MCP_Geometric(costs, fully_connected=True).find_costs([(y, x) for x, y in cells_of])
     # The smallest over each point's 3 x 3 cells: a reduced endpoint may fall just off the copy.
     lengths = cv2.erode(np.where(np.isfinite(lengths), lengths, 1e9).astype(np.float32),
                         np.ones((3, 3), np.uint8))
@@ -640,10 +643,10 @@ def _fingertips(endpoints, center, radius, arm, params, distance_map=None, offse
     crop at ``offset`` x, y of the window), only real protrusions count: an endpoint at least
     ``params.closed_ratio`` palm radii from the palm centre (beyond the knuckles of a fist) on a
     part no thicker than ``params.max_finger_fraction`` palm radii halfway between the palm
-    circle and the endpoint. With ``cuts`` (the same crop, 0/1: where the segment was cut, not
-    ended), no endpoint within ``params.cut_tip_fraction`` palm radii of a cut counts. With the
-    ``silhouette`` (the same crop, 0/1), no endpoint farther than ``params.reach_fraction`` palm
-    radii from the palm centre along the silhouette counts.
+    circle and the endpoint. With the ``silhouette`` (the same crop, 0/1), no endpoint farther than
+    ``params.reach_fraction`` palm radii from the palm centre along the silhouette counts, and with
+    ``cuts`` too (the same crop, 0/1: where the segment was cut, not ended) none within
+    ``params.cut_tip_fraction`` palm radii of a cut along it.
     """
     if len(endpoints) == 0:
         return _EMPTY_POINTS
@@ -663,20 +666,20 @@ def _fingertips(endpoints, center, radius, arm, params, distance_map=None, offse
         ix = np.clip(np.rint(middle[:, 0]).astype(int), 0, distance_map.shape[1] - 1)
         iy = np.clip(np.rint(middle[:, 1]).astype(int), 0, distance_map.shape[0] - 1)
         keep &= distance_map[iy, ix] <= params.max_finger_fraction * radius
-    if cuts is not None and keep.any():
+    if cuts is not None and silhouette is not None and keep.any():
         # The thinned end of a part cut squarely lies up to its half breadth short of the cut (or at
-        # its corners); a finger's end is its own rounded tip, not a cut.
-        to_cut = _distance_transform((cuts == 0).view(np.uint8))
-        local = endpoints - np.asarray(offset, float)
-        ix = np.clip(np.rint(local[:, 0]).astype(int), 0, to_cut.shape[1] - 1)
-        iy = np.clip(np.rint(local[:, 1]).astype(int), 0, to_cut.shape[0] - 1)
-        keep &= to_cut[iy, ix] > params.cut_tip_fraction * radius
+        # its corners); a finger's end is its own rounded tip, not a cut. Measured along the
+        # silhouette: a finger beside a cut part is far from its cut along the hand.
+        local = endpoints[keep] - np.asarray(offset, float)
+        ys, xs = np.nonzero(cuts)
+        to_cut = _along_silhouette(silhouette, np.column_stack([xs, ys]), local, radius, 12.0, False)
+        keep[np.flatnonzero(keep)[to_cut <= params.cut_tip_fraction * radius]] = False
     if silhouette is not None and params.reach_fraction > 0 and keep.any():
         # A finger's reach holds along the hand too: the tip of a straight finger is as far from the
         # palm centre along the hand as in a straight line. What lies farther along the silhouette
         # is reached round a bend (a frame's edge or a strip joined to the hand elsewhere, an L of
         # a window frame) or along a bar longer than any finger.
-        along = _along_silhouette(silhouette, center - np.asarray(offset, float), endpoints[keep]
+        along = _along_silhouette(silhouette, [center - np.asarray(offset, float)], endpoints[keep]
                                   - np.asarray(offset, float), radius)
         keep[np.flatnonzero(keep)[along > params.reach_fraction * radius]] = False
     candidates = endpoints[keep][np.argsort(-distance[keep])]
