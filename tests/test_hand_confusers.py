@@ -163,3 +163,88 @@ def test_openness_auc_counts_ties_and_missing_hands():
     # A window without a hand scores below every hand.
     assert openness_auc([np.nan, 0.1], [True, False]) == 0.0
     assert np.isnan(openness_auc([0.1], [True]))
+
+
+def test_strip_and_bare_forearm_scenes():
+    from vreelab.sim.hand import HandMotion, Strip
+
+    state = HandMotion(tone=6).at(0.4)
+    rng = np.random.default_rng(3)
+    widths = []
+    for _ in range(20):
+        _, (strip,), hands = confuser_scene("strip", state, rng)
+        assert isinstance(strip, Strip) and len(hands) == 1
+        widths.append(strip.width_mm)
+        a, b = np.asarray(strip.a_mm), np.asarray(strip.b_mm)
+        # Long enough to run out of any window (220 mm to the side at the hand) ...
+        assert np.hypot(*(b - a)[:2]) > 2 * 2 * 220.0
+        # ... and touching the fist: its near edge within the fist's half breadth (about 45 mm) of
+        # the palm's centre, plus the 5 mm it may stand off.
+        axis = np.asarray(state.hand_axis, float)
+        palm = np.asarray(state.wrist_mm) + 50.0 * axis / np.linalg.norm(axis)
+        d = (b - a)[:2] / np.hypot(*(b - a)[:2])
+        offset = abs(d[0] * (palm - a)[1] - d[1] * (palm - a)[0])
+        assert offset - 0.5 * strip.width_mm <= 45.0 + 5.0 + 1e-6, offset
+    assert min(widths) >= 15.0 and max(widths) <= 110.0 and max(widths) - min(widths) > 50.0
+    params, (), (hand,) = confuser_scene("bare forearm", state, rng)
+    assert params.hand.sleeve_colors_srgb[hand.sleeve] == params.hand.band_srgb
+    assert params.hand.band_srgb != SimParameters().hand.band_srgb
+
+
+def fist_touching_a_strip(strip_width, angle_deg):
+    """A fist (a disc with knuckle bumps and an arm downwards) and a skin-coloured strip touching its
+    top, running out of the window at ``angle_deg`` from the horizontal."""
+    image = np.full((320, 320, 3), WALL_BGR, np.uint8)
+    hand_with_fingers(image, (160, 180), 34, (-45, -15, 15, 45), 30, width=18)
+    a = np.radians(angle_deg)
+    d = np.array([np.cos(a), np.sin(a)])
+    # The strip's centre line passes above the fist, its lower edge 6 px into the knuckles.
+    n = np.array([d[1], -d[0]]) if d[1] <= 0 else np.array([-d[1], d[0]])
+    centre = np.array([160.0, 180.0]) + (34 + 12 + 0.5 * strip_width - 6) * n
+    p0, p1 = centre - 400 * d, centre + 400 * d
+    cv2.line(image, tuple(int(v) for v in p0), tuple(int(v) for v in p1), SKIN_BGR, int(strip_width))
+    return np.clip(image + np.random.default_rng(1).normal(0, 1.5, image.shape), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("angle", [0.0, 45.0, 60.0, 135.0])
+def test_a_strip_joined_to_a_fist_ends_in_no_fingertip(angle):
+    # A finger-wide strip (a frame's edge) joined to the fist's knuckles runs out of the window:
+    # its cut ends are no fingertips; without the rule some are.
+    image = fist_touching_a_strip(14, angle)
+    pose = estimate_window_pose(image)
+    without = estimate_window_pose(image, params=HandPoseParameters(cut_tip_fraction=0.0))
+    assert pose.found and np.hypot(*(pose.palm_center - (160, 180))) < 12, pose.palm_center
+    assert len(pose.fingertips) == 0 and pose.openness == 0.0, (pose.fingertips, pose.openness)
+    assert len(without.fingertips) > len(pose.fingertips) or without.openness > pose.openness + 0.1
+
+
+def test_an_open_hand_beside_a_strip_keeps_its_fingertips():
+    image = np.full((360, 360, 3), WALL_BGR, np.uint8)
+    ends = hand_with_fingers(image, (170, 200), 28, (-70, -30, -10, 10, 30), 72)
+    # A board's edge touching the palm's side and running out of the window, upwards.
+    cv2.line(image, (215, 380), (240, -20), SKIN_BGR, 22)
+    image = np.clip(image + np.random.default_rng(2).normal(0, 1.5, image.shape), 0, 255).astype(np.uint8)
+    pose = estimate_window_pose(image)
+    assert pose.found
+    error = np.linalg.norm(pose.fingertips[:, None] - ends[None], axis=-1).min(axis=1)
+    assert len(pose.fingertips) == 5 and np.all(error < 12), (pose.fingertips, error)
+
+
+def test_fists_touching_strips_rarely_show_false_fingertips():
+    # Across light, medium and dark tones: fists joined to a skin- or wood-coloured strip (a frame's
+    # edge, 15-110 mm wide, any angle) are read with two fingertips or more in at most 1 window in
+    # 10 (2 in 10 without the rule on these windows), open hands keep their fingertips.
+    off = HandPoseParameters(cut_tip_fraction=0.0)
+    table = confuser_study({"rules": estimate_window_pose,
+                            "without": lambda w: estimate_window_pose(w, params=off)},
+                           tones=(1, 4, 7, 10), kinds=("none", "strip"), n=12, seed=2)
+    columns = ["closed_with_tips", "open_fingertips", "auc", "width_error_px"]
+    by = table.groupby(["method", "kind"])[columns].mean()
+    rules, without = by.loc[("rules", "strip")], by.loc[("without", "strip")]
+    alone = by.loc[("rules", "none")]
+    assert rules["closed_with_tips"] <= 0.1, by
+    assert rules["closed_with_tips"] < without["closed_with_tips"], by
+    assert rules["width_error_px"] <= without["width_error_px"], by
+    assert rules["open_fingertips"] >= alone["open_fingertips"] - 1, by
+    # Without a confuser the rule changes nothing.
+    assert by.loc[("rules", "none")].equals(by.loc[("without", "none")]), by

@@ -363,8 +363,9 @@ def confuser_study(estimators: dict, tones=(1, 3, 5, 7, 10), kinds=CONFUSERS, n:
     -------
     pandas.DataFrame
         Per method, kind and tone: ``windows``, ``auc``, ``no_hand`` (fraction), ``open_fingertips``
-        and ``closed_fingertips`` (median count), ``width_error_px`` (median absolute error where
-        found).
+        and ``closed_fingertips`` (median count), ``closed_with_tips`` (fraction of the closed hands
+        read with two fingertips or more: false ones on a fist, as a frame's edge joined to it
+        gives), ``width_error_px`` (median absolute error where found).
     """
     rows = []
     for kind in kinds:
@@ -382,6 +383,7 @@ def confuser_study(estimators: dict, tones=(1, 3, 5, 7, 10), kinds=CONFUSERS, n:
                              "auc": openness_auc(openness, is_open), "no_hand": float(np.mean(~found)),
                              "open_fingertips": float(np.median(tips[is_open])),
                              "closed_fingertips": float(np.median(tips[~is_open])),
+                             "closed_with_tips": float(np.mean(tips[~is_open] >= 2)),
                              "width_error_px": float(np.median(error)) if len(error) else float("nan")})
     return pd.DataFrame(rows)
 
