@@ -83,9 +83,9 @@ class HandPoseParameters:
         of a part cut squarely lies up to its half breadth short of the cut: a forearm's near the
         wrist is about 30-35 mm (wrist breadth about 60-70 mm against a palm breadth of 80-90 mm,
         ANSUR-type hand anthropometry), 0.8-0.9 palm radii. 0.9; on the simulated confusers
-        (:func:`vreelab.experiments.confuser_study`, 7 kinds, 5 tones x 20 windows each) 0.6 and 0.9
-        gave a mean AUC of 0.954 and 0.957, fists with two or more fingertips in 5.1 % and 4.9 %
-        of windows (0: no such rule).
+        (:func:`vreelab.experiments.confuser_study`, 7 kinds, 5 tones x 20 windows each) 0.6, 0.9 and
+        1.2 gave a mean AUC of 0.954, 0.957 and 0.955, fists read with two fingertips or more in
+        5.1 %, 4.9 % and 4.9 % of the windows (0: no such rule).
     max_edge_fraction : float
         Largest fraction of the circular mask's edge a hand's segment covers: only the
         forearm leaves the circle, about 70 mm wide (assumed) against the circle's 1380 mm
