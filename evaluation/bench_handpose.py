@@ -252,7 +252,7 @@ def backends_side_by_side(n_windows, repeats, tones=(1, 3, 5, 7, 10)):
     for row in photos.itertuples(index=False):
         print(f"    {row.method:8s} AUC open/closed {row.auc:.3f}, no hand {row.no_hand} of {row.photos}, "
               f"finger count error (median) {row.finger_count_error:.1f}, openness median closed "
-              f"{row[5]:.2f} / partial {row[6]:.2f} / open {row[7]:.2f}")
+              f"{row[5]:.2f} / partial {row[6]:.2f} / open {row[7]:.2f}, largest fist openness {row[8]:.2f}")
     simulated = confuser_study({name: _one_argument(f) for name, f in estimators.items()}, tones=tones,
                                n=n_windows)
     print(f"  simulated windows ({n_windows} per tone and confuser, half open >= 0.7, half closed <= 0.3):")
@@ -265,7 +265,8 @@ def backends_side_by_side(n_windows, repeats, tones=(1, 3, 5, 7, 10)):
     for method, part in simulated.groupby("method", sort=False):
         error = part["width_error_px"].median()
         print(f"    {method:8s} all: AUC {part['auc'].mean():.3f}, no-hand rate "
-              f"{part['no_hand'].mean():.3f}, opening-width error (median) {error:.1f} px")
+              f"{part['no_hand'].mean():.3f}, opening-width error (median) {error:.1f} px, fists with "
+              f"2+ fingertips {part['closed_with_tips'].mean():.3f}")
     # Speed: the same windows through every backend, round-robin (CPU time of this process).
     photo_windows = [cut_window(read_image(p["path"]), photo_window(p["box"], 480)) for p in hand_photos()]
     sim_windows = [(w["image"], None) for w in confuser_windows("face", 5, max(4, n_windows))]

@@ -424,7 +424,7 @@ def photo_backends(estimators: dict, window_px: int = 480) -> pd.DataFrame:
 
 def photo_backend_summary(table: pd.DataFrame) -> pd.DataFrame:
     """Per method of :func:`photo_backends`: AUC open against closed, "no hand" count, median openness
-    per class and the finger-count error (median absolute)."""
+    per class, the finger-count error (median absolute) and the largest openness of a fist."""
     rows = []
     for name, part in table.groupby("method", sort=False):
         chosen = part[part["class"].isin(["open", "closed"])]
@@ -434,5 +434,7 @@ def photo_backend_summary(table: pd.DataFrame) -> pd.DataFrame:
                "finger_count_error": float(np.median(np.abs(part["fingertips"] - part["fingers"])))}
         for label in ("closed", "partial", "open"):
             row[f"openness {label}"] = float(part.loc[part["class"] == label, "openness"].median())
+        # The most open fist: one fist read open is what a false fingertip costs.
+        row["openness closed max"] = float(part.loc[part["class"] == "closed", "openness"].max())
         rows.append(row)
     return pd.DataFrame(rows)
