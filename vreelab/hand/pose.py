@@ -8,7 +8,9 @@
 2. palm centre and radius from the distance transform; arm direction from the
    palm centre to the marker;
 3. fingertips: endpoints of the thinned hand, rotated by the arm direction,
-   those above the palm centre;
+   those above the palm centre that end a finger-like part within a finger's reach of the palm
+   along the hand, away from where the segment is cut (the window's edge, the image's border,
+   the reach cut where what is cut off goes on: a frame's edge, a strip, the forearm);
 4. opening width (the thesis' definition: median distance palm centre to
    fingertip minus palm radius, px) and ``openness`` in [0, 1], a scale-free
    figure (distances over the palm radius) that does not depend on how far the
