@@ -102,11 +102,7 @@ class HandPoseEstimator:
 
     def update_batch(self, windows, markers_px=None, expected_palm_radius_px=None) -> list[HandPose]:
         """:meth:`update` over a sequence of windows (markers and radii per window, or None)."""
-        n = len(windows)
-        markers_px = [None] * n if markers_px is None else markers_px
-        radii = [None] * n if expected_palm_radius_px is None else expected_palm_radius_px
-        return [self.update(w, m, expected_palm_radius_px=r)
-                for w, m, r in zip(windows, markers_px, radii, strict=True)]
+        return update_each(self.update, windows, markers_px, expected_palm_radius_px)
 
 
 def estimate_window_pose(window_bgr, valid=None, fixed_thresholds: bool = False,
@@ -231,3 +227,13 @@ def search_hand_window(image_bgr, estimate, side_px: int | None = None, stride_f
     window, valid = cut_window(image_bgr, box)
     again = estimate(window, valid)
     return box, again
+
+
+def update_each(update, windows, markers_px=None, expected_palm_radius_px=None) -> list[HandPose]:
+    """``update(window, marker, expected_palm_radius_px=radius)`` over a sequence of windows, with
+    markers and radii per window, or None for all."""
+    n = len(windows)
+    markers_px = [None] * n if markers_px is None else markers_px
+    radii = [None] * n if expected_palm_radius_px is None else expected_palm_radius_px
+    return [update(w, m, expected_palm_radius_px=r)
+            for w, m, r in zip(windows, markers_px, radii, strict=True)]

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .estimator import update_each
 from .parameters import HandPoseParameters
 from .pose import _EMPTY_POINTS, HandPose
 from .window import _check_window, _valid_mask
@@ -364,12 +365,8 @@ class LearnedHandPoseEstimator:
         return self.network.estimate(window_bgr, marker_px, valid, expected_palm_radius_px)
 
     def update_batch(self, windows, markers_px=None, expected_palm_radius_px=None) -> list[HandPose]:
-        """:meth:`update` over a sequence of windows."""
-        n = len(windows)
-        markers_px = [None] * n if markers_px is None else markers_px
-        radii = [None] * n if expected_palm_radius_px is None else expected_palm_radius_px
-        return [self.update(w, m, expected_palm_radius_px=r)
-                for w, m, r in zip(windows, markers_px, radii, strict=True)]
+        """:meth:`update` over a sequence of windows (markers and radii per window, or None)."""
+        return update_each(self.update, windows, markers_px, expected_palm_radius_px)
 
     def close(self) -> None:
         self.network.close()
