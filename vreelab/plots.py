@@ -5,6 +5,8 @@ Each takes matplotlib axes (or a path) and data; none computes a result.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import matplotlib.pyplot as plt
 import numpy as np
@@ -53,6 +55,18 @@ def plot_calibration_rounds(result, threshold=None, axes=None):
     return axes
 
 
+def save_figure(fig, path, dpi: int = 100) -> None:
+    """Write a figure to an image file whole or not at all (the format from the file's suffix), then
+    close it."""
+    from .outputs import open_output
+
+    try:
+        with open_output(path, "wb", what="picture") as handle:
+            fig.savefig(handle, format=Path(path).suffix.lstrip(".").lower() or "png", dpi=dpi)
+    finally:
+        plt.close(fig)
+
+
 def save_view_error_figure(result, path, threshold=None):
     """Write :func:`plot_calibration_rounds` to an image file (one panel if nothing was dropped)."""
     if len(result.rounds) == 1:
@@ -63,8 +77,7 @@ def save_view_error_figure(result, path, threshold=None):
     else:
         fig, axes = plt.subplots(1, 2, figsize=(11, 3.6), sharey=True, layout="constrained")
         plot_calibration_rounds(result, threshold, axes)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
 
 
 def draw_corners(image, view, pattern_size=None):
@@ -226,8 +239,7 @@ def save_track_figure(truth, estimates, names, path):
     ax.set_ylabel("y (mm)")
     ax.legend(fontsize=7)
     ax.set_title("tracked markers (dots) on their true paths (lines)")
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
 
 
 # --------------------------------------------------------------------- hand pose (thesis Fig. 5.23, 5.24)
@@ -859,5 +871,4 @@ def save_live_figure(cameras, layout, details, summary, path):
     """:func:`plot_live_session` to a file."""
     fig = plt.figure(figsize=(15, 11), layout="constrained")
     plot_live_session(fig, cameras, layout, details, summary)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save_figure(fig, path, dpi=90)

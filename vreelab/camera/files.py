@@ -21,6 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..outputs import write_file
 from .model import Camera
 from .timing import TIMING_FIELDS, timing_from_dict
 
@@ -60,7 +61,7 @@ def save_cameras(path, cameras) -> None:
     if len(set(names)) != len(names):
         raise ValueError(f"{path}: camera names must be unique, got {names}")
     text = json.dumps(cameras_to_dict(cameras), indent=1)
-    Path(path).write_text(text + "\n")
+    write_file(path, text + "\n", what="camera file")
 
 
 def load_cameras(path) -> list[Camera]:
@@ -206,10 +207,7 @@ def save_mask(path, mask) -> None:
     ok, encoded = cv2.imencode(".png", np.where(mask, 255, 0).astype(np.uint8))
     if not ok:
         raise ValueError(f"{path}: could not encode the mask")
-    try:
-        path.write_bytes(encoded.tobytes())
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot write mask file ({exc.strerror or exc})") from None
+    write_file(path, encoded.tobytes(), what="mask file")
 
 
 def load_mask(path, image_size=None) -> np.ndarray:

@@ -27,7 +27,8 @@ command                                                     does
 Modules: ``calibrate``, ``locate``, ``handpose``, ``orient``, ``magcal``, ``receive``, ``sim``,
 ``session``, ``track``, ``demo``; ``_common`` (exit codes, :class:`CommandError`, JSON printing,
 argument types),
-``_output`` (files written all or none), ``_progress`` (the progress display on stderr).
+``_progress`` (the progress display on stderr). Every file is written through
+:mod:`vreelab.outputs` (whole or not at all, checked before the work).
 """
 
 from __future__ import annotations

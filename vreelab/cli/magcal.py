@@ -8,7 +8,6 @@ import numpy as np
 
 from ..net import STREAM_PORTS, collect_raw
 from ._common import CommandError, add_json, host_port, positive_seconds
-from ._output import write_all
 from ._progress import Progress, wait_with_progress
 
 
@@ -35,6 +34,7 @@ def add_parser(subparsers) -> None:
 
 def run(args):
     from ..inertial import fit_magnetometer
+    from ..outputs import write_files
     from ..sources.imu import read_imu_file, write_imu_csv
 
     if (args.input is None) == (args.listen is None):
@@ -68,7 +68,7 @@ def run(args):
     outputs = [(args.out, fit.calibration.to_json() + "\n")]
     if args.header is not None:
         outputs.insert(0, (args.header, fit.calibration.c_header()))
-    write_all(outputs)
+    write_files(outputs, inputs=[args.input])
     q = fit.quality
     text = (f"hard iron {np.round(fit.calibration.hard_iron, 2).tolist()} uT, field "
             f"{fit.calibration.field_ut:.1f} uT; gaps {q['gaps_percent']:.0f} %, variance "

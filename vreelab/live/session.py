@@ -40,7 +40,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -50,6 +49,7 @@ from ..camera import load_cameras, load_mask, mask_for_camera
 from ..conventions import LIMBS
 from ..inertial import alignment_from_json, mag_calibration_from_json
 from ..optical import check_volume, default_volume, roi_mask
+from ..outputs import write_file
 
 SESSION_VERSION = 2
 #: The versions read: 1 is 2 without ``hand_backend``.
@@ -397,7 +397,7 @@ def save_session(path, session: Session) -> Session:
     """
     path = Path(path)
     rebased = rebase_session(session, path)
-    write_text_whole(path, json.dumps(rebased.to_dict(), indent=1) + "\n")
+    write_file(path, json.dumps(rebased.to_dict(), indent=1) + "\n", what="session file")
     return rebased
 
 
@@ -552,27 +552,6 @@ def check_session(path) -> list:
 
 
 # --- helpers ---------------------------------------------------------------------------------
-
-def write_text_whole(path, text: str) -> None:
-    """Write a text file whole or not at all: a temporary file beside it, then renamed."""
-    path = Path(path)
-    name = None
-    try:
-        with tempfile.NamedTemporaryFile("w", dir=path.parent, prefix=f".{path.name}.", suffix=".tmp",
-                                         delete=False, encoding="utf-8") as handle:
-            name = handle.name
-            handle.write(text)
-        os.replace(name, path)
-        name = None
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot write ({exc.strerror or exc})") from None
-    finally:
-        if name is not None:
-            try:
-                os.remove(name)
-            except OSError:
-                pass
-
 
 def _parse(path: Path):
     text = _read_text(path, "session")

@@ -125,5 +125,8 @@ def sample_intervals(t, rate_hz: float, count: int) -> np.ndarray:
 
 def write_imu_csv(path, t, acc, gyr, mag) -> None:
     """Write samples in the design's CSV format (t s, acc m/s^2, gyr rad/s, mag uT)."""
+    from ..outputs import open_output
+
     table = np.column_stack([t, acc, gyr, mag])
-    np.savetxt(path, table, delimiter=",", header=",".join(CSV_COLUMNS), comments="", fmt="%.9g")
+    with open_output(path, what="raw IMU file") as handle:
+        np.savetxt(handle, table, delimiter=",", header=",".join(CSV_COLUMNS), comments="", fmt="%.9g")
