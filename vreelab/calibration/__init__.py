@@ -14,11 +14,17 @@ Every result is a :class:`vreelab.camera.Camera`, written to the one camera file
 """
 
 from .boards import (
+    MAX_SQUARE_MM,
+    MIN_BOARD_IMAGE_PX,
+    MIN_PATTERN_CORNERS,
+    MIN_SQUARE_MM,
     OPENCV_SUBPIX_WINDOW,
     BoardView,
     Checkerboard,
     WallBoard,
     board_to_world,
+    check_checkerboard_image,
+    check_square_mm,
     corner_spacing,
     detect_checkerboard,
     detect_checkerboard_views,
@@ -29,6 +35,10 @@ from .intrinsics import THESIS_MAX_VIEW_ERROR_PX, CalibrationRound, IntrinsicCal
 from .rig import RigCalibration, StereoCalibration, calibrate_rig, calibrate_stereo
 
 __all__ = [
+    "MAX_SQUARE_MM",
+    "MIN_BOARD_IMAGE_PX",
+    "MIN_PATTERN_CORNERS",
+    "MIN_SQUARE_MM",
     "OPENCV_SUBPIX_WINDOW",
     "THESIS_MAX_VIEW_ERROR_PX",
     "BoardView",
@@ -44,6 +54,8 @@ __all__ = [
     "calibrate_intrinsics",
     "calibrate_rig",
     "calibrate_stereo",
+    "check_checkerboard_image",
+    "check_square_mm",
     "corner_spacing",
     "detect_checkerboard",
     "detect_checkerboard_views",

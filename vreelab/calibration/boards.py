@@ -25,6 +25,26 @@ from ..camera import Camera
 #: Half size of cornerSubPix's window in OpenCV's calibration sample (winSize 11x11).
 OPENCV_SUBPIX_WINDOW = 11
 
+#: Range of a board square's side, mm: from a microscope target's 0.01 mm to 10 m, beyond any
+#: wall. The physical boards lie inside it, and so does the range where OpenCV's calibration
+#: (board points in float32 mm, fixed tolerances on its homographies) gives the same intrinsics
+#: as at 25 mm (checked on the real 9x6 set from 1e-6 to 1e5 mm; 1e6 mm shifts fx by 4 %, 1e-30 mm
+#: and 1e38 mm fail inside OpenCV).
+MIN_SQUARE_MM = 0.01
+MAX_SQUARE_MM = 10_000.0
+
+#: ``findChessboardCorners`` refuses a pattern with fewer than 3 inner corners along a side
+#: (calibinit.cpp: "Both width and height of the pattern should have bigger than 2").
+MIN_PATTERN_CORNERS = 3
+
+#: Smallest image side ``findChessboardCorners`` takes, px: its adaptive threshold's block is a
+#: tenth of the smaller side rounded to an odd number, which must exceed 1 (thresh.cpp).
+MIN_BOARD_IMAGE_PX = 15
+
+#: ``cornerSubPix`` needs an image of at least ``2 * half + SUBPIX_MARGIN_PX`` px on each side
+#: for a window of half size ``half`` (cornersubpix.cpp).
+SUBPIX_MARGIN_PX = 5
+
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 1e-3)
 
 
@@ -48,10 +68,14 @@ class Checkerboard:
     square_mm: float
 
     def __post_init__(self):
-        if self.columns < 2 or self.rows < 2:
-            raise ValueError(f"pattern: need at least 2x2 inner corners, got {self.columns}x{self.rows}")
-        if not np.isfinite(self.square_mm) or self.square_mm <= 0:
-            raise ValueError(f"square_mm: expected a positive size, got {self.square_mm}")
+        for value in (self.columns, self.rows):
+            if isinstance(value, bool) or not isinstance(value, int | np.integer):
+                raise ValueError(f"pattern: expected whole numbers of inner corners, got "
+                                 f"{self.columns!r}x{self.rows!r}")
+        if self.columns < MIN_PATTERN_CORNERS or self.rows < MIN_PATTERN_CORNERS:
+            raise ValueError(f"pattern: need at least {MIN_PATTERN_CORNERS}x{MIN_PATTERN_CORNERS} inner "
+                             f"corners (OpenCV's chessboard detector), got {self.columns}x{self.rows}")
+        object.__setattr__(self, "square_mm", check_square_mm(self.square_mm, "square_mm"))
 
     @classmethod
     def from_pattern(cls, pattern: str, square_mm: float) -> Checkerboard:
@@ -60,7 +84,7 @@ class Checkerboard:
             columns, rows = (int(v) for v in pattern.lower().split("x"))
         except ValueError:
             raise ValueError(f"pattern: expected COLUMNSxROWS such as 9x6, got {pattern!r}") from None
-        return cls(columns, rows, float(square_mm))
+        return cls(columns, rows, square_mm)
 
     @property
     def pattern_size(self) -> tuple[int, int]:
@@ -100,9 +124,15 @@ class WallBoard:
     dictionary: str = "DICT_4X4_50"
 
     def __post_init__(self):
+        for value in (self.squares_x, self.squares_y):
+            if isinstance(value, bool) or not isinstance(value, int | np.integer):
+                raise ValueError(f"board: expected whole numbers of squares, got "
+                                 f"{self.squares_x!r}x{self.squares_y!r}")
         if self.squares_x < 3 or self.squares_y < 3:
             raise ValueError(f"board: need at least 3x3 squares, got {self.squares_x}x{self.squares_y}")
-        if not 0 < self.marker_mm < self.square_mm:
+        object.__setattr__(self, "square_mm", check_square_mm(self.square_mm, "square_mm"))
+        object.__setattr__(self, "marker_mm", check_square_mm(self.marker_mm, "marker_mm"))
+        if not self.marker_mm < self.square_mm:
             raise ValueError(
                 f"marker_mm: must be positive and smaller than square_mm ({self.square_mm}), "
                 f"got {self.marker_mm}"
@@ -137,6 +167,19 @@ class WallBoard:
         margin = round(margin_mm * px_per_mm)
         size = (round(width * px_per_mm) + 2 * margin, round(height * px_per_mm) + 2 * margin)
         return self.cv2_board().generateImage(size, marginSize=margin, borderBits=1)
+
+
+def check_square_mm(value, name: str = "square_mm") -> float:
+    """``value`` as a float when it is a board square's (or marker's) side in
+    [:data:`MIN_SQUARE_MM`, :data:`MAX_SQUARE_MM`] mm; else a ValueError naming ``name``."""
+    try:
+        size = float(value)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{name}: expected a size in mm, got {value!r}") from None
+    if not MIN_SQUARE_MM <= size <= MAX_SQUARE_MM:
+        raise ValueError(f"{name}: expected a size between {MIN_SQUARE_MM:g} and {MAX_SQUARE_MM:g} mm, "
+                         f"got {value!r}")
+    return size
 
 
 def board_to_world(points: np.ndarray, square_mm: float) -> np.ndarray:
@@ -218,21 +261,75 @@ def detect_checkerboard(
         sample set's board) into the board's edge and pulls the corners at
         the ends of the rows off by several pixels: that is what makes the
         sample set's ``left02`` its "outlier" view.
+
+    Raises
+    ------
+    ValueError
+        Naming ``image`` or ``subpix_window`` when the board cannot be looked for in this
+        image (:func:`check_checkerboard_image`).
     """
-    gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    gray = _gray_uint8(image)
+    check_checkerboard_image((gray.shape[1], gray.shape[0]), board, subpix_window)
     flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
     found, corners = cv2.findChessboardCorners(gray, board.pattern_size, flags=flags)
     if not found:
         return None
     corners = np.asarray(corners, np.float32).reshape(-1, 1, 2)
     if subpix_window == "auto":
-        half = int(np.clip(0.4 * corner_spacing(corners.reshape(-1, 2), board), 2, 30))
-    elif isinstance(subpix_window, int | np.integer) and subpix_window >= 1:
-        half = int(subpix_window)
+        # Within the squares around the corner, and within what cornerSubPix takes of the image.
+        largest = (min(gray.shape) - SUBPIX_MARGIN_PX) // 2
+        half = int(np.clip(0.4 * corner_spacing(corners.reshape(-1, 2), board), 2, min(30, largest)))
     else:
-        raise ValueError(f"subpix_window: expected a positive integer or 'auto', got {subpix_window!r}")
+        half = int(subpix_window)
     corners = cv2.cornerSubPix(gray, corners, (half, half), (-1, -1), _SUBPIX_CRITERIA)
     return corners.reshape(-1, 2).astype(float)
+
+
+def check_checkerboard_image(image_size, board: Checkerboard,
+                             subpix_window: int | str = OPENCV_SUBPIX_WINDOW) -> None:
+    """Check that a board can be looked for in an image of ``image_size``, before detection.
+
+    Parameters
+    ----------
+    image_size : (width, height), px
+    board : Checkerboard
+    subpix_window : int or "auto"
+        See :func:`detect_checkerboard`.
+
+    Raises
+    ------
+    ValueError
+        ``"image: ..."`` for an image smaller than OpenCV's detector takes
+        (:data:`MIN_BOARD_IMAGE_PX`) or than the board's squares at one pixel each (a square
+        smaller than a pixel is not resolved); ``"subpix_window: ..."`` for a window that is
+        not a positive whole number or ``"auto"``, or is too large for ``cornerSubPix`` on this
+        image (:data:`SUBPIX_MARGIN_PX`).
+    """
+    if isinstance(subpix_window, bool) or not (
+            subpix_window == "auto" if isinstance(subpix_window, str)
+            else isinstance(subpix_window, int | np.integer) and subpix_window >= 1):
+        raise ValueError(f"subpix_window: expected a positive integer or 'auto', got {subpix_window!r}")
+    width, height = (int(v) for v in image_size)
+    if min(width, height) < MIN_BOARD_IMAGE_PX:
+        raise ValueError(f"image: {width}x{height} px is too small to find a board in (OpenCV's "
+                         f"chessboard detector needs at least {MIN_BOARD_IMAGE_PX} px on each side)")
+    short, long = sorted(board.pattern_size)
+    if min(width, height) < short + 1 or max(width, height) < long + 1:
+        raise ValueError(f"image: {width}x{height} px is smaller than the board's {board.columns + 1}x"
+                         f"{board.rows + 1} squares at one pixel each")
+    if subpix_window != "auto" and min(width, height) < 2 * int(subpix_window) + SUBPIX_MARGIN_PX:
+        raise ValueError(f"subpix_window: a half size of {int(subpix_window)} px needs an image of at "
+                         f"least {2 * int(subpix_window) + SUBPIX_MARGIN_PX} px on each side "
+                         f"(cv2.cornerSubPix), got {width}x{height}")
+
+
+def _gray_uint8(image) -> np.ndarray:
+    """A grey (H, W) or BGR (H, W, 3) uint8 image as grey; ValueError naming ``image`` otherwise."""
+    image = np.asarray(image)
+    if image.dtype != np.uint8 or not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3)):
+        raise ValueError(f"image: expected a grey (H, W) or colour (H, W, 3) uint8 image, got dtype "
+                         f"{image.dtype} and shape {image.shape}")
+    return image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
 
 
 def corner_spacing(corners: np.ndarray, board: Checkerboard) -> float:
@@ -256,6 +353,12 @@ def detect_checkerboard_views(
         One name per image (default ``view0``, ``view1``, ...).
     subpix_window : int or "auto"
         See :func:`detect_checkerboard`.
+
+    Raises
+    ------
+    ValueError
+        ``"<name>: <what is wrong>"`` for an image the board cannot be looked for in
+        (:func:`check_checkerboard_image`).
     """
     images = list(images)
     names = list(names) if names is not None else [f"view{i}" for i in range(len(images))]
@@ -264,7 +367,10 @@ def detect_checkerboard_views(
     views: list[BoardView] = []
     object_points = board.object_points()
     for name, image in zip(names, images, strict=True):
-        corners = detect_checkerboard(image, board, subpix_window)
+        try:
+            corners = detect_checkerboard(image, board, subpix_window)
+        except ValueError as exc:
+            raise ValueError(f"{name}: {exc}") from None
         if corners is None:
             views.append(BoardView.not_found(name))
             continue

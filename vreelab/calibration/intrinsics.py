@@ -131,15 +131,22 @@ def calibrate_intrinsics(
     width, height = (int(v) for v in image_size)
     threshold = max_view_error if max_view_error else None
     used, dropped, rounds = found, [], []
+    if width < 1 or height < 1:
+        raise ValueError(f"image_size: expected a positive width and height, got {width}x{height}")
     while True:
-        rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(
-            [v.object_points.astype(np.float32) for v in used],
-            [v.image_points.astype(np.float32) for v in used],
-            (width, height),
-            None,
-            None,
-            flags=flags,
-        )
+        try:
+            rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(
+                [v.object_points.astype(np.float32) for v in used],
+                [v.image_points.astype(np.float32) for v in used],
+                (width, height),
+                None,
+                None,
+                flags=flags,
+            )
+        except cv2.error as exc:  # degenerate views (e.g. every board in one plane through the lens)
+            reason = str(exc).strip().splitlines()[-1][:160]
+            raise ValueError(f"{name}: the {len(used)} views with the board do not determine a "
+                             f"calibration ({reason})") from None
         camera = Camera(name, K, dist.ravel()[:5], (width, height), rig=rig, role=role)
         errors = np.array(
             [_view_error(camera, v, r, t) for v, r, t in zip(used, rvecs, tvecs, strict=True)]

@@ -21,6 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .._json import number_too_large, parse_json
 from ..outputs import write_file
 from .model import Camera
 from .timing import TIMING_FIELDS, timing_from_dict
@@ -56,11 +57,26 @@ def cameras_to_dict(cameras) -> dict:
 
 
 def save_cameras(path, cameras) -> None:
-    """Write cameras to a camera file (JSON, version 1)."""
+    """Write cameras to a camera file (JSON, version 1).
+
+    The text is checked with the reader's rules (:func:`cameras_from_dict`) before it is
+    written, so the toolkit never writes a camera file it would refuse to read.
+
+    Raises
+    ------
+    ValueError
+        Naming the file and the field the reader would refuse (nothing is written), or the
+        file when it cannot be written.
+    """
+    cameras = list(cameras)
     names = [c.name for c in cameras]
     if len(set(names)) != len(names):
         raise ValueError(f"{path}: camera names must be unique, got {names}")
     text = json.dumps(cameras_to_dict(cameras), indent=1)
+    try:
+        cameras_from_dict(parse_json(text, str(path)), source=str(path))
+    except ValueError as exc:
+        raise ValueError(f"{exc} (not written: the camera file would not load)") from None
     write_file(path, text + "\n", what="camera file")
 
 
@@ -71,19 +87,41 @@ def load_cameras(path) -> list[Camera]:
     ------
     ValueError
         One message naming the file and the field that is missing, of the
-        wrong shape or not finite (also for a file that is not JSON or cannot
-        be read).
+        wrong shape or not finite (also for a file that is not JSON, not UTF-8
+        text, nested too deeply, holds a number too large for a float, or
+        cannot be read).
     """
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_bytes()
     except OSError as exc:
         raise ValueError(f"{path}: cannot read camera file ({exc.strerror or exc})") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
-    return cameras_from_dict(data, source=str(path))
+    return cameras_from_dict(parse_json(text, str(path)), source=str(path))
+
+
+def check_camera_labels(name, rig="", role="ir") -> None:
+    """Check a camera's name, rig and role with the camera file's rules.
+
+    Raises
+    ------
+    ValueError
+        ``"name: ..."``, ``"rig: ..."`` or ``"role: ..."``: a name that is not a non-empty
+        string, a rig that is not a string, a role other than ``"ir"`` or ``"rgb"``.
+    """
+    problem = _label_problem("name", name) or _label_problem("rig", rig) or _label_problem("role", role)
+    if problem is not None:
+        raise ValueError(": ".join(problem))
+
+
+def _label_problem(field_name, value) -> tuple[str, str] | None:
+    """(field, what is wrong) for a camera label the camera file refuses, else None."""
+    if field_name == "name" and (not isinstance(value, str) or not value):
+        return field_name, f"expected a non-empty string, got {value!r}"
+    if field_name == "rig" and not isinstance(value, str):
+        return field_name, f"expected a string, got {value!r}"
+    if field_name == "role" and value not in _ROLES:
+        return field_name, f"expected one of {_ROLES}, got {value!r}"
+    return None
 
 
 _KNOWN_FIELDS = {"name", "rig", "role", "image_size", "K", "dist", "R", "t", *TIMING_FIELDS}
@@ -97,6 +135,9 @@ def cameras_from_dict(data, source: str = "camera file") -> list[Camera]:
 
     if not isinstance(data, dict):
         fail("(top level)", "expected a JSON object")
+    too_large = number_too_large(data)
+    if too_large is not None:
+        fail(too_large, "a number too large for a float")
     if "version" not in data:
         fail("version", "missing")
     if data["version"] != CAMERA_FILE_VERSION:
@@ -114,15 +155,14 @@ def cameras_from_dict(data, source: str = "camera file") -> list[Camera]:
         for key in ("name", "image_size", "K", "dist"):
             if key not in entry:
                 fail(f"{where}.{key}", "missing")
-        name = entry["name"]
-        if not isinstance(name, str) or not name:
-            fail(f"{where}.name", "expected a non-empty string")
+        name, rig, role = entry["name"], entry.get("rig", ""), entry.get("role", "ir")
+        for label, value in (("name", name), ("rig", rig), ("role", role)):
+            problem = _label_problem(label, value)
+            if problem is not None:
+                fail(f"{where}.{label}", problem[1])
         if name in names:
             fail(f"{where}.name", f"duplicate camera name {name!r}")
         names.add(name)
-        role = entry.get("role", "ir")
-        if role not in _ROLES:
-            fail(f"{where}.role", f"expected one of {_ROLES}, got {role!r}")
         size = _numbers(entry["image_size"], (2,), f"{where}.image_size", fail)
         if np.any(size <= 0) or np.any(size != np.round(size)):
             fail(f"{where}.image_size", "expected two positive integers [width, height]")
@@ -155,7 +195,7 @@ def cameras_from_dict(data, source: str = "camera file") -> list[Camera]:
                 image_size=(int(size[0]), int(size[1])),
                 R=R,
                 t=t,
-                rig=str(entry.get("rig", "")),
+                rig=rig,
                 role=role,
                 timing=timing,
                 extra=extra,

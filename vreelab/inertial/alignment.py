@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._json import parse_json
 from ..conventions import LIMBS
 from ..rotations import (
     quat_conjugate,
@@ -155,10 +156,7 @@ def _unit_quat(q, name):
 
 def alignment_from_json(text: str, source: str = "alignment") -> Alignment:
     """Parse and validate an alignment written by :meth:`Alignment.to_json`; errors name source and field."""
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{source}: not JSON ({exc})") from None
+    data = parse_json(text, source, invalid="not JSON")
     if not isinstance(data, dict):
         raise ValueError(f"{source}: expected a JSON object")
     if data.get("version") != ALIGNMENT_VERSION:

@@ -31,6 +31,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._json import parse_json
+
 MAG_CALIBRATION_VERSION = 1
 #: Plausible strength of the Earth's field, uT (about 22 at the weakest, 67 at the strongest).
 FIELD_RANGE_UT = (22.0, 67.0)
@@ -161,12 +163,7 @@ def mag_calibration_from_json(text: str, source: str = "calibration") -> MagCali
     ValueError
         Naming ``source`` and the field that is missing, of the wrong version or implausible.
     """
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{source}: not JSON ({exc})") from None
-    except RecursionError:
-        raise ValueError(f"{source}: not JSON (nested too deeply)") from None
+    data = parse_json(text, source, invalid="not JSON")
     if not isinstance(data, dict):
         raise ValueError(f"{source}: expected a JSON object")
     version = data.get("version")

@@ -45,6 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._json import number_too_large, parse_json
 from ..camera import load_cameras, load_mask, mask_for_camera
 from ..conventions import LIMBS
 from ..inertial import alignment_from_json, mag_calibration_from_json
@@ -257,6 +258,9 @@ def session_from_dict(data, source=None) -> Session:
 
     if not isinstance(data, dict):
         fail("(top level)", "expected a JSON object")
+    too_large = number_too_large(data)
+    if too_large is not None:
+        fail(too_large, "a number too large for a float")
     for key in data:
         if key not in _FIELDS:
             fail(key, f"unknown field (known: {', '.join(_FIELDS)})")
@@ -554,13 +558,11 @@ def check_session(path) -> list:
 # --- helpers ---------------------------------------------------------------------------------
 
 def _parse(path: Path):
-    text = _read_text(path, "session")
     try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
-    except RecursionError:
-        raise ValueError(f"{path}: not valid JSON (nested too deeply)") from None
+        text = Path(path).read_bytes()
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read session file ({exc.strerror or exc})") from None
+    return parse_json(text, str(path))
 
 
 def _read_text(path: Path, what: str) -> str:
