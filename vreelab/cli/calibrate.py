@@ -7,6 +7,8 @@ from pathlib import Path
 
 from .. import calibration
 from ..camera import Camera, load_cameras, save_cameras
+from ..camera.files import check_camera_labels
+from ..outputs import check_output
 from ..sources.images import expand_image_paths, read_gray
 from ._common import CommandError, add_json, subpix_window, view_error_threshold
 
@@ -79,17 +81,51 @@ def _add_board_options(parser) -> None:
                              "(default: %(default)s, OpenCV's)")
 
 
-def _load_views(items, board, window):
-    paths = expand_image_paths(items)
+#: The library's field names and the options that set them, for the messages.
+_OPTIONS = {"pattern": "--pattern", "square_mm": "--square-mm", "subpix_window": "--subpix-window",
+            "board": "--board", "marker_mm": "--marker-mm", "dictionary": "--dictionary",
+            "name": "--name", "rig": "--rig"}
+
+
+def _as_option(exc: ValueError, options=None) -> ValueError:
+    """The library's ``"field: ..."`` message as ``"--option: ..."`` (``options`` maps fields)."""
+    field, separator, rest = str(exc).partition(": ")
+    option = (options or _OPTIONS).get(field) if separator else None
+    return ValueError(f"{option}: {rest}") if option else exc
+
+
+def _checkerboard(args):
+    try:
+        return calibration.Checkerboard.from_pattern(args.pattern, args.square_mm)
+    except ValueError as exc:
+        raise _as_option(exc) from None
+
+
+def _check_labels(options, **labels) -> None:
+    """Camera names and rig with the camera file's rules, before any work."""
+    try:
+        check_camera_labels(**labels)
+    except ValueError as exc:
+        raise _as_option(exc, options) from None
+
+
+def _load_views(paths, board, window):
+    """Every image read and checked (one size, large enough for the board), then detected."""
     images = [read_gray(p) for p in paths]
-    sizes = {(im.shape[1], im.shape[0]) for im in images}
-    if len(sizes) > 1:
-        first = (images[0].shape[1], images[0].shape[0])
-        odd = next(p for p, im in zip(paths, images, strict=True)
-                   if (im.shape[1], im.shape[0]) != first)
-        raise ValueError(f"{odd}: image size differs from {paths[0]} ({first[0]}x{first[1]})")
+    first = (images[0].shape[1], images[0].shape[0])
+    for path, image in zip(paths, images, strict=True):
+        if (image.shape[1], image.shape[0]) != first:
+            raise ValueError(f"{path}: image size {image.shape[1]}x{image.shape[0]} differs from "
+                             f"{paths[0]} ({first[0]}x{first[1]})")
+    try:
+        calibration.check_checkerboard_image(first, board, window)
+    except ValueError as exc:
+        field, _, rest = str(exc).partition(": ")
+        if field == "subpix_window":
+            raise ValueError(f"--subpix-window: {rest} ({paths[0]})") from None
+        raise ValueError(f"{paths[0]}: {rest}") from None
     views = calibration.detect_checkerboard_views(images, board, [p.name for p in paths], window)
-    return views, sizes.pop()
+    return views, images, first
 
 
 def _report_not_found(result) -> None:
@@ -115,8 +151,12 @@ def intrinsics_text(result) -> str:
 
 
 def run_intrinsics(args):
-    board = calibration.Checkerboard.from_pattern(args.pattern, args.square_mm)
-    views, size = _load_views(args.images, board, args.subpix_window)
+    board = _checkerboard(args)
+    _check_labels({"name": "--name", "rig": "--rig", "role": "--role"},
+                  name=args.name, rig=args.rig, role=args.role)
+    paths = expand_image_paths(args.images)
+    check_output(args.out, inputs=paths, what="camera file")
+    views, _, size = _load_views(paths, board, args.subpix_window)
     result = calibration.calibrate_intrinsics(views, size, max_view_error=args.max_view_error,
                                               name=args.name, rig=args.rig, role=args.role)
     _report_not_found(result)
@@ -126,14 +166,22 @@ def run_intrinsics(args):
 
 
 def run_stereo(args):
-    board = calibration.Checkerboard.from_pattern(args.pattern, args.square_mm)
+    board = _checkerboard(args)
     names = tuple(n.strip() for n in args.names.split(","))
     if len(names) != 2 or not all(names) or names[0] == names[1]:
         raise ValueError(f"--names: expected two different names such as left,right, got {args.names!r}")
-    left, left_size = _load_views(args.left, board, args.subpix_window)
-    right, right_size = _load_views(args.right, board, args.subpix_window)
-    if len(left) != len(right):
-        raise ValueError(f"--right: {len(right)} right images for {len(left)} left images")
+    for name in names:
+        _check_labels({"name": "--names", "rig": "--rig"}, name=name, rig=args.rig)
+    left_paths, right_paths = expand_image_paths(args.left), expand_image_paths(args.right)
+    if len(left_paths) != len(right_paths):
+        raise ValueError(f"--right: {len(right_paths)} right images for {len(left_paths)} left images")
+    check_output(args.out, inputs=left_paths + right_paths, what="camera file")
+    left, left_images, left_size = _load_views(left_paths, board, args.subpix_window)
+    right, right_images, right_size = _load_views(right_paths, board, args.subpix_window)
+    for left_path, right_path, a, b in zip(left_paths, right_paths, left_images, right_images, strict=True):
+        if a.shape != b.shape:
+            raise ValueError(f"--right: {right_path} is {b.shape[1]}x{b.shape[0]} px, its pair {left_path} "
+                             f"is {a.shape[1]}x{a.shape[0]} px (a pair is two images of one size)")
     result = calibration.calibrate_stereo(left, right, left_size, right_size,
                                           max_view_error=args.max_view_error, names=names,
                                           rig=args.rig)
@@ -151,18 +199,23 @@ def run_stereo(args):
 
 
 def run_extrinsics(args):
+    try:
+        squares_x, squares_y = (int(v) for v in args.board.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--board: expected SQUARESxSQUARES such as 9x7, got {args.board!r}") from None
+    try:
+        board = calibration.WallBoard(squares_x, squares_y, args.square_mm, args.marker_mm,
+                                      args.dictionary)
+    except ValueError as exc:
+        raise _as_option(exc) from None
     cameras = load_cameras(args.cameras)
     if len(args.images) != len(cameras):
         raise ValueError(
             f"{args.cameras}: holds {len(cameras)} cameras, got {len(args.images)} images "
             "(one per camera, in the file's order)"
         )
-    try:
-        squares_x, squares_y = (int(v) for v in args.board.lower().split("x"))
-    except ValueError:
-        raise ValueError(f"--board: expected SQUARESxSQUARES such as 9x7, got {args.board!r}") from None
-    board = calibration.WallBoard(squares_x, squares_y, args.square_mm, args.marker_mm,
-                                  args.dictionary)
+    # Without --out the camera file is updated in place (written whole, after the work).
+    check_output(args.out or args.cameras, inputs=args.images, what="camera file")
     updated: list[Camera] = []
     per_camera, failures = {}, []
     for camera, path in zip(cameras, args.images, strict=True):
