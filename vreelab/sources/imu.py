@@ -1,7 +1,9 @@
 """Raw IMU files: the design's CSV ``t,ax,ay,az,gx,gy,gz,mx,my,mz`` (s, m/s^2, rad/s, uT) or an npz.
 
 An npz holds ``gyr`` (N, 3) rad/s, ``acc`` (N, 3) m/s^2, ``mag`` (N, 3) uT and optionally
-``t`` (N,) s.
+``t`` (N,) s, each of real numbers (integers or floats; not complex, bool, text or objects).
+A NaN or infinite reading is data (a sample the filters skip); a non-finite time, or a file
+without one finite reading, is refused.
 """
 
 from __future__ import annotations
@@ -42,6 +44,11 @@ def read_imu_file(path) -> dict:
         raise ValueError(f"{path}: t: expected shape ({n},), got {t.shape}")
     if n == 0:
         raise ValueError(f"{path}: no samples")
+    if t is not None and not np.all(np.isfinite(t)):
+        first = int(np.flatnonzero(~np.isfinite(t))[0])
+        raise ValueError(f"{path}: t: sample {first} has no finite time ({t[first]})")
+    if not any(np.isfinite(value).any() for value in arrays.values()):
+        raise ValueError(f"{path}: no finite reading (every gyr, acc and mag value is NaN or infinite)")
     return {**arrays, "t": t}
 
 
@@ -52,20 +59,34 @@ def _read_npz(path: Path):
         raise ValueError(f"{path}: not a readable npz ({exc})") from None
     if not isinstance(data, np.lib.npyio.NpzFile):
         raise ValueError(f"{path}: not an npz archive (a single array; expected gyr, acc, mag)")
-    try:
-        with data:
-            arrays = {key: np.asarray(data[key], float) for key in ("gyr", "acc", "mag")}
-            t = np.asarray(data["t"], float) if "t" in data else None
-    except KeyError as exc:
-        raise ValueError(f"{path}: missing array {exc}") from None
-    except (OSError, ValueError, TypeError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
-        raise ValueError(f"{path}: not a readable npz ({exc})") from None
+    with data:
+        missing = [key for key in ("gyr", "acc", "mag") if key not in data]
+        if missing:
+            raise ValueError(f"{path}: missing array {', '.join(map(repr, missing))} (expected gyr, acc, "
+                             "mag)")
+        arrays = {key: _real_array(data, key, path) for key in ("gyr", "acc", "mag")}
+        t = _real_array(data, "t", path) if "t" in data else None
     for key, value in arrays.items():
         if value.ndim == 0:
             raise ValueError(f"{path}: {key}: expected shape (N, 3), got a scalar")
     if t is not None and t.ndim == 0:
         raise ValueError(f"{path}: t: expected shape (N,), got a scalar")
     return arrays, t
+
+
+def _real_array(data, key: str, path: Path) -> np.ndarray:
+    """One array of the archive as float64; a ValueError naming the file and the array."""
+    try:
+        value = data[key]
+    except (OSError, ValueError, TypeError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        # allow_pickle=False: an object array is refused here, as is a corrupt member.
+        raise ValueError(f"{path}: {key}: not a readable array ({exc})") from None
+    if value.dtype.kind not in "iuf":
+        kinds = {"c": "complex numbers", "b": "booleans", "U": "text", "S": "bytes", "O": "objects",
+                 "V": "records", "M": "dates", "m": "time spans"}
+        raise ValueError(f"{path}: {key}: expected real numbers, got {kinds.get(value.dtype.kind, 'data')} "
+                         f"(dtype {value.dtype})")
+    return value.astype(float)
 
 
 def _read_csv(path: Path):
