@@ -126,13 +126,18 @@ def _pair_pose(cam_a: Camera, cam_b: Camera, views_a, views_b):
         points_b.append(vb.image_points[ib].astype(np.float32))
     if not objects:
         raise ValueError(f"{cam_a.name}/{cam_b.name}: no view with 4 common corners")
-    err, *_, R, T, _, _ = cv2.stereoCalibrate(
-        objects, points_a, points_b,
-        cam_a.K.copy(), cam_a.dist.copy(), cam_b.K.copy(), cam_b.dist.copy(),
-        cam_a.image_size,
-        flags=cv2.CALIB_FIX_INTRINSIC,
-        criteria=(cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 200, 1e-10),
-    )
+    try:
+        err, *_, R, T, _, _ = cv2.stereoCalibrate(
+            objects, points_a, points_b,
+            cam_a.K.copy(), cam_a.dist.copy(), cam_b.K.copy(), cam_b.dist.copy(),
+            cam_a.image_size,
+            flags=cv2.CALIB_FIX_INTRINSIC,
+            criteria=(cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 200, 1e-10),
+        )
+    except cv2.error as exc:  # degenerate views
+        reason = str(exc).strip().splitlines()[-1][:160]
+        raise ValueError(f"{cam_a.name}/{cam_b.name}: the {len(objects)} shared views do not determine "
+                         f"a relative pose ({reason})") from None
     return R, np.ravel(T), float(err)
 
 

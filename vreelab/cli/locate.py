@@ -83,8 +83,10 @@ def _sources(args):
         return cameras, [(c, p, {}) for c, p in zip(cameras, args.images, strict=True)], None, None
     if args.images:
         raise ValueError("images: give either images or --recording, not both")
-    if args.time is None or not np.isfinite(args.time):
+    if args.time is None:
         raise ValueError("--time: required with --recording (s, on the recording's frame clock)")
+    if not np.isfinite(args.time):
+        raise ValueError(f"--time: expected a finite time, s on the recording's frame clock, got {args.time}")
     recording = read_recording(args.recording)
     cameras = load_cameras(args.cameras) if args.cameras is not None else \
         [c for c in recording.cameras if c.role == "ir"]
