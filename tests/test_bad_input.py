@@ -519,3 +519,37 @@ def test_imu_files_without_a_finite_reading_are_refused_and_nan_readings_stay_da
     data = read_imu_file(ints)
     assert data["acc"].dtype == np.float64
     np.testing.assert_array_equal(data["mag"], [[20.0, 0.0, -40.0]] * 4)
+
+
+# --- text that is not Unicode: lone surrogates from a command line or a JSON escape -----------------
+
+def test_names_that_are_not_unicode_are_refused_on_the_command_line_and_in_files(capsys, tmp_path,
+                                                                                 real_pairs):
+    left, right = real_pairs
+    out = tmp_path / "cams.json"
+    # An undecodable byte of a command line arrives as a lone surrogate (surrogateescape).
+    assert_refused(capsys, ["calibrate", "intrinsics", *left, "--name", "cam\udcff", "--out", out],
+                   "--name", "not valid Unicode", unwritten=[out])
+    assert_refused(capsys, ["calibrate", "stereo", "--left", *left, "--right", *right, "--rig", "\udcff",
+                            "--out", out], "--rig", unwritten=[out])
+    assert_refused(capsys, ["calibrate", "stereo", "--left", *left, "--right", *right,
+                            "--names", "a,\ud800", "--out", out], "--names", unwritten=[out])
+    K = [[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]]
+    with pytest.raises(ValueError, match=r"cameras\[0\]\.name: .*not valid Unicode"):
+        save_cameras(out, [Camera("cam\udcff", K, [0.0] * 5, (640, 480))])
+    assert not out.exists()
+    entry = _camera_entry()
+    entry["cameras"][0]["name"] = "cam\udcff"
+    out.write_text(json.dumps(entry))  # json writes the surrogate as the escape \udcff
+    assert "\\udcff" in out.read_text()
+    with pytest.raises(ValueError, match=r"cameras\[0\]\.name: not valid Unicode"):
+        load_cameras(out)
+    (tmp_path / "good.json").write_text(json.dumps(_camera_entry()))
+    session = tmp_path / "session.json"
+    session.write_text(json.dumps({"version": 2, "cameras": "good.json", "camera_ids": {"\udcff": "usb-1"}}))
+    message = assert_refused(capsys, ["session", "show", session], session, "not valid Unicode")
+    assert "\\udcff" in message  # the field, written so that any output can hold it
+    # A character outside the BMP, escaped as a surrogate pair, is text.
+    entry["cameras"][0]["name"] = "cam\U0001f600"
+    out.write_text(json.dumps(entry))
+    assert load_cameras(out)[0].name == "cam\U0001f600"

@@ -50,20 +50,53 @@ def parse_json(text: str | bytes, source: str, invalid: str = "not valid JSON"):
     field = number_too_large(data)
     if field is not None:
         raise ValueError(f"{source}: {field}: a number too large for a float (beyond {_FLOAT_MAX:.3g})")
+    field = text_not_unicode(data)
+    if field is not None:
+        raise ValueError(f"{source}: {field}: not valid Unicode text (a lone surrogate such as \\udcff)")
     return data
 
 
 def number_too_large(data) -> str | None:
-    """The path of the first integer beyond the float range, or None (iterative: any depth)."""
+    """The path of the first integer beyond the float range, or None."""
+    return _first(data, lambda value: isinstance(value, int) and not isinstance(value, bool)
+                  and abs(value) > _FLOAT_MAX)
+
+
+def text_not_unicode(data) -> str | None:
+    """The path of the first string (value or key) that is not valid Unicode, or None.
+
+    JSON's ``\\udcff`` escapes name lone surrogates, which no UTF-8 output (a summary, a log,
+    a file) can hold.
+    """
+    return _first(data, lambda value: isinstance(value, str) and not _is_unicode(value), keys=True)
+
+
+def _first(data, wrong, keys: bool = False) -> str | None:
+    """The path (``a.b[0]``) of the first value for which ``wrong`` holds (iterative: any depth)."""
     stack = [("", data)]
     while stack:
         where, value = stack.pop()
-        if isinstance(value, int) and not isinstance(value, bool):
-            if abs(value) > _FLOAT_MAX:
-                return where or "(top level)"
-        elif isinstance(value, dict):
-            stack.extend((f"{where}.{key}" if where else str(key), item)
-                         for key, item in reversed(list(value.items())))
+        if wrong(value):
+            return _printable(where or "(top level)")
+        if isinstance(value, dict):
+            for key, item in reversed(list(value.items())):
+                path = f"{where}.{key}" if where else str(key)
+                if keys and wrong(key):
+                    return _printable(path)
+                stack.append((path, item))
         elif isinstance(value, list):
             stack.extend((f"{where}[{i}]", item) for i, item in reversed(list(enumerate(value))))
     return None
+
+
+def _printable(path: str) -> str:
+    """A field's path for a message: lone surrogates as ``\\udcff``."""
+    return path.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
+def _is_unicode(text: str) -> bool:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
