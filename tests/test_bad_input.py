@@ -553,3 +553,26 @@ def test_names_that_are_not_unicode_are_refused_on_the_command_line_and_in_files
     entry["cameras"][0]["name"] = "cam\U0001f600"
     out.write_text(json.dumps(entry))
     assert load_cameras(out)[0].name == "cam\U0001f600"
+
+
+# --- session new: every output checked before the first is written ---------------------------------
+
+def test_session_new_checks_its_outputs_and_seed_before_writing_anything(capsys, tmp_path):
+    cams = tmp_path / "cams.json"
+    # The session file cannot be written: the simulator's camera file is not written either.
+    assert_refused(capsys, ["session", "new", tmp_path / "missing" / "s.json", "--sim", "--cameras", cams],
+                   "missing", "does not exist", unwritten=[cams])
+    assert_refused(capsys, ["session", "new", "/dev/full", "--sim", "--cameras", cams], "/dev/full",
+                   unwritten=[cams])
+    # The session file over its own camera file.
+    cams.write_text(json.dumps(_camera_entry()))
+    before = digest(cams)
+    assert_refused(capsys, ["session", "new", cams, "--cameras", cams], cams, "also an input")
+    assert_refused(capsys, ["session", "new", cams, "--sim", "--cameras", cams], cams, "same file")
+    assert digest(cams) == before
+    # numpy's generators take non-negative seeds: argparse's usage error names the option.
+    with pytest.raises(SystemExit) as info:
+        main(["session", "new", str(tmp_path / "s.json"), "--sim", "--seed", "-5"])
+    assert info.value.code == 2
+    assert "--seed: expected a non-negative whole number" in capsys.readouterr().err.strip().splitlines()[-1]
+    assert not (tmp_path / "s.json").exists() and not (tmp_path / "cameras.json").exists()

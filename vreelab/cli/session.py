@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..outputs import check_output, check_outputs
 from ._common import CommandError, add_json
 
 
@@ -32,7 +33,7 @@ def add_parser(subparsers) -> None:
     new.add_argument("--sim", action="store_true",
                      help="a session for the simulated wall: write its true IR and RGB cameras "
                           "(default: off)")
-    new.add_argument("--seed", type=int, default=0,
+    new.add_argument("--seed", type=_seed, default=0,
                      help="with --sim: the simulation's seed (default: %(default)s)")
     add_json(new)
     new.set_defaults(run=run_new)
@@ -56,10 +57,14 @@ def run_new(args):
 
     if args.file.exists() and args.file.is_dir():
         raise ValueError(f"{args.file}: is a folder, not a session file")
+    inputs = [args.alignment, *(path for _, path in args.magcal or [])]
+    check_output(args.file, inputs=inputs if args.sim else [args.cameras, *inputs], what="session file")
     if args.sim:
         from ..sources import SimulatedWall
 
         cameras_file = args.cameras or args.file.parent / "cameras.json"
+        # Both outputs checked before either is written.
+        check_outputs([cameras_file, args.file], what="session's file")
         save_cameras(cameras_file, SimulatedWall("climber", seconds=1.0, seed=args.seed,
                                                  include_rgb=True).cameras)
     elif args.cameras is None:
@@ -171,6 +176,16 @@ def _threshold(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a grey level in DN, got {text!r}") from None
     if not 0 < value < 255:
         raise argparse.ArgumentTypeError(f"expected a grey level between 0 and 255, got {text!r}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:  # numpy's generators take non-negative seeds only
+        raise argparse.ArgumentTypeError(f"expected a non-negative whole number, got {text!r}")
     return value
 
 
