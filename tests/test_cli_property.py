@@ -4,9 +4,9 @@
 The arguments mix valid values with extreme and malformed ones (0, -1, nan, inf, 1e300, 1e-300,
 huge integers, empty strings, unicode, folders, devices, missing, binary and truncated files)
 for the commands that finish in a moment: ``calibrate``, ``locate``, ``handpose --box``,
-``orient``, ``magcal FILE``, ``session new|check|show``. Left out: ``receive``, ``track``,
-``demo`` and ``magcal --listen`` (they run for seconds, waiting on a network or a clock) and
-``sim`` (it renders a scene, seconds per run).
+``orient``, ``magcal FILE``, ``session new|check|show`` and ``sim`` of a few frames. Left out:
+``receive``, ``track``, ``demo`` and ``magcal --listen`` (they run for seconds, waiting on a
+network or a clock).
 """
 
 import json
@@ -223,8 +223,7 @@ def commands(files):
     orient = _arguments([
         ("input", _paths(files, ["imu_npz", "imu_csv"]), imu_bad),
         ("--rate", ["100", "75", "1"], NUMBERS),
-        # Neither the input nor another fixture as --out: orient writes its --out without the
-        # output check, over any file.
+        # Not an input as --out: the fixtures stay as they are for the other runs.
         ("--out", [str(root / "out" / "q.npy")], ["/dev/full", "/proc/version", paths["folder"],
                                                    str(root / "nowhere" / "q.npy")]),
         ("--filter", [OMIT, "complementary", "mahony"], ["kalman", ""]),
@@ -246,7 +245,18 @@ def commands(files):
     session_read = _arguments([
         ("file", [paths["session"]], _paths(files, ["session_truncated", "cams", *BAD_PATHS])),
         ("--json", [OMIT, FLAG], [])])
+    # Short recordings of the scenes that render fast (a quarter of a second each). Never "" or "."
+    # as --out: the recording would go into the folder the tests run in.
+    sim = _arguments([
+        ("scene", ["resting-marker", "empty", "hand", "climber"], []),
+        ("--seconds", ["0.05", "0.02"], ["0", "-1", "nan", "inf", "1e-300", "1e300", "", "abc", "9" * 400]),
+        ("--seed", [OMIT, "7"], ["-1", str(10 ** 30), "abc", "", "1e3"]),
+        ("--cameras-on-host", [OMIT, "1", "4"], ["0", "-1", "abc"]),
+        ("--synchronised", [OMIT, FLAG], []), ("--json", [OMIT, FLAG], []),
+        ("--out", [str(root / "out" / "recording")],
+         ["/dev/null", "/proc/recording", str(root / "out" / "q.npy"), str(root / "out" / "result.json")])])
     return st.one_of(
+        sim.map(lambda a: ["sim", *a]),
         intrinsics.map(lambda a: ["calibrate", "intrinsics", *a]),
         stereo.map(lambda a: ["calibrate", "stereo", *a]),
         extrinsics.map(lambda a: ["calibrate", "extrinsics", *a]),
@@ -272,7 +282,7 @@ def _copy_cameras_updated_in_place(argv, files):
     return argv
 
 
-@settings(max_examples=int(os.environ.get("VREELAB_PROPERTY_EXAMPLES", "300")), deadline=None,
+@settings(max_examples=int(os.environ.get("VREELAB_PROPERTY_EXAMPLES", "600")), deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow,
                                  HealthCheck.data_too_large])
 @given(data=st.data())
