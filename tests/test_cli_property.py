@@ -282,6 +282,7 @@ def _copy_cameras_updated_in_place(argv, files):
     return argv
 
 
+#: Argument lists per run: 600 take about half a minute; VREELAB_PROPERTY_EXAMPLES asks for more.
 @settings(max_examples=int(os.environ.get("VREELAB_PROPERTY_EXAMPLES", "600")), deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow,
                                  HealthCheck.data_too_large])
@@ -296,24 +297,35 @@ def test_no_argument_list_ends_in_an_internal_error(capsys, files, data):
     _, err = capsys.readouterr()
     event(f"{' '.join(argv[:2] if argv[0] in ('calibrate', 'session') else argv[:1])}: exit {code}")
     assert code in ALLOWED, f"exit {code} for {argv!r}: {err.strip()[-400:]}"
+    assert "Traceback" not in err, err
     if code == 2 and "usage:" not in err:
+        # One line naming what is wrong, after any warnings or progress of the run.
         lines = err.strip().splitlines()
         assert lines and lines[-1].startswith("vreelab: error:"), err
 
 
-def test_the_fixture_commands_succeed(capsys, files):
-    """The valid values among the choices do run to exit 0 (the property is not all refusals)."""
+def test_the_valid_choices_run_and_give_the_truth(capsys, files):
+    """The valid values among the choices run to exit 0 with the right result (the property is not
+    about refusals only)."""
     root, paths = files
-    out = str(root / "out" / "valid.json")
-    runs = [
-        ["calibrate", "intrinsics", paths["left01"], paths["left03"], paths["left04"], "--out", out],
-        ["session", "check", paths["session"]],
-        ["orient", paths["imu_npz"], "--rate", "100", "--out", str(root / "out" / "valid.npy")],
-        ["locate", "--cameras", paths["cams"], paths["ir"], paths["ir"]],
-        ["handpose", paths["rgb"], "--box=0,0,64,64"],
-    ]
-    for argv in runs:
-        code = main(argv)
-        _, err = capsys.readouterr()
+
+    def run_json(*argv):
+        code = main([*argv, "--json"])
+        out, err = capsys.readouterr()
         assert code == 0, (argv, err)
-    assert json.loads((root / "out" / "valid.json").read_text())["cameras"][0]["name"] == "camera"
+        return json.loads(out)
+
+    result = run_json("calibrate", "intrinsics", paths["left01"], paths["left03"], paths["left04"],
+                      "--out", str(root / "out" / "valid.json"))
+    assert result["image_size"] == [640, 480] and result["rms"] < 0.5
+    # The blob at the image centre of both cameras, which look at the origin: the origin.
+    points = run_json("locate", "--cameras", paths["cams"], paths["ir"], paths["ir"])["points"]
+    assert len(points) == 1
+    np.testing.assert_allclose(points[0]["xyz"], [0.0, 0.0, 0.0], atol=5.0)
+    posed = run_json("calibrate", "extrinsics", "--cameras", paths["cams"], paths["wall_a"], paths["wall_b"],
+                     "--out", str(root / "out" / "posed.json"))["cameras"]
+    np.testing.assert_allclose(posed["a"]["center_mm"], [-300.0, 0.0, 2000.0], atol=15.0)
+    np.testing.assert_allclose(posed["b"]["center_mm"], [300.0, 0.0, 2000.0], atol=15.0)
+    samples = run_json("orient", paths["imu_npz"], "--rate", "75", "--out", str(root / "out" / "valid.npy"))
+    assert samples["samples"] == len(np.load(paths["imu_npz"])["t"])
+    assert run_json("session", "check", paths["session"])["ok"] is True
