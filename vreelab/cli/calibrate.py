@@ -109,8 +109,8 @@ def _check_labels(options, **labels) -> None:
         raise _as_option(exc, options) from None
 
 
-def _load_views(paths, board, window):
-    """Every image read and checked (one size, large enough for the board), then detected."""
+def _read_images(paths, board, window):
+    """Every image read and checked (one size, large enough for the board): (images, size)."""
     images = [read_gray(p) for p in paths]
     first = (images[0].shape[1], images[0].shape[0])
     for path, image in zip(paths, images, strict=True):
@@ -124,8 +124,11 @@ def _load_views(paths, board, window):
         if field == "subpix_window":
             raise ValueError(f"--subpix-window: {rest} ({paths[0]})") from None
         raise ValueError(f"{paths[0]}: {rest}") from None
-    views = calibration.detect_checkerboard_views(images, board, [p.name for p in paths], window)
-    return views, images, first
+    return images, first
+
+
+def _detect(paths, images, board, window):
+    return calibration.detect_checkerboard_views(images, board, [p.name for p in paths], window)
 
 
 def _report_not_found(result) -> None:
@@ -156,7 +159,8 @@ def run_intrinsics(args):
                   name=args.name, rig=args.rig, role=args.role)
     paths = expand_image_paths(args.images)
     check_output(args.out, inputs=paths, what="camera file")
-    views, _, size = _load_views(paths, board, args.subpix_window)
+    images, size = _read_images(paths, board, args.subpix_window)
+    views = _detect(paths, images, board, args.subpix_window)
     result = calibration.calibrate_intrinsics(views, size, max_view_error=args.max_view_error,
                                               name=args.name, rig=args.rig, role=args.role)
     _report_not_found(result)
@@ -176,12 +180,14 @@ def run_stereo(args):
     if len(left_paths) != len(right_paths):
         raise ValueError(f"--right: {len(right_paths)} right images for {len(left_paths)} left images")
     check_output(args.out, inputs=left_paths + right_paths, what="camera file")
-    left, left_images, left_size = _load_views(left_paths, board, args.subpix_window)
-    right, right_images, right_size = _load_views(right_paths, board, args.subpix_window)
+    left_images, left_size = _read_images(left_paths, board, args.subpix_window)
+    right_images, right_size = _read_images(right_paths, board, args.subpix_window)
     for left_path, right_path, a, b in zip(left_paths, right_paths, left_images, right_images, strict=True):
         if a.shape != b.shape:
             raise ValueError(f"--right: {right_path} is {b.shape[1]}x{b.shape[0]} px, its pair {left_path} "
                              f"is {a.shape[1]}x{a.shape[0]} px (a pair is two images of one size)")
+    left = _detect(left_paths, left_images, board, args.subpix_window)
+    right = _detect(right_paths, right_images, board, args.subpix_window)
     result = calibration.calibrate_stereo(left, right, left_size, right_size,
                                           max_view_error=args.max_view_error, names=names,
                                           rig=args.rig)
