@@ -576,3 +576,21 @@ def test_session_new_checks_its_outputs_and_seed_before_writing_anything(capsys,
     assert info.value.code == 2
     assert "--seed: expected a non-negative whole number" in capsys.readouterr().err.strip().splitlines()[-1]
     assert not (tmp_path / "s.json").exists() and not (tmp_path / "cameras.json").exists()
+
+
+def test_extrinsics_refuse_an_unreadable_or_mis_sized_image_before_posing_any_camera(capsys, tmp_path,
+                                                                                    wall_shot):
+    truth, shot = wall_shot
+    cams_file = tmp_path / "cams.json"
+    bare = [Camera(name, truth.K, truth.dist, truth.image_size, rig=truth.rig) for name in ("a", "b")]
+    save_cameras(cams_file, bare)
+    before = digest(cams_file)
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), np.full((48, 64), 90, np.uint8))
+    junk = tmp_path / "junk.png"
+    junk.write_bytes(b"not an image")
+    for second, fragment in ((tmp_path / "missing.png", "no such image file"), (junk, "not a readable image"),
+                             (small, "image is 64x48, camera 'b' is calibrated for 1080x1920")):
+        assert_refused(capsys, ["calibrate", "extrinsics", "--cameras", cams_file, shot, second],
+                       second, fragment)
+        assert digest(cams_file) == before  # camera a, whose image is fine, is not written either

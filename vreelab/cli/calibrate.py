@@ -222,14 +222,19 @@ def run_extrinsics(args):
         )
     # Without --out the camera file is updated in place (written whole, after the work).
     check_output(args.out or args.cameras, inputs=args.images, what="camera file")
+    # An image that cannot be read, or is not of its camera's size, is refused before any work.
+    images = [read_gray(path) for path in args.images]
+    for camera, path, image in zip(cameras, args.images, images, strict=True):
+        if (image.shape[1], image.shape[0]) != camera.image_size:
+            raise ValueError(f"{path}: image is {image.shape[1]}x{image.shape[0]}, camera {camera.name!r} "
+                             f"is calibrated for {camera.image_size[0]}x{camera.image_size[1]}")
     updated: list[Camera] = []
     per_camera, failures = {}, []
-    for camera, path in zip(cameras, args.images, strict=True):
+    for camera, path, image in zip(cameras, args.images, images, strict=True):
         try:
-            image = read_gray(path)
             result = calibration.calibrate_extrinsics(camera, image, board, image_name=str(path))
         except ValueError as exc:
-            # The other cameras go on; this one keeps what the file had.
+            # A board not found: the other cameras go on; this one keeps what the file had.
             failures.append(str(exc))
             per_camera[camera.name] = {"image": str(path), "error": str(exc)}
             updated.append(camera)
