@@ -37,7 +37,7 @@ def parse_json(text: str | bytes, source: str, invalid: str = "not valid JSON"):
         try:
             text = bytes(text).decode("utf-8")
         except UnicodeDecodeError as exc:
-            raise ValueError(f"{source}: not UTF-8 text (a binary file? byte {exc.start})") from None
+            raise not_text(source, exc) from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -54,6 +54,11 @@ def parse_json(text: str | bytes, source: str, invalid: str = "not valid JSON"):
     if field is not None:
         raise ValueError(f"{source}: {field}: not valid Unicode text (a lone surrogate such as \\udcff)")
     return data
+
+
+def not_text(source: str, exc: UnicodeDecodeError) -> ValueError:
+    """The error for a file that is not UTF-8 text (read with ``encoding="utf-8"``)."""
+    return ValueError(f"{source}: not UTF-8 text (a binary file? byte {exc.start})")
 
 
 def number_too_large(data) -> str | None:

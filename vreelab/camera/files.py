@@ -21,7 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .._json import number_too_large, parse_json
+from .._json import not_text, number_too_large, parse_json
 from ..outputs import write_file
 from .model import Camera
 from .timing import TIMING_FIELDS, timing_from_dict
@@ -93,7 +93,9 @@ def load_cameras(path) -> list[Camera]:
     """
     path = Path(path)
     try:
-        text = path.read_bytes()
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise not_text(str(path), exc) from None
     except OSError as exc:
         raise ValueError(f"{path}: cannot read camera file ({exc.strerror or exc})") from None
     return cameras_from_dict(parse_json(text, str(path)), source=str(path))
