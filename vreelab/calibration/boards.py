@@ -81,7 +81,7 @@ class Checkerboard:
     def from_pattern(cls, pattern: str, square_mm: float) -> Checkerboard:
         """Board from a pattern string such as ``"9x6"`` (inner corners)."""
         try:
-            columns, rows = (int(v) for v in pattern.lower().split("x"))
+            columns, rows = (int(v) for v in str(pattern).lower().split("x"))
         except ValueError:
             raise ValueError(f"pattern: expected COLUMNSxROWS such as 9x6, got {pattern!r}") from None
         return cls(columns, rows, square_mm)
@@ -173,9 +173,11 @@ def check_square_mm(value, name: str = "square_mm") -> float:
     """``value`` as a float when it is a board square's (or marker's) side in
     [:data:`MIN_SQUARE_MM`, :data:`MAX_SQUARE_MM`] mm; else a ValueError naming ``name``."""
     try:
-        size = float(value)
+        size = float(value) if not isinstance(value, bool | str) else None
     except (TypeError, ValueError, OverflowError):
-        raise ValueError(f"{name}: expected a size in mm, got {value!r}") from None
+        size = None
+    if size is None:
+        raise ValueError(f"{name}: expected a size in mm, got {value!r}")
     if not MIN_SQUARE_MM <= size <= MAX_SQUARE_MM:
         raise ValueError(f"{name}: expected a size between {MIN_SQUARE_MM:g} and {MAX_SQUARE_MM:g} mm, "
                          f"got {value!r}")
