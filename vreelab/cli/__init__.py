@@ -34,20 +34,18 @@ argument types),
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
 
 from .. import __version__
-from . import calibrate, demo, handpose, locate, magcal, orient, receive, session, sim, track
-from ._common import EXIT_BAD_INPUT, EXIT_INTERNAL, CommandError, print_json
+from ._common import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_STOPPED, CommandError, print_json
 
-#: Exit code after Ctrl-C (the shell's 128 + SIGINT).
-EXIT_STOPPED = 130
+__all__ = ["EXIT_STOPPED", "build_parser", "main"]
 
-__all__ = ["build_parser", "main"]
-
-# The order of ``--help``.
-_COMMANDS = (demo, track, session, sim, locate, receive, handpose, calibrate, orient, magcal)
+# The order of ``--help``; imported when the parser is built (after the Ctrl-C guard is in place).
+_COMMANDS = ("demo", "track", "session", "sim", "locate", "receive", "handpose", "calibrate", "orient",
+             "magcal")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -59,15 +57,27 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"vreelab {__version__}",
                         help="print the version and exit")
     commands = parser.add_subparsers(title="commands", metavar="COMMAND")
-    for command in _COMMANDS:
-        command.add_parser(commands)
+    for name in _COMMANDS:
+        importlib.import_module(f".{name}", __name__).add_parser(commands)
     return parser
 
 
 def main(argv=None) -> int:
-    """Run one command; returns the exit code (0, or 2 for bad input, 3 for a bug)."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Run one command; returns the exit code (0, or 2 for bad input, 3 for a bug, 130 after Ctrl-C).
+
+    Called without ``argv`` (as the program, ``python -m vreelab``), it first routes Ctrl-C through
+    :mod:`vreelab.cli._interrupt`, so that the process stops within a second even inside a native call.
+    """
+    if argv is None:
+        from . import _interrupt
+
+        _interrupt.install()
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt:
+        print("vreelab: stopped", file=sys.stderr)
+        return EXIT_STOPPED
     if not hasattr(args, "run"):
         parser.print_help()
         return EXIT_BAD_INPUT
@@ -76,7 +86,8 @@ def main(argv=None) -> int:
     except CommandError as exc:
         if exc.result is not None and args.json:
             print_json(exc.result)
-        print(f"vreelab: error: {exc}", file=sys.stderr)
+        kind = "stopped" if exc.code == EXIT_STOPPED else "error"
+        print(f"vreelab: {kind}: {exc}", file=sys.stderr)
         return exc.code
     except (ValueError, OSError) as exc:
         print(f"vreelab: error: {exc}", file=sys.stderr)

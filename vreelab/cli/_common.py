@@ -10,6 +10,8 @@ import numpy as np
 EXIT_BAD_INPUT = 2
 #: A bug in the toolkit (reported in one line; ``VREELAB_DEBUG=1`` shows the traceback).
 EXIT_INTERNAL = 3
+#: Stopped by Ctrl-C (the shell's 128 + SIGINT).
+EXIT_STOPPED = 130
 #: Longest duration a command accepts, s (a year; beyond, the clocks' sleep overflows).
 MAX_SECONDS = 3.2e7
 
@@ -21,7 +23,8 @@ class CommandError(Exception):
     ----------
     message : str
     code : int
-        Exit code (default :data:`EXIT_BAD_INPUT`).
+        Exit code (default :data:`EXIT_BAD_INPUT`; :data:`EXIT_STOPPED` for a command stopped by
+        Ctrl-C, whose message says how far it got and what it kept).
     result : dict, optional
         What was computed before the failure, printed with ``--json``.
     """
@@ -73,6 +76,17 @@ def positive_seconds(text: str) -> float:
     if not np.isfinite(value) or value <= 0 or value > MAX_SECONDS:
         raise argparse.ArgumentTypeError(f"expected a positive duration up to {MAX_SECONDS:g} s, "
                                          f"got {text!r}")
+    return value
+
+
+def seed(text: str) -> int:
+    """A seed of the simulator: a whole number from 0 (numpy's generators take no negative seed)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number from 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number from 0, got {value}")
     return value
 
 

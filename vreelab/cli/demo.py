@@ -13,7 +13,8 @@ from pathlib import Path
 
 from .. import calibration
 from ..camera import save_cameras
-from ._common import add_json, positive_seconds
+from ..outputs import prepare_folder
+from ._common import add_json, positive_seconds, seed
 from ._progress import Progress
 from .calibrate import intrinsics_text
 from .track import summary_text
@@ -24,10 +25,14 @@ def add_parser(subparsers) -> None:
              "the simulated climbing wall streaming to a receiver, a summary and a picture")
     parser = subparsers.add_parser("demo", help=about, description=about)
     parser.add_argument("--out", type=Path, default=Path("vreelab-demo"),
-                        help="folder for the camera file and the pictures (default: ./%(default)s)")
+                        help="folder for the camera file and the pictures, new or empty "
+                             "(default: ./%(default)s)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace an earlier demo's output in --out (default: off, a folder that "
+                             "holds files is refused)")
     parser.add_argument("--seconds", type=positive_seconds, default=20.0,
                         help="seconds of the simulated climb to track live (default: %(default)s)")
-    parser.add_argument("--seed", type=int, default=1,
+    parser.add_argument("--seed", type=seed, default=1,
                         help="seed of the simulated session (default: %(default)s)")
     parser.add_argument("--lockstep", action="store_true",
                         help="a simulated clock instead of real time (default: off, real time)")
@@ -39,16 +44,16 @@ def run(args):
     from .. import plots  # matplotlib only where a picture is drawn
     from ..experiments import SAMPLE_IMAGE_SIZE, sample_views
 
+    prepare_folder(args.out, force=args.force, owned=_only_demo_files, what="demo's output folder")
     result = calibration.calibrate_stereo(sample_views("left"), sample_views("right"), SAMPLE_IMAGE_SIZE,
                                           names=("left", "right"))
-    args.out.mkdir(parents=True, exist_ok=True)
-    cameras_file = args.out / "cameras.json"
+    cameras_file = args.out / DEMO_FILES[0]
     save_cameras(cameras_file, result.cameras)
-    picture = args.out / "reprojection_errors.png"
+    picture = args.out / DEMO_FILES[1]
     plots.save_view_error_figure(result.left, picture,
                                  threshold=calibration.THESIS_MAX_VIEW_ERROR_PX)
     tracking, received, details = _live(args)
-    live_picture = args.out / "live_session.png"
+    live_picture = args.out / DEMO_FILES[2]
     from ..sim.params import SimParameters
 
     plots.save_live_figure(details["cameras"], SimParameters().layout, details, tracking, live_picture)
@@ -76,6 +81,14 @@ def run(args):
         f"wrote {cameras_file}, {picture} and {live_picture}",
     ])
     return summary, text
+
+
+#: What the demo writes in its folder (``--force`` replaces a folder holding only these).
+DEMO_FILES = ("cameras.json", "reprojection_errors.png", "live_session.png")
+
+
+def _only_demo_files(folder: Path) -> bool:
+    return all(entry.name in DEMO_FILES and entry.is_file() for entry in folder.iterdir())
 
 
 def _live(args):

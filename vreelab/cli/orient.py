@@ -32,8 +32,10 @@ def add_parser(subparsers) -> None:
 
 def run(args):
     from ..inertial import ComplementaryFilter, MahonyFilter, mag_calibration_from_json
+    from ..outputs import check_output, open_output
     from ..sources.imu import read_imu_file, sample_intervals
 
+    check_output(args.out, inputs=[args.input, args.calibration], what="quaternion file")
     data = read_imu_file(args.input)
     mag = None if args.no_mag else data["mag"]
     if args.calibration is not None and mag is not None:
@@ -51,11 +53,8 @@ def run(args):
     if not filt.used_accelerometer:
         raise CommandError(f"{args.input}: no usable accelerometer sample (finite, non-zero, in range): "
                            "the filter never started; nothing written")
-    try:
-        with open(args.out, "wb") as fh:  # exactly --out (np.save would append .npy to a name)
-            np.save(fh, q)
-    except OSError as exc:
-        raise ValueError(f"{args.out}: cannot write ({exc})") from None
+    with open_output(args.out, "wb", what="quaternion file") as handle:
+        np.save(handle, q)  # to exactly --out (np.save would append .npy to a file name)
     skipped = getattr(filt, "skipped", {})
     result = {"samples": len(q), "filter": args.filter, "out": str(args.out), "dtype": dtype,
               "magnetometer": mag is not None, "skipped": {k: v for k, v in skipped.items() if v},

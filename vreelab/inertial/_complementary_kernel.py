@@ -468,7 +468,7 @@ def step(s, n, c, c64, gyr, acc, mag, present, i, dt_value, previous):
          n[N_STILL_SINCE_START], n[N_GYR_STARTED], n[N_MAG_STARTED]) = counts
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def run(s, n, c, c64, gyr, acc, mag, present, dt, out):
     """``step`` over every row; out (N, 4) float64 receives the quaternion after each (w >= 0)."""
     previous = np.empty_like(s)

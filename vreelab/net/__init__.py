@@ -33,7 +33,7 @@ from .protocol import (
     port_of,
     to_unity,
 )
-from .raw import collect_raw
+from .raw import CollectionStopped, collect_raw
 from .receiver import (
     DEFAULT_PORTS,
     LATENCY_SAMPLES,
@@ -66,6 +66,7 @@ __all__ = [
     "T_US_LIMIT",
     "UNIT_TOLERANCE",
     "WIRE_FLAGS",
+    "CollectionStopped",
     "Hand",
     "LinkModel",
     "PortStatistics",

@@ -16,6 +16,26 @@ from .protocol import STREAM_PORTS
 from .receiver import Receiver
 
 
+class CollectionStopped(KeyboardInterrupt):
+    """Ctrl-C while :func:`collect_raw` listened: what was received until then is kept.
+
+    Attributes
+    ----------
+    table : ndarray of shape (N, 10)
+        The samples received, as :func:`collect_raw` returns them.
+    stream : dict
+        The port's receive statistics.
+    seconds : float
+        How long it listened, s.
+    """
+
+    def __init__(self, table, stream, seconds):
+        super().__init__(f"stopped after {seconds:.1f} s with {len(table)} samples")
+        self.table = table
+        self.stream = stream
+        self.seconds = seconds
+
+
 def collect_raw(host: str, port: int, seconds: float, wait=time.sleep) -> tuple[np.ndarray, dict]:
     """The ``Raw:`` samples received on ``host:port`` during ``seconds``.
 
@@ -43,6 +63,8 @@ def collect_raw(host: str, port: int, seconds: float, wait=time.sleep) -> tuple[
     ------
     OSError
         When the port cannot be bound (the receiver's reason).
+    CollectionStopped
+        On Ctrl-C (a ``KeyboardInterrupt``), holding what was received until then.
     """
     rows, lock = [], threading.Lock()
 
@@ -54,8 +76,16 @@ def collect_raw(host: str, port: int, seconds: float, wait=time.sleep) -> tuple[
     if receiver.errors:
         receiver.close()
         raise OSError("; ".join(receiver.errors.values()))
-    with receiver:
-        wait(seconds)
+    start = time.monotonic()
+    try:
+        with receiver:
+            wait(seconds)
+    except KeyboardInterrupt:
+        raise CollectionStopped(*_table(rows, lock, receiver, port), time.monotonic() - start) from None
+    return _table(rows, lock, receiver, port)
+
+
+def _table(rows, lock, receiver, port):
     with lock:
         table = np.array(rows, float).reshape(-1, 10)
     return table[np.argsort(table[:, 0], kind="stable")], receiver.summary()["ports"][str(port)]
