@@ -32,6 +32,7 @@ from ..inertial import (
     ComplementaryParameters,
     MahonyFilter,
 )
+from ..outputs import open_output
 
 #: The firmware folder of this source tree.
 FIRMWARE_DIR = Path(__file__).resolve().parents[2] / "firmware"
@@ -54,7 +55,7 @@ def write_vectors(path, dt, gyr, acc, mag, q) -> None:
                        np.asarray(mag, np.float32), np.asarray(q, np.float32)]).astype("<f4")
     if table.shape[1] != 14:
         raise ValueError(f"vectors: expected 14 columns in all, got {table.shape[1]}")
-    with open(path, "wb") as file:
+    with open_output(path, "wb", what="vector file") as file:
         file.write(VECTOR_MAGIC)
         file.write(np.array([len(table), 14], "<u4").tobytes())
         file.write(table.tobytes())
@@ -121,7 +122,7 @@ def write_samples(path, t_s, acc, gyr, mag) -> None:
     t_s = np.asarray(t_s, float)
     values = np.hstack([np.asarray(acc, np.float32), np.asarray(gyr, np.float32),
                         np.asarray(mag, np.float32)])
-    with open(path, "w") as file:
+    with open_output(path, what="raw IMU file") as file:
         file.write("t,ax,ay,az,gx,gy,gz,mx,my,mz\n")
         for t, row in zip(t_s, values, strict=True):
             numbers = ("nan" if not np.isfinite(v) else f"{v:.9g}" for v in row)
