@@ -284,7 +284,7 @@ def _interrupt(process, when, timeout_s=20.0):
     assert process.poll() is None, process.communicate()
     sent = time.monotonic()
     process.send_signal(signal.SIGINT)
-    _, err = process.communicate(timeout=timeout_s)
+    process.stdout_text, err = process.communicate(timeout=timeout_s)
     return process.returncode, err, time.monotonic() - sent
 
 
@@ -376,3 +376,23 @@ def test_ctrl_c_in_demo_leaves_only_complete_files(tmp_path):
                             timeout=300)
     assert result.returncode == 0, result.stderr
     assert json.loads(result.stdout)["cameras_file"] == str(folder / "cameras.json")
+
+
+def test_ctrl_c_in_receive_and_track_prints_the_summary_so_far(tmp_path):
+    from vreelab.net import find_free_base
+
+    for name, argv, running in (
+            ("receive", ["receive", "--seconds", 20], "receive:"),  # its first progress line: 2 s in
+            # Once the loop runs (the status board shows the cameras running), for a while.
+            ("track", ["track", "--seconds", 20, "--board", "on"], "running")):
+        log = tmp_path / f"{name}.err"
+        with open(log, "w") as stderr:
+            process = subprocess.Popen([sys.executable, "-m", "vreelab", *map(str, argv), "--base-port",
+                                        str(find_free_base()), "--json"], stdout=subprocess.PIPE,
+                                       stderr=stderr, text=True, env=_env())
+            code, _, _ = _interrupt(process, lambda: running in log.read_text() and time.sleep(1.0) is None,
+                                    timeout_s=60.0)
+        assert code == 130, name
+        _assert_one_clean_line(log.read_text())
+        summary = json.loads(process.stdout_text)
+        assert summary["interrupted"] is True and 0 < summary["seconds"] < 20

@@ -96,6 +96,8 @@ def main(argv=None) -> int:
         print("vreelab: error: not enough memory for this input", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:  # Ctrl-C before a command's own summary could be made
+        if os.environ.get("VREELAB_DEBUG"):
+            raise
         print("vreelab: stopped", file=sys.stderr)
         return EXIT_STOPPED
     except Exception as exc:  # a bug: one line, and the traceback only when asked for
@@ -108,4 +110,8 @@ def main(argv=None) -> int:
         print_json(result)
     else:
         print(text)
+    if isinstance(result, dict) and result.get("interrupted"):
+        # Ctrl-C ended a command that summarises what it did until then (receive, track).
+        print("vreelab: stopped", file=sys.stderr)
+        return EXIT_STOPPED
     return 0

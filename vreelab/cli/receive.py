@@ -34,12 +34,15 @@ def run(args):
     if not receiver.bound_ports:
         receiver.close()
         raise CommandError("; ".join(receiver.errors.values()))
+    interrupted = False
     with receiver, Progress("receive", "s") as progress:
         try:
             wait_with_progress(args.seconds, progress)
         except KeyboardInterrupt:
-            pass
+            interrupted = True  # the statistics until then are the summary
     result = receiver.summary()
+    if interrupted:
+        result["interrupted"] = True
     lines = [f"received on {args.bind} for {result['seconds']:.1f} s:",
              f"  {'port':>5s} {'stream':18s} {'received':>8s} {'lost':>6s} {'dup':>5s} {'reord':>5s} "
              f"{'malformed':>9s} {'rate Hz':>8s} {'p50 ms':>7s} {'p99 ms':>7s}"]
