@@ -381,13 +381,14 @@ def test_ctrl_c_in_demo_leaves_only_complete_files(tmp_path):
 def test_ctrl_c_in_receive_and_track_prints_the_summary_so_far(tmp_path):
     from vreelab.net import find_free_base
 
-    for name, argv, running in (
-            ("receive", ["receive", "--seconds", 20], "receive:"),  # its first progress line: 2 s in
+    for name, seconds, extra, running in (
+            ("receive", 20, [], "receive:"),  # its first progress line: 2 s in
             # Once the loop runs (the status board shows the cameras running), for a while.
-            ("track", ["track", "--seconds", 20, "--board", "on"], "running")):
+            ("track", 10, ["--board", "on"], "running")):
         log = tmp_path / f"{name}.err"
         with open(log, "w") as stderr:
-            process = subprocess.Popen([sys.executable, "-m", "vreelab", *map(str, argv), "--base-port",
+            process = subprocess.Popen([sys.executable, "-m", "vreelab", name, "--seconds", str(seconds),
+                                        *extra, "--base-port",
                                         str(find_free_base()), "--json"], stdout=subprocess.PIPE,
                                        stderr=stderr, text=True, env=_env())
             code, _, _ = _interrupt(process, lambda: running in log.read_text() and time.sleep(1.0) is None,
@@ -395,4 +396,4 @@ def test_ctrl_c_in_receive_and_track_prints_the_summary_so_far(tmp_path):
         assert code == 130, name
         _assert_one_clean_line(log.read_text())
         summary = json.loads(process.stdout_text)
-        assert summary["interrupted"] is True and 0 < summary["seconds"] < 20
+        assert summary["interrupted"] is True and 0 < summary["seconds"] < seconds
