@@ -391,7 +391,8 @@ def test_ctrl_c_in_receive_and_track_prints_the_summary_so_far(tmp_path):
                                         *extra, "--base-port",
                                         str(find_free_base()), "--json"], stdout=subprocess.PIPE,
                                        stderr=stderr, text=True, env=_env())
-            code, _, _ = _interrupt(process, lambda: running in log.read_text() and time.sleep(1.0) is None,
+            code, _, _ = _interrupt(process, lambda log=log, running=running: running in log.read_text()
+                                    and time.sleep(1.0) is None,
                                     timeout_s=60.0)
         assert code == 130, name
         _assert_one_clean_line(log.read_text())
