@@ -10,6 +10,8 @@ import numpy as np
 EXIT_BAD_INPUT = 2
 #: A bug in the toolkit (reported in one line; ``VREELAB_DEBUG=1`` shows the traceback).
 EXIT_INTERNAL = 3
+#: Stopped by the operator (Ctrl-C; the shell's 128 + SIGINT).
+EXIT_STOPPED = 130
 #: Longest duration a command accepts, s (a year; beyond, the clocks' sleep overflows).
 MAX_SECONDS = 3.2e7
 

@@ -86,6 +86,8 @@ def _sources(args):
     if args.time is None or not np.isfinite(args.time):
         raise ValueError("--time: required with --recording (s, on the recording's frame clock)")
     recording = read_recording(args.recording)
+    if not recording.complete:
+        print(f"vreelab: warning: {recording.warning}", file=sys.stderr)
     cameras = load_cameras(args.cameras) if args.cameras is not None else \
         [c for c in recording.cameras if c.role == "ir"]
     frame_set = recording_frame_set(recording, args.time, cameras)
@@ -175,7 +177,7 @@ def run(args):
     truth = None if recording is None else recording_truth(recording, frame_set, args.time)
     if recording is not None:
         summary["recording"] = {"folder": str(args.recording), "time_s": float(args.time),
-                                "truth": truth is not None}
+                                "truth": truth is not None, "complete": recording.complete}
     if truth is not None:
         positions, marker_names, moment, spread = truth
         match = match_points(result.points, positions, marker_names)

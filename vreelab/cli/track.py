@@ -28,7 +28,11 @@ def add_parser(subparsers) -> None:
                         help="a simulated clock: every event handled, deterministic "
                              "(default: off, real time)")
     parser.add_argument("--record", type=Path, default=None, metavar="DIR",
-                        help="write the run as a recording, format version 2 (default: none)")
+                        help="write the run as a recording, format version 2, in a new or empty "
+                             "folder (default: none)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace the recording already in --record (default: off, a folder "
+                             "that holds files is refused)")
     parser.add_argument("--record-frames", action="store_true",
                         help="also store every frame's image in the recording (default: off; a simulated "
                              "run renders them again from its seed)")
@@ -55,6 +59,8 @@ def run(args):
         raise CommandError(f"--source: {source}: expected sim, cameras or a recording folder")
     if not 0 < args.base_port <= 65535 - 20:
         raise CommandError(f"--base-port: expected a port between 1 and {65535 - 20}, got {args.base_port}")
+    if args.record is not None:
+        _check_record(args.record, None if source in ("sim", "cameras") else Path(source), args.force)
     seconds = args.seconds if args.seconds is not None else (30.0 if source in ("sim", "cameras") else None)
     with Progress("track: rendering the simulated session ahead", "frames") as progress:
         result = track(source, seconds=seconds, lockstep=args.lockstep, seed=args.seed, session=args.session,
@@ -63,6 +69,19 @@ def run(args):
                        show_board={"auto": None, "on": True, "off": False}[args.board],
                        prepare_progress=progress)
     return result, summary_text(result)
+
+
+def _check_record(record: Path, replayed: Path | None, force: bool) -> None:
+    """Prepare the recording folder before any work: never the recording replayed (or a folder
+    inside it, or holding it), and a non-empty one only with ``--force``."""
+    from ..outputs import prepare_folder
+
+    if replayed is not None:
+        a, b = record.resolve(), replayed.resolve()
+        if a == b or a.is_relative_to(b) or b.is_relative_to(a):
+            raise CommandError(f"--record: {record}: is (or holds, or is inside) the --source recording "
+                               f"{replayed}; record the replay in another folder")
+    prepare_folder(record, force=force, what="recording")
 
 
 def summary_text(result: dict) -> str:
@@ -93,6 +112,10 @@ def summary_text(result: dict) -> str:
         lines.append(f"cameras that stopped delivering for a while: {', '.join(stalled)}")
     if result.get("interrupted"):
         lines.append("stopped by the operator (Ctrl-C)")
+    replayed = result.get("source_recording")
+    if replayed is not None and not replayed["complete"]:
+        lines.append(f"the recording replayed is incomplete ({replayed['status']}, "
+                     f"{replayed['recorded_s']:.1f} s recorded)")
     return "\n".join(lines)
 
 

@@ -16,6 +16,7 @@ import dataclasses
 import gc
 import heapq
 import itertools
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,6 +25,7 @@ import numpy as np
 from ..conventions import BASE_PORT, HAND_STREAMS, ORIENTATION_STREAMS, POSITION_STREAMS
 from ..net.transmitter import DEFAULT_BIND
 from ..optical import AsyncTracker, CorrespondenceParameters, TrackerParameters
+from ..sources.recording import STOPPED_BY_OPERATOR, interruption_reason
 from .board import DONE, ERROR, RUNNING, BoardPrinter, CameraMonitor, StatusBoard
 from .clock import LockstepClock, RealTimeClock
 from .hand import HandPoseProcess, HandStage, InlineHandPose, ReplayHandStage
@@ -70,6 +72,7 @@ class Setup:
     calibration: dict = field(default_factory=dict)
     close: object = None
     hand_backend: str = "colour"  # the session's (vreelab.hand.BACKENDS)
+    recording: object = None  # replay: the Recording replayed
 
 
 def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool = False, seed: int = 0,
@@ -96,7 +99,8 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
     host, base_port : str, int
         Where the streams go (``base_port`` is the protocol's 2000).
     record : path, optional
-        Write the run as a recording (format version 2) there.
+        Write the run as a recording (format version 2) there: a new or empty folder, checked
+        before the set-up. Marked ``"interrupted"`` when the loop is stopped (Ctrl-C) or fails.
     record_frames : bool
         Also store every frame's image in the recording.
     outages : dict, optional
@@ -118,11 +122,18 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
         ``seconds``, ``source``, ``mode``, ``realtime_fraction``, ``streams`` (per stream
         ``rate_hz``, ``latency_ms``, position ``tracked_fraction`` and, with truth, ``error_mm``;
         orientation ``error_deg``; hand ``openness_error``), ``stages_ms``, ``cameras``,
-        ``dropped``, ``calibration``, ``interrupted``. With ``details``, ``(summary, details)``:
-        ``log`` (stream -> the messages sent, :class:`vreelab.live.SentMessage`), ``truth`` (the
-        simulated climb, or None), ``truth_offset_s`` (the loop's clock minus the truth's),
-        ``cameras`` (the cameras tracked with, with their calibrated poses).
+        ``dropped``, ``calibration``, ``interrupted``; a replay adds ``source_recording``
+        (``folder``, ``complete``, ``status``, ``recorded_s``, ``seconds``: whether the recording
+        replayed ran to its end; an incomplete one is also warned about on stderr). With
+        ``details``, ``(summary, details)``: ``log`` (stream -> the messages sent,
+        :class:`vreelab.live.SentMessage`), ``truth`` (the simulated climb, or None),
+        ``truth_offset_s`` (the loop's clock minus the truth's), ``cameras`` (the cameras tracked
+        with, with their calibrated poses).
     """
+    if record is not None:
+        from ..outputs import prepare_folder
+
+        prepare_folder(record, what="recording")  # before the set-up: a non-empty folder is refused
     clock = LockstepClock() if lockstep else RealTimeClock()
     board = StatusBoard(steps=STEPS)
     printer = BoardPrinter(board, stream=board_stream, enabled=show_board)
@@ -150,6 +161,9 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
     # The clock starts now: everything that takes long (rendering ahead, the hand process) is ready.
     offset = 0.0 if lockstep or setup.source != "sim" else clock.now() + START_LEAD_S
     setup.meta["clock_offset_s"] = offset
+    setup.meta.pop("seconds", None)  # a replay's: the original's duration
+    if seconds is not None:
+        setup.meta["seconds"] = float(seconds)
     recorder = None
     if record is not None:
         from ..sources.recording import RecordingWriter
@@ -181,10 +195,15 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
         # garbage collector's full passes, which would otherwise stall the loop for tens of ms.
         gc.collect()
         gc.freeze()
+    stopped = "the loop stopped before its end"  # replaced when the loop returns
     try:
         counts = run_loop(setup.events(offset), stages, outputs, clock, seconds=seconds,
                           stale_s=setup.frame_period_s, board=board, printer=printer, recorder=recorder,
                           timer=timer, hook=None if hook is None else (lambda e, now: hook(e, now, board)))
+        stopped = STOPPED_BY_OPERATOR if counts.interrupted else None
+    except BaseException as exc:
+        stopped = interruption_reason(exc)
+        raise
     finally:
         if not lockstep:
             gc.unfreeze()
@@ -192,7 +211,7 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
             executor.close()
         outputs.close()
         if recorder is not None:
-            recorder.close()
+            recorder.close(interrupted=stopped)
         if setup.close is not None:
             setup.close()
     board.step("tracking", DONE if not counts.interrupted else ERROR, "stopped" if counts.interrupted else "")
@@ -215,6 +234,11 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
         "interrupted": counts.interrupted, "streams_sent": {s: len(v) for s, v in outputs.log.items()},
         "ports": {s: outputs.port(s) for s in (*POSITION_STREAMS.values(), *ORIENTATION_STREAMS.values(),
                                                *HAND_STREAMS.values())}}
+    if setup.recording is not None:
+        replayed = setup.recording
+        summary["source_recording"] = {"folder": str(replayed.folder), "complete": replayed.complete,
+                                       "status": replayed.status, "recorded_s": replayed.recorded_s,
+                                       "seconds": replayed.seconds}
     if not details:
         return summary
     return summary, {"log": dict(outputs.log), "truth": setup.truth,
@@ -360,6 +384,8 @@ def _setup_recording(folder: Path, board) -> Setup:
     from ..sources import read_recording
 
     recording = read_recording(folder)
+    if not recording.complete:
+        print(f"vreelab: warning: {recording.warning}", file=sys.stderr)
     meta = recording.meta
     live = meta.get("live")
     if meta.get("version") != 2 or not isinstance(live, dict):
@@ -382,7 +408,8 @@ def _setup_recording(folder: Path, board) -> Setup:
                   {k: int(v) for k, v in live["tracker_ids"].items()},
                   magnetometer, {int(k): v for k, v in live.get("alignment", {}).items()}, None,
                   float(live["frame_period_s"]), float(live["imu_rate_hz"]), meta=dict(meta),
-                  hand_jobs=recording.hand_jobs(), hand_backend=str(live.get("hand_backend", "colour")))
+                  hand_jobs=recording.hand_jobs(), hand_backend=str(live.get("hand_backend", "colour")),
+                  recording=recording)
     setup.meta.pop("version", None)
     setup.meta.pop("frames_stored", None)
     imu = recording.imu_samples()

@@ -527,6 +527,7 @@ def read_recording(folder) -> Recording:
         if markers is None:
             raise ValueError(f"{meta_path}: markers: missing (expected a list of names)")
         truth_frames_path = folder / "truth" / "frames.csv"
+        truth_markers_path = folder / "truth" / "markers.csv"
         if meta["version"] == 1 or truth_frames_path.exists():
             truth_frames = _read_table(truth_frames_path,
                                        (*_TRUTH_FRAME_COLUMNS, *(f"visible_{m}" for m in markers)),
@@ -534,12 +535,13 @@ def read_recording(folder) -> Recording:
             _check_whole(truth_frames, truth_frames_path, "index", minimum=0)
             _check_whole(truth_frames, truth_frames_path, "delivered", allowed=(0, 1))
             _check_order(truth_frames, truth_frames_path, "index", by="camera", strict=True)
-        truth_markers_path = folder / "truth" / "markers.csv"
-        truth_markers = _read_table(truth_markers_path,
-                                    ("t_s", *(f"{m}_{a}_mm" for m in markers for a in "xyz")),
-                                    cut_ok=not complete)
-        # Interpolation needs the times in order (np.interp silently gives wrong values otherwise).
-        _check_order(truth_markers, truth_markers_path, "t_s", strict=True)
+        # An incomplete recording may have stopped before its truth was written (each file whole).
+        if complete or truth_markers_path.exists():
+            truth_markers = _read_table(truth_markers_path,
+                                        ("t_s", *(f"{m}_{a}_mm" for m in markers for a in "xyz")),
+                                        cut_ok=not complete)
+            # Interpolation needs the times in order (np.interp silently gives wrong values otherwise).
+            _check_order(truth_markers, truth_markers_path, "t_s", strict=True)
     return Recording(folder, meta, cameras, frame_table, truth_frames, truth_markers)
 
 
@@ -726,15 +728,14 @@ def _check_order(table: pd.DataFrame, path: Path, column: str, by: str | None = 
     if len(table) < 2:
         return
     values = table[column]
-    step = values.groupby(table[by], sort=False).diff() if by else values.diff()
-    bad = (step <= 0) if strict else (step < 0)
+    previous = values.groupby(table[by], sort=False).shift() if by else values.shift()
+    bad = (values <= previous) if strict else (values < previous)
     if bad.any():
         i = int(np.flatnonzero(bad.to_numpy())[0])
         within = f" within camera {table[by].iloc[i]!r}" if by else ""
-        value = float(values.iloc[i])
         order = "increasing" if strict else "non-decreasing"
-        raise ValueError(f"{path}: line {i + 2}: column {column!r}: {_number(value)} after "
-                         f"{_number(value - float(step.iloc[i]))}; expected {order} values{within}")
+        raise ValueError(f"{path}: line {i + 2}: column {column!r}: {_number(float(values.iloc[i]))} after "
+                         f"{_number(float(previous.iloc[i]))}; expected {order} values{within}")
 
 
 def _without_missing_images_at_end(table: pd.DataFrame, folder: Path) -> pd.DataFrame:
