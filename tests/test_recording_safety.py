@@ -223,7 +223,7 @@ def test_an_interrupted_recording_drops_frames_at_its_end_whose_image_is_missing
     table = pd.read_csv(copy / "frames.csv")
     for path in table["path"].iloc[-3:]:
         (copy / path).unlink()
-    with pytest.raises(ValueError, match="not a readable image|missing|no such"):
+    with pytest.raises(ValueError, match=r"\.png: no such image file"):
         list(read_recording(copy).frames())  # complete: a missing image is an error
     _set_meta(copy, status="interrupted", reason="disk full")
     recording = read_recording(copy)
@@ -287,8 +287,9 @@ def test_the_live_loop_stopped_leaves_an_interrupted_recording_and_its_replay_wa
     from vreelab.live import track
 
     stop_after = 60
+    seen = []
 
-    def hook(event, now, board, seen=[]):
+    def hook(event, now, board):
         seen.append(event)
         if len(seen) == stop_after:
             raise KeyboardInterrupt
@@ -298,8 +299,8 @@ def test_the_live_loop_stopped_leaves_an_interrupted_recording_and_its_replay_wa
                    hook=hook)
     assert result["interrupted"]
     recording = read_recording(folder)
-    assert recording.status == "interrupted" and recording.meta["reason"] == "stopped by the operator (Ctrl-C)"
-    assert recording.meta["seconds"] == 0.5
+    assert recording.status == "interrupted"
+    assert recording.meta["reason"] == "stopped by the operator (Ctrl-C)" and recording.meta["seconds"] == 0.5
     held = len(recording.frame_table) + len(recording.imu_samples())
     assert held == stop_after == recording.meta["recorded_frames"] + recording.meta["recorded_imu_samples"]
     assert recording.recorded_s < 0.5
