@@ -167,7 +167,7 @@ def test_an_exception_leaves_an_interrupted_recording_that_reads_what_it_holds(t
     for got, want in zip(back, frames, strict=False):
         np.testing.assert_array_equal(got.image, want.image)
     assert recording.warning == (f"{tmp_path}: recording interrupted at {recording.recorded_s:.1f} s of "
-                                 f"10 s (the camera went away); using what it holds")
+                                 f"10 s: the camera went away; using what it holds")
 
 
 def test_old_recordings_without_status_are_complete(copy):

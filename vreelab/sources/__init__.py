@@ -29,7 +29,14 @@ from .climb import SimulatedClimb
 from .frame import Frame, ImuSample
 from .images import IMAGE_SUFFIXES, expand_image_paths, read_gray, read_image
 from .imu import CSV_COLUMNS, read_imu_file, sample_intervals, write_imu_csv
-from .recording import RECORDING_VERSION, Recording, RecordingWriter, read_recording, record_simulation
+from .recording import (
+    RECORDING_VERSION,
+    Recording,
+    RecordingInterrupted,
+    RecordingWriter,
+    read_recording,
+    record_simulation,
+)
 from .simulator import FrameTruth, SimulatedWall
 
 __all__ = [
@@ -45,6 +52,7 @@ __all__ = [
     "FrameTruth",
     "ImuSample",
     "Recording",
+    "RecordingInterrupted",
     "RecordingWriter",
     "SimulatedClimb",
     "SimulatedWall",

@@ -551,10 +551,10 @@ def _incomplete_text(folder: Path, meta: dict, recorded_s: float) -> str:
     """How far an incomplete recording got, in one line (the reader's warning, the writer's stop)."""
     of = "" if meta.get("seconds") is None else f" of {float(meta['seconds']):g} s"
     if meta.get("status") == RECORDING:
-        why = "never closed: the process writing it stopped"
+        why = "never closed, the process writing it stopped"
     else:
         why = meta.get("reason") or "stopped before its end"
-    return f"{folder}: recording interrupted at {recorded_s:.1f} s{of} ({why})"
+    return f"{folder}: recording interrupted at {recorded_s:.1f} s{of}: {why}"
 
 
 #: Fields of ``recording.json`` and what each must be: a type check and its description.
