@@ -215,7 +215,7 @@ os._exit(9)
     assert len(list(recording.frames())) == 8
     # A complete recording must be whole: the same cut row is refused.
     _set_meta(folder, status="complete")
-    with pytest.raises(ValueError, match=r"frames\.csv: line 10: column 'timestamp_s'|frames\.csv: line 10"):
+    with pytest.raises(ValueError, match=r"frames\.csv: line 10: column 'origin_x': expected a number"):
         read_recording(folder)
 
 
