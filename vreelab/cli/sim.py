@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..sim.scenes import SCENES
-from ._common import EXIT_STOPPED, CommandError, add_json, positive_seconds
+from ._common import EXIT_STOPPED, CommandError, add_json, positive_seconds, seed
 from ._progress import Progress
 
 
@@ -16,7 +16,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--seconds", type=positive_seconds, default=2.0,
                         help="duration, s, at least one frame period (board scenes: one pose per "
                              "second; default: %(default)s)")
-    parser.add_argument("--seed", type=int, default=0,
+    parser.add_argument("--seed", type=seed, default=0,
                         help="seed of the simulated session (default: %(default)s)")
     parser.add_argument("--out", type=Path, required=True,
                         help="recording folder to write: new or empty (or --force)")

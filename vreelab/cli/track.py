@@ -6,7 +6,7 @@ from pathlib import Path
 
 from ..conventions import BASE_PORT
 from ..net import DEFAULT_BIND
-from ._common import CommandError, add_json, positive_seconds
+from ._common import CommandError, add_json, positive_seconds, seed
 from ._progress import Progress
 
 #: The thesis' figures the summary is shown beside (6.3.1: 60 Hz positions, 75 Hz orientations;
@@ -38,7 +38,7 @@ def add_parser(subparsers) -> None:
                              "run renders them again from its seed)")
     parser.add_argument("--session", type=Path, default=None, metavar="FILE",
                         help="the session file (default: the simulator's own session)")
-    parser.add_argument("--seed", type=int, default=0,
+    parser.add_argument("--seed", type=seed, default=0,
                         help="seed of the simulated climb (default: %(default)s)")
     parser.add_argument("--bind", default=DEFAULT_BIND,
                         help="the game engine's address the streams go to (default: %(default)s)")
