@@ -222,6 +222,8 @@ def _imu_file(path, n=2000, seed=0):
 def test_orient_over_an_existing_file_under_a_full_disk_keeps_it(tmp_path):
     data = _imu_file(tmp_path / "imu.npz")
     out = tmp_path / "q.npy"
+    # A first run without the limit: the filter's compiled code is cached (a file of its own).
+    assert run_limited(["orient", data, "--rate", 100, "--out", out], resource.RLIM_INFINITY).returncode == 0
     np.save(out, np.zeros((3, 4)))
     before = out.read_bytes()
     result = run_limited(["orient", data, "--rate", 100, "--out", out], 8192)
