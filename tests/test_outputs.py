@@ -332,27 +332,33 @@ def test_ctrl_c_in_magcal_listen_keeps_the_samples(tmp_path):
     from vreelab.net import Transmitter, find_free_base
 
     base = find_free_base(1)
-    raw, out = tmp_path / "raw.csv", tmp_path / "mag.json"
-    process = start(["magcal", "--listen", f"127.0.0.1:{base}", "--seconds", 60, "--save-raw", raw,
-                     "--out", out, "--json"])
+    raw, out, log = tmp_path / "raw.csv", tmp_path / "mag.json", tmp_path / "magcal.err"
     transmitter = Transmitter("raw", port=base, decimals=6)
     sent = []
 
     def send():
-        time.sleep(3.0)  # the command is listening by now
+        # Once the command listens (its first progress line comes 2 s into the 20 s).
+        while "magcal: listening" not in log.read_text():
+            time.sleep(0.05)
         for k in range(300):
             transmitter.send(t_us=k * 10_000, acc=(0.0, 0.0, 9.81), gyr=(0.0, 0.0, 0.0),
                              mag=(20.0 + k % 7, 1.0, -40.0))
             sent.append(k)
             time.sleep(0.002)
 
-    sender = threading.Thread(target=send)
-    sender.start()
-    code, err, _ = _interrupt(process, lambda: len(sent) == 300 and time.sleep(0.3) is None)
-    sender.join()
+    with open(log, "w") as stderr:
+        process = subprocess.Popen([sys.executable, "-m", "vreelab", "magcal", "--listen",
+                                    f"127.0.0.1:{base}", "--seconds", "20", "--save-raw", str(raw),
+                                    "--out", str(out), "--json"],
+                                   stdout=subprocess.PIPE, stderr=stderr, text=True, env=_env())
+        sender = threading.Thread(target=send, daemon=True)
+        sender.start()
+        code, _, _ = _interrupt(process, lambda: len(sent) == 300 and time.sleep(0.3) is None)
+    err = log.read_text()
     assert code == 130
     _assert_one_clean_line(err)
     assert "300 samples" in err and str(raw) in err
+    assert json.loads(process.stdout_text)["samples"] == 300
     saved = np.loadtxt(raw, delimiter=",", skiprows=1)
     np.testing.assert_allclose(saved[:, 0], np.arange(300) * 0.01, atol=1e-9)
     np.testing.assert_allclose(saved[:, 7], 20.0 + np.arange(300) % 7, atol=1e-6)
