@@ -105,3 +105,18 @@ def test_handpose_bench_puts_both_backends_side_by_side(capsys):
     simulated = result["simulated"]
     assert set(simulated["method"]) == {"colour", "learned"} and simulated["auc"].between(0, 1).all()
     assert set(result["ratio"]) == {"photos", "simulated"} and all(r > 0 for r in result["ratio"].values())
+
+
+def test_output_bench_writes_the_toolkits_own_outputs(tmp_path):
+    import cv2
+
+    from vreelab.camera import load_cameras
+    from vreelab.outputs import write_file
+
+    payloads = list(load_script("bench_outputs").payloads().values())
+    for name, data in zip(("cams.json", "mask.png", "q.npy"), payloads, strict=True):
+        write_file(tmp_path / name, data)
+        assert (tmp_path / name).read_bytes() == data
+    assert len(load_cameras(tmp_path / "cams.json")) == 4
+    assert cv2.imread(str(tmp_path / "mask.png"), cv2.IMREAD_UNCHANGED).shape == (1080, 1920)
+    assert np.load(tmp_path / "q.npy").shape == (360_000, 4)
