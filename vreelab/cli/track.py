@@ -6,7 +6,7 @@ from pathlib import Path
 
 from ..conventions import BASE_PORT
 from ..net import DEFAULT_BIND
-from ._common import CommandError, add_json, positive_seconds
+from ._common import CommandError, add_json, positive_seconds, seed
 from ._progress import Progress
 
 #: The thesis' figures the summary is shown beside (6.3.1: 60 Hz positions, 75 Hz orientations;
@@ -28,13 +28,17 @@ def add_parser(subparsers) -> None:
                         help="a simulated clock: every event handled, deterministic "
                              "(default: off, real time)")
     parser.add_argument("--record", type=Path, default=None, metavar="DIR",
-                        help="write the run as a recording, format version 2 (default: none)")
+                        help="write the run as a recording, format version 2, in a new or empty "
+                             "folder (default: none)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace the recording already in --record (default: off, a folder "
+                             "that holds files is refused)")
     parser.add_argument("--record-frames", action="store_true",
                         help="also store every frame's image in the recording (default: off; a simulated "
                              "run renders them again from its seed)")
     parser.add_argument("--session", type=Path, default=None, metavar="FILE",
                         help="the session file (default: the simulator's own session)")
-    parser.add_argument("--seed", type=int, default=0,
+    parser.add_argument("--seed", type=seed, default=0,
                         help="seed of the simulated climb (default: %(default)s)")
     parser.add_argument("--bind", default=DEFAULT_BIND,
                         help="the game engine's address the streams go to (default: %(default)s)")
@@ -55,6 +59,8 @@ def run(args):
         raise CommandError(f"--source: {source}: expected sim, cameras or a recording folder")
     if not 0 < args.base_port <= 65535 - 20:
         raise CommandError(f"--base-port: expected a port between 1 and {65535 - 20}, got {args.base_port}")
+    if args.record is not None:
+        _check_record(args.record, None if source in ("sim", "cameras") else Path(source), args.force)
     seconds = args.seconds if args.seconds is not None else (30.0 if source in ("sim", "cameras") else None)
     with Progress("track: rendering the simulated session ahead", "frames") as progress:
         result = track(source, seconds=seconds, lockstep=args.lockstep, seed=args.seed, session=args.session,
@@ -63,6 +69,19 @@ def run(args):
                        show_board={"auto": None, "on": True, "off": False}[args.board],
                        prepare_progress=progress)
     return result, summary_text(result)
+
+
+def _check_record(record: Path, replayed: Path | None, force: bool) -> None:
+    """Prepare the recording folder before any work: never the recording replayed (or a folder
+    inside it, or holding it), and a non-empty one only with ``--force``."""
+    from ..outputs import prepare_folder
+
+    if replayed is not None:
+        a, b = record.resolve(), replayed.resolve()
+        if a == b or a.is_relative_to(b) or b.is_relative_to(a):
+            raise CommandError(f"--record: {record}: is (or holds, or is inside) the --source recording "
+                               f"{replayed}; record the replay in another folder")
+    prepare_folder(record, force=force, what="recording")
 
 
 def summary_text(result: dict) -> str:
@@ -93,6 +112,10 @@ def summary_text(result: dict) -> str:
         lines.append(f"cameras that stopped delivering for a while: {', '.join(stalled)}")
     if result.get("interrupted"):
         lines.append("stopped by the operator (Ctrl-C)")
+    replayed = result.get("source_recording")
+    if replayed is not None and not replayed["complete"]:
+        lines.append(f"the recording replayed is incomplete ({replayed['status']}, "
+                     f"{replayed['recorded_s']:.1f} s recorded)")
     return "\n".join(lines)
 
 
