@@ -82,7 +82,7 @@ def check_output(path, inputs=(), what: str = "output") -> Path:
     try:
         fd, probe = tempfile.mkstemp(dir=folder, prefix=f".{target.name}.", suffix=".tmp")
     except OSError as exc:
-        raise ValueError(f"{path}: cannot write the {what} in {folder} "
+        raise ValueError(f"{path}: cannot write the {what}: the folder {folder} takes no new file "
                          f"({exc.strerror or exc})") from None
     os.close(fd)
     os.remove(probe)
@@ -226,7 +226,8 @@ def prepare_folder(folder, force: bool = False, owned=None, what: str = "output 
     if folder.is_dir():
         entries = sorted(p.name for p in folder.iterdir())
         if entries and not force:
-            raise ValueError(f"{folder}: not empty ({len(entries)} entries, e.g. {entries[0]}); give "
+            raise ValueError(f"{folder}: not empty ({len(entries)} "
+                             f"{'entry' if len(entries) == 1 else 'entries'}, e.g. {entries[0]}); give "
                              f"another folder for the {what}, or --force to replace what is there")
         if entries:
             if not (folder / "recording.json").is_file() and not (owned is not None and owned(folder)):

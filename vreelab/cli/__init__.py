@@ -72,6 +72,10 @@ def main(argv=None) -> int:
         from . import _interrupt
 
         _interrupt.install()
+        for stream in (sys.stdout, sys.stderr):
+            # A path that is not valid text (bytes the file system allows) is printed escaped.
+            if hasattr(stream, "reconfigure"):
+                stream.reconfigure(errors="backslashreplace")
     try:
         parser = build_parser()
         args = parser.parse_args(argv)

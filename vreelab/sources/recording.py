@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 import pandas as pd
 
+from .._json import parse_json
 from ..camera import load_cameras, save_cameras
 from ..outputs import open_output, prepare_folder, write_file
 from .frame import Frame
@@ -596,18 +597,7 @@ def _read_meta(path: Path) -> dict:
         raise ValueError(f"{path}: missing (not a recording folder)") from None
     except OSError as exc:
         raise ValueError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError:
-        raise ValueError(f"{path}: not UTF-8 text (a recording file is JSON)") from None
-    try:
-        meta = json.loads(text, parse_constant=_no_constant)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
-    except RecursionError:
-        raise ValueError(f"{path}: not a recording file (JSON nested too deeply)") from None
-    except ValueError as exc:  # a number too long to convert, NaN or Infinity
-        raise ValueError(f"{path}: not valid JSON ({exc})") from None
+    meta = parse_json(data, str(path))
     if not isinstance(meta, dict):
         raise ValueError(f"{path}: expected a JSON object, got {type(meta).__name__}")
     version = meta.get("version")
@@ -619,10 +609,6 @@ def _read_meta(path: Path) -> dict:
         if name in meta and not check(meta[name]):
             raise ValueError(f"{path}: {name}: expected {expected}, got {_short(meta[name])}")
     return meta
-
-
-def _no_constant(name):
-    raise ValueError(f"{name} is not a JSON number")
 
 
 def _number(value: float) -> str:
