@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import argparse
 import os
+import time
 
 import numpy as np
 import pandas as pd
-from bench_geometry import best_time
 
 from vreelab.inertial import ComplementaryFilter, MahonyFilter
 from vreelab.sim.imu import imu_scene
@@ -31,6 +31,16 @@ from vreelab.sim.params import ImuModel
 
 RATE_HZ = 100.0
 GOAL_RATIO = 1.0 / 3.0  # our batch at least a third of VQF's samples per second
+
+
+def best_time(function, repeats):
+    """Fastest of ``repeats`` calls, seconds (the least disturbed by the machine)."""
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - start)
+    return min(times)
 
 
 def samples(seconds: float, seed: int = 0):

@@ -19,11 +19,11 @@ from __future__ import annotations
 import argparse
 import io
 import tempfile
+import timeit
 from pathlib import Path
 
 import cv2
 import numpy as np
-from bench_geometry import best_time
 
 from vreelab.camera import cameras_to_dict
 from vreelab.outputs import write_file
@@ -55,8 +55,10 @@ def main() -> None:
         target = Path(folder) / "out"
         print(f"{'output':30s} {'size':>10s} {'plain ms':>9s} {'whole ms':>9s} {'ratio':>6s}")
         for name, data in payloads().items():
-            plain = best_time(lambda data=data: target.write_bytes(data), args.repeats)
-            whole = best_time(lambda data=data: write_file(target, data), args.repeats)
+            # The fastest of the repeats: the least disturbed by the machine.
+            repeats = {"number": 1, "repeat": args.repeats}
+            plain = min(timeit.repeat(lambda data=data: target.write_bytes(data), **repeats))
+            whole = min(timeit.repeat(lambda data=data: write_file(target, data), **repeats))
             assert target.read_bytes() == data
             print(f"{name:30s} {len(data) / 1024:8.1f} kB {1e3 * plain:9.3f} {1e3 * whole:9.3f} "
                   f"{whole / plain:6.1f}")
