@@ -366,11 +366,20 @@ def test_ctrl_c_in_magcal_listen_keeps_the_samples(tmp_path):
 
 
 def test_ctrl_c_in_demo_leaves_only_complete_files(tmp_path):
-    folder = tmp_path / "demo"
-    process = start(["demo", "--out", folder, "--seconds", 20])
-    code, err, _ = _interrupt(process, lambda: (folder / "reprojection_errors.png").exists())
+    folder, log = tmp_path / "demo", tmp_path / "demo.err"
+    with open(log, "w") as stderr:
+        process = subprocess.Popen([sys.executable, "-m", "vreelab", "demo", "--out", str(folder),
+                                    "--seconds", "20", "--json"], stdout=subprocess.PIPE, stderr=stderr,
+                                   text=True, env=_env())
+        # While the live loop runs: the summary so far, without the session's picture.
+        code, _, _ = _interrupt(process, lambda: "tracking live" in log.read_text()
+                                and time.sleep(1.0) is None)
     assert code == 130
-    _assert_one_clean_line(err)
+    _assert_one_clean_line(log.read_text())
+    summary = json.loads(process.stdout_text)
+    assert summary["interrupted"] is True and summary["live_picture"] is None
+    assert 0 < summary["tracking"]["seconds"] < 20
+    assert not (folder / "live_session.png").exists()
     cameras = load_cameras(folder / "cameras.json")
     assert [c.name for c in cameras] == ["left", "right"]
     assert cv2.imread(str(folder / "reprojection_errors.png")) is not None

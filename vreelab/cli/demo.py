@@ -54,9 +54,11 @@ def run(args):
                                  threshold=calibration.THESIS_MAX_VIEW_ERROR_PX)
     tracking, received, details = _live(args)
     live_picture = args.out / DEMO_FILES[2]
-    from ..sim.params import SimParameters
+    stopped = bool(tracking.get("interrupted"))
+    if not stopped:  # after Ctrl-C the summary so far, without the picture (drawing it takes seconds)
+        from ..sim.params import SimParameters
 
-    plots.save_live_figure(details["cameras"], SimParameters().layout, details, tracking, live_picture)
+        plots.save_live_figure(details["cameras"], SimParameters().layout, details, tracking, live_picture)
     summary = {
         "data": "calibration/opencv-9x6-stereo (13 real stereo pairs)",
         "stereo": result.summary(),
@@ -64,7 +66,8 @@ def run(args):
         "picture": str(picture),
         "tracking": tracking,
         "received": received,
-        "live_picture": str(live_picture),
+        "live_picture": None if stopped else str(live_picture),
+        "interrupted": stopped,
     }
     lost = sum(p["lost"] for p in received["ports"].values())
     got = sum(p["received"] for p in received["ports"].values())
@@ -78,7 +81,7 @@ def run(args):
         "cameras, two RGB cameras, four inertial trackers, every stream to a receiver on this host",
         summary_text(tracking),
         f"the receiver got {got} datagrams, {lost} lost",
-        f"wrote {cameras_file}, {picture} and {live_picture}",
+        f"wrote {cameras_file} and {picture}" + ("" if stopped else f" and {live_picture}"),
     ])
     return summary, text
 
@@ -112,7 +115,8 @@ def _live(args):
         tracking, details = track("sim", seconds=args.seconds, lockstep=args.lockstep, seed=args.seed,
                                   base_port=base, prepare_progress=prepare, hook=hook, details=True,
                                   show_board=False)
-        progress(round(args.seconds), round(args.seconds))
+        if not tracking["interrupted"]:
+            progress(round(args.seconds), round(args.seconds))
         time.sleep(0.2)  # the last datagrams on their way
         received = receiver.summary()
     return tracking, received, details

@@ -52,7 +52,7 @@ def run(args):
         with Progress(f"sim {args.scene}", "frames") as progress:
             summary = record_simulation(wall, args.out, progress=progress)
     except RecordingInterrupted as exc:
-        raise CommandError(f"stopped: {exc}; it reads back as an incomplete recording", EXIT_STOPPED,
+        raise CommandError(f"{exc}; it reads back as an incomplete recording", EXIT_STOPPED,
                            result={"folder": str(args.out), "status": exc.meta["status"],
                                    "recorded_s": exc.meta["recorded_s"],
                                    "recorded_frames": exc.meta["recorded_frames"],
