@@ -33,3 +33,35 @@ def wall_rigs(target=(240.0, -160.0, 0.0)):
         portrait_c920("right-high", (1700, 1000, 2500), target, roll=-math.pi / 2, rig="right"),
         portrait_c920("right-low", (1700, -1000, 2500), target, roll=math.pi, rig="right"),
     ]
+
+
+def wall_board_shots(folder, seed=9):
+    """A camera file of both rigs (intrinsics only) and one rendered wall-board image per camera.
+
+    Returns
+    -------
+    truth : list of Camera
+        The rigs' true cameras (with their poses).
+    cams_file : Path
+        ``folder/cams.json``, the cameras without poses.
+    images : list of Path
+        One PNG per camera, in the file's order.
+    """
+    import cv2
+
+    from vreelab.calibration import WallBoard
+    from vreelab.camera import save_cameras
+    from vreelab.sim.boards import render_texture, wall_board_texture
+
+    rng = np.random.default_rng(seed)
+    texture = wall_board_texture(WallBoard())
+    truth = wall_rigs()
+    images = []
+    for cam in truth:
+        path = folder / f"{cam.name}.png"
+        cv2.imwrite(str(path), render_texture(cam, texture, background=70, blur_sigma_px=0.6,
+                                              noise_std=2.0, rng=rng))
+        images.append(path)
+    cams_file = folder / "cams.json"
+    save_cameras(cams_file, [Camera(c.name, c.K, c.dist, c.image_size, rig=c.rig) for c in truth])
+    return truth, cams_file, images

@@ -6,13 +6,11 @@ import sys
 import cv2
 import numpy as np
 import pytest
-from synthetic import wall_rigs
+from synthetic import wall_board_shots
 
-from vreelab.calibration import WallBoard
-from vreelab.camera import Camera, load_cameras, rotation_angle, save_cameras
+from vreelab.camera import load_cameras, rotation_angle
 from vreelab.cli import main
 from vreelab.datasets import data_path
-from vreelab.sim.boards import render_texture, wall_board_texture
 
 REAL_SET = data_path("calibration", "opencv-9x6-stereo")
 
@@ -94,19 +92,7 @@ def test_readable_summary_without_json(capsys, tmp_path):
 @pytest.fixture(scope="module")
 def wall_shots(tmp_path_factory):
     """A camera file of both rigs (intrinsics only) and one wall-board image per camera."""
-    folder = tmp_path_factory.mktemp("wall")
-    rng = np.random.default_rng(9)
-    texture = wall_board_texture(WallBoard())
-    truth = wall_rigs()
-    images = []
-    for cam in truth:
-        path = folder / f"{cam.name}.png"
-        cv2.imwrite(str(path), render_texture(cam, texture, background=70, blur_sigma_px=0.6,
-                                              noise_std=2.0, rng=rng))
-        images.append(path)
-    cams_file = folder / "cams.json"
-    save_cameras(cams_file, [Camera(c.name, c.K, c.dist, c.image_size, rig=c.rig) for c in truth])
-    return truth, cams_file, images
+    return wall_board_shots(tmp_path_factory.mktemp("wall"))
 
 
 def test_calibrate_extrinsics_writes_world_poses(capsys, tmp_path, wall_shots):

@@ -18,13 +18,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from synthetic import wall_rigs
+from synthetic import wall_board_shots
 
 from vreelab import outputs
-from vreelab.calibration import WallBoard
-from vreelab.camera import Camera, load_cameras, save_cameras
+from vreelab.camera import load_cameras, save_cameras
 from vreelab.cli import main
-from vreelab.sim.boards import render_texture, wall_board_texture
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -180,19 +178,9 @@ def test_prepare_folder_refuses_a_folder_that_holds_files(tmp_path):
 
 @pytest.fixture(scope="module")
 def wall_shots(tmp_path_factory):
-    """A camera file of both rigs (intrinsics only) and one wall-board image per camera."""
-    folder = tmp_path_factory.mktemp("wall")
-    rng = np.random.default_rng(9)
-    texture = wall_board_texture(WallBoard())
-    truth = wall_rigs()
-    images = []
-    for cam in truth:
-        path = folder / f"{cam.name}.png"
-        cv2.imwrite(str(path), render_texture(cam, texture, background=70, blur_sigma_px=0.6,
-                                              noise_std=2.0, rng=rng))
-        images.append(path)
-    cams = [Camera(c.name, c.K, c.dist, c.image_size, rig=c.rig) for c in truth]
-    return cams, images
+    """The cameras of both rigs (intrinsics only) and one wall-board image per camera."""
+    _, cams_file, images = wall_board_shots(tmp_path_factory.mktemp("wall"))
+    return load_cameras(cams_file), images
 
 
 def test_extrinsics_in_place_under_a_full_disk_keeps_the_camera_file(tmp_path, wall_shots):

@@ -73,7 +73,7 @@ def text_not_unicode(data) -> str | None:
     JSON's ``\\udcff`` escapes name lone surrogates, which no UTF-8 output (a summary, a log,
     a file) can hold.
     """
-    return _first(data, lambda value: isinstance(value, str) and not _is_unicode(value), keys=True)
+    return _first(data, lambda value: isinstance(value, str) and not is_unicode(value), keys=True)
 
 
 def _first(data, wrong, keys: bool = False) -> str | None:
@@ -99,7 +99,8 @@ def _printable(path: str) -> str:
     return path.encode("utf-8", "backslashreplace").decode("utf-8")
 
 
-def _is_unicode(text: str) -> bool:
+def is_unicode(text: str) -> bool:
+    """Whether ``text`` can be written as UTF-8 (no lone surrogate)."""
     try:
         text.encode("utf-8")
     except UnicodeEncodeError:

@@ -21,7 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .._json import not_text, number_too_large, parse_json
+from .._json import is_unicode, not_text, number_too_large, parse_json
 from ..outputs import write_file
 from .model import Camera
 from .timing import TIMING_FIELDS, timing_from_dict
@@ -123,19 +123,11 @@ def _label_problem(field_name, value) -> tuple[str, str] | None:
         return field_name, f"expected a string, got {value!r}"
     if field_name == "role" and value not in _ROLES:
         return field_name, f"expected one of {_ROLES}, got {value!r}"
-    if field_name in ("name", "rig") and not _is_unicode(value):
+    if field_name in ("name", "rig") and not is_unicode(value):
         # A lone surrogate (an undecodable byte of a command line, or "\udcff" in a file) is
         # no text: it cannot be written as UTF-8 (a summary, a log, the game engine's names).
         return field_name, f"expected text, got {value!r} (not valid Unicode)"
     return None
-
-
-def _is_unicode(text: str) -> bool:
-    try:
-        text.encode("utf-8")
-    except UnicodeEncodeError:
-        return False
-    return True
 
 
 _KNOWN_FIELDS = {"name", "rig", "role", "image_size", "K", "dist", "R", "t", *TIMING_FIELDS}

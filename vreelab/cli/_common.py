@@ -81,13 +81,7 @@ def positive_seconds(text: str) -> float:
 
 def seed(text: str) -> int:
     """A seed of the simulator: a whole number from 0 (numpy's generators take no negative seed)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number from 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number from 0, got {value}")
-    return value
+    return _whole_number(text, 0, "a whole number from 0")
 
 
 def positive_rate(text: str) -> float:
@@ -132,14 +126,16 @@ def view_error_threshold(text: str) -> float | None:
 
 
 def subpix_window(text: str) -> int | str:
-    if text == "auto":
-        return text
+    return text if text == "auto" else _whole_number(text, 1, "a whole number from 1, or auto")
+
+
+def _whole_number(text: str, minimum: int, expected: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number or auto, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected at least 1, got {value}")
+        value = None
+    if value is None or value < minimum:
+        raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
     return value
 
 
