@@ -377,3 +377,40 @@ def test_recorder_keeps_an_empty_region(tmp_path):
     assert [(f.index, f.origin, f.image.shape) for f in back] == [(3, (100, 200), (4, 5, 3)),
                                                                    (4, (0, 0), (0, 0, 3))]
     assert np.array_equal(back[0].image, region.image)
+
+
+def test_a_stopped_loop_ends_its_stages_without_waiting():
+    """Ctrl-C (a KeyboardInterrupt in the loop) ends each stage through ``stop`` where it has one
+    (the hand stage: the results already there, not the job in flight); a loop that runs to its
+    end, through ``finish``."""
+    from vreelab.live import run_loop
+
+    class Stage:
+        name = "counting"
+
+        def __init__(self):
+            self.ended = []
+
+        def handles(self, event):
+            return True
+
+        def on_event(self, event, outputs):
+            pass
+
+        def finish(self, outputs):
+            self.ended.append("finish")
+
+        def stop(self, outputs):
+            self.ended.append("stop")
+
+    events = [ImuSample(1, 0.01 * k, np.zeros(3), np.zeros(3), None, None) for k in range(10)]
+
+    def interrupt_at_third(event, now):
+        if event.timestamp_s >= 0.02:
+            raise KeyboardInterrupt
+
+    for hook, ended, interrupted in ((None, "finish", False), (interrupt_at_third, "stop", True)):
+        stage = Stage()
+        counts = run_loop(iter(events), [stage], None, LockstepClock(), hook=hook)
+        assert stage.ended == [ended] and counts.interrupted is interrupted
+        assert counts.imu_samples == (3 if interrupted else 10)

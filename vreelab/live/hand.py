@@ -353,6 +353,7 @@ class HandPoseProcess:
         self.dropped = 0
         self.errors = 0
         self.last_error = None
+        self._broken = False  # a send or receive cut mid-message: no more messages on the pipe
 
     def submit(self, job: HandJob) -> None:
         if job.hand in self._waiting:
@@ -365,8 +366,13 @@ class HandPoseProcess:
     def results(self, wait_s: float = 0.0) -> list[tuple]:
         """The (job, result) pairs done since the last call (waiting up to ``wait_s`` for one)."""
         out = []
-        while self._busy is not None and self._connection.poll(wait_s):
-            result = self._connection.recv()
+        while self._busy is not None and not self._broken and self._connection.poll(wait_s):
+            try:
+                result = self._connection.recv()
+            except BaseException:
+                # Cut mid-message (Ctrl-C): the pipe no longer starts at a message boundary.
+                self._broken = True
+                raise
             job, self._busy = self._busy, None
             if isinstance(result, HandResult):
                 out.append((job, result))
@@ -383,11 +389,13 @@ class HandPoseProcess:
 
         end = time.monotonic() + timeout_s
         out = []
-        while self._busy is not None and time.monotonic() < end:
+        while self._busy is not None and not self._broken and time.monotonic() < end:
             out.extend(self.results(wait_s=max(0.0, end - time.monotonic())))
         return out
 
     def close(self) -> None:
+        if self._broken:
+            self.process.terminate()
         try:
             self._connection.send(None)
         except (BrokenPipeError, OSError):
@@ -399,9 +407,15 @@ class HandPoseProcess:
     def _dispatch(self):
         if self._busy is not None or not self._order:
             return
+        if self._broken:
+            return
         hand = self._order.pop(0)
         self._busy = self._waiting.pop(hand)
-        self._connection.send(self._busy)
+        try:
+            self._connection.send(self._busy)
+        except BaseException:
+            self._broken = True
+            raise
 
 
 class HandStage:
@@ -468,6 +482,10 @@ class HandStage:
 
     def finish(self, outputs) -> None:
         self._send(self.executor.drain(), outputs)
+
+    def stop(self, outputs) -> None:
+        """The end after Ctrl-C: the results already there, without waiting for the job in flight."""
+        self._send(self.executor.results(), outputs)
 
     def _send(self, done, outputs):
         for job, result in done:

@@ -12,6 +12,7 @@ stops at the end of the source, after ``seconds``, or on Ctrl-C.
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass, field, replace
 
@@ -61,7 +62,8 @@ def run_loop(events, stages, outputs, clock, seconds: float | None = None, stale
         In time order; timestamps on ``clock``.
     stages : sequence
         Each with ``handles(event) -> bool``, ``on_event(event, outputs)`` and
-        ``finish(outputs)``, optionally ``poll(outputs)`` (results that arrive between events).
+        ``finish(outputs)``, optionally ``poll(outputs)`` (results that arrive between events) and
+        ``stop(outputs)`` (the end after Ctrl-C or an error: what is ready, no waiting).
     outputs : OutputStreams
     clock : RealTimeClock or LockstepClock
     seconds : float, optional
@@ -126,5 +128,12 @@ def run_loop(events, stages, outputs, clock, seconds: float | None = None, stale
         counts.interrupted = True
     finally:
         for stage in stages:
-            stage.finish(outputs)
+            # Stopped (Ctrl-C, an error): a stage with ``stop`` ends without waiting for work due.
+            end = getattr(stage, "stop", stage.finish) if counts.interrupted or _failing() else stage.finish
+            end(outputs)
     return counts
+
+
+def _failing() -> bool:
+    """Whether the ``finally`` runs for an exception on its way out."""
+    return sys.exc_info()[0] is not None
