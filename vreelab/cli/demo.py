@@ -115,8 +115,8 @@ def _live(args):
         tracking, details = track("sim", seconds=args.seconds, lockstep=args.lockstep, seed=args.seed,
                                   base_port=base, prepare_progress=prepare, hook=hook, details=True,
                                   show_board=False)
-        if not tracking["interrupted"]:
+        if not tracking["interrupted"]:  # after Ctrl-C, what arrived so far
             progress(round(args.seconds), round(args.seconds))
-        time.sleep(0.2)  # the last datagrams on their way
+            time.sleep(0.2)  # the last datagrams on their way
         received = receiver.summary()
     return tracking, received, details
