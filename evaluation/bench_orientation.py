@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
+import timeit
 
 import numpy as np
 import pandas as pd
@@ -31,16 +31,6 @@ from vreelab.sim.params import ImuModel
 
 RATE_HZ = 100.0
 GOAL_RATIO = 1.0 / 3.0  # our batch at least a third of VQF's samples per second
-
-
-def best_time(function, repeats):
-    """Fastest of ``repeats`` calls, seconds (the least disturbed by the machine)."""
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        function()
-        times.append(time.perf_counter() - start)
-    return min(times)
 
 
 def samples(seconds: float, seed: int = 0):
@@ -85,7 +75,8 @@ def bench(seconds: float = 60.0, repeats: int = 3, per_sample_share: float = 0.1
     }
     rows = []
     for name, (count, function) in methods.items():
-        elapsed = best_time(function, repeats)
+        # The fastest of the repeats: the least disturbed by the machine.
+        elapsed = min(timeit.repeat(function, number=1, repeat=repeats))
         rows.append({"method": name, "samples": count, "seconds": elapsed, "samples_per_s": count / elapsed})
     table = pd.DataFrame(rows)
     reference = table.set_index("method").loc["vqf updateBatch", "samples_per_s"]
