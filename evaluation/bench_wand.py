@@ -72,7 +72,7 @@ def main(argv=None):
     reference = first["seconds"]
     n_params = 6 * 3 + 5 * first["result"].n_poses_used
     print(f"Wand bundle adjustment: 4 cameras, {first['result'].n_poses_used} wand poses used, "
-          f"{len(observations.cam_index)} observations, {n_params} parameters, best of {args.repeats}:")
+          f"{len(observations.camera)} observations, {n_params} parameters, best of {args.repeats}:")
     print(f"  {'method':36s} {'time ratio':>10s} {'seconds':>8s} {'evaluations':>12s} "
           f"{'max deg':>8s} {'max mm':>7s}")
     for name, row in rows.items():

@@ -58,7 +58,7 @@ def test_reprojection_error_after_is_the_centroid_noise(session, result):
     n_residuals = 4 * result.observation_used.sum()
     n_parameters = 6 * (len(result.cameras) - 1) + 5 * result.n_poses_used
     expected = np.sqrt(2) * NOISE_PX * np.sqrt(1 - n_parameters / n_residuals)
-    n_rows = np.bincount(session[0].cam_index[result.observation_used])
+    n_rows = np.bincount(session[0].camera[result.observation_used])
     overall = np.sqrt(np.sum(n_rows * result.reprojection_error_px_after**2) / n_rows.sum())
     np.testing.assert_allclose(overall, expected, rtol=0.1)
     np.testing.assert_allclose(result.reprojection_error_px_after, expected, rtol=0.2)
@@ -77,14 +77,14 @@ def test_drops_the_wrong_matches(truth, session, result):
     _, leds, _ = synthetic_wand_observations(truth, WAND_MM, n_poses=200, noise_px=NOISE_PX,
                                              outlier_fraction=0.03, seed=1)
     true_uv = np.stack([project_points(truth[i], leds[j]) for i, j in
-                        zip(observations.cam_index, observations.pose_index, strict=True)])
+                        zip(observations.camera, observations.group, strict=True)])
     off = np.linalg.norm(observations.uv - true_uv, axis=2).max(axis=1)
     assert np.sum(off > 3.0) >= 10  # the session has wrong matches...
     assert not np.any(result.observation_used & (off > 3.0))  # ...and none is used
     # A pose is lost only where a wrong match leaves it fewer than two good cameras.
     assert 0 < result.n_poses_rejected <= outliers.sum()
     # Outside the dropped poses few good rows are lost.
-    kept_poses = result.pose_used[observations.pose_index]
+    kept_poses = result.pose_used[observations.group]
     assert np.mean(result.observation_used[kept_poses & ~outliers]) > 0.98
     assert result.outlier_bound_px >= 1.0
     residual = np.linalg.norm(result.residuals_px, axis=2).max(axis=1)
@@ -132,8 +132,8 @@ def test_bad_input_is_refused_with_its_name(session):
         calibrate_wand(start[:1], WAND_MM, observations)
     with pytest.raises(ValueError, match="cameras"):
         calibrate_wand([start[0], replace(start[1], R=None, t=None)], WAND_MM, observations)
-    empty = WandObservations(np.zeros(0, int), np.zeros(0, int), np.zeros((0, 2, 2)),
-                             observations.camera_names)
+    empty = WandObservations(observations.camera_names, np.zeros(0, int), np.zeros(0, int),
+                             np.zeros((0, 2, 2)))
     with pytest.raises(ValueError, match="observations"):
         calibrate_wand(start, WAND_MM, empty)
     with pytest.raises(ValueError, match="observations"):
@@ -141,12 +141,14 @@ def test_bad_input_is_refused_with_its_name(session):
     uv = observations.uv.copy()
     uv[3, 1, 0] = np.nan
     with pytest.raises(ValueError, match="uv"):
-        WandObservations(observations.cam_index, observations.pose_index, uv, observations.camera_names)
+        WandObservations(observations.camera_names, observations.camera, observations.group, uv)
     with pytest.raises(ValueError, match="uv"):
-        WandObservations(observations.cam_index, observations.pose_index, uv[:, 0], observations.camera_names)
-    with pytest.raises(ValueError, match="cam_index"):
-        WandObservations(observations.cam_index + 4, observations.pose_index, observations.uv,
-                         observations.camera_names)
-    with pytest.raises(ValueError, match="pose_index"):
-        WandObservations(observations.cam_index, np.zeros_like(observations.pose_index), observations.uv,
-                         observations.camera_names)
+        WandObservations(observations.camera_names, observations.camera, observations.group, uv[:, 0])
+    with pytest.raises(ValueError, match="camera"):
+        WandObservations(observations.camera_names, observations.camera + 4, observations.group,
+                         observations.uv)
+    with pytest.raises(ValueError, match="group"):
+        WandObservations(observations.camera_names, observations.camera,
+                         np.zeros_like(observations.group), observations.uv)
+    with pytest.raises(ValueError, match="timing"):
+        calibrate_wand(start, WAND_MM, observations, timing="fast")

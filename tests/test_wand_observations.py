@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from vreelab.calibration._wand_observations import WandObservations, wand_observations
+from vreelab.calibration import WandObservations, wand_observations
 from vreelab.camera import project_points
 from vreelab.experiments.optical import interference_masks
 from vreelab.optical import default_volume, epipolar_distance_px, inside_volume

@@ -10,11 +10,13 @@
 * :mod:`~vreelab.calibration.extrinsics`: each camera's pose in the world frame from one
   view of the wall board;
 * :mod:`~vreelab.calibration.wand`: every camera refined together with an LED wand waved through
-  the volume (one bundle adjustment, the wand length fixing the scale).
+  the volume (one bundle adjustment, the wand length fixing the scale), from the LEDs' labelled
+  centroids (:func:`~vreelab.calibration.wand_observations`).
 
 Every result is a :class:`vreelab.camera.Camera`, written to the one camera file.
 """
 
+from ._wand_observations import steady_timestamps, wand_observations
 from .boards import (
     MAX_SQUARE_MM,
     MIN_BOARD_IMAGE_PX,
@@ -68,4 +70,6 @@ __all__ = [
     "detect_checkerboard_views",
     "detect_wall_board",
     "fit_rigid_frame",
+    "steady_timestamps",
+    "wand_observations",
 ]

@@ -47,7 +47,7 @@ bundle adjustment can model the wand's motion between the exposures (or keep onl
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -78,6 +78,14 @@ TRACK_RATIO = 0.5
 #: s, and one pairing of their triangulated LEDs is clearly closer (:data:`TRACK_RATIO`): in
 #: 0.1 s an LED at 2 m/s moves 200 mm, under half the 500 mm between the LEDs.
 JOIN_GAP_S = 0.1
+#: Frames of one camera's timestamps fitted by one line (:func:`steady_timestamps`): 61 frames,
+#: 2 s at 30 fps, over which a crystal clock's 1e-4 rate error is 0.2 ms, linear and so fitted,
+#: and the delivery jitter is averaged down by about 8.
+STEADY_WINDOW_FRAMES = 61
+#: The clock is steady when the long fit's residual RMS is at most this times the short fit's
+#: (a quarter of the window). For white jitter the ratio is about sqrt((1 - 2/61) / (1 - 2/15)),
+#: 1.06; 1.5 leaves room for the sampling spread of both RMS values over a few hundred frames.
+STEADY_RATIO = 1.5
 #: Frames of one camera at most this many frame numbers apart may be linked (one dropped or
 #: one one-blob frame in between).
 MAX_GAP_FRAMES = 2
@@ -85,62 +93,130 @@ MAX_GAP_FRAMES = 2
 
 @dataclass(frozen=True, eq=False)
 class WandObservations:
-    """The labelled LED centroids of a wand session, one row per (camera, frame).
+    """The labelled LED centroids of a wand session, one row per (camera, frame set).
+
+    :func:`wand_observations` makes them from frames; :func:`vreelab.calibration.calibrate_wand`
+    reads them (each frame set is one wand pose). Only ``camera_names``, ``camera``, ``group``
+    and ``uv`` are needed (synthetic sessions give no more); the timing fields default to NaN
+    (unknown: the pixels are taken as one instant), ``frame`` to -1 and ``segment`` to 0.
 
     Attributes
     ----------
     camera_names : tuple of str (C,)
+        The cameras (:attr:`vreelab.camera.Camera.name`) that ``camera`` points into.
     camera : ndarray of int (N,)
         Index into ``camera_names``.
+    group : ndarray of int (N,)
+        Frame set (one wand pose, from 0): rows with the same group are frames of different
+        cameras close in time (each camera at most once), labelled together. Increasing with
+        time.
+    uv : ndarray (N, 2, 2)
+        Centroids (x, y) of LED A and LED B, distorted pixels of the full frame. A and B are
+        the same physical LED in every row of a group.
+    times : ndarray (N, 2)
+        Mid-exposure time of LED A's and LED B's blob (their rolling-shutter lines), s, on the
+        timestamp clock less the camera's ``timestamp_offset_s`` (:func:`vreelab.camera.exposure_time`).
+    velocity_px_s : ndarray (N, 2, 2)
+        Image velocity of each LED from its neighbours in the camera's track, px/s (NaN when
+        the track has a single frame).
+    group_time_s : ndarray (N,)
+        The frame set's time (the median of its rows' mean blob times), s.
     frame : ndarray of int (N,)
         The frame's number (:attr:`vreelab.sources.Frame.index`) in its camera.
     timestamp_s : ndarray (N,)
         The frame's host timestamp, s.
-    times : ndarray (N, 2)
-        Mid-exposure time of LED A's and LED B's blob (their rolling-shutter lines), s, on the
-        timestamp clock less the camera's ``timestamp_offset_s`` (:func:`vreelab.camera.exposure_time`).
-    uv : ndarray (N, 2, 2)
-        Centroids (x, y) of LED A and LED B, distorted pixels of the full frame.
-    velocity_px_s : ndarray (N, 2, 2)
-        Image velocity of each LED from its neighbours in the camera's track, px/s (NaN when
-        the track has a single frame).
-    group : ndarray of int (N,)
-        Frame set: rows with the same group are frames of different cameras close in time
-        (each camera at most once), labelled together. Increasing with time.
-    group_time_s : ndarray (N,)
-        The frame set's time (the median of its rows' mean blob times), s.
     segment : ndarray of int (N,)
         Rows of one segment share one labelling over time (A is the same LED); between
         segments A and B may be swapped. Segment 0 is the largest.
     stats : dict
-        Counts: ``frames``, ``two_blob_frames``, ``cut_blob_frames`` (two blobs, one too near
-        the border or a mask), ``groups`` (sets with two or more cameras),
-        ``kept_groups``, ``kept`` (rows), ``votes``, ``conflicting_votes`` and per camera
-        ``frames_per_camera`` / ``kept_per_camera``.
+        Counts (from :func:`wand_observations`): ``frames``, ``two_blob_frames``,
+        ``cut_blob_frames`` (two blobs, one too near the border or a mask), ``groups`` (sets
+        with two or more cameras), ``kept_groups``, ``kept`` (rows), ``votes``,
+        ``conflicting_votes``, per camera ``frames_per_camera`` / ``kept_per_camera``, and
+        ``steady_clock`` (per camera: whether its timestamps were smoothed, :func:`steady_timestamps`).
+
+    Raises
+    ------
+    ValueError
+        On a wrong shape, a non-finite pixel, an index out of range or a repeated (camera, group).
     """
 
     camera_names: tuple
     camera: np.ndarray
-    frame: np.ndarray
-    timestamp_s: np.ndarray
-    times: np.ndarray
-    uv: np.ndarray
-    velocity_px_s: np.ndarray
     group: np.ndarray
-    group_time_s: np.ndarray
-    segment: np.ndarray
+    uv: np.ndarray
+    times: np.ndarray | None = None
+    velocity_px_s: np.ndarray | None = None
+    group_time_s: np.ndarray | None = None
+    frame: np.ndarray | None = None
+    timestamp_s: np.ndarray | None = None
+    segment: np.ndarray | None = None
     stats: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        names = tuple(str(n) for n in self.camera_names)
+        if len(set(names)) != len(names):
+            raise ValueError(f"camera_names: repeated names in {names}")
+        cam, group = np.asarray(self.camera), np.asarray(self.group)
+        uv = np.asarray(self.uv, dtype=float)
+        if cam.ndim != 1 or not (cam.size == 0 or np.issubdtype(cam.dtype, np.integer)):
+            raise ValueError(f"camera: expected integers of shape (N,), got {cam.dtype} {cam.shape}")
+        if group.shape != cam.shape or not (group.size == 0 or np.issubdtype(group.dtype, np.integer)):
+            raise ValueError(f"group: expected integers of shape {cam.shape}, "
+                             f"got {group.dtype} {group.shape}")
+        n = len(cam)
+        if uv.shape != (n, 2, 2):
+            raise ValueError(f"uv: expected shape ({n}, 2, 2), got {uv.shape}")
+        if not np.all(np.isfinite(uv)):
+            raise ValueError(f"uv: {int(np.sum(~np.isfinite(uv).all(axis=(1, 2))))} rows hold NaN or inf")
+        if n and (cam.min() < 0 or cam.max() >= len(names)):
+            raise ValueError(f"camera: values must lie in 0 .. {len(names) - 1}")
+        if n and group.min() < 0:
+            raise ValueError("group: values must be >= 0")
+        if n and len(np.unique(group.astype(np.int64) * len(names) + cam)) != n:
+            raise ValueError("camera, group: a (camera, group) pair appears more than once")
+        values = {"camera": cam.astype(np.intp), "group": group.astype(np.intp), "uv": uv}
+        for name, shape, fill, kind in (("times", (n, 2), np.nan, float),
+                                        ("velocity_px_s", (n, 2, 2), np.nan, float),
+                                        ("group_time_s", (n,), np.nan, float),
+                                        ("frame", (n,), -1, np.intp),
+                                        ("timestamp_s", (n,), np.nan, float),
+                                        ("segment", (n,), 0, np.intp)):
+            value = getattr(self, name)
+            value = np.full(shape, fill, kind) if value is None else np.asarray(value, kind).reshape(shape)
+            values[name] = value
+        for name, value in values.items():
+            value = value.copy()
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "camera_names", names)
 
     def __len__(self) -> int:
         return len(self.camera)
 
+    @property
+    def n_groups(self) -> int:
+        """Number of frame sets (wand poses), ``group.max() + 1`` (0 without rows)."""
+        return int(self.group.max()) + 1 if len(self) else 0
+
+    def swapped(self) -> WandObservations:
+        """The same observations with LEDs A and B exchanged in every row."""
+        return replace(self, uv=self.uv[:, ::-1], times=self.times[:, ::-1],
+                       velocity_px_s=self.velocity_px_s[:, ::-1])
+
+    def motion_px(self) -> np.ndarray:
+        """How far each LED moves in the image between its exposure and its set's time,
+        ``|velocity| * |group_time - time|``, (N, 2) px; 0 where the timing is unknown."""
+        dt = np.abs(self.group_time_s[:, None] - self.times)
+        return np.nan_to_num(np.linalg.norm(self.velocity_px_s, axis=2) * dt, nan=0.0)
+
     def uv_at_group_time(self) -> np.ndarray:
         """``uv`` moved to each frame set's time by the image velocity, (N, 2, 2) px (unmoved
-        where the velocity is unknown): for a bundle adjustment that treats a set as one
-        instant. The image velocity is a finite difference over about two frame periods, so
-        this is first order in the wand's motion."""
-        velocity = np.nan_to_num(self.velocity_px_s, nan=0.0)
-        return self.uv + velocity * (self.group_time_s[:, None] - self.times)[:, :, None]
+        where the velocity or the times are unknown): for a bundle adjustment that treats a set
+        as one instant. The image velocity is a finite difference over about two frame
+        periods, so this is first order in the wand's motion."""
+        shift = self.velocity_px_s * (self.group_time_s[:, None] - self.times)[:, :, None]
+        return self.uv + np.nan_to_num(shift, nan=0.0)
 
     def groups(self):
         """The rows of each frame set: an iterator of index arrays (N_g,), in time order."""
@@ -170,6 +246,7 @@ def wand_observations(cameras, frames, masks: dict | None = None, *,
                       epipolar_gate_px: float = EPIPOLAR_GATE_PX,
                       pair_tolerance_s: float | None = None,
                       max_gap_frames: int = MAX_GAP_FRAMES,
+                      smooth_timestamps: bool = True,
                       blob_options: dict | None = None) -> WandObservations:
     """The wand's labelled LED centroids from the frames of a wand session.
 
@@ -188,6 +265,9 @@ def wand_observations(cameras, frames, masks: dict | None = None, *,
         Frame-set width, s; default half the cameras' median frame period.
     max_gap_frames : int
         :data:`MAX_GAP_FRAMES`.
+    smooth_timestamps : bool
+        Take each frame's time from its camera's smoothed frame clock where the clock is
+        steady (:func:`steady_timestamps`); ``False`` uses every host timestamp as it is.
     blob_options : dict, optional
         Passed on to :func:`vreelab.optical.detect_blobs`.
 
@@ -224,12 +304,14 @@ def wand_observations(cameras, frames, masks: dict | None = None, *,
     clearance, cut = {}, 0
     counts = np.zeros(len(names), int)
     stamps = [[] for _ in names]
+    numbers = [[] for _ in names]
     for frame in frames:
         k = index.get(frame.camera)
         if k is None:
             continue
         counts[k] += 1
         stamps[k].append(float(frame.timestamp_s))
+        numbers[k].append(int(frame.index))
         mask = masks.get(frame.camera)
         (x0, y0), (h, w) = frame.origin, frame.image.shape[:2]
         if mask is not None and (x0, y0, w, h) != (0, 0, mask.shape[1], mask.shape[0]):
@@ -245,10 +327,17 @@ def wand_observations(cameras, frames, masks: dict | None = None, *,
         if np.any(room < radius + CLEARANCE_PX):
             cut += 1
             continue
-        times = exposure_time(cameras[k], float(frame.timestamp_s), uv)
-        records.append(_Record(k, int(frame.index), float(frame.timestamp_s), uv, times))
+        records.append(_Record(k, int(frame.index), float(frame.timestamp_s), uv, np.zeros(2)))
     if counts.sum() == 0:
         raise ValueError(f"frames: no frame of the cameras {', '.join(names)}")
+    # Each blob's exposure time, from the camera's smoothed frame clock where it is steady.
+    steady, clock = {}, []
+    for k, name in enumerate(names):
+        smoothed, steady[name] = (steady_timestamps(numbers[k], stamps[k]) if smooth_timestamps
+                                  else (np.asarray(stamps[k], float), False))
+        clock.append(dict(zip(numbers[k], smoothed, strict=True)))
+    for rec in records:
+        rec.times = exposure_time(cameras[rec.camera], clock[rec.camera][rec.frame], rec.uv)
     if pair_tolerance_s is None:
         periods = [np.median(np.diff(np.sort(s))) for s in stamps if len(s) > 1]
         if not periods:
@@ -295,15 +384,74 @@ def wand_observations(cameras, frames, masks: dict | None = None, *,
              "groups": sum(1 for m in sets if len(m) >= 2), "kept_groups": kept_groups,
              "kept": len(out["camera"]), "votes": int(sum(sum(v) for v in votes.values())),
              "conflicting_votes": int(conflicts),
+             "steady_clock": steady,
              "frames_per_camera": dict(zip(names, counts.tolist(), strict=True)),
              "kept_per_camera": dict(zip(names, kept_per_camera.tolist(), strict=True))}
     n = len(out["camera"])
     return WandObservations(
-        names, np.asarray(out["camera"], int), np.asarray(out["frame"], int),
-        np.asarray(out["timestamp"], float), np.asarray(out["times"], float).reshape(n, 2),
-        np.asarray(out["uv"], float).reshape(n, 2, 2), np.asarray(out["velocity"], float).reshape(n, 2, 2),
-        np.asarray(out["group"], int), np.asarray(out["group_time"], float),
-        np.asarray(out["segment"], int), stats)
+        names, np.asarray(out["camera"], int), np.asarray(out["group"], int),
+        np.asarray(out["uv"], float).reshape(n, 2, 2), times=np.asarray(out["times"], float).reshape(n, 2),
+        velocity_px_s=np.asarray(out["velocity"], float).reshape(n, 2, 2),
+        group_time_s=np.asarray(out["group_time"], float), frame=np.asarray(out["frame"], int),
+        timestamp_s=np.asarray(out["timestamp"], float), segment=np.asarray(out["segment"], int),
+        stats=stats)
+
+
+def steady_timestamps(index, stamps, window: int = STEADY_WINDOW_FRAMES):
+    """A camera's host timestamps smoothed by a local line through its frame numbers, if its
+    frame clock is steady.
+
+    A webcam's frames are exposed on its own crystal-driven clock, steady to about 1e-4 over
+    seconds (:func:`vreelab.sim.timing.frame_schedule` draws 100 ppm), while the host
+    timestamps them when the USB driver delivers them, a few ms late at random. A line fitted
+    to the timestamps against the frame numbers over ``window`` frames recovers the exposure
+    clock with the delivery jitter averaged down by about ``sqrt(window)``. The clock is taken
+    as steady when the residuals of that fit are at most :data:`STEADY_RATIO` times those of a
+    fit over a quarter of the window: for white delivery jitter both are the jitter, while a
+    frame rate that wanders (the USB crowding of thesis Ch. 7) or frame numbers that skip
+    dropped frames without counting them leave the longer line far off, and the timestamps
+    are then kept as they are.
+
+    Parameters
+    ----------
+    index : array (F,) of int
+        The frames' numbers (:attr:`vreelab.sources.Frame.index`).
+    stamps : array (F,)
+        Their host timestamps, s.
+    window : int
+        Frames per fit (:data:`STEADY_WINDOW_FRAMES`).
+
+    Returns
+    -------
+    smoothed : ndarray (F,)
+        The timestamps from the local lines (the timestamps themselves when not steady or with
+        fewer than ``window`` frames), in the order given.
+    steady : bool
+    """
+    index, stamps = np.asarray(index, float), np.asarray(stamps, float)
+    if len(index) < window:
+        return stamps.copy(), False
+    order = np.argsort(index, kind="stable")
+    x, y = index[order], stamps[order]
+
+    def fit(half):
+        lo = np.searchsorted(x, x - half, side="left")
+        hi = np.searchsorted(x, x + half, side="right")
+        out = np.empty_like(y)
+        for i in range(len(x)):
+            xs, ys = x[lo[i]:hi[i]] - x[i], y[lo[i]:hi[i]] - y[i]
+            _, intercept = np.polyfit(xs, ys, 1) if len(xs) > 2 else (0.0, 0.0)
+            out[i] = y[i] + intercept
+        return out
+
+    long, short = fit(window // 2), fit(max(window // 8, 2))
+    spread_long = float(np.sqrt(np.mean((y - long) ** 2)))
+    spread_short = float(np.sqrt(np.mean((y - short) ** 2)))
+    if not spread_long <= STEADY_RATIO * spread_short:
+        return stamps.copy(), False
+    smoothed = np.empty_like(stamps)
+    smoothed[order] = long
+    return smoothed, True
 
 
 def _clearance_map(camera, mask):

@@ -9,22 +9,21 @@ scale; the starting cameras (from the wall board) fix only the world frame.
 
 Input: :class:`WandObservations`
 --------------------------------
-One row per (camera, wand pose) in which that camera saw both LEDs:
+One row per (camera, frame set) in which that camera saw both LEDs
+(:func:`vreelab.calibration.wand_observations` makes them from a recording's frames, and
+:mod:`vreelab.experiments.wand_bundle` synthetic ones): ``camera`` indexes ``camera_names``
+(the cameras passed to :func:`calibrate_wand` are matched by name, so their order may differ),
+``group`` is the wand pose (one frame set), ``uv`` LED A's and LED B's distorted pixels; A is
+the same physical LED in every row of a pose (which LED is called A does not matter).
 
-* ``cam_index`` : int ndarray of shape (N,), the camera of each row, an index into
-  ``camera_names``;
-* ``pose_index`` : int ndarray of shape (N,), the wand pose (one instant) of each row, counted
-  from 0; poses ``0 .. pose_index.max()`` exist, a pose with fewer than two rows is not used;
-* ``uv`` : float ndarray of shape (N, 2, 2), pixels: ``uv[n, 0]`` is LED A's (u, v) and
-  ``uv[n, 1]`` LED B's in that camera's distorted image (as the blob detector measures them,
-  no undistortion); all finite. A must be the same physical LED in every row (which LED is
-  called A does not matter, but it must be the same one throughout);
-* ``camera_names`` : tuple of str, the camera names (:attr:`vreelab.camera.Camera.name`) that
-  ``cam_index`` points into; the cameras passed to :func:`calibrate_wand` are matched by name,
-  so their order may differ.
-
-A (camera, pose) pair appears at most once. Rows of cameras that did not see both LEDs are
-left out (not filled with NaN).
+Unsynchronised cameras (``timing``): the frames of one set were exposed at different times
+(their phases differ by up to half a frame period, and the rolling shutter adds up to a
+readout), and the wand moves several cm in between. ``"motion"`` (the default) moves every
+LED's pixel to its set's time with the LED's own exposure time and image velocity
+(:meth:`WandObservations.uv_at_group_time`); ``"slow"`` keeps only the rows whose LEDs move
+less than :data:`SLOW_MOTION_PX` in that time and uses their pixels as measured; ``"as-is"``
+takes every set as one instant (synchronised cameras). Rows without a known timing (synthetic
+ones) are used as measured in every mode.
 
 The adjustment
 --------------
@@ -59,6 +58,7 @@ from scipy.sparse import csr_matrix
 from scipy.spatial.transform import Rotation
 
 from ..camera import Camera, project_points, rotation_angle, triangulate_points
+from ._wand_observations import WandObservations
 
 #: Scale of the robust (soft-L1) loss, px. Inliers are blob centroids with sub-pixel noise and stay
 #: in its quadratic part (full least-squares weight); a wrong match (another blob, the other LED)
@@ -77,73 +77,16 @@ MIN_OUTLIER_PX = 1.0
 #: constrains the tangential and sixth-order terms poorly).
 INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2")
 
+#: ``timing="slow"`` keeps rows whose LEDs move at most this far in the image between their
+#: exposure and their set's time, px: the robust loss's scale (:data:`ROBUST_SCALE_PX`), so the
+#: error the motion leaves stays in the loss's quadratic part. (A wand waved at 1 m/s seldom
+#: moves less: 0.5 px at 2.5 m is 1 mm, 1-2 ms of motion.)
+SLOW_MOTION_PX = ROBUST_SCALE_PX
+#: The ways of treating unsynchronised frames (see the module docstring).
+TIMINGS = ("motion", "slow", "as-is")
+
 _N_EXTRINSIC = 6
 _N_POSE = 5
-
-
-@dataclass(frozen=True, eq=False)
-class WandObservations:
-    """The two LEDs' pixels in every camera at every wand pose (see the module docstring).
-
-    Attributes
-    ----------
-    cam_index : ndarray of shape (N,), int
-        Index into ``camera_names``.
-    pose_index : ndarray of shape (N,), int
-        Wand pose (one instant), from 0.
-    uv : ndarray of shape (N, 2, 2), pixels
-        ``uv[n, 0]``: LED A (u, v); ``uv[n, 1]``: LED B; distorted image pixels.
-    camera_names : tuple of str
-        The camera of each ``cam_index``.
-
-    Raises
-    ------
-    ValueError
-        On a wrong shape, a non-finite pixel, an index out of range or a repeated (camera, pose).
-    """
-
-    cam_index: np.ndarray
-    pose_index: np.ndarray
-    uv: np.ndarray
-    camera_names: tuple
-
-    def __post_init__(self):
-        names = tuple(str(n) for n in self.camera_names)
-        if len(set(names)) != len(names):
-            raise ValueError(f"camera_names: repeated names in {names}")
-        cam = np.asarray(self.cam_index)
-        pose = np.asarray(self.pose_index)
-        uv = np.asarray(self.uv, dtype=float)
-        if cam.ndim != 1 or not np.issubdtype(cam.dtype, np.integer):
-            raise ValueError(f"cam_index: expected integers of shape (N,), got {cam.dtype} {cam.shape}")
-        if pose.shape != cam.shape or not np.issubdtype(pose.dtype, np.integer):
-            raise ValueError(f"pose_index: expected integers of shape {cam.shape}, "
-                             f"got {pose.dtype} {pose.shape}")
-        if uv.shape != (len(cam), 2, 2):
-            raise ValueError(f"uv: expected shape ({len(cam)}, 2, 2), got {uv.shape}")
-        if not np.all(np.isfinite(uv)):
-            raise ValueError(f"uv: {int(np.sum(~np.isfinite(uv).all(axis=(1, 2))))} rows hold NaN or inf")
-        if len(cam) and (cam.min() < 0 or cam.max() >= len(names)):
-            raise ValueError(f"cam_index: values must lie in 0 .. {len(names) - 1}")
-        if len(pose) and pose.min() < 0:
-            raise ValueError("pose_index: values must be >= 0")
-        if len(cam) and len(np.unique(pose.astype(np.int64) * len(names) + cam)) != len(cam):
-            raise ValueError("cam_index, pose_index: a (camera, pose) pair appears more than once")
-        for name, value in (("cam_index", cam.astype(np.intp)), ("pose_index", pose.astype(np.intp)),
-                            ("uv", uv)):
-            value = value.copy()
-            value.setflags(write=False)
-            object.__setattr__(self, name, value)
-        object.__setattr__(self, "camera_names", names)
-
-    @property
-    def n_poses(self) -> int:
-        """Number of wand poses, ``pose_index.max() + 1`` (0 without rows)."""
-        return int(self.pose_index.max()) + 1 if len(self.pose_index) else 0
-
-    def swapped(self) -> WandObservations:
-        """The same observations with LEDs A and B exchanged in every row."""
-        return replace(self, uv=self.uv[:, ::-1])
 
 
 @dataclass(frozen=True, eq=False)
@@ -361,7 +304,7 @@ def _check_inputs(cameras, wand_mm, observations):
             raise ValueError(f"cameras: camera {cam.name!r} has no starting pose (R, t)")
     if not isinstance(observations, WandObservations):
         raise ValueError("observations: expected a WandObservations")
-    if len(observations.cam_index) == 0:
+    if len(observations) == 0:
         raise ValueError("observations: no observations")
     by_name = {c.name: k for k, c in enumerate(cameras)}
     missing = [n for n in observations.camera_names if n not in by_name]
@@ -371,7 +314,7 @@ def _check_inputs(cameras, wand_mm, observations):
 
 
 def calibrate_wand(cameras, wand_mm: float, observations: WandObservations, *,
-                   refine_intrinsics: bool = False, reference_camera: int = 0,
+                   timing: str = "motion", refine_intrinsics: bool = False, reference_camera: int = 0,
                    outlier_px: float | None = None, sparse: bool = True,
                    max_nfev: int | None = None) -> WandCalibration:
     """Refine every camera and the wand's poses in one bundle adjustment (see the module docstring).
@@ -384,6 +327,11 @@ def calibrate_wand(cameras, wand_mm: float, observations: WandObservations, *,
     wand_mm : float
         Distance between the wand's two LEDs, mm (> 0). It fixes the scale.
     observations : WandObservations
+    timing : str
+        How frames of unsynchronised cameras are used, one of :data:`TIMINGS` (see the module
+        docstring): ``"motion"`` moves each LED to its set's time by its image velocity,
+        ``"slow"`` keeps only rows that moved less than :data:`SLOW_MOTION_PX`, ``"as-is"``
+        uses every pixel as measured.
     refine_intrinsics : bool
         Also refine each camera's fx, fy, cx, cy, k1, k2 (:data:`INTRINSIC_NAMES`).
     reference_camera : int
@@ -407,7 +355,8 @@ def calibrate_wand(cameras, wand_mm: float, observations: WandObservations, *,
     ------
     ValueError
         For a wand length <= 0, fewer than 2 cameras, a camera without a pose, no observations,
-        camera names that do not match, or no more than 2 (C - 1) poses seen by two or more cameras.
+        camera names that do not match, an unknown ``timing``, or no more than 2 (C - 1) poses
+        seen by two or more cameras.
     """
     cameras = list(cameras)
     to_camera = _check_inputs(cameras, wand_mm, observations)
@@ -416,14 +365,28 @@ def calibrate_wand(cameras, wand_mm: float, observations: WandObservations, *,
     if outlier_px is not None and not outlier_px > 0:
         raise ValueError(f"outlier_px: must be > 0, got {outlier_px}")
     wand_mm = float(wand_mm)
-    cam_index = to_camera[observations.cam_index]
-    pose_index, uv = observations.pose_index, observations.uv
-    n_obs, n_poses, n_cam = len(cam_index), observations.n_poses, len(cameras)
+    if timing not in TIMINGS:
+        raise ValueError(f"timing: expected one of {', '.join(TIMINGS)}, got {timing!r}")
+    taken = np.ones(len(observations), bool)
+    if timing == "motion":
+        # A row timed but without an image velocity (a track of one frame) cannot be moved.
+        unknown = np.isfinite(observations.times).all(axis=1) & ~np.isfinite(
+            observations.velocity_px_s).all(axis=(1, 2))
+        taken = ~unknown
+    elif timing == "slow":
+        taken = observations.motion_px().max(axis=1) <= SLOW_MOTION_PX
+        if not taken.any():
+            raise ValueError(f"observations: no row whose LEDs move less than {SLOW_MOTION_PX} px "
+                             "between their exposure and their frame set's time (timing='slow')")
+    uv = observations.uv_at_group_time() if timing == "motion" else observations.uv
+    cam_index = to_camera[observations.camera]
+    pose_index = observations.group
+    n_poses, n_cam = observations.n_groups, len(cameras)
 
     # Starting wand poses: both LEDs triangulated with the starting cameras.
-    start_leds, _ = _triangulate_wand(cameras, cam_index, pose_index, uv, n_poses)
-    views = np.bincount(pose_index, minlength=n_poses)
-    used_obs = np.ones(n_obs, bool)
+    start_leds, _ = _triangulate_wand(cameras, cam_index[taken], pose_index[taken], uv[taken], n_poses)
+    views = np.bincount(pose_index[taken], minlength=n_poses)
+    used_obs = taken.copy()
     pose_ok = (views >= 2) & np.all(np.isfinite(start_leds), axis=(1, 2))
     pose_ok &= np.linalg.norm(start_leds[:, 0] - start_leds[:, 1], axis=1) > 0
     # More residuals (at least 8 per pose) than unknowns (5 per pose, 6 per camera not held):

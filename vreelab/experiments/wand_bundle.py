@@ -74,7 +74,7 @@ def synthetic_wand_observations(cameras, wand_mm=500.0, n_poses=200, noise_px=0.
     outliers = rng.random(len(uv)) < outlier_fraction
     uv[outliers, 0] += rng.normal(0.0, outlier_px, (int(outliers.sum()), 2))
     names = tuple(c.name for c in cameras)
-    return WandObservations(cam_index, pose_index, uv, names), leds, outliers
+    return WandObservations(names, cam_index, pose_index, uv), leds, outliers
 
 
 def perturbed_cameras(cameras, angle_deg=1.0, shift_mm=10.0, seed=0):
