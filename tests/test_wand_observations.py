@@ -9,12 +9,13 @@ import cv2
 import numpy as np
 import pytest
 
-from vreelab.calibration import WandObservations, wand_observations
+from vreelab.calibration import WandObservations, calibrate_wand, steady_timestamps, wand_observations
 from vreelab.camera import project_points
 from vreelab.experiments.optical import interference_masks
 from vreelab.optical import default_volume, epipolar_distance_px, inside_volume
 from vreelab.sim import SimParameters, Wand
 from vreelab.sim.scenes import SCENES, WAND_MARKERS, build_scene, wand_positions
+from vreelab.sim.timing import frame_schedule
 from vreelab.sources.simulator import SimulatedWall
 
 SEED = 3
@@ -203,3 +204,71 @@ def test_moving_to_the_set_time_brings_the_cameras_into_epipolar_agreement(sessi
     # With the true cameras, what is left is the wand's motion between exposures.
     assert np.median(compensated) < 0.5 * np.median(raw)
     assert np.median(compensated) < 1.0
+
+
+# --- the frame clock ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_steady_webcam_clock_is_recovered_from_its_jittery_timestamps(seed):
+    schedule = frame_schedule(60.0, SimParameters(), np.random.default_rng(seed))
+    index = np.flatnonzero(schedule.delivered)
+    stamps = schedule.timestamp_s[index]
+    smoothed, steady = steady_timestamps(index, stamps)
+    assert steady
+    # Against the true exposure clock plus the (unknown but constant) host offset and mean delay.
+    truth = schedule.exposure_start_s[index]
+    raw_error = stamps - truth - np.mean(stamps - truth)
+    error = smoothed - truth - np.mean(smoothed - truth)
+    # The delivery jitter averaged over a 61-frame line: about sqrt(61) = 8 times smaller.
+    assert np.sqrt(np.mean(error**2)) < 0.25 * np.sqrt(np.mean(raw_error**2))
+
+
+@pytest.mark.parametrize("cameras_on_host", [3, 4])
+def test_a_crowded_usb_host_clock_is_not_smoothed(cameras_on_host):
+    # Thesis Ch. 7: from three webcams on one host the frame rate wanders; a line would be far off.
+    schedule = frame_schedule(30.0, SimParameters(), np.random.default_rng(0),
+                              cameras_on_host=cameras_on_host)
+    index = np.flatnonzero(schedule.delivered)
+    smoothed, steady = steady_timestamps(index, schedule.timestamp_s[index])
+    assert not steady
+    np.testing.assert_array_equal(smoothed, schedule.timestamp_s[index])
+
+
+def test_frame_numbers_that_skip_a_drop_without_counting_it_are_not_smoothed():
+    # A source that numbers only the delivered frames: a dropped frame is a 33 ms step.
+    schedule = frame_schedule(20.0, SimParameters(), np.random.default_rng(1))
+    delivered = schedule.delivered.copy()
+    delivered[[150, 400]] = False
+    stamps = schedule.timestamp_s[delivered]
+    assert steady_timestamps(np.flatnonzero(delivered), stamps)[1]
+    assert not steady_timestamps(np.arange(len(stamps)), stamps)[1]
+
+
+def test_timestamps_in_any_order_and_too_few_frames():
+    rng = np.random.default_rng(5)
+    index = np.arange(200)
+    stamps = 1.7e9 + index / 30.0 + np.abs(rng.normal(0, 0.002, 200))
+    order = rng.permutation(200)
+    smoothed, steady = steady_timestamps(index[order], stamps[order])
+    reference, _ = steady_timestamps(index, stamps)
+    assert steady
+    np.testing.assert_allclose(smoothed, reference[order], rtol=0, atol=1e-9)
+    few, steady = steady_timestamps(index[:20], stamps[:20])
+    assert not steady and np.array_equal(few, stamps[:20])
+
+
+def test_the_smoothed_clock_brings_the_bundle_to_the_centroid_noise(session):
+    # The rendered session: with the raw timestamps (2 ms delivery jitter) the LEDs are moved to
+    # the set's time with the wrong times; with the smoothed clock the residuals fall to the
+    # centroid level, and taking the sets as one instant is far worse than either.
+    wall, ir, obs, _ = session
+    assert all(obs.stats["steady_clock"].values())
+    start = _perturbed(ir, seed=SEED)
+    raw = wand_observations(start, wall.frames(), interference_masks(SEED), smooth_timestamps=False)
+    after = {}
+    for label, observations, timing in (("smoothed", obs, "motion"), ("raw", raw, "motion"),
+                                        ("one instant", obs, "as-is")):
+        result = calibrate_wand(start, wall.params.wand.length_mm, observations, timing=timing)
+        after[label] = float(np.nanmedian(result.reprojection_error_px_after))
+    assert after["smoothed"] < 0.5 * after["raw"] < 0.5 * after["one instant"], after
+    assert after["smoothed"] < 0.15, after

@@ -82,10 +82,14 @@ JOIN_GAP_S = 0.1
 #: 2 s at 30 fps, over which a crystal clock's 1e-4 rate error is 0.2 ms, linear and so fitted,
 #: and the delivery jitter is averaged down by about 8.
 STEADY_WINDOW_FRAMES = 61
-#: The clock is steady when the long fit's residual RMS is at most this times the short fit's
-#: (a quarter of the window). For white jitter the ratio is about sqrt((1 - 2/61) / (1 - 2/15)),
-#: 1.06; 1.5 leaves room for the sampling spread of both RMS values over a few hundred frames.
-STEADY_RATIO = 1.5
+#: The clock is steady when the lines' residuals have a lag-1 autocorrelation at most this: white
+#: delivery jitter gives 0 with a standard deviation of 1/sqrt(F) (0.15 at 45 frames); the
+#: simulated USB crowding (thesis Ch. 7, :class:`vreelab.sim.params.Timing`) gives 0.5-0.9 from
+#: 2 s on. A simulated sweep (100 schedules per case, 1.6-60 s, 2-4 webcams per host) took every
+#: uncrowded clock as steady from 2 s on (98 of 100 at 1.6 s) and no crowded one (1 of 100 at 1.6 s).
+STEADY_AUTOCORRELATION = 0.3
+#: Fewer frames than this (1.5 s at 30 fps) are not smoothed: too few to tell a steady clock.
+MIN_STEADY_FRAMES = 45
 #: Frames of one camera at most this many frame numbers apart may be linked (one dropped or
 #: one one-blob frame in between).
 MAX_GAP_FRAMES = 2
@@ -406,11 +410,10 @@ def steady_timestamps(index, stamps, window: int = STEADY_WINDOW_FRAMES):
     timestamps them when the USB driver delivers them, a few ms late at random. A line fitted
     to the timestamps against the frame numbers over ``window`` frames recovers the exposure
     clock with the delivery jitter averaged down by about ``sqrt(window)``. The clock is taken
-    as steady when the residuals of that fit are at most :data:`STEADY_RATIO` times those of a
-    fit over a quarter of the window: for white delivery jitter both are the jitter, while a
-    frame rate that wanders (the USB crowding of thesis Ch. 7) or frame numbers that skip
-    dropped frames without counting them leave the longer line far off, and the timestamps
-    are then kept as they are.
+    as steady when the residuals of those lines are white: their lag-1 autocorrelation is at
+    most :data:`STEADY_AUTOCORRELATION`. A frame rate that wanders (the USB crowding of thesis
+    Ch. 7) or frame numbers that skip dropped frames without counting them leave residuals
+    that follow each other, and the timestamps are then kept as they are.
 
     Parameters
     ----------
@@ -419,38 +422,35 @@ def steady_timestamps(index, stamps, window: int = STEADY_WINDOW_FRAMES):
     stamps : array (F,)
         Their host timestamps, s.
     window : int
-        Frames per fit (:data:`STEADY_WINDOW_FRAMES`).
+        Frames per line (:data:`STEADY_WINDOW_FRAMES`); with fewer frames, one line through all.
 
     Returns
     -------
     smoothed : ndarray (F,)
-        The timestamps from the local lines (the timestamps themselves when not steady or with
-        fewer than ``window`` frames), in the order given.
+        The timestamps from the local lines, in the order given; the timestamps themselves when
+        not steady or with fewer than :data:`MIN_STEADY_FRAMES` frames.
     steady : bool
     """
     index, stamps = np.asarray(index, float), np.asarray(stamps, float)
-    if len(index) < window:
+    if len(index) < MIN_STEADY_FRAMES:
         return stamps.copy(), False
+    half = min(int(window), len(index)) // 2
     order = np.argsort(index, kind="stable")
     x, y = index[order], stamps[order]
-
-    def fit(half):
-        lo = np.searchsorted(x, x - half, side="left")
-        hi = np.searchsorted(x, x + half, side="right")
-        out = np.empty_like(y)
-        for i in range(len(x)):
-            xs, ys = x[lo[i]:hi[i]] - x[i], y[lo[i]:hi[i]] - y[i]
-            _, intercept = np.polyfit(xs, ys, 1) if len(xs) > 2 else (0.0, 0.0)
-            out[i] = y[i] + intercept
-        return out
-
-    long, short = fit(window // 2), fit(max(window // 8, 2))
-    spread_long = float(np.sqrt(np.mean((y - long) ** 2)))
-    spread_short = float(np.sqrt(np.mean((y - short) ** 2)))
-    if not spread_long <= STEADY_RATIO * spread_short:
+    lo = np.searchsorted(x, x - half, side="left")
+    hi = np.searchsorted(x, x + half, side="right")
+    line = np.empty_like(y)
+    for i in range(len(x)):
+        _, intercept = np.polyfit(x[lo[i]:hi[i]] - x[i], y[lo[i]:hi[i]] - y[i], 1)
+        line[i] = y[i] + intercept
+    residual = y - line
+    residual = residual - residual.mean()
+    power = float(np.sum(residual**2))
+    autocorrelation = float(np.sum(residual[1:] * residual[:-1]) / power) if power > 0 else 0.0
+    if not autocorrelation <= STEADY_AUTOCORRELATION:
         return stamps.copy(), False
     smoothed = np.empty_like(stamps)
-    smoothed[order] = long
+    smoothed[order] = line
     return smoothed, True
 
 
