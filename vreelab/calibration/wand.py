@@ -533,3 +533,257 @@ def align_cameras(cameras, reference):
     """``cameras`` moved by :func:`fit_rigid_frame` onto ``reference`` (a list of Camera)."""
     Q, p = fit_rigid_frame(cameras, reference)
     return [_move_camera(c, Q, p) for c in cameras]
+
+
+# --- a recorded wand session: the calibration and the camera file it writes ------
+
+#: What each ``timing`` does, in the words of the command's summary.
+TIMING_TEXT = {
+    "motion": "LEDs moved to each frame set's time by their image velocity (unsynchronised cameras)",
+    "slow": f"only frame sets whose LEDs moved less than {SLOW_MOTION_PX:g} px between their exposures, "
+            "pixels as measured",
+    "as-is": "every frame set taken as one instant, pixels as measured (synchronised cameras)",
+}
+
+
+@dataclass(frozen=True, eq=False)
+class WandRecordingCalibration:
+    """Result of :func:`calibrate_wand_recording`.
+
+    Attributes
+    ----------
+    cameras : list of Camera
+        Every camera of the starting camera file, in its order: the IR cameras that saw the wand
+        adjusted, with their entries (:func:`wand_camera_entries`) in ``extra``; the others (RGB
+        cameras, IR cameras without a used observation: ``unseen``) as given.
+    calibration : WandCalibration
+    observations : WandObservations
+    wand_mm : float
+        The wand length, mm.
+    timing : str
+        One of :data:`TIMINGS`.
+    frame_errors : list of str
+        One message per frame whose image could not be read (skipped).
+    unseen : tuple of str
+        IR cameras without an observation in the final bundle, kept as started.
+    """
+
+    cameras: list
+    calibration: WandCalibration
+    observations: WandObservations
+    wand_mm: float
+    timing: str
+    frame_errors: list
+    unseen: tuple
+
+    def summary(self) -> dict:
+        """The command's JSON: per camera ``reprojection_error_px`` (``before``, ``after``: RMS px,
+        :class:`WandCalibration`), ``mean_error_px`` (the mean written as the camera's
+        ``reprojection_error_px``), ``rotation_change_deg``, ``center_change_mm``, ``rows_used``;
+        ``wand_length_error_mm`` (``median``, ``p95``), ``wand_mm``, ``poses_used``,
+        ``poses_rejected``, ``frames`` (the observations' counts, ``unreadable``), ``timing``,
+        ``timing_text``, ``steady_clock``, ``refine_intrinsics``, ``unseen``, ``unreadable_frames``."""
+        entries = wand_camera_entries(self.calibration, self.observations, self.wand_mm, self.timing)
+        cameras = {name: {"reprojection_error_px": entry["wand"]["reprojection_error_px"],
+                          "mean_error_px": entry["reprojection_error_px"],
+                          **{key: entry["wand"][key] for key in ("rotation_change_deg", "center_change_mm",
+                                                                 "rows_used")}}
+                   for name, entry in entries.items()}
+        stats = self.observations.stats
+        frames = {key: stats[key] for key in ("frames", "two_blob_frames", "cut_blob_frames", "groups",
+                                              "kept_groups", "kept", "frames_per_camera", "kept_per_camera")
+                  if key in stats}
+        frames["unreadable"] = len(self.frame_errors)
+        median, p95 = self.calibration.wand_length_error_mm
+        return {"cameras": cameras, "wand_length_error_mm": {"median": median, "p95": p95},
+                "wand_mm": self.wand_mm, "poses_used": self.calibration.n_poses_used,
+                "poses_rejected": self.calibration.n_poses_rejected, "frames": frames,
+                "timing": self.timing, "timing_text": TIMING_TEXT[self.timing],
+                "steady_clock": dict(stats.get("steady_clock", {})),
+                "refine_intrinsics": self.calibration.refine_intrinsics, "unseen": list(self.unseen),
+                "unreadable_frames": list(self.frame_errors)}
+
+
+def wand_camera_entries(result: WandCalibration, observations: WandObservations, wand_mm: float,
+                        timing: str) -> dict:
+    """What a wand calibration writes into each adjusted camera's entry of the camera file.
+
+    Parameters
+    ----------
+    result : WandCalibration
+    observations : WandObservations
+        The observations ``result`` was computed from.
+    wand_mm : float
+        The wand length, mm.
+    timing : str
+        The ``timing`` of the calibration.
+
+    Returns
+    -------
+    dict of camera name -> dict
+        For every camera of ``result`` with a used observation: ``reprojection_error_px``, the
+        mean pixel distance of its LEDs in the final bundle (the field the live loop reads as a
+        camera's mean calibration residual, :func:`vreelab.optical.calibration_error_px`, as it
+        reads ``calibrate extrinsics``' mean), and ``wand``: ``reprojection_error_px``
+        (``before``, ``after``: RMS px, :class:`WandCalibration`), ``rotation_change_deg``,
+        ``center_change_mm``, ``wand_mm``, ``wand_length_error_mm`` (``median``, ``p95``),
+        ``rows_used``, ``poses_used``, ``timing``, ``refine_intrinsics``.
+    """
+    names = result.camera_names
+    index = {name: k for k, name in enumerate(names)}
+    cam_index = np.array([index[n] for n in observations.camera_names], np.intp)[observations.camera]
+    used = np.asarray(result.observation_used, bool)
+    distances = np.linalg.norm(result.residuals_px, axis=2)  # (N, 2) px
+    median, p95 = result.wand_length_error_mm
+    entries = {}
+    for k, name in enumerate(names):
+        mine = used & (cam_index == k)
+        if not mine.any():
+            continue
+        entries[name] = {
+            "reprojection_error_px": float(np.mean(distances[mine])),
+            "wand": {
+                "reprojection_error_px": {"before": float(result.reprojection_error_px_before[k]),
+                                          "after": float(result.reprojection_error_px_after[k])},
+                "rotation_change_deg": float(result.rotation_change_deg[k]),
+                "center_change_mm": float(result.center_change_mm[k]),
+                "wand_mm": float(wand_mm),
+                "wand_length_error_mm": {"median": float(median), "p95": float(p95)},
+                "rows_used": int(mine.sum()),
+                "poses_used": result.n_poses_used,
+                "timing": timing,
+                "refine_intrinsics": result.refine_intrinsics,
+            },
+        }
+    return entries
+
+
+def check_wand_cameras(cameras, recorded) -> None:
+    """Check that the starting cameras' IR cameras are a recording's IR cameras.
+
+    Parameters
+    ----------
+    cameras : sequence of Camera
+        The starting camera file.
+    recorded : sequence of Camera
+        The recording's cameras (its ``cameras.json``).
+
+    Raises
+    ------
+    ValueError
+        ``"cameras: ..."`` naming the IR cameras only one side has, or a camera whose image
+        size differs from the recorded one, or one without a pose; fewer than 2 IR cameras.
+    """
+    ir = {c.name: c for c in cameras if c.role == "ir"}
+    recorded_ir = {c.name: c for c in recorded if c.role == "ir"}
+    extra = sorted(set(ir) - set(recorded_ir))
+    missing = sorted(set(recorded_ir) - set(ir))
+    if extra or missing:
+        parts = []
+        if extra:
+            parts.append(f"IR cameras {extra} are not in the recording")
+        if missing:
+            parts.append(f"the recording's IR cameras {missing} are missing")
+        raise ValueError(f"cameras: {'; '.join(parts)} (the recording has {sorted(recorded_ir)})")
+    if len(ir) < 2:
+        raise ValueError(f"cameras: a wand calibration needs at least 2 IR cameras, got {sorted(ir)}")
+    for name, camera in ir.items():
+        if tuple(camera.image_size) != tuple(recorded_ir[name].image_size):
+            raise ValueError(f"cameras: camera {name!r} is {camera.image_size[0]}x{camera.image_size[1]} px, "
+                             f"the recording's is {recorded_ir[name].image_size[0]}x"
+                             f"{recorded_ir[name].image_size[1]} px")
+        if not camera.has_pose:
+            raise ValueError(f"cameras: camera {name!r} has no starting pose (R, t)")
+
+
+def calibrate_wand_recording(recording, wand_mm: float, cameras=None, masks: dict | None = None, *,
+                             timing: str = "motion", refine_intrinsics: bool = False,
+                             progress=None) -> WandRecordingCalibration:
+    """Wand calibration of a recorded wand session: observations, bundle, the camera file's cameras.
+
+    The recording's IR frames give the LEDs' labelled centroids
+    (:func:`vreelab.calibration.wand_observations`, with the starting cameras); one bundle
+    adjustment (:func:`calibrate_wand`, the camera with the most observations held as the gauge)
+    refines the IR cameras. A frame whose image cannot be read is skipped (``frame_errors``).
+
+    Parameters
+    ----------
+    recording : vreelab.sources.Recording
+        A wand session (:func:`vreelab.sources.read_recording`).
+    wand_mm : float
+        Distance between the wand's LEDs, mm (> 0).
+    cameras : sequence of Camera, optional
+        The starting camera file (IR cameras with poses, e.g. from the wall board; others are
+        passed through). Default: the recording's cameras.
+    masks : dict of camera name -> ndarray (H, W) bool, optional
+        Filter masks, True where a pixel may be used (the interference reflections masked).
+    timing : str
+        One of :data:`TIMINGS` (:data:`TIMING_TEXT`).
+    refine_intrinsics : bool
+        Also refine fx, fy, cx, cy, k1, k2.
+    progress : callable, optional
+        ``progress(done, total)`` over the recording's IR frames.
+
+    Returns
+    -------
+    WandRecordingCalibration
+
+    Raises
+    ------
+    ValueError
+        ``wand_mm: ...``, ``timing: ...``, ``cameras: ...`` (:func:`check_wand_cameras`) before any
+        frame is read; ``frames: ...`` or ``observations: ...`` when the frames hold too few
+        wand poses.
+    """
+    from ._wand_observations import wand_observations
+
+    try:
+        length = float(wand_mm)
+    except (TypeError, ValueError):
+        length = np.nan
+    if not np.isfinite(length) or length <= 0:
+        raise ValueError(f"wand_mm: the wand length must be a positive number of mm, got {wand_mm!r}")
+    wand_mm = length
+    if timing not in TIMINGS:
+        raise ValueError(f"timing: expected one of {', '.join(TIMINGS)}, got {timing!r}")
+    cameras = list(recording.cameras if cameras is None else cameras)
+    check_wand_cameras(cameras, recording.cameras)
+    ir = [c for c in cameras if c.role == "ir"]
+    names = {c.name for c in ir}
+    table = recording.frame_table
+    total = int(table["camera"].isin(names).sum())
+    errors: list = []
+
+    def frames():
+        done = 0
+        for frame in recording.frames(errors=errors):
+            if frame.camera not in names:
+                continue
+            yield frame
+            done += 1
+            if progress is not None:
+                progress(done, total)
+        if progress is not None:
+            progress(total, total)  # frames that could not be read were not counted
+
+    observations = wand_observations(ir, frames(), masks)
+    if len(observations) == 0:
+        raise ValueError("observations: no frame set in which two or more cameras saw both LEDs of the wand "
+                         f"(of {observations.stats.get('frames', 0)} IR frames, "
+                         f"{observations.stats.get('two_blob_frames', 0)} held exactly two blobs)")
+    rows = np.bincount(observations.camera, minlength=len(observations.camera_names))
+    by_name = dict(zip(observations.camera_names, rows, strict=True))
+    reference = int(np.argmax([by_name.get(c.name, 0) for c in ir]))
+    result = calibrate_wand(ir, wand_mm, observations, timing=timing, refine_intrinsics=refine_intrinsics,
+                            reference_camera=reference)
+    entries = wand_camera_entries(result, observations, wand_mm, timing)
+    adjusted = dict(zip(result.camera_names, result.cameras, strict=True))
+    out = []
+    for camera in cameras:
+        entry = entries.get(camera.name) if camera.role == "ir" else None
+        if entry is None:
+            out.append(camera)
+        else:
+            out.append(replace(adjusted[camera.name], extra={**camera.extra, **entry}))
+    unseen = tuple(c.name for c in ir if c.name not in entries)
+    return WandRecordingCalibration(out, result, observations, wand_mm, timing, errors, unseen)

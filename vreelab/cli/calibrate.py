@@ -1,16 +1,22 @@
-"""``calibrate intrinsics | stereo | extrinsics``: camera calibration (thesis 5.1.1, 5.2.1)."""
+"""``calibrate intrinsics | stereo | extrinsics | wand``: camera calibration (thesis 4.3.2, 5.1.1, 5.2.1)."""
 
 from __future__ import annotations
 
+import argparse
+import math
+import os
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from .. import calibration
-from ..camera import Camera, load_cameras, save_cameras
+from ..calibration.wand import TIMINGS
+from ..camera import Camera, load_cameras, load_mask, mask_for_camera, save_cameras
 from ..camera.files import check_camera_labels
 from ..outputs import check_output
 from ..sources.images import expand_image_paths, read_gray
 from ._common import CommandError, add_json, subpix_window, view_error_threshold
+from ._progress import Progress
 
 
 def add_parser(subparsers) -> None:
@@ -64,6 +70,26 @@ def add_parser(subparsers) -> None:
                             help="camera file to write (default: update the --cameras file)")
     add_json(extrinsics)
     extrinsics.set_defaults(run=run_extrinsics)
+
+    about = "every IR camera refined together from a recording of a two-LED wand waved through the volume"
+    wand = kinds.add_parser("wand", help=about, description=about)
+    wand.add_argument("--recording", type=Path, required=True,
+                      help="recording folder of the wand session (its cameras.json: the starting cameras)")
+    wand.add_argument("--wand-mm", type=_wand_length, required=True,
+                      help="distance between the centres of the wand's two LEDs, mm")
+    wand.add_argument("--out", type=Path, required=True,
+                      help="camera file to write: the starting camera file with its IR cameras adjusted")
+    wand.add_argument("--cameras", type=Path, default=None,
+                      help="starting camera file, e.g. from the wall board (default: the recording's "
+                           "cameras.json)")
+    wand.add_argument("--timing", choices=TIMINGS, default="motion",
+                      help="frames of unsynchronised cameras: motion moves each LED to its frame set's time "
+                           "by its image velocity, slow keeps only frame sets whose LEDs hardly moved, "
+                           "as-is takes each set as one instant (default: %(default)s)")
+    wand.add_argument("--refine-intrinsics", action="store_true",
+                      help="also refine each IR camera's fx, fy, cx, cy, k1, k2 (default: off)")
+    add_json(wand)
+    wand.set_defaults(run=run_wand)
 
 
 def _add_board_options(parser) -> None:
@@ -263,3 +289,148 @@ def run_extrinsics(args):
         raise CommandError("; ".join(failures), result=summary)
     lines.append(f"wrote {out}")
     return summary, "\n".join(lines)
+
+
+# --- calibrate wand ------------------------------------------------------------------
+
+#: The library's fields of ``calibrate_wand_recording`` and the options that set them.
+_WAND_OPTIONS = {"wand_mm": "--wand-mm", "timing": "--timing"}
+#: Unreadable frames named one by one on stderr; the rest are counted.
+_SHOWN_FRAME_ERRORS = 5
+
+
+def _wand_length(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected the wand length in mm, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive length in mm, got {text!r}")
+    return value
+
+
+def _mask_sources(cameras, cameras_file: Path, folder: Path) -> dict:
+    """Where each IR camera's filter mask is: its camera file entry's ``mask`` (as ``locate``
+    reads it), else the recording's ``masks/NAME.png`` (``track --record`` writes them), else None."""
+    sources = {}
+    for camera in cameras:
+        if camera.role != "ir":
+            continue
+        if camera.extra.get("mask") is not None:
+            sources[camera.name] = ("entry", cameras_file)
+        elif (folder / "masks" / f"{camera.name}.png").is_file():
+            sources[camera.name] = ("recording", folder / "masks" / f"{camera.name}.png")
+        else:
+            sources[camera.name] = None
+    return sources
+
+
+def _load_masks(cameras, sources) -> dict:
+    masks = {}
+    for camera in cameras:
+        source = sources.get(camera.name)
+        if source is None:
+            continue
+        kind, path = source
+        masks[camera.name] = (mask_for_camera(camera, path) if kind == "entry"
+                              else load_mask(path, camera.image_size))
+    return masks
+
+
+def _masks_moved_to(cameras, source_file: Path, out: Path) -> list:
+    """The cameras with their ``mask`` file names made relative to ``out``'s folder (they are
+    relative to the camera file they came from)."""
+    moved = []
+    start, end = source_file.resolve().parent, out.resolve().parent
+    for camera in cameras:
+        name = camera.extra.get("mask")
+        if isinstance(name, str) and name.strip() and start != end:
+            relative = os.path.relpath(start / name, end)
+            camera = replace(camera, extra={**camera.extra, "mask": Path(relative).as_posix()})
+        moved.append(camera)
+    return moved
+
+
+def run_wand(args):
+    from ..calibration.wand import calibrate_wand_recording
+    from ..sources import read_recording
+
+    recording = read_recording(args.recording)
+    if not recording.complete:
+        print(f"vreelab: warning: {recording.warning}", file=sys.stderr)
+    cameras_file = args.cameras if args.cameras is not None else args.recording / "cameras.json"
+    cameras = recording.cameras if args.cameras is None else load_cameras(args.cameras)
+    sources = _mask_sources(cameras, cameras_file, args.recording)
+    inputs = [cameras_file, args.recording / "cameras.json", args.recording / "frames.csv",
+              args.recording / "recording.json",
+              *(source[1] for source in sources.values() if source and source[0] == "recording"),
+              *(cameras_file.parent / c.extra["mask"] for c in cameras
+                if isinstance(c.extra.get("mask"), str) and c.extra["mask"].strip())]
+    check_output(args.out, inputs=inputs, what="camera file")
+    masks = _load_masks(cameras, sources)
+    try:
+        with Progress("calibrate wand: the LEDs in every frame", "frames") as progress:
+            result = calibrate_wand_recording(recording, args.wand_mm, cameras, masks, timing=args.timing,
+                                              refine_intrinsics=args.refine_intrinsics, progress=progress)
+    except ValueError as exc:
+        field, separator, rest = str(exc).partition(": ")
+        if separator and field in _WAND_OPTIONS:
+            raise ValueError(f"{_WAND_OPTIONS[field]}: {rest}") from None
+        if separator and field == "cameras":
+            raise ValueError(f"{cameras_file}: {rest}") from None
+        if separator and field in ("frames", "observations"):
+            raise ValueError(f"{args.recording}: {rest}") from None
+        raise
+    for message in result.frame_errors[:_SHOWN_FRAME_ERRORS]:
+        print(f"vreelab: warning: frame skipped: {message}", file=sys.stderr)
+    if len(result.frame_errors) > _SHOWN_FRAME_ERRORS:
+        print(f"vreelab: warning: {len(result.frame_errors) - _SHOWN_FRAME_ERRORS} more frames skipped",
+              file=sys.stderr)
+    save_cameras(args.out, _masks_moved_to(result.cameras, cameras_file, args.out))
+    summary = result.summary() | {
+        "out": str(args.out), "recording": str(args.recording), "cameras_file": str(cameras_file),
+        "recording_complete": recording.complete,
+        "masks": {name: None if source is None else str(source[1]) for name, source in sources.items()},
+    }
+    text = wand_text(summary)
+    failures = []
+    if result.frame_errors:
+        failures.append(f"{len(result.frame_errors)} frames of {args.recording} could not be read "
+                        f"(first: {result.frame_errors[0]}); calibrated from the others")
+    if result.unseen:
+        failures.append(f"cameras {list(result.unseen)} saw no wand pose used; written as they were in "
+                        f"{cameras_file}")
+    if failures:
+        raise CommandError("; ".join(failures) + f"; wrote {args.out}", result=summary)
+    return summary, text
+
+
+def wand_text(summary: dict) -> str:
+    """The readable summary of ``calibrate wand``: per camera residuals and pose change, the wand."""
+    cameras = summary["cameras"]
+    lines = [f"wand calibration of {len(cameras)} IR cameras from {summary['poses_used']} wand poses "
+             f"({summary['poses_rejected']} rejected), recording {summary['recording']}",
+             f"  timing: {summary['timing']}: {summary['timing_text']}"]
+    unsteady = [name for name, steady in summary["steady_clock"].items() if not steady]
+    if unsteady:
+        lines.append(f"  frame times: host timestamps as they are for {', '.join(unsteady)} (frame clock not "
+                     "steady), the smoothed frame clock for the others")
+    else:
+        lines.append("  frame times: each camera's smoothed frame clock")
+    unmasked = [name for name, source in summary["masks"].items() if source is None]
+    if unmasked:
+        lines.append(f"  no filter mask for {', '.join(unmasked)}: reflections are not masked out")
+    lines.append(f"  {'camera':14s} {'rows':>5s} {'before px':>10s} {'after px':>9s} {'turned deg':>11s} "
+                 f"{'moved mm':>9s}")
+    for name, entry in cameras.items():
+        error = entry["reprojection_error_px"]
+        lines.append(f"  {name:14s} {entry['rows_used']:5d} {error['before']:10.3f} {error['after']:9.3f} "
+                     f"{entry['rotation_change_deg']:11.3f} {entry['center_change_mm']:9.2f}")
+    lines.append("  (px: RMS reprojection error, before with the starting cameras, after with the adjusted)")
+    for name in summary["unseen"]:
+        lines.append(f"  {name}: saw no wand pose used, kept as started")
+    length = summary["wand_length_error_mm"]
+    lines.append(f"  wand length {summary['wand_mm']:g} mm: error median {length['median']:.3f} mm, "
+                 f"p95 {length['p95']:.3f} mm")
+    lines.append(f"wrote {summary['out']}")
+    return "\n".join(lines)
