@@ -773,10 +773,23 @@ def calibrate_wand_recording(recording, wand_mm: float, cameras=None, masks: dic
                          f"{observations.stats.get('two_blob_frames', 0)} held exactly two blobs)")
     rows = np.bincount(observations.camera, minlength=len(observations.camera_names))
     by_name = dict(zip(observations.camera_names, rows, strict=True))
-    reference = int(np.argmax([by_name.get(c.name, 0) for c in ir]))
-    result = calibrate_wand(ir, wand_mm, observations, timing=timing, refine_intrinsics=refine_intrinsics,
-                            reference_camera=reference)
-    entries = wand_camera_entries(result, observations, wand_mm, timing)
+    # A camera without an observation has nothing to refine it (its pose would be free in the bundle):
+    # it stays out and is kept as started.
+    seen = [c for c in ir if by_name.get(c.name, 0) > 0]
+    if len(seen) < 2:
+        raise ValueError(f"observations: only {[c.name for c in seen]} saw both LEDs in frame sets of two or "
+                         "more cameras")
+    reference = int(np.argmax([by_name[c.name] for c in seen]))
+    observations_seen = observations
+    if len(seen) < len(ir):
+        keep = np.array([by_name[n] > 0 for n in observations.camera_names])
+        renumber = np.cumsum(keep) - 1
+        kept_names = tuple(n for n, k in zip(observations.camera_names, keep, strict=True) if k)
+        observations_seen = replace(observations, camera_names=kept_names,
+                                    camera=renumber[observations.camera])
+    result = calibrate_wand(seen, wand_mm, observations_seen, timing=timing,
+                            refine_intrinsics=refine_intrinsics, reference_camera=reference)
+    entries = wand_camera_entries(result, observations_seen, wand_mm, timing)
     adjusted = dict(zip(result.camera_names, result.cameras, strict=True))
     out = []
     for camera in cameras:
@@ -786,4 +799,4 @@ def calibrate_wand_recording(recording, wand_mm: float, cameras=None, masks: dic
         else:
             out.append(replace(adjusted[camera.name], extra={**camera.extra, **entry}))
     unseen = tuple(c.name for c in ir if c.name not in entries)
-    return WandRecordingCalibration(out, result, observations, wand_mm, timing, errors, unseen)
+    return WandRecordingCalibration(out, result, observations_seen, wand_mm, timing, errors, unseen)

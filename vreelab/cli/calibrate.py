@@ -379,7 +379,10 @@ def run_wand(args):
         if separator and field == "cameras":
             raise ValueError(f"{cameras_file}: {rest}") from None
         if separator and field in ("frames", "observations"):
-            raise ValueError(f"{args.recording}: {rest}") from None
+            unmasked = [name for name, source in sources.items() if source is None]
+            hint = (f" (no filter mask for {', '.join(unmasked)}: blobs of reflections are not masked out; "
+                    "give masks in the camera file or the recording's masks folder)" if unmasked else "")
+            raise ValueError(f"{args.recording}: {rest}{hint}") from None
         raise
     for message in result.frame_errors[:_SHOWN_FRAME_ERRORS]:
         print(f"vreelab: warning: frame skipped: {message}", file=sys.stderr)
