@@ -355,18 +355,20 @@ def run_wand(args):
     from ..calibration.wand import calibrate_wand_recording
     from ..sources import read_recording
 
+    cameras_file = args.cameras if args.cameras is not None else args.recording / "cameras.json"
+    inputs = [cameras_file, args.recording / "cameras.json", args.recording / "frames.csv",
+              args.recording / "recording.json"]
+    check_output(args.out, inputs=inputs, what="camera file")
     recording = read_recording(args.recording)
     if not recording.complete:
         print(f"vreelab: warning: {recording.warning}", file=sys.stderr)
-    cameras_file = args.cameras if args.cameras is not None else args.recording / "cameras.json"
     cameras = recording.cameras if args.cameras is None else load_cameras(args.cameras)
     sources = _mask_sources(cameras, cameras_file, args.recording)
-    inputs = [cameras_file, args.recording / "cameras.json", args.recording / "frames.csv",
-              args.recording / "recording.json",
-              *(source[1] for source in sources.values() if source and source[0] == "recording"),
-              *(cameras_file.parent / c.extra["mask"] for c in cameras
-                if isinstance(c.extra.get("mask"), str) and c.extra["mask"].strip())]
-    check_output(args.out, inputs=inputs, what="camera file")
+    # The mask files are inputs too.
+    check_output(args.out, what="camera file", inputs=[
+        *(source[1] for source in sources.values() if source and source[0] == "recording"),
+        *(cameras_file.parent / c.extra["mask"] for c in cameras
+          if isinstance(c.extra.get("mask"), str) and c.extra["mask"].strip())])
     masks = _load_masks(cameras, sources)
     try:
         with Progress("calibrate wand: the LEDs in every frame", "frames") as progress:
