@@ -275,3 +275,22 @@ def test_the_inputs_are_never_overwritten(session, capsys):
     assert_refused(capsys, [*base, "--cameras", session["start_file"], "--out", session["start_file"]],
                    session["start_file"])
     assert (digest(recording_cameras), digest(session["start_file"])) == before
+
+
+def test_a_recording_without_its_images_says_that_no_frame_could_be_read(session, tmp_path, capsys):
+    # A live recording made without --record-frames keeps only the frames' rows.
+    recording = copy_recording(session["recording"], tmp_path / "rows-only", rows=40)
+    meta = json.loads((recording / "recording.json").read_text())
+    (recording / "recording.json").write_text(json.dumps(meta | {"frames_stored": False}))
+    lines = (recording / "frames.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    path = header.index("path")
+    rows = [line.split(",") for line in lines[1:]]
+    for row in rows:
+        row[path] = ""
+    (recording / "frames.csv").write_text("\n".join([lines[0], *(",".join(r) for r in rows)]) + "\n")
+    out = tmp_path / "out.json"
+    assert_refused(capsys, ["calibrate", "wand", "--recording", recording, "--wand-mm", WAND_MM,
+                            "--cameras", session["start_file"], "--out", out],
+                   recording, "40 of 40 IR frames could not be read", "image not stored")
+    assert not out.exists()

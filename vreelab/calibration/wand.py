@@ -751,26 +751,33 @@ def calibrate_wand_recording(recording, wand_mm: float, cameras=None, masks: dic
     ir = [c for c in cameras if c.role == "ir"]
     names = {c.name for c in ir}
     table = recording.frame_table
-    total = int(table["camera"].isin(names).sum())
+    ir_only = replace(recording, frame_table=table[table["camera"].isin(names)])  # no RGB image decoded
+    total = len(ir_only.frame_table)
     errors: list = []
 
     def frames():
         done = 0
-        for frame in recording.frames(errors=errors):
-            if frame.camera not in names:
-                continue
+        for frame in ir_only.frames(errors=errors):
             yield frame
             done += 1
             if progress is not None:
-                progress(done, total)
-        if progress is not None:
-            progress(total, total)  # frames that could not be read were not counted
+                progress(done + len(errors), total)  # frames read or skipped
 
-    observations = wand_observations(ir, frames(), masks)
+    def unread():
+        if not errors:
+            return ""
+        return f"; {len(errors)} of {total} IR frames could not be read (first: {errors[0]})"
+
+    try:
+        observations = wand_observations(ir, frames(), masks)
+    except ValueError as exc:
+        if str(exc).startswith("frames:"):
+            raise ValueError(f"{exc}{unread()}") from None
+        raise
     if len(observations) == 0:
         raise ValueError("observations: no frame set in which two or more cameras saw both LEDs of the wand "
                          f"(of {observations.stats.get('frames', 0)} IR frames, "
-                         f"{observations.stats.get('two_blob_frames', 0)} held exactly two blobs)")
+                         f"{observations.stats.get('two_blob_frames', 0)} held exactly two blobs){unread()}")
     rows = np.bincount(observations.camera, minlength=len(observations.camera_names))
     by_name = dict(zip(observations.camera_names, rows, strict=True))
     # A camera without an observation has nothing to refine it (its pose would be free in the bundle):
