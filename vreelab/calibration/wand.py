@@ -557,7 +557,9 @@ class WandRecordingCalibration:
         adjusted, with their entries (:func:`wand_camera_entries`) in ``extra``; the others (RGB
         cameras, IR cameras without a used observation: ``unseen``) as given.
     calibration : WandCalibration
+        The bundle of the IR cameras that saw the wand.
     observations : WandObservations
+        The LEDs' labelled centroids (of those cameras) the bundle used.
     wand_mm : float
         The wand length, mm.
     timing : str
