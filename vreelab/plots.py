@@ -1678,3 +1678,156 @@ def plot_layout_dead_zones(dead: dict, position: str = "centred", rule: str = "t
     fig.legend(handles=dead_zone_legend_handles(classes, False), loc="outside lower center", ncol=4,
                fontsize=7, frameon=False)
     return fig
+
+
+# ---------------------------------------------------------------- wand calibration (issue: operator calibration)
+def plot_residual_map(ax, rmap: dict, vmax=None, title=None, arrows: bool = True):
+    """One camera's residual map over its image (:func:`vreelab.experiments.wand.residual_map`).
+
+    Colour: the median residual length per cell, px (blank where no LED was seen); arrows: the
+    median residual vector per cell, all scaled alike so the longest reaches about a cell.
+
+    Parameters
+    ----------
+    ax : matplotlib Axes
+    rmap : dict
+        :func:`~vreelab.experiments.wand.residual_map`.
+    vmax : float, optional
+        Top of the colour scale, px (share it between panels of one row).
+    title : str, optional
+    arrows : bool
+        Draw the median vectors.
+
+    Returns
+    -------
+    matplotlib QuadMesh (for a colour bar)
+    """
+    x_edges, y_edges = rmap["x_edges"], rmap["y_edges"]
+    mesh = ax.pcolormesh(x_edges, y_edges, np.ma.masked_invalid(rmap["median_px"]), cmap="viridis",
+                         vmin=0.0, vmax=vmax)
+    if arrows:
+        vector = rmap["vector_px"]
+        longest = np.nanmax(np.linalg.norm(vector, axis=2)) if np.isfinite(vector).any() else np.nan
+        if np.isfinite(longest) and longest > 0:
+            xc, yc = 0.5 * (x_edges[:-1] + x_edges[1:]), 0.5 * (y_edges[:-1] + y_edges[1:])
+            scale = 0.9 * rmap["cell_px"] / longest
+            gx, gy = np.meshgrid(xc, yc)
+            ax.quiver(gx, gy, scale * vector[..., 0], scale * vector[..., 1], color="white", angles="xy",
+                      scale_units="xy", scale=1.0, width=0.006)
+    width, height = rmap["image_size"]
+    ax.set_xlim(0, width)
+    ax.set_ylim(height, 0)  # image rows down
+    ax.set_aspect("equal")
+    ax.set_xticks([0, width])
+    ax.set_yticks([0, height])
+    ax.tick_params(labelsize=7)
+    if title:
+        ax.set_title(title, fontsize=8)
+    return mesh
+
+
+def plot_residual_maps(maps: dict):
+    """Every camera's residual maps before (top row) and after (bottom row) the wand calibration.
+
+    Parameters
+    ----------
+    maps : dict of str -> dict
+        Camera name -> :func:`vreelab.experiments.wand.camera_residual_maps`' dict (``before``,
+        ``after``).
+
+    Returns
+    -------
+    matplotlib Figure
+    """
+    names = list(maps)
+    if not names:
+        raise ValueError("maps: expected one or more cameras' residual maps")
+    fig, axes = plt.subplots(2, len(names), figsize=(2.3 * len(names) + 1.2, 7.6), squeeze=False,
+                             layout="constrained")
+    for r, (when, label) in enumerate((("before", "starting cameras"), ("after", "wand-calibrated"))):
+        top = max(np.nanmax(np.append(maps[n][when]["median_px"].ravel(), 0.0)) for n in names) or None
+        mesh = None
+        for c, name in enumerate(names):
+            rmap = maps[name][when]
+            mesh = plot_residual_map(axes[r, c], rmap, vmax=top,
+                                     title=f"{name}, {label}\nmedian {rmap['overall_median_px']:.3g} px")
+        fig.colorbar(mesh, ax=axes[r, :].tolist(), shrink=0.8, label=f"median residual, {label} (px)")
+    return fig
+
+
+def plot_wand_length_map(ax, vmap: dict, vmax=None, title=None):
+    """One map of the median wand-length error over two world axes
+    (:func:`vreelab.experiments.wand.volume_map`); the number of poses in each cell printed in it.
+
+    Returns
+    -------
+    matplotlib QuadMesh
+    """
+    edges = vmap["edges"]
+    mesh = ax.pcolormesh(edges[0], edges[1], np.ma.masked_invalid(vmap["median"]), cmap="magma", vmin=0.0,
+                         vmax=vmax)
+    centres = [0.5 * (e[:-1] + e[1:]) for e in edges]
+    for i, y in enumerate(centres[1]):
+        for j, x in enumerate(centres[0]):
+            if vmap["count"][i, j]:
+                ax.text(x, y, str(vmap["count"][i, j]), ha="center", va="center", fontsize=5, color="grey")
+    a0, a1 = vmap["axes"]
+    ax.set_xlabel(f"{a0} (mm)", fontsize=8)
+    ax.set_ylabel(f"{a1} (mm)" + (", from the wall" if a1 == "z" else ""), fontsize=8)
+    ax.set_aspect("equal")
+    ax.tick_params(labelsize=7)
+    if title:
+        ax.set_title(title, fontsize=8)
+    return mesh
+
+
+def plot_wand_length_maps(maps: dict):
+    """The wand-length error over the volume with the starting (top) and the adjusted (bottom) cameras.
+
+    Parameters
+    ----------
+    maps : dict of str -> dict
+        Axes (``"xy"``, ``"xz"``) -> :func:`vreelab.experiments.wand.wand_length_maps`' dict
+        (``start``, ``wand``).
+
+    Returns
+    -------
+    matplotlib Figure
+    """
+    planes = list(maps)
+    if not planes:
+        raise ValueError("maps: expected one or more planes' maps")
+    fig, axes = plt.subplots(2, len(planes), figsize=(4.6 * len(planes) + 1.0, 7.0), squeeze=False,
+                             layout="constrained")
+    for r, (label, title) in enumerate((("start", "starting cameras"), ("wand", "wand-calibrated"))):
+        top = max(np.nanmax(np.append(maps[p][label]["median"].ravel(), 0.0)) for p in planes) or None
+        mesh = None
+        for c, plane in enumerate(planes):
+            view = "front view" if plane == "xy" else "top view" if plane == "xz" else plane
+            mesh = plot_wand_length_map(axes[r, c], maps[plane][label], vmax=top, title=f"{title}, {view}")
+        fig.colorbar(mesh, ax=axes[r, :].tolist(), shrink=0.8, label=f"median |length - L|, {title} (mm)")
+    return fig
+
+
+def plot_camera_errors(axes, table, bounds=None):
+    """Bars of each camera's rotation and centre error against the truth, before and after.
+
+    Parameters
+    ----------
+    axes : two matplotlib Axes
+    table : pandas.DataFrame
+        :func:`vreelab.experiments.wand.camera_table`.
+    bounds : (float, float), optional
+        The rotation (deg) and centre (mm) bounds, drawn as dashed lines.
+    """
+    x = np.arange(len(table))
+    for ax, (quantity, unit), bound in zip(axes, (("rotation error", "deg"), ("centre error", "mm")),
+                                           bounds or (None, None), strict=True):
+        ax.bar(x - 0.2, table[f"{quantity} before ({unit})"], 0.4, label="starting cameras", color="tab:grey")
+        ax.bar(x + 0.2, table[f"{quantity} after ({unit})"], 0.4, label="wand-calibrated", color="tab:blue")
+        if bound is not None:
+            ax.axhline(bound, color="k", ls="--", lw=1, label=f"bound {bound:g} {unit}")
+        ax.set_yscale("log")
+        ax.set_xticks(x, table["camera"], fontsize=8)
+        ax.set_ylabel(f"{quantity} ({unit}), after alignment", fontsize=8)
+        ax.legend(fontsize=7)
