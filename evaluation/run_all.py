@@ -62,6 +62,7 @@ EXPERIMENTS = {
     "dead_zones": "dead_zones",
     "packet_loss": "packet_loss",
     "hand_pose": "hand_pose",
+    "wand_calibration": "wand_calibration",
 }
 
 #: The design's experiment table, one thesis result per row: the summary must set each beside
