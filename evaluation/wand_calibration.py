@@ -115,10 +115,10 @@ def main(argv=None) -> Report:
     rig_summary = wand.rig_disagreement_summary(rigs)
 
     prepare_out(args.out)
-    maps = {name: wand.camera_residual_maps(first, name) for name in first["result"].camera_names}
-    plots.save_figure(plots.plot_residual_maps(maps), args.out / "wand_residual_maps.png", dpi=80)
-    planes = {axes: wand.wand_length_maps(first, axes) for axes in ("xy", "xz")}
-    plots.save_figure(plots.plot_wand_length_maps(planes), args.out / "wand_length_maps.png", dpi=80)
+    plots.save_figure(plots.plot_residual_maps(wand.all_residual_maps(first)), args.out / "wand_residual_maps.png",
+                      dpi=80)
+    plots.save_figure(plots.plot_wand_length_maps(wand.wand_length_planes(first)),
+                      args.out / "wand_length_maps.png", dpi=80)
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), layout="constrained")
     plots.plot_camera_errors(axes, first["cameras"], (ROTATION_BOUND.high, CENTRE_BOUND.high))
     plots.save_figure(fig, args.out / "wand_camera_errors.png", dpi=80)

@@ -368,6 +368,12 @@ def camera_residual_maps(session: dict, camera, cell_px: float = RESIDUAL_CELL_P
             "after": residual_map(uv, result.residuals_px[rows].reshape(-1, 2), image_size, cell_px)}
 
 
+def all_residual_maps(session: dict, cell_px: float = RESIDUAL_CELL_PX) -> dict:
+    """:func:`camera_residual_maps` of every camera of the session: camera name -> its dict."""
+    session = _check_session(session)
+    return {name: camera_residual_maps(session, name, cell_px) for name in session["result"].camera_names}
+
+
 # --- the wand length over the volume ---------------------------------------------------------------
 
 _AXES = {"x": 0, "y": 1, "z": 2}
@@ -448,6 +454,12 @@ def wand_length_maps(session: dict, axes: str = "xy", cell_mm: float = VOLUME_CE
         error = np.where(result.pose_used, np.abs(lengths - session["wand_mm"]), np.nan)
         out[label] = volume_map(result.midpoints, error, axes, extent, cell_mm)
     return out
+
+
+def wand_length_planes(session: dict, planes=("xy", "xz"), cell_mm: float = VOLUME_CELL_MM) -> dict:
+    """:func:`wand_length_maps` over several planes: axes (e.g. ``"xy"`` front view, ``"xz"`` top
+    view) -> its dict."""
+    return {axes: wand_length_maps(session, axes, cell_mm) for axes in planes}
 
 
 # --- the rigs' disagreement on a resting marker ---------------------------------------------------
