@@ -90,7 +90,7 @@ def main(argv=None) -> Report:
     parser.add_sized("--board-poses", full=12, quick=8, type=int,
                      help="checkerboard views per camera of the board-calibrated baseline")
     parser.add_sized("--knock-seconds", full=3.0, quick=2.0, type=float,
-                     help="knocked climb tracked per seed, s (the knock at 2 s in full mode, at 1 s in quick)")
+                     help="knocked climb tracked per seed, s (knocked at 2 s; at 1 s when shorter than 3 s)")
     args = parser.parse_args(argv)
     knock_s = KNOCK_S if args.knock_seconds >= KNOCK_S + 1.0 else 1.0
 
@@ -106,8 +106,8 @@ def main(argv=None) -> Report:
         board = calibrated_cameras(seed, args.board_poses)["cameras"]
         sets = {"start": session["start"], "wand": session["result"].cameras, "board": board,
                 "true": session["truth"]}
-        rigs.append(wand.rig_disagreement(sets, accuracy_positions(args.positions, seed), args.resting_seconds,
-                                          seed).assign(seed=seed))
+        positions = accuracy_positions(args.positions, seed)
+        rigs.append(wand.rig_disagreement(sets, positions, args.resting_seconds, seed).assign(seed=seed))
         knocks.append({"seed": seed, **wand.knock_detection(seed, KNOCK_DEG, knock_s, args.knock_seconds)})
     cameras, timings, rigs = (pd.concat(t, ignore_index=True) for t in (cameras, timings, rigs))
     knocks = pd.DataFrame(knocks)
@@ -115,8 +115,8 @@ def main(argv=None) -> Report:
     rig_summary = wand.rig_disagreement_summary(rigs)
 
     prepare_out(args.out)
-    plots.save_figure(plots.plot_residual_maps(wand.all_residual_maps(first)), args.out / "wand_residual_maps.png",
-                      dpi=80)
+    plots.save_figure(plots.plot_residual_maps(wand.all_residual_maps(first)),
+                      args.out / "wand_residual_maps.png", dpi=80)
     plots.save_figure(plots.plot_wand_length_maps(wand.wand_length_planes(first)),
                       args.out / "wand_length_maps.png", dpi=80)
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), layout="constrained")
@@ -144,7 +144,8 @@ def main(argv=None) -> Report:
     wand_error = float(np.mean(rigs.loc[rigs["cameras"] == "wand", ["left error (mm)", "right error (mm)"]]))
     rows = [
         summary_row(EXPERIMENT, "worst camera rotation error after the wand, against the truth",
-                    float(cameras["rotation error after (deg)"].max()), "deg", data=data, bound=ROTATION_BOUND),
+                    float(cameras["rotation error after (deg)"].max()), "deg", data=data,
+                    bound=ROTATION_BOUND),
         summary_row(EXPERIMENT, "worst camera centre error after the wand, against the truth",
                     float(cameras["centre error after (mm)"].max()), "mm", data=data, bound=CENTRE_BOUND),
         summary_row(EXPERIMENT, "worst starting camera rotation error (the perturbation)",
@@ -152,15 +153,17 @@ def main(argv=None) -> Report:
         summary_row(EXPERIMENT, "worst starting camera centre error (the perturbation)",
                     float(cameras["centre error before (mm)"].max()), "mm", data=data),
         summary_row(EXPERIMENT, "wand length error, median over poses (worst seed)",
-                    float(motion["wand length error median (mm)"].max()), "mm", data=data, bound=LENGTH_BOUND),
+                    float(motion["wand length error median (mm)"].max()), "mm", data=data,
+                    bound=LENGTH_BOUND),
         summary_row(EXPERIMENT, "wand length error, 95th percentile over poses (worst seed)",
                     float(motion["wand length error p95 (mm)"].max()), "mm", data=data, bound=LENGTH_BOUND),
         summary_row(EXPERIMENT, "mean reprojection RMS after the wand",
                     float(cameras["reprojection after (px)"].mean()), "px", data=data),
         summary_row(EXPERIMENT, "rigs' mean 3-D distance on a resting marker, wand-calibrated cameras",
-                    rig("wand", "mean distance (mm)"), "mm", thesis="rig_distance", data=rest, bound=RIGS_BOUND),
-        summary_row(EXPERIMENT, "wand-calibrated rigs' mean point against the truth (world frame fitted to the "
-                    "starting cameras)", wand_error, "mm", truth_error=wand_error, data=rest),
+                    rig("wand", "mean distance (mm)"), "mm", thesis="rig_distance", data=rest,
+                    bound=RIGS_BOUND),
+        summary_row(EXPERIMENT, "wand-calibrated rigs' mean point against the truth (world frame fitted to "
+                    "the starting cameras)", wand_error, "mm", truth_error=wand_error, data=rest),
         summary_row(EXPERIMENT, "rigs' mean 3-D distance on a resting marker, board-calibrated cameras "
                     "(the thesis' way)", rig("board", "mean distance (mm)"), "mm", thesis="rig_distance",
                     data=rest),
@@ -169,8 +172,9 @@ def main(argv=None) -> Report:
         summary_row(EXPERIMENT, "rigs' exact-projection distance, starting cameras",
                     rig("start", "exact-projection distance (mm)"), "mm", data=rest),
         summary_row(EXPERIMENT, "rigs' exact-projection distance, wand over starting cameras",
-                    rig("wand", "exact-projection distance (mm)") / rig("start", "exact-projection distance (mm)"),
-                    "ratio", data=rest, bound=IMPROVES_BOUND),
+                    rig("wand", "exact-projection distance (mm)")
+                    / rig("start", "exact-projection distance (mm)"), "ratio", data=rest,
+                    bound=IMPROVES_BOUND),
         summary_row(EXPERIMENT, "worst camera rotation error, frames taken as one instant (as-is)",
                     float(as_is["max rotation error (deg)"].max()), "deg", data=data),
         summary_row(EXPERIMENT, "wand length error p95, frames taken as one instant (as-is, worst seed)",
@@ -184,13 +188,13 @@ def main(argv=None) -> Report:
                     float(knocks["frames"].max()), "frames", data=f"simulated ({len(knocks)} knocked climbs)",
                     bound=FRAMES_BOUND),
         summary_row(EXPERIMENT, "other cameras flagged in the knocked climbs",
-                    int(knocks["false_alarms"].sum()), "cameras", data=f"simulated ({len(knocks)} knocked climbs)",
-                    bound=FALSE_ALARM_BOUND),
+                    int(knocks["false_alarms"].sum()), "cameras",
+                    data=f"simulated ({len(knocks)} knocked climbs)", bound=FALSE_ALARM_BOUND),
     ]
     return Report(rows, {"cameras": cameras, "timings": timings, "rigs": rigs, "rig_summary": rig_summary,
                          "knock": knocks}, args.settings,
-                  ["wand_residual_maps.png", "wand_length_maps.png", "wand_camera_errors.png", "wand_cameras.csv",
-                   "wand_timings.csv", "wand_rigs.csv", "wand_knock.csv"])
+                  ["wand_residual_maps.png", "wand_length_maps.png", "wand_camera_errors.png",
+                   "wand_cameras.csv", "wand_timings.csv", "wand_rigs.csv", "wand_knock.csv"])
 
 
 if __name__ == "__main__":

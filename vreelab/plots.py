@@ -1680,7 +1680,7 @@ def plot_layout_dead_zones(dead: dict, position: str = "centred", rule: str = "t
     return fig
 
 
-# ---------------------------------------------------------------- wand calibration (issue: operator calibration)
+# ------------------------------------------------------------- wand calibration (issue: operator calibration)
 def plot_residual_map(ax, rmap: dict, vmax=None, title=None, arrows: bool = True):
     """One camera's residual map over its image (:func:`vreelab.experiments.wand.residual_map`).
 

@@ -1,4 +1,4 @@
-"""The wand calibration's experiment: a rendered wand session, its checks against the truth (thesis 4.3.2, 5.2.1, 6.2.1).
+"""The wand calibration's experiment: a rendered session against the truth (thesis 4.3.2, 5.2.1, 6.2.1).
 
 The thesis calibrates each camera from one view of a board at every session (4.3.2, 5.2.1) and
 its two rigs then disagree by 3.2 mm on a resting marker (6.2.1). Here the simulator's ``wand``
@@ -193,7 +193,8 @@ def wand_session(seconds: float = 10.0, seed: int = 0, angle_deg: float = 1.0, s
     used = result.pose_used
     errors = {}
     for label, cameras in (("start", start), ("wand", result.cameras)):
-        error = np.abs(free_lengths_mm(cameras, observations, result.observation_used, timing)[used] - wand_mm)
+        lengths = free_lengths_mm(cameras, observations, result.observation_used, timing)
+        error = np.abs(lengths[used] - wand_mm)
         errors[label] = (float(np.median(error)), float(np.percentile(error, 95)))
     session["length_error_mm"] = errors
     session["cameras"] = camera_table(session)
@@ -261,13 +262,14 @@ def compare_timings(session: dict, timings=TIMINGS) -> pd.DataFrame:
         median, p95 = result.wand_length_error_mm
         rows.append({**row, "poses used": result.n_poses_used,
                      "observations used": int(result.observation_used.sum()),
-                     "max rotation error (deg)": float(degrees.max()), "max centre error (mm)": float(mm.max()),
+                     "max rotation error (deg)": float(degrees.max()),
+                     "max centre error (mm)": float(mm.max()),
                      "wand length error median (mm)": median, "wand length error p95 (mm)": p95,
                      "mean reprojection after (px)": float(np.nanmean(result.reprojection_error_px_after)),
                      "note": ""})
-    columns = ["timing", "poses used", "observations used", "max rotation error (deg)", "max centre error (mm)",
-               "wand length error median (mm)", "wand length error p95 (mm)", "mean reprojection after (px)",
-               "note"]
+    columns = ["timing", "poses used", "observations used", "max rotation error (deg)",
+               "max centre error (mm)", "wand length error median (mm)", "wand length error p95 (mm)",
+               "mean reprojection after (px)", "note"]
     return pd.DataFrame(rows).reindex(columns=columns)
 
 
@@ -420,7 +422,8 @@ def volume_map(points, values, axes: str = "xy", extent=None, cell_mm: float = V
         raise ValueError(f"extent: expected two (low, high) ranges with high > low, got {extent.tolist()!r}")
     edges = [np.append(np.arange(low, high, cell_mm), high) for low, high in extent]
     n = [len(e) - 1 for e in edges]
-    index = [np.clip(np.searchsorted(edges[k], coords[:, k], side="right") - 1, 0, n[k] - 1) for k in range(2)]
+    index = [np.clip(np.searchsorted(edges[k], coords[:, k], side="right") - 1, 0, n[k] - 1)
+             for k in range(2)]
     cell = index[1] * n[0] + index[0]
     count = np.bincount(cell, minlength=n[0] * n[1])
     median = np.full(n[0] * n[1], np.nan)
@@ -503,7 +506,8 @@ def rig_disagreement(camera_sets: dict, positions, seconds: float = 2.0, seed: i
     if not isinstance(camera_sets, dict) or not camera_sets:
         raise ValueError("camera_sets: expected a dict of label -> cameras")
     positions = np.asarray(positions, float)
-    if positions.ndim != 2 or positions.shape[1] != 3 or not len(positions) or not np.isfinite(positions).all():
+    if positions.ndim != 2 or positions.shape[1] != 3 or not len(positions) \
+            or not np.isfinite(positions).all():
         raise ValueError(f"positions: expected finite (K, 3) mm, got shape {positions.shape}")
     sets = {}
     for label, cameras in camera_sets.items():
@@ -538,8 +542,8 @@ def rig_disagreement(camera_sets: dict, positions, seconds: float = 2.0, seed: i
 
 def rig_disagreement_summary(table: pd.DataFrame) -> pd.DataFrame:
     """:func:`rig_disagreement`'s table averaged over positions, one row per camera set (mm)."""
-    needed = {"cameras", "mean distance (mm)", "distance of means (mm)", "left error (mm)", "right error (mm)",
-              "exact-projection distance (mm)"}
+    needed = {"cameras", "mean distance (mm)", "distance of means (mm)", "left error (mm)",
+              "right error (mm)", "exact-projection distance (mm)"}
     if not needed <= set(table.columns):
         raise ValueError(f"table: expected rig_disagreement()'s columns {sorted(needed)}")
     grouped = table.groupby("cameras", sort=False)
@@ -601,5 +605,6 @@ def knock_detection(seed: int = 0, rotation_deg: float = 0.5, knock_s: float = 2
               if moved is not None else math.nan)
     return {"camera": camera, "knock_s": knock_s, "rotation_deg": rotation_deg, "moved_at_s": moved,
             "delay_s": (moved - knock_s) if moved is not None else math.nan, "frames": frames,
-            "false_alarms": [n for n, c in result["cameras"].items() if n != camera and c["moved_at_s"] is not None],
+            "false_alarms": [n for n, c in result["cameras"].items()
+                             if n != camera and c["moved_at_s"] is not None],
             "state": result["cameras"][camera]["state"]}
