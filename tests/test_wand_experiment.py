@@ -6,7 +6,6 @@ import math
 import numpy as np
 import pytest
 
-from vreelab.calibration import WandObservations
 from vreelab.experiments import wand
 from vreelab.experiments.accuracy import accuracy_positions
 from vreelab.experiments.wand_bundle import camera_errors, synthetic_wand_observations
@@ -109,9 +108,8 @@ def test_free_triangulation_of_exact_pixels_gives_the_wand_length():
         wand.free_triangulation(truth, observations, used[:-1])
     with pytest.raises(ValueError, match="cameras"):
         wand.free_triangulation(truth[:2], observations, used)
-    empty = WandObservations(("a", "b"), np.zeros(0, int), np.zeros(0, int), np.zeros((0, 2, 2)))
     with pytest.raises(ValueError, match="timing"):
-        wand.free_triangulation(truth, empty, [], timing="fast")
+        wand.free_triangulation(truth, observations, used, timing="fast")
 
 
 def test_residual_maps_shrink_and_hold_every_used_view(session):
