@@ -171,7 +171,7 @@ def wand_session(seconds: float = 10.0, seed: int = 0, angle_deg: float = 1.0, s
     dict
         ``truth``, ``start`` (lists of 4 Camera), ``observations`` (WandObservations),
         ``result`` (WandCalibration), ``wand_mm`` (the simulated wand's length, mm),
-        ``timing``, ``seconds``, ``seed``; ``cameras`` (pandas.DataFrame, :func:`camera_table`);
+        ``timing``, ``seconds``, ``seed``, ``params``; ``cameras`` (pandas.DataFrame, :func:`camera_table`);
         ``length_error_mm``: ``{"start": (median, p95), "wand": (median, p95)}`` of
         ``|length - wand_mm|`` over the used poses, lengths from free triangulation with the
         starting and the adjusted cameras, mm.
@@ -189,7 +189,7 @@ def wand_session(seconds: float = 10.0, seed: int = 0, angle_deg: float = 1.0, s
     wand_mm = float(params.wand.length_mm)
     result = calibrate_wand(start, wand_mm, observations, timing=timing)
     session = {"truth": truth, "start": start, "observations": observations, "result": result,
-               "wand_mm": wand_mm, "timing": timing, "seconds": seconds, "seed": int(seed)}
+               "wand_mm": wand_mm, "timing": timing, "seconds": seconds, "seed": int(seed), "params": params}
     used = result.pose_used
     errors = {}
     for label, cameras in (("start", start), ("wand", result.cameras)):
@@ -271,6 +271,41 @@ def compare_timings(session: dict, timings=TIMINGS) -> pd.DataFrame:
                "max centre error (mm)", "wand length error median (mm)", "wand length error p95 (mm)",
                "mean reprojection after (px)", "note"]
     return pd.DataFrame(rows).reindex(columns=columns)
+
+
+def wand_from_cameras(session: dict, cameras, refine_intrinsics: bool = True) -> dict:
+    """The session's observations calibrated from other starting cameras, against the truth.
+
+    E.g. from the board-calibrated cameras (:func:`vreelab.experiments.accuracy.calibrated_cameras`),
+    whose intrinsics carry the checkerboard calibration's errors, which the perturbed true cameras
+    of :func:`wand_session` do not. The observations' labels do not depend on the starting cameras
+    (they were matched with the session's), so the same pixels are reused.
+
+    Parameters
+    ----------
+    session : dict
+        :func:`wand_session`'s.
+    cameras : sequence of Camera
+        Starting cameras with poses and the same names.
+    refine_intrinsics : bool
+        Also refine fx, fy, cx, cy, k1, k2 (:data:`vreelab.calibration.wand.INTRINSIC_NAMES`).
+
+    Returns
+    -------
+    dict
+        ``result`` (WandCalibration), ``rotation error (deg)``, ``centre error (mm)`` (C,) against
+        the truth after the rigid alignment, for the starting ``cameras`` (``... before``) and the
+        result; ``wand length error (mm)`` (median, p95).
+    """
+    session = _check_session(session)
+    cameras = list(cameras)
+    result = calibrate_wand(cameras, session["wand_mm"], session["observations"], timing=session["timing"],
+                            refine_intrinsics=bool(refine_intrinsics))
+    deg_before, mm_before = camera_errors(cameras, session["truth"])
+    degrees, mm = camera_errors(result.cameras, session["truth"])
+    return {"result": result, "rotation error before (deg)": deg_before,
+            "centre error before (mm)": mm_before, "rotation error (deg)": degrees, "centre error (mm)": mm,
+            "wand length error (mm)": result.wand_length_error_mm}
 
 
 # --- residual maps over the image ------------------------------------------------------------------
@@ -447,7 +482,7 @@ def wand_length_maps(session: dict, axes: str = "xy", cell_mm: float = VOLUME_CE
     """
     session = _check_session(session)
     result, observations = session["result"], session["observations"]
-    box = np.asarray(SimParameters().wand.center_box_mm, float)
+    box = np.asarray((session.get("params") or SimParameters()).wand.center_box_mm, float)
     if not (isinstance(axes, str) and len(axes) == 2 and set(axes) <= set(_AXES)):
         raise ValueError(f"axes: expected two of x, y, z such as 'xy', got {axes!r}")
     extent = box[[_AXES[a] for a in axes]]
