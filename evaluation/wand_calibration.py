@@ -12,7 +12,9 @@ set's time by its image velocity, the default; ``slow``: only frames whose LEDs 
 ``as-is``: every frame set taken as one instant). Then the two rigs' disagreement on a resting
 marker is measured on the same frames with the starting, the wand-calibrated and the
 board-calibrated cameras (the thesis' way: intrinsics from checkerboards, each pose from one view
-of the wall board; ``--board-poses`` checkerboard views per camera) at ``--positions`` positions,
+of the wall board; ``--board-poses`` checkerboard views per camera) and, with ``--from-board
+yes`` (full mode), the wand started from those board-calibrated cameras (their intrinsics refined
+too) at ``--positions`` positions,
 and a camera knocked by 0.5 degrees mid-session is tracked by the live loop, whose moved-camera
 alarm must flag it.
 
@@ -25,6 +27,9 @@ Writes into ``--out``:
 * ``wand_rigs.csv``: per seed, camera set and position the rigs' mean 3-D distance, the distance
   of their mean points, their exact-projection distance (calibration alone), mm;
 * ``wand_knock.csv``: per seed when the knocked camera was flagged, the delay (s and frames);
+* ``wand_from_board.csv`` (``--from-board yes``): per seed and camera, the same wand observations
+  calibrated from the board-calibrated cameras instead (their intrinsics refined too): errors
+  before and after;
 * ``wand_residual_maps.png``: the first seed's residual maps per camera before and after;
 * ``wand_length_maps.png``: its wand-length error over the volume before and after (front and
   top view);
@@ -42,7 +47,7 @@ Bounds and why (the issue's "done" figures, for a 1 degree / 10 mm perturbation)
 
 Usage: ``python evaluation/wand_calibration.py [--quick] [--out FOLDER] [--seconds S]
 [--seeds SEED ...] [--angle-deg D] [--shift-mm MM] [--positions N] [--resting-seconds S]
-[--board-poses N] [--knock-seconds S]``.
+[--board-poses N] [--knock-seconds S] [--from-board yes|no]``.
 """
 
 from __future__ import annotations
@@ -91,10 +96,14 @@ def main(argv=None) -> Report:
                      help="checkerboard views per camera of the board-calibrated baseline")
     parser.add_sized("--knock-seconds", full=3.0, quick=2.0, type=float,
                      help="knocked climb tracked per seed, s (knocked at 2 s; at 1 s when shorter than 3 s)")
+    parser.add_sized("--from-board", full="yes", quick="no", choices=["yes", "no"],
+                     help="also calibrate the same wand observations from the board-calibrated cameras, "
+                          "intrinsics refined (a minute or more per seed)")
     args = parser.parse_args(argv)
+    with_board = args.from_board == "yes"
     knock_s = KNOCK_S if args.knock_seconds >= KNOCK_S + 1.0 else 1.0
 
-    cameras, timings, rigs, knocks, first = [], [], [], [], None
+    cameras, timings, rigs, knocks, from_board, first = [], [], [], [], [], None
     for seed in args.seeds:
         session = wand.wand_session(args.seconds, seed, args.angle_deg, args.shift_mm)
         first = first or session
@@ -106,10 +115,24 @@ def main(argv=None) -> Report:
         board = calibrated_cameras(seed, args.board_poses)["cameras"]
         sets = {"start": session["start"], "wand": session["result"].cameras, "board": board,
                 "true": session["truth"]}
+        if with_board:
+            # The same wand observations from the board-calibrated cameras, intrinsics refined: the
+            # perturbed true cameras carry exact intrinsics, the board's do not.
+            board_wand = wand.wand_from_cameras(session, board, refine_intrinsics=True)
+            sets["board + wand"] = board_wand["result"].cameras
+            from_board.append(pd.DataFrame({
+                "seed": seed, "camera": board_wand["result"].camera_names,
+                "rotation error before (deg)": board_wand["rotation error before (deg)"],
+                "rotation error after (deg)": board_wand["rotation error (deg)"],
+                "centre error before (mm)": board_wand["centre error before (mm)"],
+                "centre error after (mm)": board_wand["centre error (mm)"],
+                "wand length error median (mm)": board_wand["wand length error (mm)"][0],
+                "wand length error p95 (mm)": board_wand["wand length error (mm)"][1]}))
         positions = accuracy_positions(args.positions, seed)
         rigs.append(wand.rig_disagreement(sets, positions, args.resting_seconds, seed).assign(seed=seed))
         knocks.append({"seed": seed, **wand.knock_detection(seed, KNOCK_DEG, knock_s, args.knock_seconds)})
     cameras, timings, rigs = (pd.concat(t, ignore_index=True) for t in (cameras, timings, rigs))
+    from_board = pd.concat(from_board, ignore_index=True) if with_board else None
     knocks = pd.DataFrame(knocks)
     knocks["false_alarms"] = knocks["false_alarms"].map(len)
     rig_summary = wand.rig_disagreement_summary(rigs)
@@ -126,6 +149,12 @@ def main(argv=None) -> Report:
     write_table(timings.round(5), args.out / "wand_timings.csv")
     write_table(rigs.round(4), args.out / "wand_rigs.csv")
     write_table(knocks.round(4), args.out / "wand_knock.csv")
+    files = ["wand_residual_maps.png", "wand_length_maps.png", "wand_camera_errors.png", "wand_cameras.csv",
+             "wand_timings.csv", "wand_rigs.csv", "wand_knock.csv"]
+    if with_board:
+        write_table(from_board.round(5), args.out / "wand_from_board.csv")
+        files.append("wand_from_board.csv")
+        print(from_board.round(4).to_string(index=False))
     pd.set_option("display.width", 200)
     print(cameras.round(4).to_string(index=False))
     print(timings.drop(columns="note").round(4).to_string(index=False))
@@ -140,7 +169,7 @@ def main(argv=None) -> Report:
     slow = timings[timings["timing"] == "slow"]
     poses = int(motion["poses used"].sum())
     data = f"simulated ({len(args.seeds)} wand sessions of {args.seconds:g} s, {poses} wand poses)"
-    rest = f"simulated ({len(rigs) // 4} resting positions)"
+    rest = f"simulated ({int(np.sum(rigs['cameras'] == 'wand'))} resting positions)"
     wand_error = float(np.mean(rigs.loc[rigs["cameras"] == "wand", ["left error (mm)", "right error (mm)"]]))
     rows = [
         summary_row(EXPERIMENT, "worst camera rotation error after the wand, against the truth",
@@ -191,10 +220,19 @@ def main(argv=None) -> Report:
                     int(knocks["false_alarms"].sum()), "cameras",
                     data=f"simulated ({len(knocks)} knocked climbs)", bound=FALSE_ALARM_BOUND),
     ]
+    if with_board:
+        rows[10:10] = [
+            summary_row(EXPERIMENT, "worst camera rotation error, wand started from the board-calibrated "
+                        "cameras (intrinsics refined)", float(from_board["rotation error after (deg)"].max()),
+                        "deg", data=data),
+            summary_row(EXPERIMENT, "worst camera centre error, wand started from the board-calibrated "
+                        "cameras (intrinsics refined)", float(from_board["centre error after (mm)"].max()),
+                        "mm", data=data),
+            summary_row(EXPERIMENT, "rigs' mean 3-D distance on a resting marker, wand started from the "
+                        "board-calibrated cameras", rig("board + wand", "mean distance (mm)"), "mm",
+                        thesis="rig_distance", data=rest)]
     return Report(rows, {"cameras": cameras, "timings": timings, "rigs": rigs, "rig_summary": rig_summary,
-                         "knock": knocks}, args.settings,
-                  ["wand_residual_maps.png", "wand_length_maps.png", "wand_camera_errors.png",
-                   "wand_cameras.csv", "wand_timings.csv", "wand_rigs.csv", "wand_knock.csv"])
+                         "knock": knocks, "from_board": from_board}, args.settings, files)
 
 
 if __name__ == "__main__":
