@@ -171,3 +171,13 @@ def test_bad_parameters_name_themselves():
         wand.knock_detection(knock_s=3.0, seconds=3.0)
     with pytest.raises(ValueError, match="rotation_deg"):
         wand.knock_detection(rotation_deg=0.0)
+
+
+def test_a_wand_from_the_same_starting_cameras_repeats_the_session(session):
+    again = wand.wand_from_cameras(session, session["start"], refine_intrinsics=False)
+    table = session["cameras"]
+    np.testing.assert_allclose(again["rotation error (deg)"], table["rotation error after (deg)"])
+    np.testing.assert_allclose(again["centre error before (mm)"], table["centre error before (mm)"])
+    assert again["wand length error (mm)"] == pytest.approx(session["result"].wand_length_error_mm)
+    with pytest.raises(ValueError, match="session"):
+        wand.wand_from_cameras({}, session["start"])
