@@ -11,7 +11,8 @@ started from the true cameras deliberately perturbed (by default 1 degree and 10
 * :func:`wand_session`: the recovered cameras' rotation and centre errors after the frame's
   rigid alignment (:func:`vreelab.experiments.wand_bundle.camera_errors`), before and after,
   and the wand-length errors; :func:`compare_timings` the same with each way of treating the
-  unsynchronised frames (:data:`vreelab.calibration.wand.TIMINGS`) on the same observations;
+  unsynchronised frames (:data:`vreelab.calibration.wand.TIMINGS`) on the same observations, and
+  :func:`wand_from_cameras` from other starting cameras (e.g. the board-calibrated ones);
 * :func:`camera_residual_maps`: per camera, the pixel residuals binned over the image
   (:func:`residual_map`), with the starting and the adjusted cameras;
 * :func:`wand_length_maps`: the wand-length error binned over the volume (:func:`volume_map`);
