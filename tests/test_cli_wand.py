@@ -13,7 +13,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from vreelab.camera import load_cameras, mask_for_camera, rotation_angle, save_cameras, save_mask
+from vreelab.camera import load_cameras, load_mask, mask_for_camera, rotation_angle, save_cameras, save_mask
 from vreelab.cli import main
 from vreelab.cli.calibrate import wand_text
 from vreelab.experiments.optical import interference_masks
@@ -75,10 +75,10 @@ def session(tmp_path_factory):
     code, _, err = run_quietly("sim", "wand", "--seconds", SECONDS, "--seed", SEED, "--out", recording)
     assert code == 0, err
     truth = load_cameras(recording / "cameras.json")
-    (recording / "masks").mkdir()
-    masks = interference_masks(SEED, seconds=0.2)
-    for name, mask in masks.items():
-        save_mask(recording / "masks" / f"{name}.png", mask)
+    # The simulator's recording keeps the interference masks of its empty room, as the live loop's do.
+    masks = {c.name: load_mask(recording / "masks" / f"{c.name}.png", c.image_size) for c in truth}
+    expected = interference_masks(SEED)
+    assert all(np.array_equal(masks[name], expected[name]) for name in expected)
     start = perturbed_cameras(truth, angle_deg=1.0, shift_mm=10.0, seed=1)
     rgb = replace(truth[0], name="hand-left", rig="left", role="rgb", extra={"note": "the hand view"})
     (root / "start").mkdir()

@@ -152,3 +152,9 @@ def test_bad_input_is_refused_with_its_name(session):
                          np.zeros_like(observations.group), observations.uv)
     with pytest.raises(ValueError, match="timing"):
         calibrate_wand(start, WAND_MM, observations, timing="fast")
+
+
+def test_a_bundle_that_does_not_converge_is_refused(session):
+    observations, _, start = session
+    with pytest.raises(ValueError, match="did not converge in 3 residual evaluations"):
+        calibrate_wand(start, WAND_MM, observations, max_nfev=3)

@@ -85,6 +85,13 @@ SLOW_MOTION_PX = ROBUST_SCALE_PX
 #: The ways of treating unsynchronised frames (see the module docstring).
 TIMINGS = ("motion", "slow", "as-is")
 
+#: Residual evaluations per bundle round at most. Converged bundles of simulated sessions of
+#: 3-60 s take 40-470 (extrinsics 40-80, intrinsics refined from rendered-board cameras 60, from
+#: perturbed true cameras over 6 s 465); a bundle of a few dozen poses at the wand's turning
+#: points (``timing="slow"`` on 6 s) ran to scipy's default of 100 per parameter (20,800, five
+#: minutes) and diverged by degrees. Twice the largest converged count, rounded up.
+MAX_EVALUATIONS = 1000
+
 _N_EXTRINSIC = 6
 _N_POSE = 5
 
@@ -316,7 +323,7 @@ def _check_inputs(cameras, wand_mm, observations):
 def calibrate_wand(cameras, wand_mm: float, observations: WandObservations, *,
                    timing: str = "motion", refine_intrinsics: bool = False, reference_camera: int = 0,
                    outlier_px: float | None = None, sparse: bool = True,
-                   max_nfev: int | None = None) -> WandCalibration:
+                   max_nfev: int = MAX_EVALUATIONS) -> WandCalibration:
     """Refine every camera and the wand's poses in one bundle adjustment (see the module docstring).
 
     Parameters
@@ -344,9 +351,9 @@ def calibrate_wand(cameras, wand_mm: float, observations: WandObservations, *,
     sparse : bool
         Give the solver the Jacobian's sparsity (default); ``False`` makes it difference every
         parameter into a dense Jacobian (for comparison: much slower).
-    max_nfev : int, optional
-        Residual evaluations per round at most (scipy's default when None).
-
+    max_nfev : int
+        Residual evaluations per round at most (:data:`MAX_EVALUATIONS`); a round that needs
+        more has not converged, and the calibration is refused.
     Returns
     -------
     WandCalibration
@@ -355,8 +362,9 @@ def calibrate_wand(cameras, wand_mm: float, observations: WandObservations, *,
     ------
     ValueError
         For a wand length <= 0, fewer than 2 cameras, a camera without a pose, no observations,
-        camera names that do not match, an unknown ``timing``, or no more than 2 (C - 1) poses
-        seen by two or more cameras.
+        camera names that do not match, an unknown ``timing``, no more than 2 (C - 1) poses
+        seen by two or more cameras, or a bundle that does not converge within ``max_nfev``
+        evaluations (too few or too poorly spread wand poses for the unknowns).
     """
     cameras = list(cameras)
     to_camera = _check_inputs(cameras, wand_mm, observations)
@@ -411,8 +419,13 @@ def calibrate_wand(cameras, wand_mm: float, observations: WandObservations, *,
         bundle = _Bundle(current, cam_index[keep_obs], local[pose_index[keep_obs]], uv[keep_obs],
                          wand_mm, reference_camera, refine_intrinsics and round_ == 1)
         x0 = bundle.set_start(current, mid[poses], d[poses])
-        solution = _solve(bundle, x0, sparse, max_nfev)
+        solution = _solve(bundle, x0, sparse, int(max_nfev))
         n_evaluations += solution.nfev
+        if solution.status == 0:  # scipy: the evaluations ran out before a tolerance was met
+            raise ValueError(f"observations: the bundle adjustment did not converge in {max_nfev} residual "
+                             f"evaluations ({len(poses)} wand poses; too few or too poorly spread for "
+                             f"{bundle.n_camera_params} camera parameters); wave the wand longer and "
+                             "through the whole volume")
         camera, pose_mid, pose_dir = bundle.unpack(solution.x)
         current = bundle.make_cameras(camera)
         mid, d = np.full((n_poses, 3), np.nan), np.full((n_poses, 3), np.nan)

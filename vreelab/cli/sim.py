@@ -51,6 +51,8 @@ def run(args):
     try:
         with Progress(f"sim {args.scene}", "frames") as progress:
             summary = record_simulation(wall, args.out, progress=progress)
+        if wall.scene.kind == "markers":
+            summary["masks"] = _write_masks(args.out, args.seed, wall.params)
     except RecordingInterrupted as exc:
         raise CommandError(f"{exc}; it reads back as an incomplete recording", EXIT_STOPPED,
                            result={"folder": str(args.out), "status": exc.meta["status"],
@@ -60,4 +62,21 @@ def run(args):
     lines = [f"scene {args.scene}: {args.seconds:g} s, seed {args.seed}, recording in {args.out}"]
     for name, count in summary["frames"].items():
         lines.append(f"  {name}: {count} frames, {summary['dropped'][name]} dropped")
+    if "masks" in summary:
+        lines.append(f"  interference masks of the empty room: {Path(args.out) / 'masks'}")
     return summary, "\n".join(lines)
+
+
+def _write_masks(folder, seed, params) -> dict:
+    """The IR cameras' interference masks, from one second of the empty room of the same seed (the
+    thesis' masks, 5.2.1), into the recording's ``masks`` folder as the live loop's recordings keep
+    them (read back by a replay and by ``calibrate wand``); returns camera name -> file."""
+    from ..camera import save_mask
+    from ..experiments.optical import interference_masks
+
+    (Path(folder) / "masks").mkdir(exist_ok=True)
+    files = {}
+    for name, mask in interference_masks(seed, params).items():
+        files[name] = str(Path(folder) / "masks" / f"{name}.png")
+        save_mask(files[name], mask)
+    return files
