@@ -14,6 +14,7 @@ command                                                     does
 ``calibrate intrinsics IMAGES... --out CAM.json``           Zhang calibration (thesis 5.1.1)
 ``calibrate stereo --left ... --right ... --out CAMS.json``  both intrinsics and the relative pose
 ``calibrate extrinsics --cameras CAMS.json IMAGE...``       world pose per camera from the wall board
+``calibrate wand --recording DIR --wand-mm L --out F``      every camera refined from a waved LED wand
 ``locate --cameras CAMS.json IMAGE...``                     blobs, correspondence, triangulation
 ``handpose IMAGE [--box xmin,ymin,xmax,ymax]``              opening width in a window (thesis 5.2.2)
 ``orient IN.npz --rate HZ --out OUT.npy``                   sensor-to-ENU quaternions (thesis 5.2.3)
