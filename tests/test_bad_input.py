@@ -11,6 +11,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from cli_helpers import assert_refused, run
 from synthetic import wall_rigs
 
 from vreelab import calibration
@@ -27,23 +28,8 @@ from vreelab.sources.imu import read_imu_file
 REAL_SET = data_path("calibration", "opencv-9x6-stereo")
 
 
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
-def assert_refused(capsys, argv, *fragments, unwritten=()):
-    """Exit 2, one ``vreelab: error:`` line holding every fragment, and no file in ``unwritten``."""
-    code, _, err = run(capsys, *argv)
-    lines = err.strip().splitlines()
-    assert code == 2, err
-    assert len(lines) == 1 and lines[0].startswith("vreelab: error:"), err
-    for fragment in fragments:
-        assert str(fragment) in lines[0], (fragment, lines[0])
-    for path in unwritten:
-        assert not path.exists(), path
-    return lines[0]
 
 
 def digest(path):

@@ -12,6 +12,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from cli_helpers import assert_refused, run
 
 from vreelab.camera import load_cameras, load_mask, mask_for_camera, rotation_angle, save_cameras, save_mask
 from vreelab.cli import main
@@ -40,10 +41,6 @@ def run_quietly(*argv):
     return code, out.getvalue(), err.getvalue()
 
 
-def run(capsys, *argv):
-    code = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def digest(path):
@@ -224,13 +221,6 @@ def test_too_few_wand_poses_is_one_line_naming_the_recording(session, tmp_path, 
     assert "Traceback" not in err and not out.exists()
 
 
-def assert_refused(capsys, argv, *fragments):
-    code, _, err = run(capsys, *argv)
-    lines = err.strip().splitlines()
-    assert code == 2, err
-    assert len(lines) == 1 and lines[0].startswith("vreelab: error:"), err
-    for fragment in fragments:
-        assert str(fragment) in lines[0], (fragment, lines[0])
 
 
 def test_a_missing_or_unreadable_recording_is_named(session, tmp_path, capsys):

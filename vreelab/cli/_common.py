@@ -84,14 +84,23 @@ def seed(text: str) -> int:
     return _whole_number(text, 0, "a whole number from 0")
 
 
-def positive_rate(text: str) -> float:
+def _positive(text: str, what: str, positive: str) -> float:
+    """A finite number above 0 (``what``: what the option holds, ``positive``: the refusal's words)."""
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a rate in Hz, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
     if not np.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive rate, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expected {positive}, got {text!r}")
     return value
+
+
+def positive_rate(text: str) -> float:
+    return _positive(text, "a rate in Hz", "a positive rate")
+
+
+def positive_length_mm(text: str) -> float:
+    return _positive(text, "a length in mm", "a positive length in mm")
 
 
 def host_port(text: str) -> tuple:

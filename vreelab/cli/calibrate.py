@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
-import math
 import os
 import sys
 from dataclasses import replace
@@ -15,7 +13,7 @@ from ..camera import Camera, load_cameras, load_mask, mask_for_camera, save_came
 from ..camera.files import check_camera_labels
 from ..outputs import check_output
 from ..sources.images import expand_image_paths, read_gray
-from ._common import CommandError, add_json, subpix_window, view_error_threshold
+from ._common import CommandError, add_json, positive_length_mm, subpix_window, view_error_threshold
 from ._progress import Progress
 
 
@@ -75,7 +73,7 @@ def add_parser(subparsers) -> None:
     wand = kinds.add_parser("wand", help=about, description=about)
     wand.add_argument("--recording", type=Path, required=True,
                       help="recording folder of the wand session (its cameras.json: the starting cameras)")
-    wand.add_argument("--wand-mm", type=_wand_length, required=True,
+    wand.add_argument("--wand-mm", type=positive_length_mm, required=True,
                       help="distance between the centres of the wand's two LEDs, mm")
     wand.add_argument("--out", type=Path, required=True,
                       help="camera file to write: the starting camera file with its IR cameras adjusted")
@@ -297,16 +295,6 @@ def run_extrinsics(args):
 _WAND_OPTIONS = {"wand_mm": "--wand-mm", "timing": "--timing"}
 #: Unreadable frames named one by one on stderr; the rest are counted.
 _SHOWN_FRAME_ERRORS = 5
-
-
-def _wand_length(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected the wand length in mm, got {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive length in mm, got {text!r}")
-    return value
 
 
 def _mask_sources(cameras, cameras_file: Path, folder: Path) -> dict:
