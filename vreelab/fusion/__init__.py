@@ -1,0 +1,9 @@
+"""IMU + optical fusion per tracker (beyond the thesis, whose positions and orientations travel as
+separate streams, Fig. 4.2): the alignment of each tracker's IMU to the optical world frame, and
+a filter whose state the IMU propagates at its rate and the optical positions correct at their
+capture times.
+
+* :mod:`~vreelab.fusion.alignment`: the ENU-to-board rotation, the IMU-to-marker lever arm and
+  the tracker's clock offset from a short recording;
+* :mod:`~vreelab.fusion.filter`: the per-tracker error-state Kalman filter.
+"""
