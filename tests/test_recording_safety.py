@@ -86,8 +86,11 @@ def test_sim_refuses_a_folder_holding_a_recording_and_force_replaces_it_whole(tm
     recording = read_recording(out)
     assert recording.complete and recording.meta["seconds"] == 0.2
     listed = {out / p for p in recording.frame_table["path"]}
-    images = set(out.glob("*/*.png"))
+    images = {p for p in out.glob("*/*.png") if p.parent.name != "masks"}
     assert images == listed and len(listed) == sum(summary["frames"].values())
+    # Beside the frames, one interference mask per IR camera (the empty room of the same seed).
+    assert {p.stem for p in (out / "masks").glob("*.png")} == {c.name for c in recording.cameras
+                                                              if c.role == "ir"}
     wall = SimulatedWall("resting-marker", seconds=0.2, seed=0)
     assert len(recording.truth_frames) == sum(len(s.exposure_start_s) for s in wall.schedules.values())
     np.testing.assert_allclose(recording.truth_markers["t_s"], np.arange(0.0, 0.2, 1e-3), atol=1e-9)
