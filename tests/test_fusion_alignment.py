@@ -11,12 +11,11 @@ from vreelab.rotations import quat_conjugate, quat_from_rotvec, quat_multiply, q
 from vreelab.sim.imu import simulate_imu, wall_to_enu
 from vreelab.sim.params import ImuModel
 
-STILL_S = 2.0  # the tracker lies still first (the orientation filter learns its gyroscope bias)
 
-
-def hand_motion(seed, rotate=True):
+def hand_motion(seed, rotate=True, still_s=2.0):
     """A wrist waved by hand: sums of sinusoids of 0.4-1.5 Hz, about 1 m/s and 5 m/s^2, turning by
-    up to about a radian per axis (or not at all), after a smooth start of 1 s."""
+    up to about a radian per axis (or not at all), after ``still_s`` at rest (as a tracker lies still
+    when it is switched on, :func:`vreelab.sim.imu.imu_scene`) and a smooth start of 1 s."""
     rng = np.random.default_rng(seed)
     freq = rng.uniform(0.4, 1.5, (2, 3))
     amp = rng.uniform(0.06, 0.15, (2, 3))
@@ -28,21 +27,23 @@ def hand_motion(seed, rotate=True):
 
     def motion(t):
         t = np.asarray(t, float)
-        s = np.clip(t - STILL_S, 0.0, None)
+        s = np.clip(t - still_s, 0.0, None)
         envelope = (0.5 - 0.5 * np.cos(np.pi * np.clip(s, 0, 1)))[:, None]
         p = np.array([0.5, 0.3, 1.2]) + envelope * sum(
-            amp[i] * (np.sin(2 * np.pi * freq[i] * s[:, None] + phase[i]) - np.sin(phase[i])) for i in range(2))
-        rv = envelope * sum(ramp[i] * (np.sin(2 * np.pi * rfreq[i] * s[:, None] + rphase[i]) - np.sin(rphase[i]))
-                            for i in range(2))
+            amp[i] * (np.sin(2 * np.pi * freq[i] * s[:, None] + phase[i]) - np.sin(phase[i]))
+            for i in range(2))
+        rv = envelope * sum(
+            ramp[i] * (np.sin(2 * np.pi * rfreq[i] * s[:, None] + rphase[i]) - np.sin(rphase[i]))
+            for i in range(2))
         return quat_multiply(q0, quat_from_rotvec(rv)), p
 
     return motion
 
 
 def recording(seed, enu_to_board, lever_mm, offset_s, seconds=14.0, rate_hz=200.0, rotate=True,
-              noise_mm=0.3, camera_hz=30.0):
+              noise_mm=0.3, camera_hz=30.0, still_s=2.0):
     """IMU samples (tracker clock) and optical positions (camera clock, board frame, mm, NaN gaps)."""
-    motion = hand_motion(seed, rotate)
+    motion = hand_motion(seed, rotate, still_s)
     rec = simulate_imu(motion, seconds, model=ImuModel(rate_hz=rate_hz), seed=seed)
     rng = np.random.default_rng([seed, 1])
     t_cam = np.arange(0.1, seconds - 0.1 + offset_s, 1.0 / camera_hz)
@@ -76,5 +77,116 @@ def test_alignment_recovers_truth(seed, enu_to_board, lever, offset, rate):
           fit.residual_rms_m_s2)
     assert angle_deg(fit.enu_to_board, enu_to_board) < 1.0
     assert abs(fit.clock_offset_s - offset) < 0.002
-    assert fit.lever_arm_determined
+    assert fit.lever_arm_determined and fit.tilt_fitted
     np.testing.assert_allclose(fit.lever_arm_mm, lever, atol=5.0)
+
+
+def filter_recording(seed, enu_to_board, lever, offset):
+    """A recording whose orientations come from the complementary filter run on the simulated samples,
+    the tracker lying still for 5 s first (the filter learns its gyroscope bias), and the filter's
+    mean heading error (deg, about ENU's up, while the tracker moves)."""
+    rec, t_cam, positions = recording(seed, enu_to_board, lever, offset, seconds=17.0, still_s=5.0)
+    q = ComplementaryFilter().update_batch(rec.gyr, rec.acc, rec.mag, rec.dt)
+    error = rotvec_from_quat(quat_multiply(q, quat_conjugate(rec.truth)))
+    return rec, q, t_cam, positions, math.degrees(error[rec.t > 5.5, 2].mean())
+
+
+def tilt_deg(q1, q2):
+    """Angle between the directions of ENU's up in two board frames, deg."""
+    up1, up2 = quat_rotate(q1, [0.0, 0.0, 1.0]), quat_rotate(q2, [0.0, 0.0, 1.0])
+    return math.degrees(math.acos(np.clip(up1 @ up2, -1.0, 1.0)))
+
+
+@pytest.mark.parametrize("seed", [4, 2])
+def test_alignment_with_the_orientation_filters_quaternions(seed):
+    enu_to_board = quat_conjugate(wall_to_enu())
+    lever, offset = [35.0, 0.0, -25.0], 0.037
+    rec, q, t_cam, positions, heading_error = filter_recording(seed, enu_to_board, lever, offset)
+    fit = estimate_alignment(rec.t, rec.gyr, rec.acc, q, t_cam, positions)
+    print(seed, heading_error, angle_deg(fit.enu_to_board, enu_to_board),
+          1000 * (fit.clock_offset_s - offset), fit.lever_arm_mm - lever)
+    assert angle_deg(fit.enu_to_board, enu_to_board) < 1.0
+    assert abs(fit.clock_offset_s - offset) < 0.002
+    np.testing.assert_allclose(fit.lever_arm_mm, lever, atol=5.0)
+
+
+def test_the_filters_heading_error_is_inherited_its_tilt_error_is_not():
+    # North is defined by the magnetometer alone, which the accelerations do not see: the filter's
+    # mean heading error passes into the rotation. Its tilt error does not (gravity shows it).
+    enu_to_board = quat_conjugate(wall_to_enu())
+    rec, q, t_cam, positions, heading_error = filter_recording(1, enu_to_board, [35.0, 0.0, -25.0], 0.037)
+    fit = estimate_alignment(rec.t, rec.gyr, rec.acc, q, t_cam, positions)
+    print(heading_error, angle_deg(fit.enu_to_board, enu_to_board), tilt_deg(fit.enu_to_board, enu_to_board))
+    assert abs(heading_error) > 1.0  # this seed's filter is off by more than the goal
+    assert tilt_deg(fit.enu_to_board, enu_to_board) < 0.5
+    assert abs(angle_deg(fit.enu_to_board, enu_to_board) - abs(heading_error)) < 0.5
+    without_tilt = estimate_alignment(rec.t, rec.gyr, rec.acc, q, t_cam, positions, fit_tilt=False)
+    assert tilt_deg(without_tilt.enu_to_board, enu_to_board) > tilt_deg(fit.enu_to_board, enu_to_board)
+
+
+def test_pure_translation_leaves_the_lever_arm_undetermined():
+    enu_to_board = quat_from_rotvec([0.2, 0.5, -1.0])
+    rec, t_cam, positions = recording(5, enu_to_board, [40.0, 0.0, 0.0], 0.02, rotate=False)
+    fit = estimate_alignment(rec.t, rec.gyr, rec.acc, rec.truth, t_cam, positions)
+    print(angle_deg(fit.enu_to_board, enu_to_board), fit.lever_arm_std_mm, fit.lever_arm_condition)
+    assert not fit.lever_arm_determined
+    assert not fit.tilt_fitted  # without turning, a tilt and the accelerometer's bias look alike
+    assert np.all(np.isnan(fit.lever_arm_mm))
+    assert np.all(fit.lever_arm_std_mm > 3.0)
+    # The rotation and the offset are still found (a turning-free path does not need the lever arm).
+    assert angle_deg(fit.enu_to_board, enu_to_board) < 1.0
+    assert abs(fit.clock_offset_s - 0.02) < 0.002
+
+
+def test_json_round_trip():
+    enu_to_board = quat_from_rotvec([0.1, 0.2, 0.3])
+    rec, t_cam, positions = recording(6, enu_to_board, [20.0, 20.0, 20.0], 0.0, seconds=8.0, rate_hz=75.0)
+    fit = estimate_alignment(rec.t, rec.gyr, rec.acc, rec.truth, t_cam, positions)
+    back = imu_alignment_from_json(fit.to_json())
+    assert isinstance(back, ImuAlignment)
+    np.testing.assert_allclose(back.enu_to_board, fit.enu_to_board)
+    np.testing.assert_allclose(back.lever_arm_mm, fit.lever_arm_mm)
+    assert back.clock_offset_s == fit.clock_offset_s and back.samples == fit.samples
+    with pytest.raises(ValueError, match="version"):
+        imu_alignment_from_json('{"version": 99}')
+    with pytest.raises(ValueError, match="enu_to_board"):
+        imu_alignment_from_json(fit.to_json().replace('"enu_to_board": [', '"enu_to_board": [2.0, '))
+
+
+@pytest.fixture(scope="module")
+def short_recording():
+    return recording(7, quat_from_rotvec([0.1, 0.2, 0.3]), [20.0, 0.0, 0.0], 0.0, seconds=8.0, rate_hz=75.0)
+
+
+def _arguments(short_recording):
+    rec, t_cam, positions = short_recording
+    return dict(imu_times=rec.t, gyr=rec.gyr, acc=rec.acc, q_sensor_to_enu=rec.truth, optical_times=t_cam,
+                positions=positions)
+
+
+@pytest.mark.parametrize("name, change", [
+    ("gyr", lambda a: a["gyr"][:-1]),
+    ("acc", lambda a: a["acc"][:, :2]),
+    ("q_sensor_to_enu", lambda a: a["q_sensor_to_enu"][:10]),
+    ("positions", lambda a: a["positions"][:-3]),
+    ("positions", lambda a: np.full_like(a["positions"], np.nan)),
+    ("positions", lambda a: np.tile(a["positions"][:1], (len(a["positions"]), 1))),  # no motion
+    ("imu_times", lambda a: a["imu_times"][::-1]),
+    ("imu_times", lambda a: np.full_like(a["imu_times"], np.nan)),
+    ("optical_times", lambda a: a["optical_times"] + 100.0),  # no overlap
+    ("optical_times", lambda a: "soon"),
+])
+def test_bad_input_is_named(short_recording, name, change):
+    arguments = _arguments(short_recording)
+    arguments[name] = change(arguments)
+    with pytest.raises(ValueError, match=name):
+        estimate_alignment(**arguments)
+
+
+def test_short_recording_is_refused(short_recording):
+    arguments = _arguments(short_recording)
+    keep = arguments["optical_times"] < arguments["optical_times"][0] + 1.5
+    arguments["optical_times"], arguments["positions"] = arguments["optical_times"][keep], \
+        arguments["positions"][keep]
+    with pytest.raises(ValueError, match="optical_times"):
+        estimate_alignment(**arguments)

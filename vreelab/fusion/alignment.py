@@ -67,6 +67,11 @@ MIN_ACCELERATION_M_S2 = 1.0
 # The lever arm is reported only where its standard error is below this in every direction:
 # the marker's own size (an IR LED's diffuser, a few mm) and the optical noise set the scale.
 LEVER_ARM_STD_MAX_MM = 3.0
+# The filter's tilt error is fitted only if its standard error is below this (half the 1 degree
+# goal); without enough turning the accelerometer's bias and a tilt look alike (both a constant
+# acceleration in ENU) and the filter's vertical (about 0.5-1 degree off in a hand's motion, a
+# simulated sweep of the complementary filter) is the better estimate.
+TILT_STD_MAX_RAD = math.radians(0.5)
 MIN_SECONDS = 3.0  # shortest usable overlap: a few periods of a hand's motion
 
 
@@ -84,6 +89,8 @@ class ImuAlignment:
     lever_arm_determined : bool
     lever_arm_condition : float, condition number of the lever arm's normal matrix (inf: no rotation)
     acc_bias_m_s2 : ndarray (3,), m/s^2, the accelerometer's bias (sensor frame)
+    tilt_fitted : bool, whether the filter's mean tilt error was estimated (``fit_tilt`` and turning
+        enough to tell it from the accelerometer's bias)
     rotation_std_deg : float, deg, standard error of the rotation (largest axis)
     clock_offset_std_s : float, s, standard error of the clock offset
     residual_rms_m_s2 : float, m/s^2, 3-D RMS of the acceleration residual
@@ -97,6 +104,7 @@ class ImuAlignment:
     lever_arm_determined: bool
     lever_arm_condition: float
     acc_bias_m_s2: np.ndarray
+    tilt_fitted: bool
     rotation_std_deg: float
     clock_offset_std_s: float
     residual_rms_m_s2: float
@@ -114,12 +122,13 @@ class ImuAlignment:
                 "convention": "t_camera = t_tracker + clock_offset_s; marker = sensor + R(q) lever_arm_mm; "
                               "quaternions w x y z",
                 "enu_to_board": numbers(self.enu_to_board), "clock_offset_s": float(self.clock_offset_s),
-                "lever_arm_mm": numbers(self.lever_arm_mm), "lever_arm_std_mm": numbers(self.lever_arm_std_mm),
+                "lever_arm_mm": numbers(self.lever_arm_mm),
+                "lever_arm_std_mm": numbers(self.lever_arm_std_mm),
                 "lever_arm_determined": bool(self.lever_arm_determined),
                 "lever_arm_condition": numbers([self.lever_arm_condition])[0],
-                "acc_bias_m_s2": numbers(self.acc_bias_m_s2),
-                "rotation_std_deg": float(self.rotation_std_deg),
-                "clock_offset_std_s": float(self.clock_offset_std_s),
+                "acc_bias_m_s2": numbers(self.acc_bias_m_s2), "tilt_fitted": bool(self.tilt_fitted),
+                "rotation_std_deg": numbers([self.rotation_std_deg])[0],
+                "clock_offset_std_s": numbers([self.clock_offset_std_s])[0],
                 "residual_rms_m_s2": float(self.residual_rms_m_s2), "samples": int(self.samples)}
 
     def to_json(self) -> str:
@@ -155,15 +164,17 @@ def imu_alignment_from_json(text: str, source: str = "imu alignment") -> ImuAlig
     q = vector("enu_to_board", 4)
     if not (np.all(np.isfinite(q)) and abs(np.linalg.norm(q) - 1.0) < 1e-3):
         raise ValueError(f"{source}: enu_to_board: expected a unit quaternion (w x y z)")
-    if not isinstance(data.get("lever_arm_determined"), bool):
-        raise ValueError(f"{source}: lever_arm_determined: expected true or false")
+    for name in ("lever_arm_determined", "tilt_fitted"):
+        if not isinstance(data.get(name), bool):
+            raise ValueError(f"{source}: {name}: expected true or false")
     samples = data.get("samples")
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 0:
         raise ValueError(f"{source}: samples: expected a non-negative integer")
     return ImuAlignment(q / np.linalg.norm(q), scalar("clock_offset_s"), vector("lever_arm_mm", 3),
                         vector("lever_arm_std_mm", 3, math.inf), data["lever_arm_determined"],
                         scalar("lever_arm_condition", math.inf), vector("acc_bias_m_s2", 3),
-                        scalar("rotation_std_deg"), scalar("clock_offset_std_s"), scalar("residual_rms_m_s2"),
+                        data["tilt_fitted"], scalar("rotation_std_deg", math.inf),
+                        scalar("clock_offset_std_s", math.inf), scalar("residual_rms_m_s2"),
                         samples)
 
 
@@ -194,7 +205,7 @@ def _skew(v):
 # ------------------------------------------------------------------ the estimate
 def estimate_alignment(imu_times, gyr, acc, q_sensor_to_enu, optical_times, positions, *,
                        offset_guess_s: float = 0.0, search_s: float = SEARCH_S,
-                       cutoff_hz: float = CUTOFF_HZ) -> ImuAlignment:
+                       cutoff_hz: float = CUTOFF_HZ, fit_tilt: bool = True) -> ImuAlignment:
     """The ENU-to-board rotation, clock offset and lever arm of one tracker from a short recording.
 
     Parameters
@@ -209,6 +220,11 @@ def estimate_alignment(imu_times, gyr, acc, q_sensor_to_enu, optical_times, posi
     offset_guess_s : float, s, the expected ``t_camera - t_tracker``
     search_s : float, s, the offset is searched within ``offset_guess_s +- search_s``
     cutoff_hz : float, Hz, cut-off of the matched low-passes
+    fit_tilt : bool
+        True: the orientation filter's mean tilt error is estimated too (gravity, seen by the
+        accelerometer and absent from the optical acceleration, makes it observable), so that the
+        board's tilt comes from gravity rather than from the filter's vertical; False: the
+        filter's vertical is taken as exact (quaternions from a reference).
 
     Returns
     -------
@@ -269,21 +285,11 @@ def estimate_alignment(imu_times, gyr, acc, q_sensor_to_enu, optical_times, posi
     offset0 = _coarse_offset(imu, t_used, a_board, offset_guess_s, search_s)
     a_enu0 = imu(t_used - offset0)[:, :3]
     rotation0, _ = Rotation.align_vectors(a_board, a_enu0)
-    fit = _Fit(imu, t_used, a_board, rotation0)
-    fit.choose_lever_basis(offset0)
-    result = least_squares(fit.residuals, np.array([0.0, 0.0, 0.0, offset0]),
-                           x_scale=np.array([0.01, 0.01, 0.01, 0.005]), method="lm")
-    rotvec, offset = result.x[:3], float(result.x[3])
-    residual, r_mm, bias, cov_rb = fit.solve(rotvec, offset, covariance=True)
-    dof = max(residual.size - 4 - fit.basis.shape[1] - 3, 1)
-    # Residuals of samples closer than the low-pass's time constant are correlated: the number of
-    # independent samples is about 2 cutoff per second, not the optical rate.
-    rate = (len(t_used) - 1) / (t_used[-1] - t_used[0])
-    inflation = max(1.0, rate / (2.0 * cutoff_hz))
-    sigma2 = float(residual @ residual) / dof * inflation
-    jac = result.jac
-    cov = sigma2 * np.linalg.pinv(jac.T @ jac)
-    rotation = Rotation.from_rotvec(rotvec) * rotation0
+    refined = _refine(imu, t_used, a_board, rotation0, offset0, fit_tilt, cutoff_hz)
+    if fit_tilt and refined["tilt_std"] > TILT_STD_MAX_RAD:
+        refined = _refine(imu, t_used, a_board, rotation0, offset0, False, cutoff_hz)
+    fit, rotation, offset, cov, cov_rb = (refined[k] for k in ("fit", "rotation", "offset", "cov", "cov_rb"))
+    residual, r_mm, bias, sigma2 = (refined[k] for k in ("residual", "r_mm", "bias", "sigma2"))
     xyzw = rotation.as_quat()
     enu_to_board = quat_normalize(np.array([xyzw[3], xyzw[0], xyzw[1], xyzw[2]]))
     lever_std = np.sqrt(np.maximum(np.diag(cov_rb)[:3] * sigma2, 0.0))
@@ -292,9 +298,40 @@ def estimate_alignment(imu_times, gyr, acc, q_sensor_to_enu, optical_times, posi
         r_mm = np.full(3, math.nan)
         lever_std = np.where(np.isfinite(lever_std), lever_std, math.inf)
     return ImuAlignment(enu_to_board, offset, r_mm, lever_std, bool(determined), fit.condition, bias,
+                        bool(fit.fit_tilt),
                         math.degrees(math.sqrt(max(np.linalg.eigvalsh(cov[:3, :3]).max(), 0.0))),
                         math.sqrt(max(cov[3, 3], 0.0)),
                         float(np.sqrt(np.mean(np.sum(residual.reshape(-1, 3) ** 2, 1)))), len(t_used))
+
+
+def _refine(imu, t_used, a_board, rotation0, offset0, fit_tilt, cutoff_hz):
+    """Nonlinear least squares over the rotation's correction, the offset (and the filter's tilt error)."""
+    fit = _Fit(imu, t_used, a_board, rotation0, fit_tilt)
+    fit.choose_lever_basis(offset0)
+    x0 = np.array([0.0, 0.0, 0.0, offset0] + [0.0, 0.0] * fit_tilt)
+    result = least_squares(fit.residuals, x0, method="lm",
+                           x_scale=np.array([0.01, 0.01, 0.01, 0.005] + [0.01, 0.01] * fit_tilt))
+    rotvec, offset, tilt = result.x[:3], float(result.x[3]), np.append(result.x[4:], [0.0, 0.0])[:2]
+    residual, r_mm, bias, cov_rb = fit.solve(result.x, covariance=True)
+    dof = max(residual.size - len(x0) - fit.basis.shape[1] - 3, 1)
+    # Residuals of samples closer than the low-pass's time constant are correlated: the number of
+    # independent samples is about 2 cutoff per second, not the optical rate.
+    rate = (len(t_used) - 1) / (t_used[-1] - t_used[0])
+    inflation = max(1.0, rate / (2.0 * cutoff_hz))
+    sigma2 = float(residual @ residual) / dof * inflation
+    normal = result.jac.T @ result.jac
+    # A parameter the motion does not determine (the tilt without turning) has a standard error of inf.
+    cov = sigma2 * np.linalg.inv(normal) if np.linalg.cond(normal) < 1e12 else np.full(normal.shape, math.inf)
+    tilt_std = math.sqrt(max(np.linalg.eigvalsh(cov[4:, 4:]).max(), 0.0)) if fit_tilt and np.all(
+        np.isfinite(cov)) else (math.inf if fit_tilt else 0.0)
+    # The filter's mean tilt error E (ENU frame) and the fitted rotation C' = C E^T give C = C' E.
+    rotation = Rotation.from_rotvec(rotvec) * rotation0 * Rotation.from_rotvec([tilt[0], tilt[1], 0.0])
+    if fit_tilt and np.all(np.isfinite(cov)):  # the rotation's error: the fitted one's and the tilt's
+        mix = np.column_stack([np.eye(3), (Rotation.from_rotvec(rotvec) * rotation0).as_matrix()[:, :2]])
+        cov = np.block([[mix @ cov[[0, 1, 2, 4, 5]][:, [0, 1, 2, 4, 5]] @ mix.T, np.zeros((3, 1))],
+                        [np.zeros((1, 3)), cov[3:4, 3:4]]])
+    return dict(fit=fit, rotation=rotation, offset=offset, cov=cov, cov_rb=cov_rb, residual=residual,
+                r_mm=r_mm, bias=bias, sigma2=sigma2, tilt_std=tilt_std)
 
 
 def _imu_terms(t, gyr, acc, q, cutoff_hz):
@@ -319,7 +356,8 @@ def _imu_terms(t, gyr, acc, q, cutoff_hz):
     channels = np.column_stack([a_enu, lever.reshape(-1, 9), rot.reshape(-1, 9)])
     nyquist = 0.5 / dt
     if cutoff_hz >= 0.9 * nyquist:
-        raise ValueError(f"cutoff_hz: {cutoff_hz} Hz is too close to the IMU's Nyquist rate {nyquist:.1f} Hz")
+        raise ValueError(f"cutoff_hz: {cutoff_hz} Hz is too close to the IMU's Nyquist frequency "
+                         f"{nyquist:.1f} Hz")
     # Second order forwards and backwards: |H|^2 = 1 / (1 + (f / cutoff)^4), no phase.
     sos = butter(2, cutoff_hz, fs=1.0 / dt, output="sos")
     return CubicSpline(grid, sosfiltfilt(sos, channels, axis=0), axis=0)
@@ -332,7 +370,8 @@ def _optical_acceleration(t, p, cutoff_hz):
     # 1 / (1 + lam / dt^-1 (2 pi f)^4) for uniform samples: lam sets its cut-off to cutoff_hz.
     lam = (1.0 / dt) / (2.0 * math.pi * cutoff_hz) ** 4
     if cutoff_hz >= 0.45 / dt:
-        raise ValueError(f"cutoff_hz: {cutoff_hz} Hz is too close to the optical Nyquist rate {0.5 / dt:.1f} Hz")
+        raise ValueError(f"cutoff_hz: {cutoff_hz} Hz is too close to the optical Nyquist frequency "
+                         f"{0.5 / dt:.1f} Hz")
     gap = np.diff(t) > 1.5 * dt
     starts = np.concatenate([[t[0]], t[1:][gap]])
     ends = np.concatenate([t[:-1][gap], [t[-1]]])
@@ -369,22 +408,29 @@ def _coarse_offset(imu, t_used, a_board, guess, search):
 class _Fit:
     """The residual of the model for a rotation and an offset, with the lever arm and bias solved inside."""
 
-    def __init__(self, imu, t, a_board, rotation0):
+    def __init__(self, imu, t, a_board, rotation0, fit_tilt):
         self.imu, self.t, self.a_board, self.rotation0 = imu, t, a_board, rotation0
+        self.fit_tilt = fit_tilt
         self.basis = np.eye(3)
         self.condition = math.inf
 
-    def _terms(self, rotvec, offset):
-        rotation = Rotation.from_rotvec(rotvec) * self.rotation0
-        y = rotation.inv().apply(self.a_board)  # the optical acceleration in ENU
-        terms = self.imu(self.t - offset)
+    def _terms(self, x):
+        """x: rotation vector of the correction of rotation0 (3), offset (s), and with fit_tilt the
+        filter's mean tilt error (2, rad, about ENU's east and north)."""
+        rotation = Rotation.from_rotvec(x[:3]) * self.rotation0
+        y = rotation.inv().apply(self.a_board)  # the optical acceleration in the filter's ENU
+        terms = self.imu(self.t - float(x[3]))
         lever = terms[:, 3:12].reshape(-1, 3, 3) * 1e-3  # per mm
         rot = terms[:, 12:].reshape(-1, 3, 3)
-        return (y - terms[:, :3]).reshape(-1), lever.reshape(-1, 3), -rot.reshape(-1, 3)
+        z = y - terms[:, :3]
+        if self.fit_tilt:  # gravity along the filter's tilted vertical u = E e_up: a = R f - g u
+            up = np.array([0.0, 0.0, 1.0])
+            z = z - GRAVITY * (up - Rotation.from_rotvec([x[4], x[5], 0.0]).apply(up))
+        return z.reshape(-1), lever.reshape(-1, 3), -rot.reshape(-1, 3)
 
     def choose_lever_basis(self, offset):
         """Keep the lever arm's directions that the motion excites (standard error below the limit)."""
-        z, lever, rot = self._terms(np.zeros(3), offset)
+        z, lever, rot = self._terms(np.array([0.0, 0.0, 0.0, offset, 0.0, 0.0]))
         # The bias is solved alongside: the lever arm's information is what is left once it is.
         q, _ = np.linalg.qr(rot)
         lever_free = lever - q @ (q.T @ lever)
@@ -398,8 +444,8 @@ class _Fit:
         std = sigma / np.sqrt(np.maximum(values, 1e-300))
         self.basis = vectors[:, std < LEVER_ARM_STD_MAX_MM]
 
-    def solve(self, rotvec, offset, covariance=False):
-        z, lever, rot = self._terms(rotvec, offset)
+    def solve(self, x, covariance=False):
+        z, lever, rot = self._terms(x)
         design = np.column_stack([lever @ self.basis, rot])
         solution = np.linalg.lstsq(design, z, rcond=None)[0]
         residual = z - design @ solution
@@ -417,8 +463,9 @@ class _Fit:
         return residual, r_mm, bias, cov_rb
 
     def residuals(self, x):
-        return self.solve(x[:3], float(x[3]))[0]
+        return self.solve(x)[0]
 
 
 __all__ = ["CUTOFF_HZ", "EDGE_S", "IMU_ALIGNMENT_VERSION", "LEVER_ARM_STD_MAX_MM", "MIN_ACCELERATION_M_S2",
-           "MIN_SECONDS", "SEARCH_S", "ImuAlignment", "estimate_alignment", "imu_alignment_from_json"]
+           "MIN_SECONDS", "SEARCH_S", "TILT_STD_MAX_RAD", "ImuAlignment", "estimate_alignment",
+           "imu_alignment_from_json"]
