@@ -190,3 +190,21 @@ def test_short_recording_is_refused(short_recording):
         arguments["positions"][keep]
     with pytest.raises(ValueError, match="optical_times"):
         estimate_alignment(**arguments)
+
+
+def test_missing_and_invalid_imu_samples_are_left_out():
+    enu_to_board = quat_from_rotvec([0.3, -1.2, 2.0])
+    lever, offset = [-45.0, 10.0, 25.0], 0.05
+    rec, t_cam, positions = recording(2, enu_to_board, lever, offset, seconds=16.0)
+    gyr, acc, q = rec.gyr.copy(), rec.acc.copy(), rec.truth.copy()
+    rng = np.random.default_rng(8)
+    gyr[rng.choice(len(gyr), 40, replace=False)] = np.nan  # single samples with a NaN
+    q[rng.choice(len(q), 20, replace=False)] = 0.0  # not a rotation
+    lost = (rec.t > 7.0) & (rec.t < 7.5)  # a dropout of 0.5 s
+    fit = estimate_alignment(rec.t[~lost], gyr[~lost], acc[~lost], q[~lost], t_cam, positions)
+    print(angle_deg(fit.enu_to_board, enu_to_board), 1000 * (fit.clock_offset_s - offset), fit.samples)
+    assert angle_deg(fit.enu_to_board, enu_to_board) < 1.0
+    assert abs(fit.clock_offset_s - offset) < 0.002
+    np.testing.assert_allclose(fit.lever_arm_mm, lever, atol=5.0)
+    complete = estimate_alignment(rec.t, rec.gyr, rec.acc, rec.truth, t_cam, positions)
+    assert fit.samples < complete.samples - 30  # about 1.9 s around the dropout left out

@@ -269,6 +269,13 @@ def estimate_alignment(imu_times, gyr, acc, q_sensor_to_enu, optical_times, posi
     # Keep the samples whose IMU counterpart lies inside the IMU record for every searched offset.
     lo, hi = imu.x[0] + EDGE_S, imu.x[-1] - EDGE_S
     inside = (t_used - offset_guess_s - search_s >= lo) & (t_used - offset_guess_s + search_s <= hi)
+    # ... and away from the IMU's own gaps (lost packets, left-out samples), which the resampling
+    # bridges by straight lines: a gap of more than three sample steps is not bridged.
+    t_good = t_imu[good_imu]
+    step = np.diff(t_good)
+    for k in np.flatnonzero(step > 3.0 * np.median(step)):
+        mapped = t_used - offset_guess_s
+        inside &= ~((mapped > t_good[k] - EDGE_S - search_s) & (mapped < t_good[k + 1] + EDGE_S + search_s))
     t_used, a_board = t_used[inside], a_board[inside]
     if len(t_used) < 10 or t_used[-1] - t_used[0] < MIN_SECONDS:
         raise ValueError(f"optical_times: the IMU and optical records overlap by less than {MIN_SECONDS} s "
