@@ -61,16 +61,19 @@ def angle_deg(q1, q2):
     return math.degrees(np.linalg.norm(rotvec_from_quat(quat_multiply(q1, quat_conjugate(q2)))))
 
 
-CASES = [  # seed, ENU-to-board rotation, lever arm (mm), clock offset (s), IMU rate (Hz)
-    (1, quat_conjugate(wall_to_enu()), [30.0, -20.0, 15.0], 0.037, 200.0),
-    (2, quat_from_rotvec([0.3, -1.2, 2.0]), [-45.0, 10.0, 25.0], -0.120, 200.0),
-    (3, quat_from_rotvec([2.5, 0.4, -0.7]), [10.0, 50.0, -20.0], 0.250, 75.0),
+CASES = [  # seed, ENU-to-board rotation, lever arm (mm), clock offset (s), IMU rate (Hz), optical noise
+    # (mm), camera rate (Hz)
+    (1, quat_conjugate(wall_to_enu()), [30.0, -20.0, 15.0], 0.037, 200.0, 0.3, 30.0),
+    (2, quat_from_rotvec([0.3, -1.2, 2.0]), [-45.0, 10.0, 25.0], -0.120, 200.0, 0.3, 30.0),
+    (3, quat_from_rotvec([2.5, 0.4, -0.7]), [10.0, 50.0, -20.0], 0.250, 75.0, 0.3, 30.0),
+    (9, quat_from_rotvec([-1.0, 2.0, 0.5]), [0.0, -30.0, 40.0], 0.012, 200.0, 1.0, 60.0),
 ]
 
 
-@pytest.mark.parametrize("seed, enu_to_board, lever, offset, rate", CASES)
-def test_alignment_recovers_truth(seed, enu_to_board, lever, offset, rate):
-    rec, t_cam, positions = recording(seed, enu_to_board, lever, offset, rate_hz=rate)
+@pytest.mark.parametrize("seed, enu_to_board, lever, offset, rate, noise, camera_hz", CASES)
+def test_alignment_recovers_truth(seed, enu_to_board, lever, offset, rate, noise, camera_hz):
+    rec, t_cam, positions = recording(seed, enu_to_board, lever, offset, rate_hz=rate, noise_mm=noise,
+                                      camera_hz=camera_hz)
     fit = estimate_alignment(rec.t, rec.gyr, rec.acc, rec.truth, t_cam, positions)
     print(seed, angle_deg(fit.enu_to_board, enu_to_board), 1000 * (fit.clock_offset_s - offset),
           fit.lever_arm_mm - lever, fit.rotation_std_deg, fit.clock_offset_std_s, fit.lever_arm_std_mm,
@@ -78,7 +81,11 @@ def test_alignment_recovers_truth(seed, enu_to_board, lever, offset, rate):
     assert angle_deg(fit.enu_to_board, enu_to_board) < 1.0
     assert abs(fit.clock_offset_s - offset) < 0.002
     assert fit.lever_arm_determined and fit.tilt_fitted
+    # 5 mm: about five times the lever arm's reported standard error (0.3-0.6 mm per axis).
     np.testing.assert_allclose(fit.lever_arm_mm, lever, atol=5.0)
+    # The reported uncertainties are of the size of the errors (not far smaller).
+    assert angle_deg(fit.enu_to_board, enu_to_board) < 4.0 * fit.rotation_std_deg
+    assert np.all(np.abs(fit.lever_arm_mm - lever) < 4.0 * fit.lever_arm_std_mm)
 
 
 def filter_recording(seed, enu_to_board, lever, offset):

@@ -51,7 +51,10 @@ IMU_ALIGNMENT_VERSION = 1
 # Cut-off of both low-passes. A hand waves at up to about 3 Hz (voluntary movement; the motions of
 # the tests reach 1.5 Hz) and the cameras sample at 30 Hz (Nyquist 15 Hz); the optical
 # acceleration's noise grows with cutoff^2.5 (about 0.1 m/s^2 per sample at 5 Hz and 0.3 mm noise,
-# 30 Hz), while below the motion's band the filters would cut the signal itself.
+# 30 Hz), while below the motion's band the filters would cut the signal itself. A simulated sweep
+# (the tests' hand motions; 0.3 and 1 mm noise; 30 and 60 Hz; cut-offs 3, 5, 8 Hz): at 5 Hz the
+# rotation stays within 0.23 deg, the offset within 0.21 ms, the lever arm within 1.3 mm; at 8 Hz,
+# 1 mm and 30 Hz the rotation is 2 deg off and the lever arm undetermined.
 CUTOFF_HZ = 5.0
 # Optical samples this close to a gap or to the recording's ends are not used: the smoothing
 # spline's natural ends (p'' = 0) and its bridge over a gap reach about five time constants
