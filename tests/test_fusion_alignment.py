@@ -182,6 +182,9 @@ def _arguments(short_recording):
     ("imu_times", lambda a: np.full_like(a["imu_times"], np.nan)),
     ("optical_times", lambda a: a["optical_times"] + 100.0),  # no overlap
     ("optical_times", lambda a: "soon"),
+    ("search_s", lambda a: -0.1),
+    ("cutoff_hz", lambda a: 14.0),  # beyond what 30 Hz cameras resolve
+    ("fit_tilt", lambda a: "yes"),
 ])
 def test_bad_input_is_named(short_recording, name, change):
     arguments = _arguments(short_recording)

@@ -255,8 +255,11 @@ def estimate_alignment(imu_times, gyr, acc, q_sensor_to_enu, optical_times, posi
     for name, value in (("offset_guess_s", offset_guess_s), ("search_s", search_s), ("cutoff_hz", cutoff_hz)):
         if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
             raise ValueError(f"{name}: expected a finite number, got {value!r}")
-    if search_s <= 0 or cutoff_hz <= 0:
-        raise ValueError("search_s, cutoff_hz: expected positive numbers")
+    for name, value in (("search_s", search_s), ("cutoff_hz", cutoff_hz)):
+        if value <= 0:
+            raise ValueError(f"{name}: expected a positive number, got {value!r}")
+    if not isinstance(fit_tilt, bool | np.bool_):
+        raise ValueError(f"fit_tilt: expected True or False, got {fit_tilt!r}")
     _check_times(t_imu, "imu_times")
     _check_times(t_opt, "optical_times")
     good_imu = np.isfinite(t_imu) & np.all(np.isfinite(gyr), 1) & np.all(np.isfinite(acc), 1) \
@@ -299,6 +302,9 @@ def estimate_alignment(imu_times, gyr, acc, q_sensor_to_enu, optical_times, posi
     if fit_tilt and refined["tilt_std"] > TILT_STD_MAX_RAD:
         refined = _refine(imu, t_used, a_board, rotation0, offset0, False, cutoff_hz)
     fit, rotation, offset, cov, cov_rb = (refined[k] for k in ("fit", "rotation", "offset", "cov", "cov_rb"))
+    if abs(offset - offset_guess_s) > search_s:
+        raise ValueError(f"optical_times: the clock offset's fit left the window {offset_guess_s} +- "
+                         f"{search_s} s (at {offset:.3f} s): give a better offset_guess_s")
     residual, r_mm, bias, sigma2 = (refined[k] for k in ("residual", "r_mm", "bias", "sigma2"))
     xyzw = rotation.as_quat()
     enu_to_board = quat_normalize(np.array([xyzw[3], xyzw[0], xyzw[1], xyzw[2]]))
