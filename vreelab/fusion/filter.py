@@ -1,0 +1,640 @@
+"""The per-tracker error-state Kalman filter: IMU samples propagate, optical marker positions correct.
+
+Beyond the thesis, whose positions (optical, 60 Hz, interpolated) and orientations (IMU) travel as
+separate streams (Fig. 4.2, 5.2.3) and whose positions are lost in the dead zone (6.1.3): as
+the HTC Vive it compares with (thesis 2.2.3, 6.3.1), the pose continues from the IMU between
+optical fixes, at the IMU's rate, with a reported, growing uncertainty.
+
+The filter is the error-state Kalman filter of inertial navigation (J. Solà, "Quaternion
+kinematics for the error-state Kalman filter", 2017, sections 5 and 6: local orientation
+error, error reset); the code is vreelab's own.
+
+Frames and units (DESIGN "Conventions"): world = the optical board frame (x right, y up, z out
+of the wall), mm, s, rad; quaternions (w, x, y, z) sensor to world.
+
+* Nominal state: ``p`` (3,) mm, the **IMU's** position in the world (the sensor frame's
+  origin); ``v`` (3,) mm/s; ``q`` (4,) sensor to world; ``b_a`` (3,) mm/s^2, accelerometer bias;
+  ``b_g`` (3,) rad/s, gyroscope bias (both in the sensor frame). The marker sits at
+  ``p + R(q) r`` with the lever arm ``r`` (3,) mm in the sensor frame; every output is the
+  marker's position (what the optical stream reports).
+* Error state (15,): ``dp, dv, dtheta`` (local: ``q_true = q * exp(dtheta)``), ``db_a, db_g``;
+  covariance ``P`` (15, 15) in those units.
+
+Timing. The IMU's time plus ``clock_offset_s`` is the cameras' clock. Between two IMU samples
+the readings are linearly interpolated and each interval is integrated with its midpoint
+reading. An optical fix splits the interval it falls in: the state is propagated to the fix's
+capture time, corrected there, then propagated on. A fix newer than the newest IMU sample waits
+until the next sample covers its time (at most one IMU period; after ``max_dt_s`` without
+IMU samples it is applied with the last reading held). A fix that arrives late (its time before
+the newest IMU sample) rolls the filter back to the state kept at the IMU sample before it,
+is applied at its time, and the later IMU samples and fixes are applied again: the result is
+the same, to rounding, as if it had arrived on time. States and samples of the last
+``history_s`` are kept for this; a fix older than that is dropped and counted.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import chi2
+
+from .._state import check_state
+from ..rotations import (
+    orientation_from_vectors,
+    quat_from_rotvec,
+    quat_multiply,
+    quat_normalize,
+    quat_rotate,
+    quat_to_matrix,
+)
+
+GRAVITY_MM_S2 = 9806.65  # standard gravity, mm/s^2
+
+#: ENU to the board frame when no alignment is given: up (ENU's z) is the board's y, north
+#: (ENU's y) points into the wall (-z): the wall faces south, as the simulator's default.
+ENU_TO_BOARD = quat_from_rotvec([-math.pi / 2, 0.0, 0.0])
+
+#: Reasons for which :class:`FusionFilter` leaves out an IMU sample or an optical fix.
+SKIP_REASONS = ("imu_invalid", "imu_out_of_order", "imu_gap", "fix_invalid", "fix_too_old",
+                "fix_before_start", "fix_rejected", "restarts")
+
+FLAG_MEASURED, FLAG_PREDICTED = "M", "P"  # as the position stream's flags (DESIGN "Wire protocol")
+
+_DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True)
+class FusionParameters:
+    """Parameters of :class:`FusionFilter` (units in the names; sources in the comments).
+
+    The noise densities and bias figures are the tracker's sensors
+    (:class:`vreelab.sim.params.ImuModel`, from the FXAS21002C and FXOS8700CQ data sheets).
+    """
+
+    # FXAS21002C p. 1: 25 mdps/sqrt(Hz). Used as a one-sided density (variance density^2 * dt per
+    # step), twice the variance of white noise over the Nyquist band: a margin for the model.
+    gyr_noise_density: float = 0.025 * _DEG  # rad/s/sqrt(Hz)
+    # FXOS8700CQ section 2: 126 ug/sqrt(Hz).
+    acc_noise_density: float = 126e-6 * 9.80665  # m/s^2/sqrt(Hz)
+    gyr_bias_walk: float = 0.005 * _DEG  # rad/s/sqrt(s), as ImuModel (assumed; no figure given)
+    # The accelerometer's offset drifts with temperature; no figure given: assumed, small enough that
+    # a learned bias holds through a gap, large enough that it follows a slow drift.
+    acc_bias_walk: float = 1e-3  # m/s^2/sqrt(s)
+    # Initial bias std: ImuModel's uniform spreads (+-3.1 dps, FXAS21002C Table 2; +-0.02 g,
+    # assumed) as standard deviations (half-width / sqrt(3)).
+    gyr_bias_std: float = 50 * 0.0625 * _DEG / math.sqrt(3.0)  # rad/s
+    acc_bias_std: float = 0.02 * 9.80665 / math.sqrt(3.0)  # m/s^2
+    # Start: the velocity of a hand at the first fix (about 1 m/s while climbing, assumed) and the
+    # orientation's std (a tilt from averaged accelerometer samples, or a given orientation).
+    velocity_std_mm_s: float = 1000.0
+    orientation_std_rad: float = 5.0 * _DEG
+    init_window_s: float = 0.5  # accelerometer samples averaged for the starting tilt
+    # Late fixes: the cameras' latency is tens of ms (thesis 6.3.1); keep 1 s of states.
+    history_s: float = 1.0
+    # Mahalanobis gate on the 3-D innovation: chi-square with 3 dof at this false-rejection rate
+    # (1e-3: 16.27); 0 switches the gate off.
+    gate_false_rejection: float = 1e-3
+    # After this many fixes rejected in a row the filter restarts its position from the next fix
+    # (a filter that has lost the marker would otherwise reject it forever).
+    gate_max_rejections: int = 10
+    camera_period_s: float = 1.0 / 30.0  # 30 fps cameras (thesis 5.1.1): flag 'M' within one frame
+    max_dt_s: float = 0.1  # a longer step between IMU samples is a gap (counted, still integrated)
+
+    def __post_init__(self):
+        for name, value in self.__dict__.items():
+            if name == "gate_false_rejection":
+                ok = isinstance(value, int | float) and math.isfinite(value) and 0.0 <= value < 1.0
+                expected = "a number in [0, 1)"
+            elif name == "gate_max_rejections":
+                ok = isinstance(value, int) and not isinstance(value, bool) and value >= 1
+                expected = "an integer >= 1"
+            else:
+                ok = isinstance(value, int | float) and not isinstance(value, bool) \
+                    and math.isfinite(value) and value > 0
+                expected = "a finite positive number"
+            if not ok:
+                raise ValueError(f"FusionParameters.{name}: expected {expected}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class FusedPose:
+    """The fused pose of one tracker at time ``t``.
+
+    Attributes
+    ----------
+    t : float, s (cameras' clock)
+    position : ndarray (3,), mm, the marker's position in the world
+    quaternion : ndarray (4,), w x y z, sensor to world
+    position_std : ndarray (3,), mm, per-axis standard deviation of ``position`` (from P)
+    flag : str, 'M' if a fix corrected the state within the last camera period, else 'P'
+    """
+
+    t: float
+    position: np.ndarray
+    quaternion: np.ndarray
+    position_std: np.ndarray
+    flag: str
+
+
+def _skew(v):
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _vector(value, size):
+    """A finite float vector of ``size`` or None."""
+    try:
+        x = np.asarray(value, float).reshape(-1)
+    except (TypeError, ValueError):
+        return None
+    if x.shape != (size,) or not np.all(np.isfinite(x)):
+        return None
+    return x
+
+
+class _Nominal:
+    """The nominal state and its covariance at time t (a small mutable record, copied by value)."""
+
+    __slots__ = ("P", "b_a", "b_g", "p", "q", "t", "v")
+
+    def __init__(self, t, p, v, q, b_a, b_g, P):
+        self.t, self.p, self.v, self.q, self.b_a, self.b_g, self.P = t, p, v, q, b_a, b_g, P
+
+    def copy(self):
+        return _Nominal(self.t, self.p.copy(), self.v.copy(), self.q.copy(), self.b_a.copy(),
+                        self.b_g.copy(), self.P.copy())
+
+
+class FusionFilter:
+    """Error-state Kalman filter of one tracker: IMU propagation, optical marker corrections.
+
+    Start: the first valid fix starts the filter at its capture time. The orientation is
+    ``initial_orientation`` if given, else the tilt from the mean of the accelerometer samples
+    of the ``init_window_s`` before the fix (the heading is then arbitrary: the sensor's x axis
+    projected, as :func:`vreelab.rotations.orientation_from_vectors` without a magnetometer, with
+    ``orientation_std_rad`` on every axis; a lever arm makes heading observable only in motion).
+    The IMU position is the fix minus the turned lever arm, the velocity and biases zero, with
+    the fix's std, ``velocity_std_mm_s`` and the bias stds as the covariance.
+
+    Parameters
+    ----------
+    params : FusionParameters, optional
+    enu_to_world : array_like (4,), optional
+        Rotation from ENU to the world frame (alignment); it sets the world's gravity
+        ``R (0, 0, -g)``. Default :data:`ENU_TO_BOARD` (gravity (0, -9806.65, 0) mm/s^2).
+    lever_arm_mm : array_like (3,), mm, the marker in the sensor frame (default 0)
+    clock_offset_s : float, s, added to the IMU's timestamps to reach the cameras' clock
+    initial_orientation : array_like (4,), optional, sensor to world at the start
+
+    Attributes
+    ----------
+    skipped : dict, count per reason of :data:`SKIP_REASONS`
+    """
+
+    def __init__(self, params: FusionParameters | None = None, *, enu_to_world=None, lever_arm_mm=(0, 0, 0),
+                 clock_offset_s: float = 0.0, initial_orientation=None):
+        self.params = FusionParameters() if params is None else params
+        if not isinstance(self.params, FusionParameters):
+            raise ValueError(f"params: expected FusionParameters, got {type(self.params).__name__}")
+        q = ENU_TO_BOARD if enu_to_world is None else _vector(enu_to_world, 4)
+        if q is None or abs(np.linalg.norm(q) - 1.0) > 1e-6:
+            raise ValueError(f"enu_to_world: expected a unit quaternion (w, x, y, z), got {enu_to_world!r}")
+        self.enu_to_world = quat_normalize(q)
+        self.gravity = quat_rotate(self.enu_to_world, [0.0, 0.0, -GRAVITY_MM_S2])
+        self.lever_arm = _vector(lever_arm_mm, 3)
+        if self.lever_arm is None:
+            raise ValueError(f"lever_arm_mm: expected 3 finite numbers (mm), got {lever_arm_mm!r}")
+        if not (isinstance(clock_offset_s, int | float) and math.isfinite(clock_offset_s)):
+            raise ValueError(f"clock_offset_s: expected a finite number (s), got {clock_offset_s!r}")
+        self.clock_offset_s = float(clock_offset_s)
+        self.initial_orientation = None
+        if initial_orientation is not None:
+            q0 = _vector(initial_orientation, 4)
+            if q0 is None or abs(np.linalg.norm(q0) - 1.0) > 1e-6:
+                raise ValueError("initial_orientation: expected a unit quaternion (w, x, y, z), "
+                                 f"got {initial_orientation!r}")
+            self.initial_orientation = quat_normalize(q0)
+        p = self.params
+        self._gate = chi2.ppf(1.0 - p.gate_false_rejection, 3) if p.gate_false_rejection > 0 else math.inf
+        # Noise densities in the state's units (mm, rad).
+        self._q_acc = (p.acc_noise_density * 1000.0) ** 2
+        self._q_gyr = p.gyr_noise_density ** 2
+        self._q_ba = (p.acc_bias_walk * 1000.0) ** 2
+        self._q_bg = p.gyr_bias_walk ** 2
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything: the next valid fix starts the filter again."""
+        self._imu = []  # (t, gyr, acc) in time order, cameras' clock, rad/s and mm/s^2
+        self._fixes = []  # [t, z, std, accepted] in time order, not yet older than the history
+        self._states = []  # (index into _imu or -1 for the start, _Nominal after that sample)
+        self._pending = []  # fixes newer than the newest IMU sample
+        self._state = None
+        self._rejected_row = 0
+        self._last_accepted = -math.inf
+        self.skipped = dict.fromkeys(SKIP_REASONS, 0)
+
+    # ------------------------------------------------------------ inputs
+    @property
+    def started(self) -> bool:
+        return self._state is not None
+
+    def predict(self, t: float, gyr, acc) -> None:
+        """One IMU sample: propagate the state to its time (and apply fixes it covers).
+
+        Parameters
+        ----------
+        t : float, s, the IMU's clock (``clock_offset_s`` is added)
+        gyr : array_like (3,), rad/s, sensor frame
+        acc : array_like (3,), m/s^2, sensor frame (specific force: "up" at rest)
+
+        A non-finite sample, or one not after the newest sample, is skipped and counted.
+        """
+        w, f = _vector(gyr, 3), _vector(acc, 3)
+        try:
+            t = float(t) + self.clock_offset_s
+        except (TypeError, ValueError):
+            t = math.nan
+        if w is None or f is None or not math.isfinite(t):
+            self.skipped["imu_invalid"] += 1
+            return
+        if self._imu and t <= self._imu[-1][0]:
+            self.skipped["imu_out_of_order"] += 1
+            return
+        if self._imu and t - self._imu[-1][0] > self.params.max_dt_s:
+            self.skipped["imu_gap"] += 1
+        self._imu.append((t, w, f * 1000.0))
+        if self._state is not None:
+            self._step(len(self._imu) - 1)
+        else:
+            self._try_start_pending()
+        self._trim()
+
+    def correct(self, t: float, position_mm, std_mm) -> None:
+        """One optical marker position, measured at capture time ``t``.
+
+        Parameters
+        ----------
+        t : float, s, cameras' clock (capture time)
+        position_mm : array_like (3,), mm, world
+        std_mm : float or array_like (3,), mm, the measurement's standard deviation per axis
+
+        Applied at its time (rolling back when it arrives late); a fix older than the history, an
+        invalid one, or one that fails the gate is counted and left out.
+        """
+        z = _vector(position_mm, 3)
+        s = _vector(np.broadcast_to(np.asarray(std_mm, float), 3) if np.ndim(std_mm) == 0 else std_mm, 3)
+        try:
+            t = float(t)
+        except (TypeError, ValueError):
+            t = math.nan
+        if z is None or s is None or np.any(s <= 0) or not math.isfinite(t):
+            self.skipped["fix_invalid"] += 1
+            return
+        fix = [t, z, s, None]
+        if self._state is None:
+            self._pending.append(fix)
+            self._pending.sort(key=lambda f: f[0])
+            self._try_start_pending()
+            return
+        newest = self._imu[-1][0] if self._imu else self._state.t
+        if t > newest:
+            bisect.insort(self._pending, fix, key=lambda f: f[0])
+            self._flush_stale()
+            return
+        oldest = self._states[0][1].t
+        if t <= oldest:
+            self.skipped["fix_too_old"] += 1
+            return
+        bisect.insort(self._fixes, fix, key=lambda f: f[0])
+        # Roll back to the state at the last IMU sample before t, replay from there.
+        times = [s[1].t for s in self._states]
+        k = bisect.bisect_left(times, t) - 1
+        self._states = self._states[:k + 1]
+        self._state = self._states[-1][1].copy()
+        for i in range(self._states[-1][0] + 1, len(self._imu)):
+            self._step(i)
+
+    # ------------------------------------------------------------ outputs
+    def pose(self, t: float | None = None) -> FusedPose | None:
+        """The marker's pose at ``t`` (default: the newest state), or None before the start.
+
+        Parameters
+        ----------
+        t : float, s, cameras' clock, optional. Later than the newest state: extrapolated with the
+            last IMU reading held (the state is not changed); earlier: from the kept history
+            (before it: None).
+
+        Returns
+        -------
+        FusedPose
+        """
+        if self._state is None:
+            return None
+        x = self._state
+        if t is not None:
+            t = float(t)
+            if t < x.t:
+                times = [s[1].t for s in self._states]
+                k = bisect.bisect_right(times, t) - 1
+                if k < 0:
+                    return None
+                x = self._states[k][1]
+            if t > x.t:
+                i = bisect.bisect_right([s[0] for s in self._imu], x.t) - 1
+                u = self._imu[i] if i >= 0 else None
+                nxt = self._imu[i + 1] if i + 1 < len(self._imu) else u
+                if u is None:
+                    u = nxt
+                if u is not None:
+                    x = x.copy()
+                    self._propagate(x, t, self._reading(u, nxt, x.t), self._reading(u, nxt, t))
+        R = quat_to_matrix(x.q)
+        H = self._H(R)
+        cov = H @ x.P @ H.T
+        flag = FLAG_MEASURED if x.t - self._last_accepted_before(x.t) < self.params.camera_period_s \
+            else FLAG_PREDICTED
+        return FusedPose(x.t, x.p + R @ self.lever_arm, x.q.copy(), np.sqrt(np.diag(cov)), flag)
+
+    def state(self) -> dict:
+        """The newest nominal state as plain numbers (JSON-able): ``t`` s, ``p`` mm (IMU), ``v`` mm/s,
+        ``q`` (sensor to world), ``b_a`` mm/s^2, ``b_g`` rad/s, ``P`` (15, 15), ``skipped``; None
+        before the start. :meth:`from_state` continues from it (without the history)."""
+        if self._state is None:
+            return None
+        x = self._state
+        return {"t": x.t, "p": x.p.tolist(), "v": x.v.tolist(), "q": x.q.tolist(), "b_a": x.b_a.tolist(),
+                "b_g": x.b_g.tolist(), "P": x.P.tolist(), "skipped": dict(self.skipped)}
+
+    def from_state(self, state: dict) -> FusionFilter:
+        """Continue from a :meth:`state` (the history starts afresh); returns self."""
+        check_state(state, "FusionFilter", ("t", "p", "v", "q", "b_a", "b_g", "P", "skipped"))
+        values = {}
+        for name, size in (("p", 3), ("v", 3), ("q", 4), ("b_a", 3), ("b_g", 3)):
+            values[name] = _vector(state[name], size)
+            if values[name] is None:
+                raise ValueError(f"state: {name}: expected {size} finite numbers")
+        P = np.asarray(state["P"], float)
+        if P.shape != (15, 15) or not np.all(np.isfinite(P)):
+            raise ValueError("state: P: expected a finite (15, 15) matrix")
+        self.reset()
+        self._state = _Nominal(float(state["t"]), values["p"], values["v"], quat_normalize(values["q"]),
+                               values["b_a"], values["b_g"], P)
+        self._states = [(-1, self._state.copy())]
+        self.skipped.update({k: int(v) for k, v in state["skipped"].items() if k in SKIP_REASONS})
+        return self
+
+    # ------------------------------------------------------------ batch
+    def run_batch(self, imu_t, gyr, acc, fix_t, fix_position, fix_std, fix_arrival=None) -> dict:
+        """All IMU samples and fixes in arrival order (IMU samples arrive at their time): the same
+        :meth:`predict` and :meth:`correct` as per sample.
+
+        Parameters
+        ----------
+        imu_t : array_like (N,), s (IMU clock); gyr, acc : (N, 3), rad/s and m/s^2
+        fix_t : array_like (M,), s, capture times; fix_position : (M, 3), mm; fix_std : (M,) or (M, 3), mm
+        fix_arrival : array_like (M,), s, arrival times on the cameras' clock (default: capture)
+
+        Returns
+        -------
+        dict of arrays per IMU sample (as :meth:`pose` right after it; NaN before the start):
+        ``t`` (N,) s, ``position`` (N, 3) mm, ``quaternion`` (N, 4), ``position_std`` (N, 3) mm,
+        ``flag`` (N,) str.
+        """
+        imu_t = np.asarray(imu_t, float)
+        fix_t = np.asarray(fix_t, float)
+        arrival = fix_t if fix_arrival is None else np.asarray(fix_arrival, float)
+        fix_std = np.asarray(fix_std, float)
+        events = sorted([(t + self.clock_offset_s, 0, i) for i, t in enumerate(imu_t)]
+                        + [(a, 1, j) for j, a in enumerate(arrival)])
+        n = len(imu_t)
+        out = {"t": imu_t + self.clock_offset_s, "position": np.full((n, 3), np.nan),
+               "quaternion": np.full((n, 4), np.nan), "position_std": np.full((n, 3), np.nan),
+               "flag": np.full(n, FLAG_PREDICTED)}
+        for _, kind, i in events:
+            if kind == 1:
+                self.correct(fix_t[i], fix_position[i], fix_std[i])
+                continue
+            self.predict(imu_t[i], gyr[i], acc[i])
+            pose = self.pose(imu_t[i] + self.clock_offset_s)
+            if pose is not None:
+                out["position"][i], out["quaternion"][i] = pose.position, pose.quaternion
+                out["position_std"][i], out["flag"][i] = pose.position_std, pose.flag
+        return out
+
+    # ------------------------------------------------------------ internals
+    def _H(self, R):
+        H = np.zeros((3, 15))
+        H[:, 0:3] = np.eye(3)
+        H[:, 6:9] = -R @ _skew(self.lever_arm)
+        return H
+
+    def _last_accepted_before(self, t):
+        best = -math.inf
+        for f in self._fixes:
+            if f[0] <= t and f[3]:
+                best = f[0]
+        if best == -math.inf and self._last_accepted <= t:
+            best = self._last_accepted
+        return best
+
+    @staticmethod
+    def _reading(a, b, t):
+        """Gyroscope and accelerometer readings at t, linear between IMU samples a and b."""
+        if b is None or b[0] == a[0]:
+            return a[1], a[2]
+        s = min(max((t - a[0]) / (b[0] - a[0]), 0.0), 1.0)
+        return a[1] + s * (b[1] - a[1]), a[2] + s * (b[2] - a[2])
+
+    def _propagate(self, x, t, u0, u1):
+        """Propagate the state x (in place) to time t with readings u0 at x.t and u1 at t."""
+        dt = t - x.t
+        if dt <= 0:
+            return
+        w = 0.5 * (u0[0] + u1[0]) - x.b_g
+        f0, f1 = u0[1] - x.b_a, u1[1] - x.b_a
+        R0 = quat_to_matrix(x.q)
+        q1 = quat_normalize(quat_multiply(x.q, quat_from_rotvec(w * dt)))
+        R1 = quat_to_matrix(q1)
+        a = 0.5 * (R0 @ f0 + R1 @ f1) + self.gravity
+        x.p = x.p + x.v * dt + 0.5 * a * dt * dt
+        x.v = x.v + a * dt
+        x.q = q1
+        # Error-state transition (Solà 2017, eq. 269, with the midpoint's rotation).
+        Rm = quat_to_matrix(quat_normalize(quat_multiply(x.q, quat_from_rotvec(-0.5 * w * dt))))
+        fm = 0.5 * (f0 + f1)
+        F = np.eye(15)
+        F[0:3, 3:6] = np.eye(3) * dt
+        F[3:6, 6:9] = -Rm @ _skew(fm) * dt
+        F[3:6, 9:12] = -Rm * dt
+        F[0:3, 6:9] = 0.5 * F[3:6, 6:9] * dt
+        F[0:3, 9:12] = 0.5 * F[3:6, 9:12] * dt
+        F[6:9, 6:9] = quat_to_matrix(quat_from_rotvec(w * dt)).T
+        F[6:9, 12:15] = -np.eye(3) * dt
+        Q = np.zeros(15)
+        Q[3:6] = self._q_acc * dt
+        Q[6:9] = self._q_gyr * dt
+        Q[9:12] = self._q_ba * dt
+        Q[12:15] = self._q_bg * dt
+        x.P = F @ x.P @ F.T + np.diag(Q)
+        x.t = t
+
+    def _update(self, x, fix):
+        """Correct x (at the fix's time) with the fix; returns whether it was accepted."""
+        t, z, s, _ = fix
+        R = quat_to_matrix(x.q)
+        H = self._H(R)
+        y = z - (x.p + R @ self.lever_arm)
+        S = H @ x.P @ H.T + np.diag(s * s)
+        S_inv = np.linalg.inv(S)
+        if self._rejected_row >= self.params.gate_max_rejections:
+            self._restart_position(x, z, s, R)
+            return True
+        if float(y @ S_inv @ y) > self._gate:
+            self._rejected_row += 1
+            return False
+        K = x.P @ H.T @ S_inv
+        dx = K @ y
+        IKH = np.eye(15) - K @ H
+        P = IKH @ x.P @ IKH.T + K @ np.diag(s * s) @ K.T  # Joseph form
+        x.p = x.p + dx[0:3]
+        x.v = x.v + dx[3:6]
+        x.q = quat_normalize(quat_multiply(x.q, quat_from_rotvec(dx[6:9])))
+        x.b_a = x.b_a + dx[9:12]
+        x.b_g = x.b_g + dx[12:15]
+        G = np.eye(15)
+        G[6:9, 6:9] = np.eye(3) - _skew(0.5 * dx[6:9])  # error reset (Solà 2017, eq. 287)
+        x.P = G @ P @ G.T
+        x.P = 0.5 * (x.P + x.P.T)
+        self._rejected_row = 0
+        return True
+
+    def _restart_position(self, x, z, s, R):
+        p = self.params
+        x.p = z - R @ self.lever_arm
+        x.v = np.zeros(3)
+        x.P[0:6, :] = 0.0
+        x.P[:, 0:6] = 0.0
+        x.P[0:3, 0:3] = np.diag(s * s)
+        x.P[3:6, 3:6] = np.eye(3) * p.velocity_std_mm_s ** 2
+        self._rejected_row = 0
+        self.skipped["restarts"] += 1
+
+    def _apply(self, x, fix):
+        accepted = self._update(x, fix)
+        if fix[3] is not None and fix[3] != accepted:
+            self.skipped["fix_rejected"] += -1 if accepted else 1
+        elif fix[3] is None and not accepted:
+            self.skipped["fix_rejected"] += 1
+        fix[3] = accepted
+
+    def _step(self, i):
+        """Propagate from the newest state to IMU sample i, applying the fixes in between."""
+        x = self._state
+        sample = self._imu[i]
+        prev = self._imu[i - 1] if i > 0 else None
+        a = prev if prev is not None and prev[0] <= x.t else sample
+        # Fixes waiting for this sample join the time-ordered list.
+        while self._pending and self._pending[0][0] <= sample[0]:
+            bisect.insort(self._fixes, self._pending.pop(0), key=lambda f: f[0])
+        lo = bisect.bisect_right([f[0] for f in self._fixes], x.t)
+        for fix in self._fixes[lo:]:
+            if fix[0] > sample[0]:
+                break
+            self._propagate(x, fix[0], self._reading(a, sample, x.t), self._reading(a, sample, fix[0]))
+            self._apply(x, fix)
+            if fix[3]:
+                self._last_accepted = max(self._last_accepted, fix[0])
+        self._propagate(x, sample[0], self._reading(a, sample, x.t), (sample[1], sample[2]))
+        if not (np.all(np.isfinite(x.p)) and np.all(np.isfinite(x.P))):
+            # Never keep a corrupted state: go back to the last good one.
+            self._state = self._states[-1][1].copy()
+            self.skipped["imu_invalid"] += 1
+            return
+        self._states.append((i, x.copy()))
+
+    def _flush_stale(self):
+        """Fixes waiting longer than max_dt_s for an IMU sample: applied with the last reading held."""
+        if not self._pending:
+            return
+        newest = self._imu[-1][0] if self._imu else self._state.t
+        if self._pending[-1][0] - max(newest, self._state.t) <= self.params.max_dt_s:
+            return
+        u = self._imu[-1] if self._imu else None
+        for fix in self._pending:
+            if u is not None:
+                self._propagate(self._state, fix[0], (u[1], u[2]), (u[1], u[2]))
+            else:
+                self._state.t = max(self._state.t, fix[0])
+            self._apply(self._state, fix)
+            if fix[3]:
+                self._last_accepted = max(self._last_accepted, fix[0])
+            bisect.insort(self._fixes, fix, key=lambda f: f[0])
+        self._pending = []
+        self._states.append((len(self._imu) - 1, self._state.copy()))
+
+    def _try_start_pending(self):
+        """Start at the first pending fix once an orientation is known; re-apply later samples."""
+        while self._pending and self._state is None:
+            fix = self._pending[0]
+            q = self.initial_orientation
+            if q is None:
+                window = [s[2] for s in self._imu if fix[0] - self.params.init_window_s <= s[0] <= fix[0]]
+                if not window:
+                    if self._imu and self._imu[-1][0] > fix[0]:
+                        self._pending.pop(0)  # no IMU sample before it: it cannot start the filter
+                        self.skipped["fix_before_start"] += 1
+                        continue
+                    return
+                q = quat_multiply(self.enu_to_world, orientation_from_vectors(np.mean(window, axis=0)))
+            self._pending.pop(0)
+            self._start(fix, quat_normalize(q))
+
+    def _start(self, fix, q):
+        p = self.params
+        t, z, s, _ = fix
+        R = quat_to_matrix(q)
+        P = np.zeros((15, 15))
+        P[0:3, 0:3] = np.diag(s * s)
+        P[3:6, 3:6] = np.eye(3) * p.velocity_std_mm_s ** 2
+        P[6:9, 6:9] = np.eye(3) * p.orientation_std_rad ** 2
+        P[9:12, 9:12] = np.eye(3) * (p.acc_bias_std * 1000.0) ** 2
+        P[12:15, 12:15] = np.eye(3) * p.gyr_bias_std ** 2
+        # Lever-arm uncertainty from the orientation's std enters the IMU position's covariance.
+        J = R @ _skew(self.lever_arm)
+        P[0:3, 0:3] += J @ P[6:9, 6:9] @ J.T
+        P[0:3, 6:9] = J @ P[6:9, 6:9]
+        P[6:9, 0:3] = P[0:3, 6:9].T
+        self._state = _Nominal(t, z - R @ self.lever_arm, np.zeros(3), q, np.zeros(3), np.zeros(3), P)
+        fix[3] = True
+        self._last_accepted = t
+        first = bisect.bisect_right([s[0] for s in self._imu], t)
+        self._states = [(first - 1, self._state.copy())]
+        self._fixes = [fix]
+        for i in range(first, len(self._imu)):
+            self._step(i)
+
+    def _trim(self):
+        if self._state is None:
+            if self._imu:
+                horizon = self._imu[-1][0] - max(self.params.history_s, self.params.init_window_s)
+                while len(self._imu) > 1 and self._imu[0][0] < horizon:
+                    self._imu.pop(0)
+            return
+        horizon = self._imu[-1][0] - self.params.history_s
+        drop = 0
+        while drop + 1 < len(self._states) and self._states[drop + 1][1].t <= horizon:
+            drop += 1
+        if drop:
+            self._states = self._states[drop:]
+        oldest = self._states[0][1].t
+        keep_from = max(self._states[0][0] - 1, 0)
+        if keep_from > 0:
+            self._imu = self._imu[keep_from:]
+            self._states = [(i - keep_from, x) for i, x in self._states]
+        while self._fixes and self._fixes[0][0] < oldest:
+            fix = self._fixes.pop(0)
+            if fix[3]:
+                self._last_accepted = max(self._last_accepted, fix[0])
