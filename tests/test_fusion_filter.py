@@ -1,0 +1,201 @@
+"""The per-tracker IMU + optical error-state Kalman filter (vreelab.fusion.filter) against truth.
+
+Truth is built in the board frame (x right, y up, z out of the wall, mm): the IMU's orientation
+(sensor to board) and position; the simulator's IMU samples it after turning it to ENU with
+:func:`vreelab.sim.imu.wall_to_enu`; the optical fixes are the marker (IMU + turned lever arm)
+with Gaussian noise at 30 Hz.
+"""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from vreelab.fusion.filter import SKIP_REASONS, FusionFilter, FusionParameters
+from vreelab.metrics import orientation_errors
+from vreelab.rotations import quat_conjugate, quat_from_rotvec, quat_multiply, quat_rotate
+from vreelab.sim.imu import simulate_imu, wall_to_enu
+from vreelab.sim.params import ImuModel
+
+W2E = wall_to_enu()
+LEVER = np.array([20.0, -10.0, 15.0])  # mm, marker in the sensor frame (assumed, a few cm)
+NOISE_MM = 1.0  # optical noise per axis, mm
+CAMERA_HZ = 30.0
+MODEL = replace(ImuModel(), rate_hz=200.0)  # the firmware's fused-output rate
+
+
+def static_motion(t):
+    t = np.asarray(t, float)
+    q = np.tile(quat_from_rotvec([0.3, -0.2, 1.0]), (len(t), 1))
+    return q, np.tile([400.0, 1300.0, 500.0], (len(t), 1))
+
+
+def constant_velocity(t):
+    t = np.asarray(t, float)
+    q = quat_from_rotvec(np.outer(t, [0.0, 0.3, 0.0]) + [0.2, 0.0, 0.1])
+    return q, np.array([-1000.0, 900.0, 400.0]) + np.outer(t, [800.0, 0.0, -300.0])
+
+
+def hand_motion(t):
+    """Smooth hand-like motion: sinusoids of 100-150 mm at about 1 Hz (peak speed about 1 m/s),
+    turning by up to 30 degrees."""
+    t = np.asarray(t, float)
+    p = np.array([500.0, 1200.0, 400.0]) + np.array([150.0, 100.0, 60.0]) \
+        * np.sin(np.outer(t, [6.0, 8.0, 5.0]) + [0.0, 1.0, 2.0])
+    rv = np.stack([0.4 * np.sin(2.0 * t), 0.3 * np.sin(2.7 * t + 1.0), 0.5 * np.sin(1.7 * t)], axis=1)
+    return quat_from_rotvec(rv), p
+
+
+def simulate(motion, seconds, seed=1, gap=None, latency_s=0.0):
+    """IMU recording, fix times, noisy fixes and their arrival times, marker truth per IMU sample."""
+
+    def enu(t):
+        q, p = motion(t)
+        return quat_multiply(W2E, q), quat_rotate(W2E, p / 1000.0)
+
+    rec = simulate_imu(enu, seconds, MODEL, seed=seed)
+    rng = np.random.default_rng(seed + 100)
+    tf = np.arange(0.0, seconds, 1.0 / CAMERA_HZ) + 0.004  # not on the IMU's sample times
+    q, p = motion(tf)
+    z = p + quat_rotate(q, LEVER) + rng.normal(0.0, NOISE_MM, (len(tf), 3))
+    if gap is not None:
+        keep = ~((tf > gap[0]) & (tf < gap[1]))
+        tf, z = tf[keep], z[keep]
+    qt, pt = motion(rec.t)
+    return rec, tf, z, tf + latency_s, pt + quat_rotate(qt, LEVER), qt
+
+
+def run(motion, seconds, seed=1, gap=None, latency_s=0.0, given_orientation=True, params=None):
+    rec, tf, z, arrival, truth, qt = simulate(motion, seconds, seed, gap, latency_s)
+    q0 = motion(np.array([tf[0]]))[0][0] if given_orientation else None
+    f = FusionFilter(params, enu_to_world=quat_conjugate(W2E), lever_arm_mm=LEVER, initial_orientation=q0)
+    out = f.run_batch(rec.t, rec.gyr, rec.acc, tf, z, np.full(len(tf), NOISE_MM), arrival)
+    return rec.t, out, truth, qt, f
+
+
+def test_a_static_tracker_stays_put_from_a_tilt_start():
+    t, out, truth, qt, f = run(static_motion, 10.0, given_orientation=False)
+    err = out["position"] - truth
+    late = t > 1.0
+    drift = np.linalg.norm(err[late].mean(axis=0))
+    assert drift < 0.5, drift
+    assert np.abs(err[late]).max() < 3.0 * NOISE_MM
+    # Tilt from the accelerometer: gravity's direction in the sensor frame as the truth's, within
+    # what the accelerometer's offset allows (at rest tilt and offset are one: +-0.02 g per axis,
+    # ImuModel, is up to 1.6 degrees over two axes).
+    up = quat_rotate(quat_conjugate(out["quaternion"][late]), [0.0, 1.0, 0.0])
+    up_truth = quat_rotate(quat_conjugate(qt[0]), [0.0, 1.0, 0.0])
+    tilt = np.degrees(np.arccos(np.clip(up @ up_truth, -1, 1)))
+    assert tilt.max() < 1.7, tilt.max()
+    # At rest tilt and accelerometer offset are one: what the accelerometer checks is their sum, the
+    # specific force the filter expects (R^T (-g) + b_a), which matches the mean reading.
+    state = f.state()
+    expected = quat_rotate(quat_conjugate(state["q"]), -f.gravity) + state["b_a"]
+    rec = simulate(static_motion, 10.0)[0]
+    np.testing.assert_allclose(expected / 1000.0, rec.acc[-400:].mean(axis=0), atol=0.01)  # m/s^2
+    assert f.skipped == dict.fromkeys(SKIP_REASONS, 0)
+    assert set(out["flag"][late]) == {"M"}
+
+
+def test_a_constant_velocity_path_is_followed_without_lag():
+    t, out, truth, _, _ = run(constant_velocity, 6.0)
+    velocity = np.array([800.0, 0.0, -300.0])
+    along = (out["position"] - truth) @ (velocity / np.linalg.norm(velocity))
+    settled = t > 1.0
+    mean_along = along[settled].mean()
+    lag_ms = -mean_along / np.linalg.norm(velocity) * 1000.0
+    assert abs(mean_along) < 0.2 * NOISE_MM, mean_along
+    assert abs(lag_ms) < 0.5, lag_ms
+    rms = np.sqrt(np.mean(np.sum((out["position"] - truth)[settled] ** 2, axis=1)))
+    assert rms < math.sqrt(3) * NOISE_MM  # better than one fix
+
+
+def test_a_late_fix_gives_the_same_state_as_an_on_time_one():
+    on_time = run(hand_motion, 3.0)
+    late = run(hand_motion, 3.0, latency_s=0.050)
+    for name in ("p", "v", "q", "b_a", "b_g", "P"):
+        np.testing.assert_allclose(late[4].state()[name], on_time[4].state()[name], atol=1e-6, rtol=0)
+    # Outputs older than the latency agree too: the history was rewritten at the fixes' times.
+    past = on_time[0][-1] - 0.3
+    np.testing.assert_allclose(late[4].pose(past).position, on_time[4].pose(past).position, atol=1e-6, rtol=0)
+    # While a fix is on its way, the late stream is the prediction: not the same numbers.
+    both = np.isfinite(late[1]["position"][:, 0]) & np.isfinite(on_time[1]["position"][:, 0])
+    assert np.abs(late[1]["position"][both] - on_time[1]["position"][both]).max() > 1e-3
+
+
+def test_a_fix_older_than_the_history_is_dropped_and_counted():
+    rec, tf, z, _, _, _ = simulate(hand_motion, 2.0)
+    f = FusionFilter(FusionParameters(history_s=0.2), enu_to_world=quat_conjugate(W2E), lever_arm_mm=LEVER,
+                     initial_orientation=hand_motion(np.array([tf[0]]))[0][0])
+    f.run_batch(rec.t, rec.gyr, rec.acc, tf, z, np.full(len(tf), NOISE_MM))
+    before = f.state()
+    f.correct(rec.t[-1] - 0.5, z[0], NOISE_MM)
+    assert f.skipped["fix_too_old"] == 1
+    np.testing.assert_array_equal(f.state()["p"], before["p"])
+
+
+def test_nan_and_out_of_order_imu_samples_are_skipped_and_counted():
+    rec, tf, z, _, truth, _ = simulate(hand_motion, 4.0)
+    gyr, acc = rec.gyr.copy(), rec.acc.copy()
+    bad = np.arange(50, len(gyr), 37)
+    gyr[bad[::2], 1] = np.nan
+    acc[bad[1::2], 0] = np.inf
+    f = FusionFilter(enu_to_world=quat_conjugate(W2E), lever_arm_mm=LEVER,
+                     initial_orientation=hand_motion(np.array([tf[0]]))[0][0])
+    out = f.run_batch(rec.t, gyr, acc, tf, z, np.full(len(tf), NOISE_MM))
+    assert f.skipped["imu_invalid"] == len(bad)
+    f.predict(rec.t[-5], rec.gyr[-5], rec.acc[-5])
+    f.predict("soon", [0, 0, 0], [0, 0, 9.8])
+    f.predict(rec.t[-1] + 0.005, [0, 0], [0, 0, 9.8])
+    assert f.skipped["imu_out_of_order"] == 1 and f.skipped["imu_invalid"] == len(bad) + 2
+    good = np.setdiff1d(np.arange(len(gyr)), bad)
+    good = good[rec.t[good] > 1.0]
+    assert np.all(np.isfinite(out["position"][good]))
+    err = np.linalg.norm(out["position"][good] - truth[good], axis=1)
+    assert err.max() < 4.0 * NOISE_MM, err.max()
+
+
+def test_an_optical_gap_grows_the_reported_std_and_snaps_back_without_a_jump():
+    gap = (3.0, 3.5)
+    t, out, truth, _, f = run(hand_motion, 5.0, gap=gap)
+    std = np.linalg.norm(out["position_std"], axis=1)
+    err = out["position"] - truth
+    inside = (t > gap[0] + 1.0 / CAMERA_HZ) & (t < gap[1])
+    assert np.all(np.diff(std[inside]) > 0)  # grows at every IMU sample of the gap
+    assert np.all(np.abs(err[inside]) < 4.0 * out["position_std"][inside])  # consistent
+    assert set(out["flag"][inside[:] & (t > gap[0] + 2.0 / CAMERA_HZ)]) == {"P"}
+    after = (t > gap[1] + 0.3) & (t < gap[1] + 1.0)
+    assert np.all(out["position_std"][after] < NOISE_MM)
+    # No jump: around the return, output steps differ from the truth's steps by less than about the
+    # noise (twice its std per axis).
+    around = (t > gap[1] - 0.05) & (t < gap[1] + 0.3)
+    step_error = np.diff(err[around], axis=0)
+    assert np.abs(step_error).max() < 2.0 * NOISE_MM, np.abs(step_error).max()
+
+
+@pytest.mark.parametrize("gap_s", [0.2, 0.5, 1.0])
+def test_gap_accuracy_on_a_hand_like_motion(gap_s):
+    start = 5.0
+    t, out, truth, _, _ = run(hand_motion, start + gap_s + 0.2, seed=3, gap=(start, start + gap_s))
+    end = np.searchsorted(t, start + gap_s) - 1
+    error = float(np.linalg.norm(out["position"][end] - truth[end]))
+    print(f"gap {gap_s} s: error at its end {error:.2f} mm, reported std "
+          f"{np.linalg.norm(out['position_std'][end]):.2f} mm")
+    assert error < 20.0  # the issue's goal for 0.5 s gaps (and held at 0.2 and 1 s here)
+    assert error < 4.0 * np.linalg.norm(out["position_std"][end]) + NOISE_MM
+
+
+@pytest.mark.parametrize("field, value", [("gyr_noise_density", -1.0), ("history_s", 0.0),
+                                          ("acc_bias_walk", math.nan), ("gate_false_rejection", 1.0),
+                                          ("gate_max_rejections", 0), ("camera_period_s", "fast")])
+def test_bad_parameters_are_refused_by_name(field, value):
+    with pytest.raises(ValueError, match=field):
+        FusionParameters(**{field: value})
+
+
+@pytest.mark.parametrize("keyword, value", [("lever_arm_mm", [1.0, 2.0]), ("enu_to_world", [1.0, 1.0, 0, 0]),
+                                            ("clock_offset_s", math.inf), ("initial_orientation", [0, 0, 0, 0])])
+def test_bad_arguments_are_refused_by_name(keyword, value):
+    with pytest.raises(ValueError, match=keyword):
+        FusionFilter(**{keyword: value})
