@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 from vreelab.fusion.filter import SKIP_REASONS, FusionFilter, FusionParameters
-from vreelab.metrics import orientation_errors
 from vreelab.rotations import quat_conjugate, quat_from_rotvec, quat_multiply, quat_rotate
 from vreelab.sim.imu import simulate_imu, wall_to_enu
 from vreelab.sim.params import ImuModel
@@ -33,7 +32,7 @@ def static_motion(t):
 
 def constant_velocity(t):
     t = np.asarray(t, float)
-    q = quat_from_rotvec(np.outer(t, [0.0, 0.3, 0.0]) + [0.2, 0.0, 0.1])
+    q = quat_from_rotvec(np.outer(t, [0.0, 0.3, 0.0]) + np.array([0.2, 0.0, 0.1]))
     return q, np.array([-1000.0, 900.0, 400.0]) + np.outer(t, [800.0, 0.0, -300.0])
 
 
@@ -42,7 +41,7 @@ def hand_motion(t):
     turning by up to 30 degrees."""
     t = np.asarray(t, float)
     p = np.array([500.0, 1200.0, 400.0]) + np.array([150.0, 100.0, 60.0]) \
-        * np.sin(np.outer(t, [6.0, 8.0, 5.0]) + [0.0, 1.0, 2.0])
+        * np.sin(np.outer(t, [6.0, 8.0, 5.0]) + np.array([0.0, 1.0, 2.0]))
     rv = np.stack([0.4 * np.sin(2.0 * t), 0.3 * np.sin(2.7 * t + 1.0), 0.5 * np.sin(1.7 * t)], axis=1)
     return quat_from_rotvec(rv), p
 
@@ -158,7 +157,7 @@ def test_nan_and_out_of_order_imu_samples_are_skipped_and_counted():
 
 def test_an_optical_gap_grows_the_reported_std_and_snaps_back_without_a_jump():
     gap = (3.0, 3.5)
-    t, out, truth, _, f = run(hand_motion, 5.0, gap=gap)
+    t, out, truth, _, _ = run(hand_motion, 5.0, gap=gap)
     std = np.linalg.norm(out["position_std"], axis=1)
     err = out["position"] - truth
     inside = (t > gap[0] + 1.0 / CAMERA_HZ) & (t < gap[1])
@@ -195,7 +194,8 @@ def test_bad_parameters_are_refused_by_name(field, value):
 
 
 @pytest.mark.parametrize("keyword, value", [("lever_arm_mm", [1.0, 2.0]), ("enu_to_world", [1.0, 1.0, 0, 0]),
-                                            ("clock_offset_s", math.inf), ("initial_orientation", [0, 0, 0, 0])])
+                                            ("clock_offset_s", math.inf),
+                                            ("initial_orientation", [0, 0, 0, 0])])
 def test_bad_arguments_are_refused_by_name(keyword, value):
     with pytest.raises(ValueError, match=keyword):
         FusionFilter(**{keyword: value})

@@ -483,7 +483,7 @@ class FusionFilter:
 
     def _update(self, x, fix):
         """Correct x (at the fix's time) with the fix; returns whether it was accepted."""
-        t, z, s, _ = fix
+        _, z, s, _ = fix
         R = quat_to_matrix(x.q)
         H = self._H(R)
         y = z - (x.p + R @ self.lever_arm)
