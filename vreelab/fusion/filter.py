@@ -48,7 +48,6 @@ from ..rotations import (
     quat_multiply,
     quat_normalize,
     quat_rotate,
-    quat_to_matrix,
 )
 
 GRAVITY_MM_S2 = 9806.65  # standard gravity, mm/s^2
@@ -143,6 +142,36 @@ def _skew(v):
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
+def _rodrigues(phi):
+    """Rotation matrix (3, 3) of the rotation vector phi (3,), rad."""
+    angle = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
+    K = _skew(phi)
+    if angle < 1e-8:
+        return np.eye(3) + K + 0.5 * K @ K
+    return np.eye(3) + (math.sin(angle) / angle) * K + ((1.0 - math.cos(angle)) / (angle * angle)) * K @ K
+
+
+def _quat_matrix(q):
+    """Rotation matrix (3, 3) of one unit quaternion (4,) (as vreelab.rotations.quat_to_matrix)."""
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def _quat_step(q, phi):
+    """q * exp(phi) for one quaternion (4,) and rotation vector phi (3,), rad; unit, w >= 0."""
+    angle = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
+    c = math.cos(0.5 * angle)
+    k = math.sin(0.5 * angle) / angle if angle > 1e-12 else 0.5
+    bw, bx, by, bz = c, k * phi[0], k * phi[1], k * phi[2]
+    aw, ax, ay, az = q
+    r = np.array([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                  aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])
+    r /= math.sqrt(r @ r)
+    return -r if r[0] < 0 else r
+
+
 def _vector(value, size):
     """A finite float vector of ``size`` or None."""
     try:
@@ -218,11 +247,16 @@ class FusionFilter:
             self.initial_orientation = quat_normalize(q0)
         p = self.params
         self._gate = chi2.ppf(1.0 - p.gate_false_rejection, 3) if p.gate_false_rejection > 0 else math.inf
-        # Noise densities in the state's units (mm, rad).
+        # Noise densities as variances per second in the state's units (mm, rad).
         self._q_acc = (p.acc_noise_density * 1000.0) ** 2
         self._q_gyr = p.gyr_noise_density ** 2
         self._q_ba = (p.acc_bias_walk * 1000.0) ** 2
         self._q_bg = p.gyr_bias_walk ** 2
+        self._Q_rate = np.concatenate([np.zeros(3), np.full(3, self._q_acc), np.full(3, self._q_gyr),
+                                       np.full(3, self._q_ba), np.full(3, self._q_bg)])
+        self._diag = np.arange(15)
+        self._I3 = np.eye(3)
+        self._F = np.eye(15)  # the transition's constant blocks; the others are set per step
         self.reset()
 
     def reset(self) -> None:
@@ -351,7 +385,7 @@ class FusionFilter:
                 if u is not None:
                     x = x.copy()
                     self._propagate(x, t, self._reading(u, nxt, x.t), self._reading(u, nxt, t))
-        R = quat_to_matrix(x.q)
+        R = _quat_matrix(x.q)
         H = self._H(R)
         cov = H @ x.P @ H.T
         flag = FLAG_MEASURED if x.t - self._last_accepted_before(x.t) < self.params.camera_period_s \
@@ -455,36 +489,33 @@ class FusionFilter:
             return
         w = 0.5 * (u0[0] + u1[0]) - x.b_g
         f0, f1 = u0[1] - x.b_a, u1[1] - x.b_a
-        R0 = quat_to_matrix(x.q)
-        q1 = quat_normalize(quat_multiply(x.q, quat_from_rotvec(w * dt)))
-        R1 = quat_to_matrix(q1)
+        R0 = _quat_matrix(x.q)
+        dR = _rodrigues(w * dt)
+        R1 = R0 @ dR
         a = 0.5 * (R0 @ f0 + R1 @ f1) + self.gravity
         x.p = x.p + x.v * dt + 0.5 * a * dt * dt
         x.v = x.v + a * dt
-        x.q = q1
-        # Error-state transition (Solà 2017, eq. 269, with the midpoint's rotation).
-        Rm = quat_to_matrix(quat_normalize(quat_multiply(x.q, quat_from_rotvec(-0.5 * w * dt))))
-        fm = 0.5 * (f0 + f1)
-        F = np.eye(15)
-        F[0:3, 3:6] = np.eye(3) * dt
-        F[3:6, 6:9] = -Rm @ _skew(fm) * dt
+        x.q = _quat_step(x.q, w * dt)
+        # Error-state transition (Sola 2017, eq. 269), with the interval's midpoint rotation.
+        Rm = R0 @ _rodrigues(0.5 * w * dt)
+        F = self._F
+        dv_dtheta = -Rm @ _skew(0.5 * (f0 + f1)) * dt
+        F[0:3, 3:6] = self._I3 * dt
+        F[3:6, 6:9] = dv_dtheta
         F[3:6, 9:12] = -Rm * dt
-        F[0:3, 6:9] = 0.5 * F[3:6, 6:9] * dt
-        F[0:3, 9:12] = 0.5 * F[3:6, 9:12] * dt
-        F[6:9, 6:9] = quat_to_matrix(quat_from_rotvec(w * dt)).T
-        F[6:9, 12:15] = -np.eye(3) * dt
-        Q = np.zeros(15)
-        Q[3:6] = self._q_acc * dt
-        Q[6:9] = self._q_gyr * dt
-        Q[9:12] = self._q_ba * dt
-        Q[12:15] = self._q_bg * dt
-        x.P = F @ x.P @ F.T + np.diag(Q)
+        F[0:3, 6:9] = 0.5 * dt * dv_dtheta
+        F[0:3, 9:12] = -0.5 * dt * dt * Rm
+        F[6:9, 6:9] = dR.T
+        F[6:9, 12:15] = -self._I3 * dt
+        P = F @ x.P @ F.T
+        P[self._diag, self._diag] += self._Q_rate * dt
+        x.P = P
         x.t = t
 
     def _update(self, x, fix):
         """Correct x (at the fix's time) with the fix; returns whether it was accepted."""
         _, z, s, _ = fix
-        R = quat_to_matrix(x.q)
+        R = _quat_matrix(x.q)
         H = self._H(R)
         y = z - (x.p + R @ self.lever_arm)
         S = H @ x.P @ H.T + np.diag(s * s)
@@ -501,7 +532,7 @@ class FusionFilter:
         P = IKH @ x.P @ IKH.T + K @ np.diag(s * s) @ K.T  # Joseph form
         x.p = x.p + dx[0:3]
         x.v = x.v + dx[3:6]
-        x.q = quat_normalize(quat_multiply(x.q, quat_from_rotvec(dx[6:9])))
+        x.q = _quat_step(x.q, dx[6:9])
         x.b_a = x.b_a + dx[9:12]
         x.b_g = x.b_g + dx[12:15]
         G = np.eye(15)
@@ -595,7 +626,7 @@ class FusionFilter:
     def _start(self, fix, q):
         p = self.params
         t, z, s, _ = fix
-        R = quat_to_matrix(q)
+        R = _quat_matrix(q)
         P = np.zeros((15, 15))
         P[0:3, 0:3] = np.diag(s * s)
         P[3:6, 3:6] = np.eye(3) * p.velocity_std_mm_s ** 2
