@@ -199,3 +199,68 @@ def test_bad_parameters_are_refused_by_name(field, value):
 def test_bad_arguments_are_refused_by_name(keyword, value):
     with pytest.raises(ValueError, match=keyword):
         FusionFilter(**{keyword: value})
+
+
+def started_filter(seconds=3.0, params=None, **kwargs):
+    rec, tf, z, _, truth, _ = simulate(hand_motion, seconds)
+    f = FusionFilter(params, enu_to_world=quat_conjugate(W2E), lever_arm_mm=LEVER,
+                     initial_orientation=hand_motion(np.array([tf[0]]))[0][0], **kwargs)
+    f.run_batch(rec.t, rec.gyr, rec.acc, tf, z, np.full(len(tf), NOISE_MM))
+    return f, rec, tf, z, truth
+
+
+def test_an_outlier_fix_is_rejected_by_the_gate_and_a_lost_marker_restarts():
+    f, rec, _, _, truth = started_filter()
+    before = f.state()
+    t = rec.t[-1] - 0.01
+    f.correct(t, f.pose(t).position + np.array([60.0, 0.0, 0.0]), NOISE_MM)  # a reflection 60 mm off
+    assert f.skipped["fix_rejected"] == 1
+    np.testing.assert_allclose(f.state()["p"], before["p"], atol=1e-9)
+    # The marker jumps for good (a wrong allocation, say): after gate_max_rejections the filter follows.
+    offset = np.array([0.0, 80.0, 0.0])
+    dt = 1.0 / MODEL.rate_hz
+    for k in range(1, 80):
+        t = rec.t[-1] + k * dt
+        f.predict(t, rec.gyr[-1] * 0, quat_rotate(quat_conjugate(f.pose().quaternion), -f.gravity) / 1000.0)
+        if k % 6 == 0:
+            f.correct(t, truth[-1] + offset, NOISE_MM)
+    assert f.skipped["restarts"] == 1
+    np.testing.assert_allclose(f.pose().position, truth[-1] + offset, atol=5.0)
+
+
+def test_a_saved_state_continues_exactly():
+    f, rec, _, _, _ = started_filter()
+    g = FusionFilter(enu_to_world=quat_conjugate(W2E), lever_arm_mm=LEVER).from_state(f.state())
+    t = rec.t[-1] + 0.005
+    for h in (f, g):
+        h.predict(t, rec.gyr[-1], rec.acc[-1])
+    np.testing.assert_allclose(g.pose().position, f.pose().position, atol=1e-9)
+    assert g.skipped == f.skipped
+    with pytest.raises(ValueError, match="P"):
+        g.from_state({**f.state(), "P": [[0.0]]})
+
+
+def test_the_clock_offset_moves_imu_time_onto_the_cameras_clock():
+    rec, tf, z, _, _, _ = simulate(hand_motion, 3.0)
+    q0 = hand_motion(np.array([tf[0]]))[0][0]
+    outs = []
+    for offset in (0.0, 0.250):
+        f = FusionFilter(enu_to_world=quat_conjugate(W2E), lever_arm_mm=LEVER, initial_orientation=q0,
+                         clock_offset_s=offset)
+        outs.append(f.run_batch(rec.t - offset, rec.gyr, rec.acc, tf, z, np.full(len(tf), NOISE_MM)))
+    np.testing.assert_allclose(outs[1]["t"], rec.t, atol=1e-12)
+    np.testing.assert_allclose(outs[1]["position"][20:], outs[0]["position"][20:], atol=1e-6)
+
+
+def test_the_pose_between_samples_is_extrapolated_from_the_imu():
+    f, rec, _, _, _ = started_filter()
+    ahead = 0.004
+    t = rec.t[-1] + ahead
+    q, p = hand_motion(np.array([t]))
+    truth = p[0] + quat_rotate(q[0], LEVER)
+    newest = f.pose()
+    pose = f.pose(t)
+    assert pose.t == pytest.approx(t) and newest.t == pytest.approx(rec.t[-1])
+    assert np.linalg.norm(pose.position - truth) < np.linalg.norm(newest.position - truth)
+    assert np.linalg.norm(pose.position - truth) < 2.0 * NOISE_MM
+    assert f.pose(rec.t[-1] - 5.0) is None  # before the history

@@ -658,8 +658,9 @@ class FusionFilter:
         drop = 0
         while drop + 1 < len(self._states) and self._states[drop + 1][1].t <= horizon:
             drop += 1
-        if drop:
-            self._states = self._states[drop:]
+        if drop < 32:
+            return  # trimmed in chunks: the re-indexing below is linear in the history
+        self._states = self._states[drop:]
         oldest = self._states[0][1].t
         keep_from = max(self._states[0][0] - 1, 0)
         if keep_from > 0:
