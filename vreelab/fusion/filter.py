@@ -186,14 +186,15 @@ def _vector(value, size):
 class _Nominal:
     """The nominal state and its covariance at time t (a small mutable record, copied by value)."""
 
-    __slots__ = ("P", "b_a", "b_g", "p", "q", "t", "v")
+    __slots__ = ("P", "b_a", "b_g", "p", "q", "rejected_row", "t", "v")
 
-    def __init__(self, t, p, v, q, b_a, b_g, P):
+    def __init__(self, t, p, v, q, b_a, b_g, P, rejected_row=0):
         self.t, self.p, self.v, self.q, self.b_a, self.b_g, self.P = t, p, v, q, b_a, b_g, P
+        self.rejected_row = rejected_row  # fixes rejected by the gate in a row (rolled back with the state)
 
     def copy(self):
         return _Nominal(self.t, self.p.copy(), self.v.copy(), self.q.copy(), self.b_a.copy(),
-                        self.b_g.copy(), self.P.copy())
+                        self.b_g.copy(), self.P.copy(), self.rejected_row)
 
 
 class FusionFilter:
@@ -266,7 +267,6 @@ class FusionFilter:
         self._states = []  # (index into _imu or -1 for the start, _Nominal after that sample)
         self._pending = []  # fixes newer than the newest IMU sample
         self._state = None
-        self._rejected_row = 0
         self._last_accepted = -math.inf
         self.skipped = dict.fromkeys(SKIP_REASONS, 0)
 
@@ -520,11 +520,11 @@ class FusionFilter:
         y = z - (x.p + R @ self.lever_arm)
         S = H @ x.P @ H.T + np.diag(s * s)
         S_inv = np.linalg.inv(S)
-        if self._rejected_row >= self.params.gate_max_rejections:
+        if x.rejected_row >= self.params.gate_max_rejections:
             self._restart_position(x, z, s, R)
             return True
         if float(y @ S_inv @ y) > self._gate:
-            self._rejected_row += 1
+            x.rejected_row += 1
             return False
         K = x.P @ H.T @ S_inv
         dx = K @ y
@@ -539,7 +539,7 @@ class FusionFilter:
         G[6:9, 6:9] = np.eye(3) - _skew(0.5 * dx[6:9])  # error reset (Solà 2017, eq. 287)
         x.P = G @ P @ G.T
         x.P = 0.5 * (x.P + x.P.T)
-        self._rejected_row = 0
+        x.rejected_row = 0
         return True
 
     def _restart_position(self, x, z, s, R):
@@ -550,7 +550,7 @@ class FusionFilter:
         x.P[:, 0:6] = 0.0
         x.P[0:3, 0:3] = np.diag(s * s)
         x.P[3:6, 3:6] = np.eye(3) * p.velocity_std_mm_s ** 2
-        self._rejected_row = 0
+        x.rejected_row = 0
         self.skipped["restarts"] += 1
 
     def _apply(self, x, fix):
