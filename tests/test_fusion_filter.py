@@ -264,3 +264,15 @@ def test_the_pose_between_samples_is_extrapolated_from_the_imu():
     assert np.linalg.norm(pose.position - truth) < np.linalg.norm(newest.position - truth)
     assert np.linalg.norm(pose.position - truth) < 2.0 * NOISE_MM
     assert f.pose(rec.t[-1] - 5.0) is None  # before the history
+
+
+def test_fixes_during_an_imu_outage_are_applied_and_the_filter_recovers():
+    rec, tf, z, _, truth, q = simulate(hand_motion, 4.0)
+    keep = (rec.t < 2.0) | (rec.t > 2.3)  # the IMU's samples stop for 0.3 s
+    f = FusionFilter(enu_to_world=quat_conjugate(W2E), lever_arm_mm=LEVER, initial_orientation=q[0])
+    out = f.run_batch(rec.t[keep], rec.gyr[keep], rec.acc[keep], tf, z, np.full(len(tf), NOISE_MM))
+    assert f.skipped["imu_gap"] == 1
+    t = rec.t[keep]
+    err = np.linalg.norm(out["position"] - truth[keep], axis=1)
+    assert np.all(np.isfinite(out["position"][t > 0.1]))
+    assert err[t > 2.8].max() < 3.0 * NOISE_MM, err[t > 2.8].max()

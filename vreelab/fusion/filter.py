@@ -101,6 +101,11 @@ class FusionParameters:
     gate_max_rejections: int = 10
     camera_period_s: float = 1.0 / 30.0  # 30 fps cameras (thesis 5.1.1): flag 'M' within one frame
     max_dt_s: float = 0.1  # a longer step between IMU samples is a gap (counted, still integrated)
+    # Over an IMU gap (and for fixes applied with the last reading held) the motion is not measured:
+    # the covariance grows as for an unknown acceleration and rotation rate of about these stds (a
+    # climber's hand: about 1 g and 1 turn/s, assumed).
+    blind_acc_m_s2: float = 10.0
+    blind_rate_rad_s: float = 6.0
 
     def __post_init__(self):
         for name, value in self.__dict__.items():
@@ -482,8 +487,9 @@ class FusionFilter:
         s = min(max((t - a[0]) / (b[0] - a[0]), 0.0), 1.0)
         return a[1] + s * (b[1] - a[1]), a[2] + s * (b[2] - a[2])
 
-    def _propagate(self, x, t, u0, u1):
-        """Propagate the state x (in place) to time t with readings u0 at x.t and u1 at t."""
+    def _propagate(self, x, t, u0, u1, blind=False):
+        """Propagate the state x (in place) to time t with readings u0 at x.t and u1 at t (blind: not
+        measured, the readings are a guess)."""
         dt = t - x.t
         if dt <= 0:
             return
@@ -509,6 +515,11 @@ class FusionFilter:
         F[6:9, 12:15] = -self._I3 * dt
         P = F @ x.P @ F.T
         P[self._diag, self._diag] += self._Q_rate * dt
+        if blind:
+            acc, rate = self.params.blind_acc_m_s2 * 1000.0, self.params.blind_rate_rad_s
+            P[self._diag[0:3], self._diag[0:3]] += (0.5 * acc * dt * dt) ** 2
+            P[self._diag[3:6], self._diag[3:6]] += (acc * dt) ** 2
+            P[self._diag[6:9], self._diag[6:9]] += (rate * dt) ** 2
         x.P = P
         x.t = t
 
@@ -567,18 +578,20 @@ class FusionFilter:
         sample = self._imu[i]
         prev = self._imu[i - 1] if i > 0 else None
         a = prev if prev is not None and prev[0] <= x.t else sample
+        blind = sample[0] - a[0] > self.params.max_dt_s
         # Fixes waiting for this sample join the time-ordered list.
         while self._pending and self._pending[0][0] <= sample[0]:
             bisect.insort(self._fixes, self._pending.pop(0), key=lambda f: f[0])
-        lo = bisect.bisect_right([f[0] for f in self._fixes], x.t)
-        for fix in self._fixes[lo:]:
+        for fix in self._fixes:
             if fix[0] > sample[0]:
                 break
-            self._propagate(x, fix[0], self._reading(a, sample, x.t), self._reading(a, sample, fix[0]))
+            if fix[0] <= x.t and fix[3] is not None:
+                continue  # applied before this state (a fix not yet applied is applied now)
+            self._propagate(x, fix[0], self._reading(a, sample, x.t), self._reading(a, sample, fix[0]), blind)
             self._apply(x, fix)
             if fix[3]:
                 self._last_accepted = max(self._last_accepted, fix[0])
-        self._propagate(x, sample[0], self._reading(a, sample, x.t), (sample[1], sample[2]))
+        self._propagate(x, sample[0], self._reading(a, sample, x.t), (sample[1], sample[2]), blind)
         if not (np.all(np.isfinite(x.p)) and np.all(np.isfinite(x.P))):
             # Never keep a corrupted state: go back to the last good one.
             self._state = self._states[-1][1].copy()
@@ -596,7 +609,7 @@ class FusionFilter:
         u = self._imu[-1] if self._imu else None
         for fix in self._pending:
             if u is not None:
-                self._propagate(self._state, fix[0], (u[1], u[2]), (u[1], u[2]))
+                self._propagate(self._state, fix[0], (u[1], u[2]), (u[1], u[2]), blind=True)
             else:
                 self._state.t = max(self._state.t, fix[0])
             self._apply(self._state, fix)
