@@ -1,7 +1,7 @@
 """The per-tracker error-state Kalman filter: IMU samples propagate, optical marker positions correct.
 
 Beyond the thesis, whose positions (optical, 60 Hz, interpolated) and orientations (IMU) travel as
-separate streams (Fig. 4.2, 5.2.3) and whose positions are lost in the dead zone (6.1.3): as
+separate streams (Fig. 4.2, 5.2.3) and whose positions are lost in the dead zone (6.4.1): as
 the HTC Vive it compares with (thesis 2.2.3, 6.3.1), the pose continues from the IMU between
 optical fixes, at the IMU's rate, with a reported, growing uncertainty.
 
@@ -29,7 +29,19 @@ IMU samples it is applied with the last reading held). A fix that arrives late (
 the newest IMU sample) rolls the filter back to the state kept at the IMU sample before it,
 is applied at its time, and the later IMU samples and fixes are applied again: the result is
 the same, to rounding, as if it had arrived on time. States and samples of the last
-``history_s`` are kept for this; a fix older than that is dropped and counted.
+``history_s`` (at least) are kept for this; a fix older than that is dropped and counted.
+Over an IMU gap longer than ``max_dt_s``, and for fixes applied with a held reading, the
+covariance grows as for an unmeasured motion (``blind_acc_m_s2``, ``blind_rate_rad_s``).
+
+Outliers. A fix whose innovation fails a chi-square gate (3 dof, ``gate_false_rejection``) is
+left out and counted; after ``gate_max_rejections`` in a row the next fix restarts the position
+and velocity (a filter that lost the marker would otherwise refuse it forever).
+
+Limits. At rest, tilt and accelerometer offset cannot be told apart (their sum is what the
+accelerometer measures), and the heading follows the gyroscope: one marker's position says
+nothing about it at rest, little in motion with a short lever arm. The fused orientation is
+therefore the IMU's own, corrected in motion; its heading is no better than the gyroscope's
+without a magnetometer or a second marker.
 """
 
 from __future__ import annotations
