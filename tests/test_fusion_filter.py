@@ -276,3 +276,25 @@ def test_fixes_during_an_imu_outage_are_applied_and_the_filter_recovers():
     err = np.linalg.norm(out["position"] - truth[keep], axis=1)
     assert np.all(np.isfinite(out["position"][t > 0.1]))
     assert err[t > 2.8].max() < 3.0 * NOISE_MM, err[t > 2.8].max()
+
+
+def test_the_start_waits_for_an_orientation_and_bad_fixes_are_counted():
+    f = FusionFilter()
+    for k in range(40):
+        f.correct(0.1 * k, [0.0, 1000.0, 0.0], 1.0)  # no IMU sample yet, no given orientation
+    assert not f.started and f.pose() is None
+    assert f.skipped["fix_before_start"] == 40 - 11  # only the last history_s (1 s) wait
+    f.correct(3.95, [0.0, np.nan, 0.0], 1.0)
+    f.correct(3.95, [0.0, 0.0, 0.0], -1.0)
+    f.correct(3.95, [0.0, 0.0, 0.0], "one")
+    assert f.skipped["fix_invalid"] == 3
+    tilt = quat_from_rotvec([0.2, 0.0, 0.0])  # sensor to world (the board frame: y up)
+    for k in range(10):
+        f.predict(3.92 + 0.005 * k, [0.0, 0.0, 0.0], quat_rotate(quat_conjugate(tilt), [0.0, 9.80665, 0.0]))
+    assert not f.started  # every waiting fix is older than the first IMU sample: none can start it
+    assert f.skipped["fix_before_start"] == 40
+    f.correct(3.96, [0.0, 1000.0, 0.0], 1.0)
+    assert f.started
+    up = quat_rotate(quat_conjugate(f.pose().quaternion), [0.0, 1.0, 0.0])
+    np.testing.assert_allclose(up, quat_rotate(quat_conjugate(tilt), [0.0, 1.0, 0.0]), atol=1e-6)
+    np.testing.assert_allclose(f.pose().position, [0.0, 1000.0, 0.0], atol=0.1)

@@ -336,18 +336,20 @@ class FusionFilter:
         invalid one, or one that fails the gate is counted and left out.
         """
         z = _vector(position_mm, 3)
-        s = _vector(np.broadcast_to(np.asarray(std_mm, float), 3) if np.ndim(std_mm) == 0 else std_mm, 3)
         try:
             t = float(t)
+            s = _vector(np.broadcast_to(np.asarray(std_mm, float), 3) if np.ndim(std_mm) == 0 else std_mm, 3)
         except (TypeError, ValueError):
-            t = math.nan
+            t, s = math.nan, None
         if z is None or s is None or np.any(s <= 0) or not math.isfinite(t):
             self.skipped["fix_invalid"] += 1
             return
         fix = [t, z, s, None]
         if self._state is None:
-            self._pending.append(fix)
-            self._pending.sort(key=lambda f: f[0])
+            bisect.insort(self._pending, fix, key=lambda f: f[0])
+            while self._pending[0][0] < self._pending[-1][0] - self.params.history_s:
+                self._pending.pop(0)  # waiting for an IMU sample too long: no start from it
+                self.skipped["fix_before_start"] += 1
             self._try_start_pending()
             return
         newest = self._imu[-1][0] if self._imu else self._state.t
