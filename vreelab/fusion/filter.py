@@ -54,6 +54,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from .._state import check_state
+from ..conventions import FLAGS, MEASURED, PREDICTED
 from ..rotations import (
     orientation_from_vectors,
     quat_from_rotvec,
@@ -72,7 +73,7 @@ ENU_TO_BOARD = quat_from_rotvec([-math.pi / 2, 0.0, 0.0])
 SKIP_REASONS = ("imu_invalid", "imu_out_of_order", "imu_gap", "fix_invalid", "fix_too_old",
                 "fix_before_start", "fix_rejected", "restarts")
 
-FLAG_MEASURED, FLAG_PREDICTED = "M", "P"  # as the position stream's flags (DESIGN "Wire protocol")
+FLAG_MEASURED, FLAG_PREDICTED = FLAGS[MEASURED], FLAGS[PREDICTED]  # the Pose: stream's flags
 
 _DEG = math.pi / 180.0
 
