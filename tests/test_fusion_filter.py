@@ -298,3 +298,16 @@ def test_the_start_waits_for_an_orientation_and_bad_fixes_are_counted():
     up = quat_rotate(quat_conjugate(f.pose().quaternion), [0.0, 1.0, 0.0])
     np.testing.assert_allclose(up, quat_rotate(quat_conjugate(tilt), [0.0, 1.0, 0.0]), atol=1e-6)
     np.testing.assert_allclose(f.pose().position, [0.0, 1000.0, 0.0], atol=0.1)
+
+
+def test_without_imu_samples_fixes_still_track_with_a_growing_std():
+    f = FusionFilter(initial_orientation=[1.0, 0.0, 0.0, 0.0])
+    speed = np.array([300.0, 0.0, 0.0])  # mm/s
+    for k in range(30):
+        f.correct(k / CAMERA_HZ, speed * k / CAMERA_HZ, NOISE_MM)
+    pose = f.pose()
+    np.testing.assert_allclose(pose.position, speed * 29 / CAMERA_HZ, atol=2.0 * NOISE_MM)
+    assert pose.t == pytest.approx(29 / CAMERA_HZ) and pose.flag == "M"
+    ahead = f.pose(pose.t + 0.5)  # a constant velocity, with an unmeasured motion's std
+    assert np.all(ahead.position_std > 10.0 * pose.position_std) and ahead.flag == "P"
+    np.testing.assert_allclose(ahead.position, speed * (29 / CAMERA_HZ + 0.5), atol=10.0)

@@ -379,7 +379,8 @@ class FusionFilter:
         ----------
         t : float, s, cameras' clock, optional. Later than the newest state: extrapolated with the
             last IMU reading held (the state is not changed); earlier: from the kept history
-            (before it: None).
+            (before it: None). Without any IMU sample: a constant velocity, with the covariance of an
+            unmeasured motion.
 
         Returns
         -------
@@ -400,10 +401,12 @@ class FusionFilter:
                 i = bisect.bisect_right([s[0] for s in self._imu], x.t) - 1
                 u = self._imu[i] if i >= 0 else None
                 nxt = self._imu[i + 1] if i + 1 < len(self._imu) else u
+                x = x.copy()
                 if u is None:
-                    u = nxt
-                if u is not None:
-                    x = x.copy()
+                    # No IMU sample: readings of a constant velocity, unmeasured.
+                    still = (x.b_g.copy(), _quat_matrix(x.q).T @ -self.gravity + x.b_a)
+                    self._propagate(x, t, still, still, blind=True)
+                else:
                     self._propagate(x, t, self._reading(u, nxt, x.t), self._reading(u, nxt, t))
         R = _quat_matrix(x.q)
         H = self._H(R)
@@ -619,14 +622,15 @@ class FusionFilter:
         if not self._pending:
             return
         newest = self._imu[-1][0] if self._imu else self._state.t
-        if self._pending[-1][0] - max(newest, self._state.t) <= self.params.max_dt_s:
-            return
-        u = self._imu[-1] if self._imu else None
+        if self._imu and self._pending[-1][0] - max(newest, self._state.t) <= self.params.max_dt_s:
+            return  # (no IMU sample at all: nothing to wait for)
+        x = self._state
+        if self._imu:
+            u = (self._imu[-1][1], self._imu[-1][2])
+        else:  # no IMU sample yet: readings of a constant velocity (no acceleration, no turn)
+            u = (x.b_g.copy(), _quat_matrix(x.q).T @ -self.gravity + x.b_a)
         for fix in self._pending:
-            if u is not None:
-                self._propagate(self._state, fix[0], (u[1], u[2]), (u[1], u[2]), blind=True)
-            else:
-                self._state.t = max(self._state.t, fix[0])
+            self._propagate(x, fix[0], u, u, blind=True)
             self._apply(self._state, fix)
             if fix[3]:
                 self._last_accepted = max(self._last_accepted, fix[0])
