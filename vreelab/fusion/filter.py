@@ -399,8 +399,9 @@ class FusionFilter:
                 x = self._states[k][1]
             if t > x.t:
                 i = bisect.bisect_right([s[0] for s in self._imu], x.t) - 1
-                u = self._imu[i] if i >= 0 else None
-                nxt = self._imu[i + 1] if i + 1 < len(self._imu) else u
+                nxt = self._imu[i + 1] if i + 1 < len(self._imu) else None
+                u = self._imu[i] if i >= 0 else nxt
+                nxt = u if nxt is None else nxt
                 x = x.copy()
                 if u is None:
                     # No IMU sample: readings of a constant velocity, unmeasured.
