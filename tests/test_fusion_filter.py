@@ -311,3 +311,12 @@ def test_without_imu_samples_fixes_still_track_with_a_growing_std():
     ahead = f.pose(pose.t + 0.5)  # a constant velocity, with an unmeasured motion's std
     assert np.all(ahead.position_std > 10.0 * pose.position_std) and ahead.flag == "P"
     np.testing.assert_allclose(ahead.position, speed * (29 / CAMERA_HZ + 0.5), atol=10.0)
+
+
+def test_the_default_noise_figures_are_the_imu_models_data_sheet_figures():
+    params, model = FusionParameters(), ImuModel()
+    assert params.gyr_noise_density == pytest.approx(model.gyr_noise_density)
+    assert params.acc_noise_density == pytest.approx(model.acc_noise_density)
+    assert params.gyr_bias_walk == pytest.approx(model.gyr_bias_walk)
+    assert params.gyr_bias_std == pytest.approx(model.gyr_bias_rad_s / math.sqrt(3.0))
+    assert params.acc_bias_std == pytest.approx(model.acc_bias_m_s2 / math.sqrt(3.0))
