@@ -51,7 +51,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
 
 from .._state import check_state
 from ..conventions import FLAGS, MEASURED, PREDICTED
@@ -265,6 +264,8 @@ class FusionFilter:
                                  f"got {initial_orientation!r}")
             self.initial_orientation = quat_normalize(q0)
         p = self.params
+        from scipy.stats import chi2  # here: scipy.stats is slow to import
+
         self._gate = chi2.ppf(1.0 - p.gate_false_rejection, 3) if p.gate_false_rejection > 0 else math.inf
         # Noise densities as variances per second in the state's units (mm, rad).
         self._q_acc = (p.acc_noise_density * 1000.0) ** 2
