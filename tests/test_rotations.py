@@ -11,6 +11,7 @@ from vreelab.rotations import (
     quat_rotate,
     quat_to_matrix,
     rotvec_from_quat,
+    skew,
 )
 from vreelab.sim.imu import earth_field
 
@@ -45,3 +46,11 @@ def test_orientation_from_one_sample_is_exact():
     # Without a magnetometer the heading puts the sensor's x axis east (projected).
     level = orientation_from_vectors([0.0, 0.0, 9.81])
     np.testing.assert_allclose(level, [1.0, 0.0, 0.0, 0.0], atol=1e-15)
+
+
+def test_skew_is_the_cross_product():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(5, 3)), rng.normal(size=(5, 3))
+    np.testing.assert_allclose(np.einsum("nij,nj->ni", skew(a), b), np.cross(a, b), atol=1e-12)
+    np.testing.assert_allclose(skew(a[0]) @ b[0], np.cross(a[0], b[0]), atol=1e-12)
+    assert skew(a[0]).shape == (3, 3)

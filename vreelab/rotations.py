@@ -14,6 +14,15 @@ import math
 import numpy as np
 
 
+def skew(v):
+    """The cross-product matrix of ``v`` (..., 3): ``skew(a) @ b == cross(a, b)``, shape (..., 3, 3)."""
+    v = np.asarray(v, float)
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    zero = np.zeros_like(x)
+    return np.stack([np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1),
+                     np.stack([-y, x, zero], -1)], -2)
+
+
 def quat_multiply(p, q):
     """Hamilton product p * q of quaternions (w, x, y, z), shapes (..., 4) broadcast."""
     p = np.asarray(p, float)

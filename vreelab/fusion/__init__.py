@@ -7,3 +7,18 @@ capture times.
   the tracker's clock offset from a short recording;
 * :mod:`~vreelab.fusion.filter`: the per-tracker error-state Kalman filter.
 """
+
+from .alignment import IMU_ALIGNMENT_VERSION, ImuAlignment, estimate_alignment, imu_alignment_from_json
+from .filter import ENU_TO_BOARD, SKIP_REASONS, FusedPose, FusionFilter, FusionParameters
+
+__all__ = [
+    "ENU_TO_BOARD",
+    "IMU_ALIGNMENT_VERSION",
+    "SKIP_REASONS",
+    "FusedPose",
+    "FusionFilter",
+    "FusionParameters",
+    "ImuAlignment",
+    "estimate_alignment",
+    "imu_alignment_from_json",
+]

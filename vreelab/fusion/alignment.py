@@ -44,7 +44,7 @@ from scipy.spatial.transform import Rotation
 
 from .._json import parse_json
 from ..inertial.complementary import GRAVITY
-from ..rotations import quat_normalize, quat_rotate, quat_to_matrix
+from ..rotations import quat_normalize, quat_rotate, quat_to_matrix, skew
 
 IMU_ALIGNMENT_VERSION = 1
 
@@ -197,12 +197,6 @@ def _check_times(t, name):
     if np.any(np.diff(t[good]) <= 0):
         raise ValueError(f"{name}: times must increase strictly")
     return good
-
-
-def _skew(v):
-    z = np.zeros(len(v))
-    x, y, w = v[:, 0], v[:, 1], v[:, 2]
-    return np.stack([np.stack([z, -w, y], -1), np.stack([w, z, -x], -1), np.stack([-y, x, z], -1)], -2)
 
 
 # ------------------------------------------------------------------ the estimate
@@ -367,8 +361,8 @@ def _imu_terms(t, gyr, acc, q, cutoff_hz):
     rot = quat_to_matrix(quats)
     a_enu = quat_rotate(quats, f) - np.array([0.0, 0.0, GRAVITY])
     alpha = np.gradient(omega, grid, axis=0)
-    w = _skew(omega)
-    lever = rot @ (_skew(alpha) + w @ w)
+    w = skew(omega)
+    lever = rot @ (skew(alpha) + w @ w)
     channels = np.column_stack([a_enu, lever.reshape(-1, 9), rot.reshape(-1, 9)])
     nyquist = 0.5 / dt
     if cutoff_hz >= 0.9 * nyquist:

@@ -60,6 +60,7 @@ from ..rotations import (
     quat_multiply,
     quat_normalize,
     quat_rotate,
+    skew,
 )
 
 GRAVITY_MM_S2 = 9806.65  # standard gravity, mm/s^2
@@ -155,14 +156,10 @@ class FusedPose:
     flag: str
 
 
-def _skew(v):
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
 def _rodrigues(phi):
     """Rotation matrix (3, 3) of the rotation vector phi (3,), rad."""
     angle = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
-    K = _skew(phi)
+    K = skew(phi)
     if angle < 1e-8:
         return np.eye(3) + K + 0.5 * K @ K
     return np.eye(3) + (math.sin(angle) / angle) * K + ((1.0 - math.cos(angle)) / (angle * angle)) * K @ K
@@ -487,7 +484,7 @@ class FusionFilter:
     def _H(self, R):
         H = np.zeros((3, 15))
         H[:, 0:3] = np.eye(3)
-        H[:, 6:9] = -R @ _skew(self.lever_arm)
+        H[:, 6:9] = -R @ skew(self.lever_arm)
         return H
 
     def _last_accepted_before(self, t):
@@ -525,7 +522,7 @@ class FusionFilter:
         # Error-state transition (Sola 2017, eq. 269), with the interval's midpoint rotation.
         Rm = R0 @ _rodrigues(0.5 * w * dt)
         F = self._F
-        dv_dtheta = -Rm @ _skew(0.5 * (f0 + f1)) * dt
+        dv_dtheta = -Rm @ skew(0.5 * (f0 + f1)) * dt
         F[0:3, 3:6] = self._I3 * dt
         F[3:6, 6:9] = dv_dtheta
         F[3:6, 9:12] = -Rm * dt
@@ -567,7 +564,7 @@ class FusionFilter:
         x.b_a = x.b_a + dx[9:12]
         x.b_g = x.b_g + dx[12:15]
         G = np.eye(15)
-        G[6:9, 6:9] = np.eye(3) - _skew(0.5 * dx[6:9])  # error reset (Solà 2017, eq. 287)
+        G[6:9, 6:9] = np.eye(3) - skew(0.5 * dx[6:9])  # error reset (Solà 2017, eq. 287)
         x.P = G @ P @ G.T
         x.P = 0.5 * (x.P + x.P.T)
         x.rejected_row = 0
@@ -668,7 +665,7 @@ class FusionFilter:
         P[9:12, 9:12] = np.eye(3) * (p.acc_bias_std * 1000.0) ** 2
         P[12:15, 12:15] = np.eye(3) * p.gyr_bias_std ** 2
         # Lever-arm uncertainty from the orientation's std enters the IMU position's covariance.
-        J = R @ _skew(self.lever_arm)
+        J = R @ skew(self.lever_arm)
         P[0:3, 0:3] += J @ P[6:9, 6:9] @ J.T
         P[0:3, 6:9] = J @ P[6:9, 6:9]
         P[6:9, 0:3] = P[0:3, 6:9].T

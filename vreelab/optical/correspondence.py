@@ -21,6 +21,7 @@ from itertools import combinations
 import numpy as np
 
 from ..camera import Camera, project_points, undistort_points
+from ..rotations import skew
 from ._geometry_kernels import stack_cameras, triangulate, undistort
 from .volume import default_volume
 
@@ -208,7 +209,7 @@ def _epipolar_distance(camera_a, camera_b, xy_a, xy_b):
     xa, xb = _homogeneous(xy_a), _homogeneous(xy_b)
     R = camera_b.R @ camera_a.R.T
     t = camera_b.t - R @ camera_a.t
-    E = _skew(t) @ R  # x_b^T E x_a = 0
+    E = skew(t) @ R  # x_b^T E x_a = 0
     lines_b = xa @ E.T  # (Na, 3) epipolar lines in b
     lines_a = xb @ E  # (Nb, 3) epipolar lines in a
     residual = xb @ E @ xa.T  # (Nb, Na)
@@ -360,5 +361,3 @@ def _homogeneous(xy):
     return np.column_stack([xy, np.ones(len(xy))])
 
 
-def _skew(v):
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
