@@ -12,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from vreelab.fusion.filter import SKIP_REASONS, FusionFilter, FusionParameters
+from vreelab.fusion.filter import SKIP_REASONS, FusionFilter, FusionParameters, _quat_matrix
 from vreelab.rotations import quat_conjugate, quat_from_rotvec, quat_multiply, quat_rotate
 from vreelab.sim.imu import simulate_imu, wall_to_enu
 from vreelab.sim.params import ImuModel
@@ -320,3 +320,66 @@ def test_the_default_noise_figures_are_the_imu_models_data_sheet_figures():
     assert params.gyr_bias_walk == pytest.approx(model.gyr_bias_walk)
     assert params.gyr_bias_std == pytest.approx(model.gyr_bias_rad_s / math.sqrt(3.0))
     assert params.acc_bias_std == pytest.approx(model.acc_bias_m_s2 / math.sqrt(3.0))
+
+
+def _heading_run(seconds, reference_error_deg=0.0, every=40, start_error_deg=20.0, seed=3, bad=()):
+    """A resting tracker started with a wrong heading; heading references (truth turned by
+    ``reference_error_deg`` about the vertical) every ``every`` samples."""
+    rec, tf, z, _, _, qt = simulate(static_motion, seconds, seed)
+    up_turn = quat_from_rotvec(np.array([0.0, 1.0, 0.0]) * math.radians(reference_error_deg))
+    start = quat_multiply(quat_from_rotvec(np.array([0.0, 1.0, 0.0]) * math.radians(start_error_deg)), qt[0])
+    f = FusionFilter(enu_to_world=quat_conjugate(W2E), lever_arm_mm=LEVER, initial_orientation=start)
+    fixes = iter(range(len(tf)))
+    j = next(fixes)
+    for i, t in enumerate(rec.t):
+        while j is not None and tf[j] <= t:
+            f.correct(tf[j], z[j], NOISE_MM)
+            j = next(fixes, None)
+        reference = quat_multiply(up_turn, qt[i]) if i % every == 0 else None
+        if i in bad:
+            reference = [1.0, 0.0, 0.0, math.nan] if i == bad[0] else [2.0, 0.0, 0.0, 0.0]
+        f.predict(t, rec.gyr[i], rec.acc[i], heading_reference=reference)
+    return f, qt[-1]
+
+
+def _heading_error_deg(q, truth):
+    """The turn about the board's vertical (y) from truth to q, degrees."""
+    d = quat_multiply(q, quat_conjugate(truth))
+    return math.degrees(2.0 * math.atan2(d[2], d[0]))
+
+
+def _heading_std_deg(f):
+    """The filter's own standard deviation of its heading (about the board's y), degrees."""
+    state = f.state()
+    h = np.array([0.0, 1.0, 0.0]) @ _quat_matrix(np.asarray(state["q"]))
+    return math.degrees(math.sqrt(h @ np.asarray(state["P"])[6:9, 6:9] @ h))
+
+
+def test_a_heading_reference_pulls_the_heading_in_and_holds_it():
+    f, truth = _heading_run(10.0)
+    error = _heading_error_deg(f.pose().quaternion, truth)
+    # From 20 degrees off to within the filter's own reported uncertainty, which has shrunk from
+    # the 5-degree start (references of 5 degrees at 5 Hz, and the gyroscope's bias learnt).
+    std = _heading_std_deg(f)
+    assert std < 2.0, std
+    assert abs(error) < 3.0 * std, (error, std)
+    # Without references the start's error stays, drifting with the gyroscope's bias (the fixes of
+    # a resting marker cannot see the heading).
+    g, truth = _heading_run(10.0, every=10 ** 9)
+    assert abs(_heading_error_deg(g.pose().quaternion, truth)) > 10.0
+
+
+def test_a_biased_heading_reference_is_followed_and_invalid_ones_are_counted():
+    f, truth = _heading_run(10.0, reference_error_deg=3.0, start_error_deg=0.0, bad=(21 * 40, 45 * 40))
+    error = _heading_error_deg(f.pose().quaternion, truth)
+    assert abs(error - 3.0) < 3.0 * _heading_std_deg(f), error  # the reference's heading
+    assert f.skipped["heading_invalid"] == 2
+
+
+def test_a_heading_reference_far_off_is_rejected():
+    f, _ = _heading_run(4.0, reference_error_deg=90.0, start_error_deg=0.0)
+    # Every one after the start (the first sample comes before the first fix): 90 deg is 18 stds.
+    assert f.skipped["heading_rejected"] == 4 * 200 // 40 - 1
+    # The heading is the gyroscope's alone, as without references.
+    g, _ = _heading_run(4.0, every=10 ** 9, start_error_deg=0.0)
+    assert abs(_heading_error_deg(f.pose().quaternion, g.pose().quaternion)) < 1e-6

@@ -39,9 +39,10 @@ and velocity (a filter that lost the marker would otherwise refuse it forever).
 
 Limits. At rest, tilt and accelerometer offset cannot be told apart (their sum is what the
 accelerometer measures), and the heading follows the gyroscope: one marker's position says
-nothing about it at rest, little in motion with a short lever arm. The fused orientation is
-therefore the IMU's own, corrected in motion; its heading is no better than the gyroscope's
-without a magnetometer or a second marker.
+nothing about it at rest, little in motion with a short lever arm. A heading reference with the
+IMU samples (the tracker's own orientation filter, whose heading comes from the magnetometer:
+``predict(..., heading_reference=q)``) holds it to the magnetometer's heading; without one it
+drifts with the gyroscope's bias.
 """
 
 from __future__ import annotations
@@ -71,7 +72,7 @@ ENU_TO_BOARD = quat_from_rotvec([-math.pi / 2, 0.0, 0.0])
 
 #: Reasons for which :class:`FusionFilter` leaves out an IMU sample or an optical fix.
 SKIP_REASONS = ("imu_invalid", "imu_out_of_order", "imu_gap", "fix_invalid", "fix_too_old",
-                "fix_before_start", "fix_rejected", "restarts")
+                "fix_before_start", "fix_rejected", "restarts", "heading_invalid", "heading_rejected")
 
 FLAG_MEASURED, FLAG_PREDICTED = FLAGS[MEASURED], FLAGS[PREDICTED]  # the Pose: stream's flags
 
@@ -119,6 +120,11 @@ class FusionParameters:
     # climber's hand: about 1 g and 1 turn/s, assumed).
     blind_acc_m_s2: float = 10.0
     blind_rate_rad_s: float = 6.0
+    # A heading reference (the tracker's own orientation filter, its heading from the magnetometer):
+    # the earth's horizontal field is about 20 uT (mid-latitudes); a residual of 1-2 uT after the
+    # magnetometer calibration, or from electronics nearby (thesis 6.2.3), turns the heading by
+    # atan(1.5 / 20), about 4 deg: 5 deg, assumed.
+    heading_std_rad: float = 5.0 * _DEG
 
     def __post_init__(self):
         for name, value in self.__dict__.items():
@@ -264,6 +270,7 @@ class FusionFilter:
         from scipy.stats import chi2  # here: scipy.stats is slow to import
 
         self._gate = chi2.ppf(1.0 - p.gate_false_rejection, 3) if p.gate_false_rejection > 0 else math.inf
+        self._gate_1 = chi2.ppf(1.0 - p.gate_false_rejection, 1) if p.gate_false_rejection > 0 else math.inf
         # Noise densities as variances per second in the state's units (mm, rad).
         self._q_acc = (p.acc_noise_density * 1000.0) ** 2
         self._q_gyr = p.gyr_noise_density ** 2
@@ -278,7 +285,8 @@ class FusionFilter:
 
     def reset(self) -> None:
         """Forget everything: the next valid fix starts the filter again."""
-        self._imu = []  # (t, gyr, acc) in time order, cameras' clock, rad/s and mm/s^2
+        # (t, gyr, acc, heading reference or None) in time order, cameras' clock, rad/s, mm/s^2
+        self._imu = []
         self._fixes = []  # [t, z, std, accepted] in time order, not yet older than the history
         self._states = []  # (index into _imu or -1 for the start, _Nominal after that sample)
         self._pending = []  # fixes newer than the newest IMU sample
@@ -291,7 +299,7 @@ class FusionFilter:
     def started(self) -> bool:
         return self._state is not None
 
-    def predict(self, t: float, gyr, acc) -> None:
+    def predict(self, t: float, gyr, acc, heading_reference=None) -> None:
         """One IMU sample: propagate the state to its time (and apply fixes it covers).
 
         Parameters
@@ -299,9 +307,25 @@ class FusionFilter:
         t : float, s, the IMU's clock (``clock_offset_s`` is added)
         gyr : array_like (3,), rad/s, sensor frame
         acc : array_like (3,), m/s^2, sensor frame (specific force: "up" at rest)
+        heading_reference : array_like (4,), optional
+            An orientation, sensor to world, at this sample (the tracker's own filter, turned to
+            the world: its heading comes from the magnetometer). Only its heading, the turn about
+            the world's vertical, corrects the state, with ``heading_std_rad``; it is kept with the
+            sample, so that a roll-back for a late fix applies it again. Without it the heading
+            follows the gyroscope (see the module's "Limits"). Pass it at a few Hz: its error is
+            slow, not white, and a reference at every sample would be trusted too much.
 
-        A non-finite sample, or one not after the newest sample, is skipped and counted.
+        A non-finite sample, or one not after the newest sample, is skipped and counted (a
+        non-finite or non-unit heading reference alone is dropped and counted).
         """
+        reference = None
+        if heading_reference is not None:
+            reference = _vector(heading_reference, 4)
+            if reference is None or abs(np.linalg.norm(reference) - 1.0) > 1e-3:
+                self.skipped["heading_invalid"] += 1
+                reference = None
+            else:
+                reference = quat_normalize(reference)
         w, f = _vector(gyr, 3), _vector(acc, 3)
         try:
             t = float(t) + self.clock_offset_s
@@ -315,7 +339,7 @@ class FusionFilter:
             return
         if self._imu and t - self._imu[-1][0] > self.params.max_dt_s:
             self.skipped["imu_gap"] += 1
-        self._imu.append((t, w, f * 1000.0))
+        self._imu.append((t, w, f * 1000.0, reference))
         if self._state is not None:
             self._step(len(self._imu) - 1)
         else:
@@ -570,6 +594,33 @@ class FusionFilter:
         x.rejected_row = 0
         return True
 
+    def _heading_update(self, x, reference):
+        """Correct x's heading (the turn about the world's vertical) towards ``reference``."""
+        up = -self.gravity / np.linalg.norm(self.gravity)
+        d = quat_multiply(reference, x.q * np.array([1.0, -1.0, -1.0, -1.0]))  # world frame: q_ref q^-1
+        y = 2.0 * math.atan2(float(up @ d[1:]), float(d[0]))  # its twist about the vertical
+        y = (y + math.pi) % (2.0 * math.pi) - math.pi
+        H = np.zeros(15)
+        H[6:9] = up @ _quat_matrix(x.q)  # the world-frame turn R dtheta, along the vertical
+        r = self.params.heading_std_rad ** 2
+        S = float(H @ x.P @ H) + r
+        if y * y / S > self._gate_1:
+            self.skipped["heading_rejected"] += 1
+            return
+        K = x.P @ H / S
+        dx = K * y
+        IKH = np.eye(15) - np.outer(K, H)
+        P = IKH @ x.P @ IKH.T + r * np.outer(K, K)  # Joseph form
+        x.p = x.p + dx[0:3]
+        x.v = x.v + dx[3:6]
+        x.q = _quat_step(x.q, dx[6:9])
+        x.b_a = x.b_a + dx[9:12]
+        x.b_g = x.b_g + dx[12:15]
+        G = np.eye(15)
+        G[6:9, 6:9] = np.eye(3) - skew(0.5 * dx[6:9])
+        x.P = G @ P @ G.T
+        x.P = 0.5 * (x.P + x.P.T)
+
     def _restart_position(self, x, z, s, R):
         p = self.params
         x.p = z - R @ self.lever_arm
@@ -609,6 +660,8 @@ class FusionFilter:
             if fix[3]:
                 self._last_accepted = max(self._last_accepted, fix[0])
         self._propagate(x, sample[0], self._reading(a, sample, x.t), (sample[1], sample[2]), blind)
+        if sample[3] is not None:
+            self._heading_update(x, sample[3])
         if not (np.all(np.isfinite(x.p)) and np.all(np.isfinite(x.P))):
             # Never keep a corrupted state: go back to the last good one.
             self._state = self._states[-1][1].copy()
