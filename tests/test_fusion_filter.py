@@ -187,7 +187,7 @@ def test_gap_accuracy_on_a_hand_like_motion(gap_s):
 
 @pytest.mark.parametrize("field, value", [("gyr_noise_density", -1.0), ("history_s", 0.0),
                                           ("acc_bias_walk", math.nan), ("gate_false_rejection", 1.0),
-                                          ("gate_max_rejections", 0), ("camera_period_s", "fast")])
+                                          ("gate_max_rejections", 0), ("measured_within_s", "fast")])
 def test_bad_parameters_are_refused_by_name(field, value):
     with pytest.raises(ValueError, match=field):
         FusionParameters(**{field: value})

@@ -44,10 +44,12 @@ BASE_PORT = 2000
 ORIENTATION_STREAMS = {limb: f"quat/{limb}" for limb in LIMBS}
 POSITION_STREAMS = {limb: f"pos/{limb}" for limb in LIMBS}
 HAND_STREAMS = {hand: f"hand/{hand}" for hand in HANDS}
+#: limb -> its fused 6-DoF pose stream (``Pose``).
+POSE_STREAMS = {limb: f"pose/{limb}" for limb in LIMBS}
 PORTS = {BASE_PORT: ("raw", "Raw")}
 PORTS.update({BASE_PORT + 1 + k: (ORIENTATION_STREAMS[limb], "Quat") for k, limb in enumerate(LIMBS)})
 PORTS.update({BASE_PORT + 5 + k: (POSITION_STREAMS[limb], "Pos") for k, limb in enumerate(LIMBS)})
 PORTS.update({BASE_PORT + 9 + k: (HAND_STREAMS[hand], "Hand") for k, hand in enumerate(HANDS)})
-PORTS.update({BASE_PORT + 11 + k: (f"pose/{limb}", "Pose") for k, limb in enumerate(LIMBS)})
+PORTS.update({BASE_PORT + 11 + k: (POSE_STREAMS[limb], "Pose") for k, limb in enumerate(LIMBS)})
 #: stream name -> port.
 STREAM_PORTS = {stream: port for port, (stream, _) in PORTS.items()}

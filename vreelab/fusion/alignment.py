@@ -382,7 +382,9 @@ def _optical_acceleration(t, p, cutoff_hz):
     if cutoff_hz >= 0.45 / dt:
         raise ValueError(f"cutoff_hz: {cutoff_hz} Hz is too close to the optical Nyquist frequency "
                          f"{0.5 / dt:.1f} Hz")
-    gap = np.diff(t) > 1.5 * dt
+    # One or two missing samples (the optical stream's single predicted outputs) are bridged: 50 ms
+    # at 60 Hz is a quarter of the 5 Hz cut-off's period. Longer holes are gaps, with edges.
+    gap = np.diff(t) > 3.5 * dt
     starts = np.concatenate([[t[0]], t[1:][gap]])
     ends = np.concatenate([t[:-1][gap], [t[-1]]])
     keep = np.ones(len(t), bool)

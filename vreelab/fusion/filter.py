@@ -113,7 +113,10 @@ class FusionParameters:
     # After this many fixes rejected in a row the filter restarts its position from the next fix
     # (a filter that has lost the marker would otherwise reject it forever).
     gate_max_rejections: int = 10
-    camera_period_s: float = 1.0 / 30.0  # 30 fps cameras (thesis 5.1.1): flag 'M' within one frame
+    # Flag 'M' while a fix was accepted within this long before the pose: one frame of the 30 fps
+    # cameras (thesis 5.1.1) for fixes that come on time (the live loop's come later: its stage
+    # widens this by the optical stream's delay).
+    measured_within_s: float = 1.0 / 30.0
     max_dt_s: float = 0.1  # a longer step between IMU samples is a gap (counted, still integrated)
     # Over an IMU gap (and for fixes applied with the last reading held) the motion is not measured:
     # the covariance grows as for an unknown acceleration and rotation rate of about these stds (a
@@ -434,7 +437,7 @@ class FusionFilter:
         R = _quat_matrix(x.q)
         H = self._H(R)
         cov = H @ x.P @ H.T
-        flag = FLAG_MEASURED if x.t - self._last_accepted_before(x.t) < self.params.camera_period_s \
+        flag = FLAG_MEASURED if x.t - self._last_accepted_before(x.t) < self.params.measured_within_s \
             else FLAG_PREDICTED
         return FusedPose(x.t, x.p + R @ self.lever_arm, x.q.copy(), np.sqrt(np.diag(cov)), flag)
 

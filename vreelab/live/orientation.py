@@ -44,6 +44,7 @@ class OrientationStage:
         self.rate_hz = rate_hz
         self.firmware: dict[int, FirmwareTracker] = {}
         self.unknown = 0  # samples of a tracker ID the session does not name
+        self.latest: dict[int, tuple] = {}  # tracker ID -> (t, q sensor to ENU) of its newest sample
 
     def handles(self, event) -> bool:
         return isinstance(event, ImuSample)
@@ -62,6 +63,7 @@ class OrientationStage:
 
             q = quat_multiply(np.asarray(self.alignment[sample.tracker], float), np.asarray(q, float))
         outputs.send(ORIENTATION_STREAMS[limb], sample.timestamp_s, q=tuple(float(v) for v in q))
+        self.latest[int(sample.tracker)] = (sample.timestamp_s, self._to_enu(sample.tracker, q))
 
     def warm_up(self, samples) -> int:
         """Run the firmware of simulated trackers over their samples from before the session (switched
@@ -77,6 +79,15 @@ class OrientationStage:
 
     def finish(self, outputs) -> None:
         pass
+
+    def _to_enu(self, tracker: int, q) -> np.ndarray:
+        """A sent quaternion as sensor to ENU (the session's alignment taken off again)."""
+        q = np.asarray(q, float)
+        if tracker not in self.alignment:
+            return q
+        from ..rotations import quat_conjugate, quat_multiply
+
+        return quat_multiply(quat_conjugate(np.asarray(self.alignment[tracker], float)), q)
 
     def _firmware(self, tracker: int) -> FirmwareTracker:
         if tracker not in self.firmware:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..conventions import FLAGS, LIMBS, LOST, POSITION_STREAMS
+from ..conventions import FLAGS, LIMBS, LOST, MEASURED, POSITION_STREAMS
 
 
 class PositionStage:
@@ -36,6 +36,9 @@ class PositionStage:
         self.tracker = tracker
         self.cameras = set(tracker.cameras)
         self.latest = {}  # limb -> (t, xyz): the newest position sent
+        # Called on_fix(limb, t, xyz (3,) mm, std (3,) mm) for every measured ('M') output: the
+        # fusion stage's optical fixes.
+        self.fix_listeners = []
         self.monitor = monitor
         self.on_moved = on_moved
         if monitor is not None:
@@ -64,3 +67,6 @@ class PositionStage:
                 xyz = tuple(float(v) for v in result.positions[k])
                 outputs.send(POSITION_STREAMS[limb], result.t, xyz=xyz, flag=flag)
                 self.latest[limb] = (result.t, np.array(xyz))
+                if flag == FLAGS[MEASURED] and result.position_std is not None:
+                    for listener in self.fix_listeners:
+                        listener(limb, result.t, self.latest[limb][1], result.position_std[k])

@@ -21,6 +21,7 @@ from ..conventions import (
     LIMBS,
     MEASURED,
     ORIENTATION_STREAMS,
+    POSE_STREAMS,
     POSITION_STREAMS,
     PREDICTED,
 )
@@ -110,6 +111,27 @@ def summarize(log: dict, counts, seconds: float, output_times=None, truth=None,
             angle = _angle_deg(q, truth.orientations(t)[:, k])
             entry["error_deg"] = {"rms": float(np.sqrt(np.mean(angle ** 2))),
                                   "p95": float(np.percentile(angle, 95))}
+        streams[stream] = entry
+    for k, limb in enumerate(LIMBS):
+        stream = POSE_STREAMS[limb]
+        messages = log.get(stream, [])
+        if not messages:
+            continue  # no fusion in this run, or this tracker never started
+        entry = _common(messages, seconds)
+        settled = [m for m in messages if m.t_s > start]
+        predicted = sum(m.fields["flag"] == FLAGS[PREDICTED] for m in settled)
+        entry["predicted_fraction"] = predicted / len(settled) if settled else None
+        if truth is not None and settled:
+            t = np.array([m.t_s for m in settled]) - truth_offset_s
+            xyz = np.array([m.fields["xyz"] for m in settled])
+            stats = error_statistics(xyz, truth.marker_positions(t)[:, k])
+            entry["error_mm"] = {"rms": stats["rms_mm"], "p95": stats["p95_mm"]}
+            to_world = getattr(truth, "enu_to_world", None)
+            if to_world is not None:
+                true_q = quat_multiply(np.asarray(to_world, float), truth.orientations(t)[:, k])
+                angle = _angle_deg(np.array([m.fields["q"] for m in settled]), true_q)
+                entry["error_deg"] = {"rms": float(np.sqrt(np.mean(angle ** 2))),
+                                      "p95": float(np.percentile(angle, 95))}
         streams[stream] = entry
     for h, hand in enumerate(HANDS):
         stream = HAND_STREAMS[hand]

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..conventions import BASE_PORT, HAND_STREAMS, ORIENTATION_STREAMS, POSITION_STREAMS
+from ..conventions import BASE_PORT, HAND_STREAMS, ORIENTATION_STREAMS, POSE_STREAMS, POSITION_STREAMS
 from ..net.transmitter import DEFAULT_BIND
 from ..optical import (
     AsyncTracker,
@@ -34,6 +34,7 @@ from ..optical import (
 from ..sources.recording import STOPPED_BY_OPERATOR, interruption_reason
 from .board import DONE, ERROR, RUNNING, BoardPrinter, CameraMonitor, StatusBoard
 from .clock import LockstepClock, RealTimeClock
+from .fusion import FusionStage
 from .hand import HandPoseProcess, HandStage, InlineHandPose, ReplayHandStage
 from .loop import run_loop, shift_events
 from .orientation import OrientationStage
@@ -79,13 +80,14 @@ class Setup:
     close: object = None
     hand_backend: str = "colour"  # the session's (vreelab.hand.BACKENDS)
     recording: object = None  # replay: the Recording replayed
+    fusion: bool = True  # the fused Pose: streams (a replay: as the original ran)
 
 
 def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool = False, seed: int = 0,
           session=None, host: str = DEFAULT_BIND, base_port: int = BASE_PORT, record=None,
           record_frames: bool = False, outages=None, hand_in_process: bool | None = None,
           board_stream=None, show_board: bool | None = None, prepare_progress=None, hook=None,
-          details: bool = False):
+          details: bool = False, fusion: bool = True):
     """Run the live loop and return the design's ``track`` object.
 
     Parameters
@@ -121,6 +123,10 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
         ``hook(event, now_s, board)`` after each event (see :func:`vreelab.live.run_loop`).
     details : bool
         Also return the run's details (for pictures and notebooks).
+    fusion : bool
+        Fuse each tracker's raw IMU samples with its marker's optical positions into the
+        ``Pose:`` streams (:class:`vreelab.live.FusionStage`; each tracker aligns itself on the
+        session's first seconds). A replay runs as its original did.
 
     Returns
     -------
@@ -171,6 +177,8 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
     # The clock starts now: everything that takes long (rendering ahead, the hand process) is ready.
     offset = 0.0 if lockstep or setup.source != "sim" else clock.now() + START_LEAD_S
     setup.meta["clock_offset_s"] = offset
+    use_fusion = bool(fusion and setup.fusion)
+    setup.meta["live"]["fusion"] = use_fusion  # a replay fuses as this run did
     setup.meta.pop("seconds", None)  # a replay's: the original's duration
     if seconds is not None:
         setup.meta["seconds"] = float(seconds)
@@ -199,6 +207,11 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
     orientation = OrientationStage(setup.tracker_ids, setup.magnetometer, setup.alignment, setup.imu_rate_hz)
     orientation.warm_up(shift_events(setup.imu_history, offset))
     stages.append(orientation)
+    fuser = None
+    if use_fusion:
+        fuser = FusionStage(setup.tracker_ids, orientation, background=not lockstep)
+        position.fix_listeners.append(fuser.on_fix)
+        stages.append(fuser)
     board.step("tracking", RUNNING)
     if not lockstep:
         # What the set-up made (the session rendered ahead: many small objects) stays out of the
@@ -243,7 +256,10 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
         "frames": counts.frames, "imu_samples": counts.imu_samples, "calibration": setup.calibration,
         "interrupted": counts.interrupted, "streams_sent": {s: len(v) for s, v in outputs.log.items()},
         "ports": {s: outputs.port(s) for s in (*POSITION_STREAMS.values(), *ORIENTATION_STREAMS.values(),
-                                               *HAND_STREAMS.values())}}
+                                               *HAND_STREAMS.values(),
+                                               *(POSE_STREAMS.values() if fuser is not None else ()))}}
+    if fuser is not None:
+        summary["fusion"] = fuser.summary()
     if setup.recording is not None:
         replayed = setup.recording
         summary["source_recording"] = {"folder": str(replayed.folder), "complete": replayed.complete,
@@ -254,7 +270,14 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
     return summary, {"log": dict(outputs.log), "truth": setup.truth,
                      "truth_offset_s": setup.truth_offset_s + offset,
                      "cameras": [*setup.ir_cameras, *setup.rgb_cameras],
-                     "stage_times_ms": {stage: list(values) for stage, values in timer.samples.items()}}
+                     "stage_times_ms": {stage: list(values) for stage, values in timer.samples.items()},
+                     "fusion": None if fuser is None else {
+                         "alignment": {t.limb: None if t.alignment is None else t.alignment.to_dict()
+                                       for t in fuser.trackers.values()},
+                         "position_std_mm": {t.limb: np.array(t.position_std).reshape(-1, 3)
+                                             for t in fuser.trackers.values()},
+                         "skipped": {t.limb: {} if t.filter is None else dict(t.filter.skipped)
+                                     for t in fuser.trackers.values()}}}
 
 
 def _warm_up(setup, params, frames_per_camera: int = 6):
@@ -435,7 +458,7 @@ def _setup_recording(folder: Path, board) -> Setup:
                   magnetometer, {int(k): v for k, v in live.get("alignment", {}).items()}, None,
                   float(live["frame_period_s"]), float(live["imu_rate_hz"]), meta=dict(meta),
                   hand_jobs=recording.hand_jobs(), hand_backend=str(live.get("hand_backend", "colour")),
-                  recording=recording)
+                  recording=recording, fusion=bool(live.get("fusion", False)))
     setup.meta.pop("version", None)
     setup.meta.pop("frames_stored", None)
     imu = recording.imu_samples()

@@ -149,11 +149,15 @@ class TrackOutput:
     flags : tuple of str
         The flag of each limb's track state (:data:`vreelab.conventions.FLAGS`): ``"M"``
         measured, ``"P"`` predicted, ``"L"`` lost.
+    position_std : ndarray of shape (4, 3), optional
+        mm, each position's standard deviation per axis from its filter's covariance (NaN where
+        lost); given by the fixed-rate outputs of :class:`AsyncTracker` (the fusion's fixes).
     """
 
     t: float
     positions: np.ndarray
     flags: tuple
+    position_std: np.ndarray | None = None
 
 
 def _output(t, allocations):
@@ -409,11 +413,15 @@ class AsyncTracker:
             self._next_output = float(t)
         while self._next_output < t or (inclusive and self._next_output == t):
             tick = self._next_output
-            out = self.allocator.peek(max(tick, self.allocator.t or tick))
+            when = max(tick, self.allocator.t or tick)
+            out = self.allocator.peek(when)
             flags = tuple(FLAGS[LOST] if a.track_state == LOST else
                           FLAGS[MEASURED] if k in self._measured else FLAGS[PREDICTED]
                           for k, a in enumerate(out))
-            self._ticks.append(TrackOutput(tick, np.array([a.position for a in out]), flags))
+            std = np.array([np.sqrt(np.diag(f.peek(when)[1])) if f.initialized and flag != FLAGS[LOST]
+                            else np.full(3, np.nan)
+                            for f, flag in zip(self.allocator.filters, flags, strict=True)])
+            self._ticks.append(TrackOutput(tick, np.array([a.position for a in out]), flags, std))
             self.output_times.append(tick)
             self._measured = set()
             self._next_output = tick + self.output_period_s

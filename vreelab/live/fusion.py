@@ -1,0 +1,255 @@
+"""The live fusion stage: each tracker's IMU samples and its marker's optical positions to the
+``Pose:`` streams (beyond the thesis, whose positions and orientations travel apart, Fig. 4.2;
+design "Wire protocol", ports 2011-2014).
+
+Per tracker a :class:`vreelab.fusion.FusionFilter`: every raw IMU sample propagates it and sends
+the marker's pose at the sample's time (the IMU's rate); every measured optical output of the
+marker (the position stage's ``M`` outputs, at their capture time, with the optical filter's
+standard deviation) corrects it, at its time: it arrives after later IMU samples (the optical
+tracker waits for later frames), and the filter rolls back for it. Through an optical gap (dead
+zone, occlusion) the pose goes on from the IMU, flagged ``P``, its uncertainty growing. The
+tracker's own orientation (the orientation stage's quaternion, heading from the magnetometer)
+is the filter's heading reference a few times a second.
+
+Alignment. A tracker whose alignment (:class:`vreelab.fusion.ImuAlignment`: ENU to the board
+frame, clock offset, lever arm) is not given aligns itself on the session's first seconds:
+:func:`vreelab.fusion.estimate_alignment` over the last ``align_s`` of its samples, its
+orientations and its marker's fixes, tried again every ``retry_s`` until the climber has moved
+enough; meanwhile it sends nothing. The filter then starts on the last second of what was kept.
+A tracker that sends only quaternions (a real tracker's ``Quat:``) has no raw samples: nothing is
+fused for it (counted).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from ..conventions import POSE_STREAMS
+from ..fusion import FusionFilter, FusionParameters, estimate_alignment
+from ..rotations import quat_multiply
+from ..sources import ImuSample
+
+#: Seconds of a tracker's samples and fixes the self-alignment uses: a few reaches of a climber
+#: (a move takes 1-3 s) turn the tracker and accelerate it in more than one direction, which the
+#: rotation and the lever arm need (vreelab.fusion.alignment refuses a motion along one line, and
+#: needs 3 s of overlap away from the optical gaps and the window's ends).
+ALIGN_S = 8.0
+#: The clock offset is searched within this much: the samples' timestamps are already on the
+#: host's clock (design "The live loop": mapped by their arrival times), so what is left is the
+#: link's latency and its jitter (Wi-Fi about 3.5 ms one way, thesis 6.3.2), not seconds.
+SEARCH_S = 0.1
+#: A self-alignment that failed (too little motion yet) is tried again this much later, s.
+RETRY_S = 1.0
+#: A fused pose is flagged ``M`` while a fix was accepted within this long: the optical tracker
+#: gives an output once the next frames of every camera have come (up to two frame periods of the
+#: 30 fps cameras after it, vreelab.optical.AsyncTracker), plus one frame: three frame periods.
+MEASURED_WITHIN_S = 3.0 / 30.0
+#: The tracker's own orientation corrects the heading this often, s (its error is slow: a
+#: reference at every sample would be trusted as if its errors were independent).
+HEADING_PERIOD_S = 0.2
+
+
+class _Tracker:
+    """One tracker's fusion: its alignment (given or being estimated), its filter, its log."""
+
+    def __init__(self, limb, alignment, params):
+        self.limb = limb
+        self.alignment = alignment
+        self.params = params
+        self.filter = None if alignment is None else _filter(alignment, params)
+        self.imu = deque()  # while aligning: (t, gyr, acc, q sensor to ENU)
+        self.fixes = deque()  # while aligning: (t, xyz, std)
+        self.next_attempt = -math.inf
+        self.error = None  # why the last self-alignment failed
+        self.next_heading = -math.inf
+        self.position_std = []  # per Pose message sent
+        self.job = None  # a self-alignment running in the background
+        self.estimated = alignment is None
+
+
+def _estimate(arrays):
+    """The alignment of one window (t_imu, gyr, acc, q, t_optical, positions), or why it failed."""
+    try:
+        return estimate_alignment(*arrays, search_s=SEARCH_S)
+    except ValueError as exc:
+        return str(exc)
+
+
+def _filter(alignment, params, initial_orientation=None):
+    lever = alignment.lever_arm_mm if alignment.lever_arm_determined else np.zeros(3)
+    return FusionFilter(params, enu_to_world=alignment.enu_to_board, lever_arm_mm=np.nan_to_num(lever),
+                        clock_offset_s=alignment.clock_offset_s, initial_orientation=initial_orientation)
+
+
+class FusionStage:
+    """Raw IMU samples and optical fixes -> ``Pose:`` messages, one filter per tracker.
+
+    Parameters
+    ----------
+    tracker_ids : dict
+        limb -> tracker ID (1-4).
+    orientation : OrientationStage
+        Runs before this stage on every sample; its newest quaternion of a tracker (sensor to ENU)
+        is the self-alignment's orientation and the filter's heading reference.
+    alignments : dict, optional
+        tracker ID -> :class:`vreelab.fusion.ImuAlignment`; a tracker without one aligns itself.
+    params : FusionParameters, optional
+    align_s, retry_s, heading_period_s : float
+        :data:`ALIGN_S`, :data:`RETRY_S`, :data:`HEADING_PERIOD_S`.
+    background : bool
+        Estimate the alignments in a worker thread (real time: a fit takes a few hundred ms, which
+        would stall the loop); False (lockstep) fits in line, so that a run is reproducible.
+    """
+
+    name = "fusion"
+
+    def __init__(self, tracker_ids: dict, orientation, alignments=None,
+                 params: FusionParameters | None = None, align_s: float = ALIGN_S, retry_s: float = RETRY_S,
+                 heading_period_s: float = HEADING_PERIOD_S, background: bool = False):
+        durations = (("align_s", align_s), ("retry_s", retry_s), ("heading_period_s", heading_period_s))
+        for name, value in durations:
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name}: expected a positive duration in s, got {value!r}")
+        self.params = params or FusionParameters(measured_within_s=MEASURED_WITHIN_S)
+        self.orientation = orientation
+        self.align_s, self.retry_s = float(align_s), float(retry_s)
+        self.heading_period_s = float(heading_period_s)
+        alignments = dict(alignments or {})
+        self.limbs = {int(i): limb for limb, i in tracker_ids.items()}
+        self.trackers = {i: _Tracker(limb, alignments.get(i), self.params) for i, limb in self.limbs.items()}
+        self.by_limb = {t.limb: t for t in self.trackers.values()}
+        self.quaternion_only = 0  # samples without raw readings (nothing to fuse)
+        self._pool = None
+        if background:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="vreelab-align")
+
+    def handles(self, event) -> bool:
+        return isinstance(event, ImuSample)
+
+    def on_fix(self, limb: str, t: float, xyz, std) -> None:
+        """One measured optical position of ``limb`` at capture time ``t`` (the position stage's)."""
+        tracker = self.by_limb.get(limb)
+        if tracker is None:
+            return
+        if tracker.filter is not None:
+            tracker.filter.correct(t, xyz, std)
+        else:
+            tracker.fixes.append((float(t), np.array(xyz, float), np.array(std, float)))
+
+    def on_event(self, sample: ImuSample, outputs) -> None:
+        tracker = self.trackers.get(int(sample.tracker))
+        if tracker is None:
+            return  # the orientation stage counts unknown trackers
+        if sample.gyr is None or sample.acc is None:
+            self.quaternion_only += 1
+            return
+        t = float(sample.timestamp_s)
+        newest = self.orientation.latest.get(int(sample.tracker))
+        q_enu = newest[1] if newest is not None and newest[0] == sample.timestamp_s else None
+        if tracker.filter is None:
+            if q_enu is not None:
+                tracker.imu.append((t, np.asarray(sample.gyr, float), np.asarray(sample.acc, float), q_enu))
+            self._align(tracker, t)
+            if tracker.filter is None:
+                return
+        else:
+            reference = None
+            if q_enu is not None and t >= tracker.next_heading:
+                reference = quat_multiply(tracker.alignment.enu_to_board, q_enu)
+                tracker.next_heading = t + self.heading_period_s
+            tracker.filter.predict(t, sample.gyr, sample.acc, heading_reference=reference)
+        pose = tracker.filter.pose(t + tracker.filter.clock_offset_s)
+        if pose is None:
+            return
+        seq = outputs.send(POSE_STREAMS[tracker.limb], pose.t, xyz=tuple(float(v) for v in pose.position),
+                           q=tuple(float(v) for v in pose.quaternion), flag=pose.flag)
+        if seq is not None:
+            tracker.position_std.append(pose.position_std)
+
+    def finish(self, outputs) -> None:
+        self.stop(outputs)
+
+    def stop(self, outputs) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+
+    def _align(self, tracker: _Tracker, t: float) -> None:
+        """Try the self-alignment on the newest ``align_s`` of the tracker's samples and fixes."""
+        horizon = t - self.align_s
+        for kept in (tracker.imu, tracker.fixes):
+            while kept and kept[0][0] < horizon - self.retry_s:  # (a retry's worth more: see below)
+                kept.popleft()
+        if tracker.job is not None:
+            if not tracker.job.done():
+                return
+            job, tracker.job = tracker.job, None
+            self._aligned(tracker, t, job.result())
+            return
+        if not tracker.imu or t - tracker.imu[0][0] < self.align_s or t < tracker.next_attempt:
+            return
+        tracker.next_attempt = t + self.retry_s
+        imu = [s for s in tracker.imu if s[0] >= horizon]
+        fixes = [f for f in tracker.fixes if f[0] >= horizon]
+        if len(fixes) < 2:
+            tracker.error = "no optical fixes of its marker"
+            return
+        arrays = (*(np.array([s[k] for s in imu]) for k in range(4)),
+                  *(np.array([f[k] for f in fixes]) for k in range(2)))
+        if self._pool is not None:
+            tracker.job = self._pool.submit(_estimate, arrays)
+        else:
+            self._aligned(tracker, t, _estimate(arrays))
+
+    def _aligned(self, tracker: _Tracker, t: float, result) -> None:
+        """Start the tracker's filter with a self-alignment's result (or keep its error)."""
+        if isinstance(result, str):
+            tracker.error = result
+            return
+        alignment = result
+        tracker.error = None
+        tracker.alignment = alignment
+        # Start on the last second kept (the filter's history): samples and fixes in time order, the
+        # orientation at the first fix from the tracker's own filter turned to the world.
+        start = t - self.params.history_s
+        replay_fixes = [f for f in tracker.fixes if f[0] >= start]
+        replay_imu = [s for s in tracker.imu if s[0] + alignment.clock_offset_s >= start]
+        q0 = None
+        if replay_fixes and replay_imu:
+            nearest = min(replay_imu, key=lambda s: abs(s[0] + alignment.clock_offset_s - replay_fixes[0][0]))
+            q0 = quat_multiply(alignment.enu_to_board, nearest[3])
+        tracker.filter = _filter(alignment, self.params, q0)
+        events = sorted([(s[0] + alignment.clock_offset_s, 0, k) for k, s in enumerate(replay_imu)]
+                        + [(f[0], 1, k) for k, f in enumerate(replay_fixes)])
+        for _, kind, k in events:
+            if kind == 0:
+                s = replay_imu[k]
+                tracker.filter.predict(s[0], s[1], s[2])
+            else:
+                f = replay_fixes[k]
+                tracker.filter.correct(f[0], f[1], f[2])
+        tracker.imu.clear()
+        tracker.fixes.clear()
+
+    def summary(self) -> dict:
+        """Per limb: ``state`` ("fusing", "aligning", "not aligned: <why>"), ``alignment`` (its
+        :meth:`~vreelab.fusion.ImuAlignment.to_dict`, or None), ``self_aligned``, ``skipped`` (the
+        filter's counts); and ``quaternion_only`` samples."""
+        out = {}
+        for tracker in self.trackers.values():
+            if tracker.filter is not None and tracker.filter.started:
+                state = "fusing"
+            elif tracker.filter is not None:
+                state = "waiting for optical fixes"
+            elif tracker.error is not None:
+                state = f"not aligned: {tracker.error}"
+            else:
+                state = "aligning"
+            alignment = None if tracker.alignment is None else tracker.alignment.to_dict()
+            out[tracker.limb] = {"state": state, "alignment": alignment, "self_aligned": tracker.estimated,
+                                 "skipped": {} if tracker.filter is None else dict(tracker.filter.skipped)}
+        return {"trackers": out, "quaternion_only": self.quaternion_only}
