@@ -377,9 +377,20 @@ def test_a_biased_heading_reference_is_followed_and_invalid_ones_are_counted():
 
 
 def test_a_heading_reference_far_off_is_rejected():
-    f, _ = _heading_run(4.0, reference_error_deg=90.0, start_error_deg=0.0)
-    # Every one after the start (the first sample comes before the first fix): 90 deg is 18 stds.
-    assert f.skipped["heading_rejected"] == 4 * 200 // 40 - 1
+    # A burst of references 90 degrees off (a magnet nearby), shorter than gate_max_rejections in a
+    # row: every one after the start is rejected (the first sample comes before the first fix).
+    f, _ = _heading_run(2.0, reference_error_deg=90.0, start_error_deg=0.0)
+    assert f.skipped["heading_rejected"] == 2 * 200 // 40 - 1 < f.params.gate_max_rejections
+    assert f.skipped["heading_restarts"] == 0
     # The heading is the gyroscope's alone, as without references.
-    g, _ = _heading_run(4.0, every=10 ** 9, start_error_deg=0.0)
+    g, _ = _heading_run(2.0, every=10 ** 9, start_error_deg=0.0)
     assert abs(_heading_error_deg(f.pose().quaternion, g.pose().quaternion)) < 1e-6
+
+
+def test_a_heading_far_off_from_the_start_is_turned_to_the_references():
+    """A filter that started with the wrong heading (no heading at the start) rejects the references
+    at first, then, after gate_max_rejections of them in a row, takes their heading."""
+    f, truth = _heading_run(6.0, start_error_deg=120.0)
+    assert f.skipped["heading_restarts"] == 1
+    assert f.skipped["heading_rejected"] == f.params.gate_max_rejections
+    assert abs(_heading_error_deg(f.pose().quaternion, truth)) < 3.0 * _heading_std_deg(f)

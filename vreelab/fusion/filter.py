@@ -72,7 +72,7 @@ ENU_TO_BOARD = quat_from_rotvec([-math.pi / 2, 0.0, 0.0])
 
 #: Reasons for which :class:`FusionFilter` leaves out an IMU sample or an optical fix.
 SKIP_REASONS = ("imu_invalid", "imu_out_of_order", "imu_gap", "fix_invalid", "fix_too_old",
-                "fix_before_start", "fix_rejected", "restarts", "heading_invalid", "heading_rejected")
+                "fix_before_start", "fix_rejected", "restarts", "heading_invalid", "heading_rejected", "heading_restarts")
 
 FLAG_MEASURED, FLAG_PREDICTED = FLAGS[MEASURED], FLAGS[PREDICTED]  # the Pose: stream's flags
 
@@ -209,15 +209,16 @@ def _vector(value, size):
 class _Nominal:
     """The nominal state and its covariance at time t (a small mutable record, copied by value)."""
 
-    __slots__ = ("P", "b_a", "b_g", "p", "q", "rejected_row", "t", "v")
+    __slots__ = ("P", "b_a", "b_g", "heading_rejected_row", "p", "q", "rejected_row", "t", "v")
 
-    def __init__(self, t, p, v, q, b_a, b_g, P, rejected_row=0):
+    def __init__(self, t, p, v, q, b_a, b_g, P, rejected_row=0, heading_rejected_row=0):
         self.t, self.p, self.v, self.q, self.b_a, self.b_g, self.P = t, p, v, q, b_a, b_g, P
         self.rejected_row = rejected_row  # fixes rejected by the gate in a row (rolled back with the state)
+        self.heading_rejected_row = heading_rejected_row  # heading references, likewise
 
     def copy(self):
         return _Nominal(self.t, self.p.copy(), self.v.copy(), self.q.copy(), self.b_a.copy(),
-                        self.b_g.copy(), self.P.copy(), self.rejected_row)
+                        self.b_g.copy(), self.P.copy(), self.rejected_row, self.heading_rejected_row)
 
 
 class FusionFilter:
@@ -608,8 +609,19 @@ class FusionFilter:
         r = self.params.heading_std_rad ** 2
         S = float(H @ x.P @ H) + r
         if y * y / S > self._gate_1:
-            self.skipped["heading_rejected"] += 1
+            x.heading_rejected_row += 1
+            if x.heading_rejected_row <= self.params.gate_max_rejections:
+                self.skipped["heading_rejected"] += 1
+                return
+            # Rejected too often in a row: the filter's heading is the one that is wrong (a start
+            # without a heading). Turn it to the reference's, with the reference's uncertainty.
+            x.q = quat_normalize(quat_multiply(quat_from_rotvec(up * y), x.q))
+            local = _quat_matrix(x.q).T @ up
+            x.P[6:9, 6:9] += np.outer(local, local) * r
+            x.heading_rejected_row = 0
+            self.skipped["heading_restarts"] += 1
             return
+        x.heading_rejected_row = 0
         K = x.P @ H / S
         dx = K * y
         IKH = np.eye(15) - np.outer(K, H)

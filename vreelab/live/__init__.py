@@ -5,7 +5,8 @@
 in time order through an ordered list of stages, real time or lockstep on one clock, ``clock``),
 the stages (``position``: the optical tracker to the ``Pos:`` streams; ``hand``: hand pose of both
 hands on the newest RGB frame and hand position, in its own process; ``orientation``: the inertial
-trackers to the ``Quat:`` streams), the sinks (``outputs``: the UDP streams; the recorder of
+trackers to the ``Quat:`` streams; ``fusion``: each tracker's IMU with its marker's optical
+positions to the ``Pose:`` streams), the sinks (``outputs``: the UDP streams; the recorder of
 :mod:`vreelab.sources.recording`; ``board``: the operator's status board), the stage timer
 (``timing``, thesis 6.3.2) and the summary (``summary``). None of it holds maths: the stages call
 the algorithm packages.
@@ -14,6 +15,7 @@ the algorithm packages.
 from .board import BoardPrinter, CameraMonitor, StatusBoard, StreamMonitor
 from .calibration import CalibrationReport, calibration_stage, simulated_calibration_frames
 from .clock import LockstepClock, RealTimeClock
+from .fusion import FusionStage
 from .hand import (
     HandJob,
     HandPoseProcess,
@@ -39,6 +41,7 @@ __all__ = [
     "BoardPrinter",
     "CalibrationReport",
     "CameraMonitor",
+    "FusionStage",
     "HandJob",
     "HandPoseProcess",
     "HandPoseWorker",

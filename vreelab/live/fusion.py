@@ -13,9 +13,11 @@ is the filter's heading reference a few times a second.
 
 Alignment. A tracker whose alignment (:class:`vreelab.fusion.ImuAlignment`: ENU to the board
 frame, clock offset, lever arm) is not given aligns itself on the session's first seconds:
-:func:`vreelab.fusion.estimate_alignment` over the last ``align_s`` of its samples, its
-orientations and its marker's fixes, tried again every ``retry_s`` until the climber has moved
-enough; meanwhile it sends nothing. The filter then starts on the last second of what was kept.
+:func:`vreelab.fusion.estimate_alignment` over its samples, its orientations and its marker's
+fixes once ``align_s`` of them are kept, tried again every ``retry_s`` on all kept (the newest
+``MAX_ALIGN_S``) until the climber has moved enough for a fit whose standard errors are small
+enough (``ACCEPT_ROTATION_STD_DEG``, ``ACCEPT_OFFSET_STD_S``); meanwhile it sends nothing. The
+filter then starts on the last second of what was kept.
 A tracker that sends only quaternions (a real tracker's ``Quat:``) has no raw samples: nothing is
 fused for it (counted).
 """
@@ -41,8 +43,17 @@ ALIGN_S = 8.0
 #: host's clock (design "The live loop": mapped by their arrival times), so what is left is the
 #: link's latency and its jitter (Wi-Fi about 3.5 ms one way, thesis 6.3.2), not seconds.
 SEARCH_S = 0.1
-#: A self-alignment that failed (too little motion yet) is tried again this much later, s.
-RETRY_S = 1.0
+#: A self-alignment that failed (too little motion yet) is tried again this much later, s, on
+#: everything kept since (up to MAX_ALIGN_S: more motion, a better fit).
+RETRY_S = 2.0
+MAX_ALIGN_S = 20.0
+#: A self-alignment is refused while its own standard errors exceed these: 1 degree of rotation
+#: error or 2 ms of clock offset each move a pose by about 10 mm after 0.5 s without the marker
+#: (a simulated sweep of vreelab.fusion's filter), half the 20 mm it may drift then; a fit with
+#: twice these standard errors (the tracker's own orientation's errors dominate them, about 1
+#: degree and a few ms over 5-15 s of climbing, simulated) is still too short of motion.
+ACCEPT_ROTATION_STD_DEG = 2.0
+ACCEPT_OFFSET_STD_S = 0.005
 #: A fused pose is flagged ``M`` while a fix was accepted within this long: the optical tracker
 #: gives an output once the next frames of every camera have come (up to two frame periods of the
 #: 30 fps cameras after it, vreelab.optical.AsyncTracker), plus one frame: three frame periods.
@@ -73,9 +84,15 @@ class _Tracker:
 def _estimate(arrays):
     """The alignment of one window (t_imu, gyr, acc, q, t_optical, positions), or why it failed."""
     try:
-        return estimate_alignment(*arrays, search_s=SEARCH_S)
+        alignment = estimate_alignment(*arrays, search_s=SEARCH_S)
     except ValueError as exc:
         return str(exc)
+    if alignment.rotation_std_deg > ACCEPT_ROTATION_STD_DEG \
+            or alignment.clock_offset_std_s > ACCEPT_OFFSET_STD_S:
+        return (f"too uncertain yet (rotation {alignment.rotation_std_deg:.2f} deg, clock offset "
+                f"{1000 * alignment.clock_offset_std_s:.2f} ms standard errors; wants at most "
+                f"{ACCEPT_ROTATION_STD_DEG} deg and {1000 * ACCEPT_OFFSET_STD_S} ms): more motion needed")
+    return alignment
 
 
 def _filter(alignment, params, initial_orientation=None):
@@ -158,6 +175,9 @@ class FusionStage:
             if tracker.filter is None:
                 return
         else:
+            if q_enu is not None and not tracker.filter.started:
+                # A given alignment: the filter starts (at its first fix) in the tracker's own orientation.
+                tracker.filter.initial_orientation = quat_multiply(tracker.alignment.enu_to_board, q_enu)
             reference = None
             if q_enu is not None and t >= tracker.next_heading:
                 reference = quat_multiply(tracker.alignment.enu_to_board, q_enu)
@@ -180,9 +200,9 @@ class FusionStage:
 
     def _align(self, tracker: _Tracker, t: float) -> None:
         """Try the self-alignment on the newest ``align_s`` of the tracker's samples and fixes."""
-        horizon = t - self.align_s
+        horizon = t - max(self.align_s, MAX_ALIGN_S)
         for kept in (tracker.imu, tracker.fixes):
-            while kept and kept[0][0] < horizon - self.retry_s:  # (a retry's worth more: see below)
+            while kept and kept[0][0] < horizon:
                 kept.popleft()
         if tracker.job is not None:
             if not tracker.job.done():
@@ -193,8 +213,7 @@ class FusionStage:
         if not tracker.imu or t - tracker.imu[0][0] < self.align_s or t < tracker.next_attempt:
             return
         tracker.next_attempt = t + self.retry_s
-        imu = [s for s in tracker.imu if s[0] >= horizon]
-        fixes = [f for f in tracker.fixes if f[0] >= horizon]
+        imu, fixes = list(tracker.imu), list(tracker.fixes)
         if len(fixes) < 2:
             tracker.error = "no optical fixes of its marker"
             return

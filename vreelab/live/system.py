@@ -80,14 +80,14 @@ class Setup:
     close: object = None
     hand_backend: str = "colour"  # the session's (vreelab.hand.BACKENDS)
     recording: object = None  # replay: the Recording replayed
-    fusion: bool = True  # the fused Pose: streams (a replay: as the original ran)
+    fusion: object = True  # True: as track asks; a replay: the original's (False or its options)
 
 
 def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool = False, seed: int = 0,
           session=None, host: str = DEFAULT_BIND, base_port: int = BASE_PORT, record=None,
           record_frames: bool = False, outages=None, hand_in_process: bool | None = None,
           board_stream=None, show_board: bool | None = None, prepare_progress=None, hook=None,
-          details: bool = False, fusion: bool = True):
+          details: bool = False, fusion: bool | dict = True):
     """Run the live loop and return the design's ``track`` object.
 
     Parameters
@@ -123,10 +123,11 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
         ``hook(event, now_s, board)`` after each event (see :func:`vreelab.live.run_loop`).
     details : bool
         Also return the run's details (for pictures and notebooks).
-    fusion : bool
+    fusion : bool or dict
         Fuse each tracker's raw IMU samples with its marker's optical positions into the
         ``Pose:`` streams (:class:`vreelab.live.FusionStage`; each tracker aligns itself on the
-        session's first seconds). A replay runs as its original did.
+        session's first seconds); a dict: on, with these of its options (``align_s``,
+        ``retry_s``, ``heading_period_s``). A replay runs as its original did.
 
     Returns
     -------
@@ -145,6 +146,7 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
         with, with their calibrated poses), ``stage_times_ms`` (stage -> every call's time, ms, in
         the order of the calls: the samples ``stages_ms`` summarises).
     """
+    requested_fusion = _fusion_options(fusion)  # before the set-up: a bad option is refused at once
     if record is not None:
         from ..outputs import prepare_folder
 
@@ -177,8 +179,8 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
     # The clock starts now: everything that takes long (rendering ahead, the hand process) is ready.
     offset = 0.0 if lockstep or setup.source != "sim" else clock.now() + START_LEAD_S
     setup.meta["clock_offset_s"] = offset
-    use_fusion = bool(fusion and setup.fusion)
-    setup.meta["live"]["fusion"] = use_fusion  # a replay fuses as this run did
+    fusion_options = requested_fusion if setup.fusion is True else _fusion_options(setup.fusion)
+    setup.meta["live"]["fusion"] = fusion_options  # a replay fuses as this run did
     setup.meta.pop("seconds", None)  # a replay's: the original's duration
     if seconds is not None:
         setup.meta["seconds"] = float(seconds)
@@ -208,8 +210,8 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
     orientation.warm_up(shift_events(setup.imu_history, offset))
     stages.append(orientation)
     fuser = None
-    if use_fusion:
-        fuser = FusionStage(setup.tracker_ids, orientation, background=not lockstep)
+    if fusion_options is not False:
+        fuser = FusionStage(setup.tracker_ids, orientation, background=not lockstep, **fusion_options)
         position.fix_listeners.append(fuser.on_fix)
         stages.append(fuser)
     board.step("tracking", RUNNING)
@@ -278,6 +280,18 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
                                              for t in fuser.trackers.values()},
                          "skipped": {t.limb: {} if t.filter is None else dict(t.filter.skipped)
                                      for t in fuser.trackers.values()}}}
+
+
+def _fusion_options(fusion):
+    """``track``'s ``fusion`` (or a recording's) as FusionStage's options, or False (off)."""
+    if fusion is False or fusion is None:
+        return False
+    if fusion is True:
+        return {}
+    known = ("align_s", "retry_s", "heading_period_s")
+    if not isinstance(fusion, dict) or any(k not in known for k in fusion):
+        raise ValueError(f"fusion: expected True, False or a dict of {', '.join(known)}, got {fusion!r}")
+    return dict(fusion)
 
 
 def _warm_up(setup, params, frames_per_camera: int = 6):
@@ -458,7 +472,7 @@ def _setup_recording(folder: Path, board) -> Setup:
                   magnetometer, {int(k): v for k, v in live.get("alignment", {}).items()}, None,
                   float(live["frame_period_s"]), float(live["imu_rate_hz"]), meta=dict(meta),
                   hand_jobs=recording.hand_jobs(), hand_backend=str(live.get("hand_backend", "colour")),
-                  recording=recording, fusion=bool(live.get("fusion", False)))
+                  recording=recording, fusion=live.get("fusion", False))
     setup.meta.pop("version", None)
     setup.meta.pop("frames_stored", None)
     imu = recording.imu_samples()

@@ -1,0 +1,272 @@
+"""The live fusion stage (vreelab.live.fusion) and the fused ``Pose:`` streams of ``track``, against
+the simulator's truth: self-alignment, the IMU's rate, late optical fixes applied at their time,
+bad IMU samples and a missing optical stream; the streams on their ports, recorded and replayed."""
+
+import json
+import math
+import threading
+import time
+from dataclasses import replace
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from vreelab.conventions import LIMBS, POSE_STREAMS, STREAM_PORTS
+from vreelab.fusion import ImuAlignment, imu_alignment_from_json
+from vreelab.live import OrientationStage, track
+from vreelab.live.fusion import FusionStage
+from vreelab.net import Receiver, find_free_base
+from vreelab.rotations import quat_conjugate, quat_from_rotvec, quat_multiply, quat_rotate
+from vreelab.sim.imu import simulate_imu, wall_to_enu
+from vreelab.sim.params import ImuModel
+from vreelab.sources import ImuSample
+
+W2E = wall_to_enu()
+TO_WORLD = quat_conjugate(W2E)
+MODEL = replace(ImuModel(), rate_hz=100.0)  # as the simulated climber's trackers
+REST_S = 5.0  # switched on at rest first: the tracker's own filter learns its gyroscope's bias
+LEVER = np.array([10.0, -5.0, 25.0])  # mm, the marker in the sensor frame
+CAMERA_HZ = 60.0  # the optical stream's measured outputs
+NOISE_MM = 0.8
+
+
+def reaching(t):
+    """A hand at rest for REST_S, then reaching about: 100 mm sinusoids near 0.5 Hz (up to about 1.5
+    m/s^2), turning by up to about 30 degrees (board frame)."""
+    t = np.maximum(np.asarray(t, float) - REST_S, 0.0)
+    ramp = (0.5 - 0.5 * np.cos(np.pi * np.minimum(t, 2.0) / 2.0))[:, None]  # from rest over 2 s, smoothly
+    p = np.array([800.0, 1400.0, 350.0]) + ramp * np.array([120.0, 90.0, 50.0]) \
+        * np.sin(np.outer(t, [3.0, 3.7, 2.3]) + np.array([0.0, 1.0, 2.0]))
+    rv = ramp * np.stack([0.4 * np.sin(1.3 * t), 0.3 * np.sin(1.1 * t + 1.0), 0.5 * np.sin(0.9 * t)], axis=1)
+    return quat_from_rotvec(rv + np.array([0.2, -0.1, 0.3])), p
+
+
+def resting(t):
+    t = np.asarray(t, float)
+    q = np.tile(quat_from_rotvec([0.2, 0.4, -0.3]), (len(t), 1))
+    return q, np.tile([500.0, 900.0, 300.0], (len(t), 1))
+
+
+class Sent:
+    """An OutputStreams stand-in that keeps what is sent."""
+
+    def __init__(self):
+        self.log = {}
+
+    def send(self, stream, t_s, **fields):
+        self.log.setdefault(stream, []).append((t_s, fields))
+        return len(self.log[stream]) - 1
+
+
+def feed(motion, seconds, *, alignments=None, fix_delay_s=0.06, clock_offset_s=0.0, fixes=True, bad=(),
+         quaternion_only=False, seed=2):
+    """One tracker (ID 1, left hand) through an orientation and a fusion stage: IMU samples at 100 Hz,
+    the marker's noisy positions at 60 Hz delivered ``fix_delay_s`` after their capture. Samples are
+    stamped ``t - clock_offset_s`` (the tracker's clock). Returns the stage, what it sent and the
+    truth functions."""
+
+    def enu(t):
+        q, p = motion(t)
+        return quat_multiply(W2E, q), quat_rotate(W2E, p / 1000.0)
+
+    recording = simulate_imu(enu, seconds, MODEL, seed=seed)
+    rng = np.random.default_rng(seed)
+    tf = np.arange(0.0, seconds, 1.0 / CAMERA_HZ) + 0.003
+    q, p = motion(tf)
+    z = p + quat_rotate(q, LEVER) + rng.normal(0.0, NOISE_MM, (len(tf), 3))
+    ids = {"left_hand": 1}
+    orientation = OrientationStage(ids, magnetometer={1: (recording.hard_iron, recording.soft_iron)})
+    stage = FusionStage(ids, orientation, alignments=alignments)
+    out = Sent()
+    events = [(t, 0, i) for i, t in enumerate(recording.t)]
+    if fixes:
+        events += [(t + fix_delay_s, 1, j) for j, t in enumerate(tf)]
+    for _, kind, i in sorted(events):
+        if kind == 1:
+            stage.on_fix("left_hand", tf[i], z[i], np.full(3, NOISE_MM))
+            continue
+        gyr, acc = recording.gyr[i], recording.acc[i]
+        if i in bad:
+            gyr = np.full(3, np.nan)
+        sample = ImuSample(1, float(recording.t[i] - clock_offset_s), acc, gyr, recording.mag_raw[i])
+        if quaternion_only:
+            sample = ImuSample(1, sample.timestamp_s, quaternion=np.array([1.0, 0.0, 0.0, 0.0]))
+        orientation.on_event(sample, out)
+        stage.on_event(sample, out)
+
+    def marker(t):
+        qt, pt = motion(t)
+        return pt + quat_rotate(qt, LEVER)
+
+    return stage, out, marker, motion
+
+
+def poses(out):
+    rows = out.log.get(POSE_STREAMS["left_hand"], [])
+    t = np.array([r[0] for r in rows])
+    return t, np.array([r[1]["xyz"] for r in rows]).reshape(-1, 3), np.array([r[1]["q"] for r in rows]), \
+        [r[1]["flag"] for r in rows]
+
+
+def angle_deg(q1, q2):
+    d = quat_multiply(quat_conjugate(q2), q1)
+    return np.degrees(2.0 * np.arccos(np.clip(np.abs(np.atleast_2d(d)[:, 0]), 0.0, 1.0)))
+
+
+@pytest.fixture(scope="module")
+def reaching_run():
+    return feed(reaching, REST_S + 18.0, clock_offset_s=0.012)
+
+
+def test_the_stage_aligns_itself_and_then_sends_at_the_imu_rate(reaching_run):
+    stage, out, _, motion = reaching_run
+    summary = stage.summary()["trackers"]["left_hand"]
+    assert summary["state"] == "fusing" and summary["self_aligned"]
+    alignment = imu_alignment_from_json(json.dumps(summary["alignment"]))
+    # The issue's goals: the ENU-to-board rotation within 1 degree, the clock offset within 2 ms.
+    # The vertical (what the filter's gravity needs) is fitted; about the vertical the fit takes the
+    # tracker's own filter's heading, whose error it inherits (and the heading reference cancels).
+    up = quat_rotate(alignment.enu_to_board, [0.0, 0.0, 1.0])
+    assert math.degrees(math.acos(min(1.0, up @ [0.0, 1.0, 0.0]))) < 1.0
+    sent = out.log["quat/left_hand"]
+    own = angle_deg(np.array([f["q"] for _, f in sent]),
+                    quat_multiply(W2E, motion(np.array([t for t, _ in sent]) + 0.012)[0]))
+    assert angle_deg(alignment.enu_to_board, TO_WORLD)[0] < np.median(own) + 1.0
+    assert abs(alignment.clock_offset_s - 0.012) < 0.002
+    t = poses(out)[0]
+    # One pose per IMU sample from the alignment on (after align_s of samples).
+    assert np.allclose(np.diff(t), 1.0 / MODEL.rate_hz, atol=1e-6)
+    assert len(t) >= 2 * MODEL.rate_hz and t[-1] - t[0] == pytest.approx((len(t) - 1) / MODEL.rate_hz)
+
+
+def test_the_fused_pose_follows_the_moving_marker_without_lag(reaching_run):
+    _, out, marker, motion = reaching_run
+    t, xyz, q, flags = poses(out)
+    error = np.linalg.norm(xyz - marker(t), axis=1)
+    assert np.sqrt(np.mean(error ** 2)) < 2.0 * math.sqrt(3) * NOISE_MM
+    # No lag: the error has no component along the velocity (a lag of d s leaves -v d).
+    v = np.gradient(marker(t), t, axis=0)
+    lag_s = -np.sum((xyz - marker(t)) * v) / np.sum(v * v)
+    assert abs(lag_s) < 0.002, lag_s
+    assert set(flags) == {"M"}  # the marker seen throughout
+    # Orientation, sensor to world: within the alignment's and the heading reference's few degrees.
+    assert np.percentile(angle_deg(q, motion(t)[0]), 95) < 3.0
+
+
+#: The true alignment of the trackers in ``feed``.
+GIVEN = {1: ImuAlignment(TO_WORLD, 0.0, LEVER, np.zeros(3), True, 1.0, np.zeros(3), False, 0.1, 0.001, 0.1, 100)}
+
+
+def test_a_resting_tracker_stays_put():
+    stage, out, marker, _ = feed(resting, 6.0, alignments=GIVEN)
+    assert not stage.summary()["trackers"]["left_hand"]["self_aligned"]
+    t, xyz, _, _ = poses(out)
+    assert t[0] < 0.1  # a given alignment starts at the first fix
+    late = t > 1.0
+    assert np.linalg.norm(xyz[late].mean(axis=0) - marker(t[:1])[0]) < 0.5
+    assert np.abs(xyz[late] - marker(t[late])).max() < 3.0 * NOISE_MM
+
+
+def test_late_fixes_are_applied_at_their_time():
+    """Fixes delivered 80 ms late give, once applied, the poses of fixes delivered on time."""
+    on_time = poses(feed(reaching, REST_S + 4.0, fix_delay_s=0.0, alignments=GIVEN)[1])
+    late = poses(feed(reaching, REST_S + 4.0, fix_delay_s=0.08, alignments=GIVEN)[1])
+    assert len(late[0]) and on_time[0][0] <= late[0][0]
+    # A pose is sent at its IMU sample, before the fixes of its last 80 ms have arrived: it differs
+    # by what those fixes change, small next to the 1 mm noise; the filter's state after them is
+    # the on-time one (vreelab.fusion's roll-back), so the differences do not add up.
+    _, a, b = np.intersect1d(np.round(on_time[0], 6), np.round(late[0], 6), return_indices=True)
+    difference = np.linalg.norm(on_time[1][a] - late[1][b], axis=1)
+    assert np.median(difference) < NOISE_MM and np.max(difference[len(difference) // 2:]) < 5.0 * NOISE_MM
+
+
+def test_bad_imu_samples_are_counted_and_the_pose_goes_on():
+    bad = set(range(600, 700, 7))
+    stage, out, marker, _ = feed(reaching, REST_S + 4.0, bad=bad, alignments=GIVEN)
+    summary = stage.summary()["trackers"]["left_hand"]
+    t, xyz, _, _ = poses(out)
+    assert summary["state"] == "fusing"
+    assert summary["skipped"]["imu_invalid"] == len([i for i in bad if i * 0.01 > t[0]])
+    error = np.linalg.norm(xyz - marker(t), axis=1)
+    assert np.all(np.isfinite(xyz)) and np.percentile(error, 95) < 5.0
+
+
+def test_without_optical_fixes_nothing_is_fused_and_the_reason_is_given():
+    stage, out, _, _ = feed(reaching, REST_S + 10.0, fixes=False)
+    assert not out.log.get(POSE_STREAMS["left_hand"])
+    assert stage.summary()["trackers"]["left_hand"]["state"].startswith("not aligned: ")
+    # Quaternion-only trackers (a real tracker's Quat: stream) have nothing to fuse: counted.
+    stage, out, _, _ = feed(reaching, 1.0, quaternion_only=True)
+    assert stage.quaternion_only == 100 and not out.log.get(POSE_STREAMS["left_hand"])
+
+
+def test_the_stage_refuses_bad_options():
+    for name in ("align_s", "retry_s", "heading_period_s"):
+        with pytest.raises(ValueError, match=name):
+            FusionStage({"left_hand": 1}, None, **{name: 0.0})
+
+
+# --------------------------------------------------------------- track: the Pose: streams end to end
+
+SECONDS = 6.5
+FUSION = {"align_s": 4.0}
+
+
+@pytest.fixture(scope="module")
+def fused_run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("fusion") / "run"
+    base = find_free_base()
+    arrived = []
+    lock = threading.Lock()
+
+    def collect(port, message, arrival_us):
+        with lock:
+            arrived.append((port, message))
+
+    with Receiver(base_port=base, on_message=collect) as receiver:
+        result = track("sim", seconds=SECONDS, lockstep=True, seed=3, base_port=base, record=folder,
+                       fusion=FUSION, details=True)
+        time.sleep(0.3)
+        summary = receiver.summary()
+    return {"result": result, "arrived": arrived, "summary": summary, "base": base, "folder": folder}
+
+
+def test_track_sends_the_fused_poses_on_their_ports(fused_run):
+    result, details = fused_run["result"]
+    base = fused_run["base"]
+    fusing = [limb for limb, v in result["fusion"]["trackers"].items() if v["state"] == "fusing"]
+    assert fusing, result["fusion"]
+    for limb in fusing:
+        stream = POSE_STREAMS[limb]
+        assert result["ports"][stream] == STREAM_PORTS[stream] - 2000 + base
+        figures = fused_run["summary"]["ports"][str(result["ports"][stream])]
+        assert figures["stream"] == stream and figures["received"] == result["streams_sent"][stream]
+        assert figures["lost"] == 0 and figures["malformed"]["total"] == 0
+        entry = result["streams"][stream]
+        assert entry["error_mm"]["rms"] < 5.0, (limb, entry)
+        # One per IMU sample since the start: the fused stream's rate is the trackers' (100 Hz).
+        t = np.array([m.t_s for m in details["log"][stream]])
+        assert np.median(np.diff(t)) == pytest.approx(0.01, abs=1e-4)
+        assert len(details["fusion"]["position_std_mm"][limb]) == len(t)
+    kinds = {type(m).__name__ for _, m in fused_run["arrived"]}
+    assert kinds == {"Pos", "Quat", "Hand", "Pose"}
+
+
+def test_the_fused_streams_are_recorded_and_replayed_exactly(fused_run, tmp_path):
+    folder = fused_run["folder"]
+    table = pd.read_csv(folder / "outputs.csv", dtype=str, keep_default_na=False)
+    result, _ = fused_run["result"]
+    for limb in LIMBS:
+        stream = POSE_STREAMS[limb]
+        assert (table["stream"] == stream).sum() == result["streams_sent"].get(stream, 0)
+    replay = tmp_path / "replay"
+    track(str(folder), seconds=None, lockstep=True, base_port=find_free_base(), record=replay)
+    assert (folder / "outputs.csv").read_bytes() == (replay / "outputs.csv").read_bytes()
+
+
+def test_track_without_fusion_sends_no_pose():
+    result = track("sim", seconds=0.5, lockstep=True, seed=3, base_port=find_free_base(), fusion=False)
+    assert "fusion" not in result and not any(s.startswith("pose/") for s in result["streams_sent"])
+    with pytest.raises(ValueError, match="fusion"):
+        track("sim", seconds=0.5, lockstep=True, seed=3, fusion={"window": 3})
