@@ -155,7 +155,8 @@ def test_the_fused_pose_follows_the_moving_marker_without_lag(reaching_run):
 
 
 #: The true alignment of the trackers in ``feed``.
-GIVEN = {1: ImuAlignment(TO_WORLD, 0.0, LEVER, np.zeros(3), True, 1.0, np.zeros(3), False, 0.1, 0.001, 0.1, 100)}
+GIVEN = {1: ImuAlignment(TO_WORLD, 0.0, LEVER, np.zeros(3), True, 1.0, np.zeros(3), False, 0.1, 0.001, 0.1,
+                         100)}
 
 
 def test_a_resting_tracker_stays_put():

@@ -72,7 +72,8 @@ ENU_TO_BOARD = quat_from_rotvec([-math.pi / 2, 0.0, 0.0])
 
 #: Reasons for which :class:`FusionFilter` leaves out an IMU sample or an optical fix.
 SKIP_REASONS = ("imu_invalid", "imu_out_of_order", "imu_gap", "fix_invalid", "fix_too_old",
-                "fix_before_start", "fix_rejected", "restarts", "heading_invalid", "heading_rejected", "heading_restarts")
+                "fix_before_start", "fix_rejected", "restarts", "heading_invalid", "heading_rejected",
+                "heading_restarts")
 
 FLAG_MEASURED, FLAG_PREDICTED = FLAGS[MEASURED], FLAGS[PREDICTED]  # the Pose: stream's flags
 
