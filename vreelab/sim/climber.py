@@ -32,6 +32,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ..conventions import FOOT_INDICES, HAND_INDICES, LIMB_SIDES, LIMBS
+from ..rotations import quat_multiply
 
 # World x sign of each limb's side (the climber faces the wall, so its left is the wall's -x).
 _SIDE = tuple(-1.0 if side == "left" else 1.0 for side in LIMB_SIDES)
@@ -182,6 +183,13 @@ class MotionParameters:
     reach_fraction: float = 0.92  # assumed: longest planned limb extension, fraction of full reach
     pelvis_x_range_mm: tuple[float, float] = (-900.0, 900.0)  # keeps all markers on the 3 m wall
     pelvis_y_range_mm: tuple[float, float] = (-750.0, 250.0)  # feet above the floor, hands below the top
+    # How the feet turn (the tracker's orientation only: Climber.foot_rotations). Ankle range of
+    # motion (AAOS normal values, Greene & Heckman 1994): plantarflexion 0-50 deg, dorsiflexion 0-20,
+    # inversion 0-35, eversion 0-15; each figure below stays well inside it.
+    foot_step_pitch_range_deg: tuple[float, float] = (10.0, 30.0)  # assumed: toe down mid-step
+    foot_yaw_deg: float = 20.0  # assumed: a foot turns in or out by up to this on each foothold (edging)
+    foot_sway_deg: float = 3.0  # assumed: roll and pitch while standing on a hold (smearing, weight shifts)
+    foot_sway_frequency_range_hz: tuple[float, float] = (0.1, 0.4)  # assumed: slow, as weight shifts are
 
     def __post_init__(self):
         positive = ("peak_hand_speed_mm_s", "min_hand_speed_mm_s", "min_move_duration_s",
@@ -208,6 +216,15 @@ class MotionParameters:
             raise ValueError("max_torso_roll_rad must lie in [0, 0.5)")
         if self.foot_speed_range_mm_s[1] > self.peak_hand_speed_mm_s:
             raise ValueError("foot_speed_range_mm_s must stay below peak_hand_speed_mm_s")
+        for name, limit in (("foot_step_pitch_range_deg", 50.0), ("foot_sway_frequency_range_hz", 5.0)):
+            low, high = getattr(self, name)
+            if not (np.isfinite(low) and np.isfinite(high) and 0.0 <= low <= high <= limit):
+                raise ValueError(f"{name} must be an ordered (low, high) pair in [0, {limit}], "
+                                 f"got {(low, high)!r}")
+        for name, limit in (("foot_yaw_deg", 45.0), ("foot_sway_deg", 15.0)):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and 0.0 <= value <= limit):
+                raise ValueError(f"{name} must lie in [0, {limit}] degrees, got {value!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -377,6 +394,8 @@ class Climber:
         self.duration_s, self.seed = float(duration_s), seed
         self._setup_geometry()
         self._plan(np.random.default_rng(seed))
+        # The feet's turns draw from their own stream: the plan (and so every marker) stays as it was.
+        self._draw_foot_turns(np.random.default_rng(None if seed is None else [int(seed), 18]))
 
     # ----------------------------------------------------------------- geometry
     def _setup_geometry(self):
@@ -409,7 +428,7 @@ class Climber:
             standoff = r + dims.foot_marker_standoff_mm + dims.marker_radius_mm
             marker = -dims.foot_marker_from_toe * length * f + r * up + standoff * normal
             self._foot[i] = {"ankle": ankle, "marker": marker, "heel": -(length - r) * f + r * up,
-                             "toe": -r * f + r * up}
+                             "toe": -r * f + r * up, "normal": normal}
         # The back of the wrist faces away from the wall and a little up.
         self._dorsal = _normalize(np.array([0.0, 0.25, 1.0]))
 
@@ -668,7 +687,74 @@ class Climber:
         self.plan: tuple[Move, ...] = tuple(plan)
         del self._contacts_now
 
+    def _draw_foot_turns(self, rng):
+        """Per foot: the toe-down pitch of each step, the yaw after each step, the sway's sinusoids."""
+        m = self.motion
+        self._turns = []
+        for i in FOOT_INDICES:
+            n = len(self._limbs[i].t0)  # the first entry is the start pose (no step)
+            pitch = np.radians(rng.uniform(*m.foot_step_pitch_range_deg, n))
+            yaw = np.radians(rng.uniform(-m.foot_yaw_deg, m.foot_yaw_deg, n))
+            pitch[0], yaw[0] = 0.0, 0.0  # the start pose is today's rest frame
+            # Two sinusoids per axis (roll, pitch), their amplitudes summing to foot_sway_deg.
+            frequency = rng.uniform(*m.foot_sway_frequency_range_hz, (2, 2))
+            phase = rng.uniform(0.0, 2.0 * np.pi, (2, 2))
+            self._turns.append({"pitch": pitch, "yaw": yaw, "frequency": frequency, "phase": phase})
+
     # ----------------------------------------------------------------- public
+    def foot_rotations(self, t):
+        """How each foot is turned from its rest frame at time(s) t: yaw, pitch and roll.
+
+        The rest frame is the foot's fixed frame (x heel to toe, z up from the sole, y = z x x, the
+        frame of :func:`vreelab.sim.imu.limb_frames`); the rotation is in that frame (the turned frame
+        is ``rest * q``), ``q = q_z(yaw) q_y(pitch) q_x(roll)``, about the foot's marker. During a
+        step the toe points down (a positive pitch about y, peaking mid-step at a drawn angle of
+        ``foot_step_pitch_range_deg``) while the yaw moves to a new drawn angle (within
+        ``+-foot_yaw_deg``) held until the next step; while the foot stands on a hold it rolls and
+        pitches by up to ``foot_sway_deg`` (slow sinusoids, faded in over the first second and out
+        during each step). Every profile is a minimum-jerk blend, so the orientation is twice
+        continuously differentiable (as the IMU's accelerometer needs for the lever arm).
+
+        Only the trackers' orientations turn: the markers' paths and the occluding solids (the foot
+        capsule from heel to toe) stay those of the unturned foot (the feet's solids are left as they
+        were, so the IR frames do not change).
+
+        Parameters
+        ----------
+        t : float or array_like of shape (T,)
+            s.
+
+        Returns
+        -------
+        ndarray of shape (2, 4) for a scalar t, else (T, 2, 4): unit quaternions (w, x, y, z), feet in
+        :data:`vreelab.conventions.FOOT_INDICES` order.
+        """
+        times = np.asarray(t, float)
+        if times.ndim > 1:
+            raise ValueError("t must be a scalar or a 1-D array of times in s")
+        flat = np.atleast_1d(times)
+        fade_in = _min_jerk(np.clip(flat / 1.0, 0.0, 1.0))  # assumed: the sway starts over 1 s
+        out = []
+        for k, i in enumerate(FOOT_INDICES):
+            timeline, turns = self._limbs[i], self._turns[k]
+            j = np.maximum(np.searchsorted(timeline.t0, flat, side="right") - 1, 0)
+            s = _min_jerk(np.clip((flat - timeline.t0[j]) / (timeline.t1[j] - timeline.t0[j]), 0.0, 1.0))
+            bump = 4.0 * s * (1.0 - s)  # 0 at rest, 1 mid-step
+            yaw_from = turns["yaw"][np.maximum(j - 1, 0)]
+            yaw = np.where(j > 0, yaw_from + s * (turns["yaw"][j] - yaw_from), 0.0)
+            sway = np.radians(self.motion.foot_sway_deg) * 0.5 * (fade_in * (1.0 - bump))[:, None] * np.sum(
+                np.sin(2.0 * np.pi * turns["frequency"][None] * flat[:, None, None] + turns["phase"][None]),
+                axis=2)  # (T, 2): roll, pitch
+            pitch = turns["pitch"][j] * bump + sway[:, 1]
+            roll = sway[:, 0]
+            zero = np.zeros_like(flat)
+            qz = np.stack([np.cos(yaw / 2), zero, zero, np.sin(yaw / 2)], axis=1)
+            qy = np.stack([np.cos(pitch / 2), zero, np.sin(pitch / 2), zero], axis=1)
+            qx = np.stack([np.cos(roll / 2), np.sin(roll / 2), zero, zero], axis=1)
+            out.append(quat_multiply(qz, quat_multiply(qy, qx)))
+        q = np.stack(out, axis=1)
+        return q[0] if times.ndim == 0 else q
+
     def _state(self, t):
         """Body states (T, 3) and contact points (T, 4, 3) at times t (T,)."""
         contacts = np.stack([limb(t) for limb in self._limbs], axis=1)

@@ -16,7 +16,8 @@ East-North-Up; positions are in metres in ENU. The climbing wall's frame
 Scenes (:data:`IMU_SCENES`): ``resting-tracker`` (lying still, slightly tilted),
 ``rotating-tracker`` (turned about the vertical at a constant rate on the
 rotating platform of thesis 6.1), ``climber`` (the four wrist and foot
-trackers of the optical simulator's climber, :mod:`vreelab.sim.climber`) and the hard
+trackers of the optical simulator's climber, :mod:`vreelab.sim.climber`, each IMU rigidly attached a
+lever arm away from its marker: :func:`tracker_poses`) and the hard
 translations of :mod:`vreelab.sim.hard_motion` (``shaking``, ``shaking-continuous``, ``slaps``,
 ``falls``: accelerations of several g, beyond the accelerometer's range).
 """
@@ -29,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..conventions import LIMBS
+from ..conventions import FOOT_INDICES, LIMBS
 from ..inertial import GRAVITY
 from ..rotations import (
     quat_conjugate,
@@ -233,13 +234,18 @@ def rotating_motion(rate_rad_s: float = math.pi / 2, radius_m: float = 0.15, spi
 
 
 def limb_frames(climber, t, model: ImuModel | None = None):
-    """Orientation (T, 4, 4) of each limb frame to ENU and positions (T, 4, 3), m, ENU, at times t.
+    """Orientation (T, 4, 4) of each limb frame to ENU and the markers' positions (T, 4, 3), m, ENU,
+    at times t.
 
     Limb frames (in :data:`vreelab.conventions.LIMBS` order): hands: x along the forearm (elbow
-    to wrist), z the back of the wrist (where the tracker sits), y = z x x; feet: x the foot's
-    direction (heel to toe), z up from the sole, y = z x x.
+    to wrist), z the back of the wrist (where the tracker sits), y = z x x; feet: the foot's rest
+    frame (x heel to toe, z up from the sole, y = z x x) turned by
+    :meth:`vreelab.sim.climber.Climber.foot_rotations` (about the marker: the marker's path is the
+    unturned foot's).
     """
-    joints, markers = climber._pose(*climber._state(np.asarray(t, float)))
+    t = np.asarray(t, float)
+    joints, markers = climber._pose(*climber._state(t))
+    foot_turns = climber.foot_rotations(t)
     w2e = wall_to_enu(model)
     quats, positions = [], []
     for i, name in enumerate(LIMBS):
@@ -249,15 +255,48 @@ def limb_frames(climber, t, model: ImuModel | None = None):
             dorsal = climber._dorsal - np.sum(climber._dorsal * x, axis=1, keepdims=True) * x
             z = _unit(dorsal)
         else:
-            foot = climber._foot[i]
-            x = np.tile(_unit(foot["toe"] - foot["heel"]), (len(t), 1))
-            up = np.array([0.0, 1.0, 0.0]) - np.sum(np.array([0.0, 1.0, 0.0]) * x, axis=1, keepdims=True) * x
-            z = _unit(up)
+            x, z = _foot_rest_axes(climber, i, len(t))
         y = np.cross(z, x)
         limb_to_wall = _quats_from_matrices(np.stack([x, y, z], axis=2))
+        if not name.endswith("hand"):
+            limb_to_wall = quat_multiply(limb_to_wall, foot_turns[:, FOOT_INDICES.index(i)])
         quats.append(quat_multiply(w2e, limb_to_wall))
         positions.append(quat_rotate(w2e, markers[:, i] / 1000.0))
     return np.stack(quats, axis=1), np.stack(positions, axis=1)
+
+
+def _foot_rest_axes(climber, i, n):
+    """x (heel to toe) and z (up from the sole) (n, 3) of foot i's rest frame, wall frame."""
+    foot = climber._foot[i]
+    x = np.tile(_unit(foot["toe"] - foot["heel"]), (n, 1))
+    up = np.array([0.0, 1.0, 0.0]) - np.sum(np.array([0.0, 1.0, 0.0]) * x, axis=1, keepdims=True) * x
+    return x, _unit(up)
+
+
+def tracker_poses(climber, t, mounts, lever_arms_mm, model: ImuModel | None = None):
+    """The trackers' sensor orientations and the IMUs' positions at times t (T,), s.
+
+    Each IMU is rigidly attached to its marker: ``marker = imu + R(q) lever_arm`` with ``q`` the
+    sensor's orientation (limb frame, :func:`limb_frames`, times its mounting rotation) and the
+    lever arm in the sensor frame (the fusion filter's convention, :mod:`vreelab.fusion.filter`).
+    The markers' paths are the climber's; the IMU moves with the limb around its marker.
+
+    Parameters
+    ----------
+    climber : Climber
+    t : array_like of shape (T,), s
+    mounts : ndarray of shape (4, 4), each tracker's sensor-to-limb quaternion
+    lever_arms_mm : ndarray of shape (4, 3), mm, sensor frame (:func:`climber_lever_arms`)
+    model : ImuModel (its ``wall_azimuth_deg``)
+
+    Returns
+    -------
+    q : ndarray of shape (T, 4, 4), sensor to ENU (w, x, y, z)
+    p : ndarray of shape (T, 4, 3), m, ENU, the IMUs' positions
+    """
+    limb, markers = limb_frames(climber, t, model)
+    q = quat_multiply(limb, np.asarray(mounts, float)[None])
+    return q, markers - quat_rotate(q, np.asarray(lever_arms_mm, float)[None]) / 1000.0
 
 
 def _quats_from_matrices(R):
@@ -288,15 +327,20 @@ def _quats_from_matrices(R):
     return quat_normalize(q)
 
 
-def climber_motions(climber, mounts, model: ImuModel | None = None):
-    """Motions of the four trackers: limb frame (:func:`limb_frames`) times the mounting rotation.
+def climber_motions(climber, mounts, model: ImuModel | None = None, lever_arms_mm=None):
+    """Motions of the four trackers (:func:`tracker_poses`): limb frame (:func:`limb_frames`) times
+    the mounting rotation, at the IMU's position.
 
     mounts : ndarray (4, 4), each tracker's sensor-to-limb quaternion.
+    lever_arms_mm : ndarray (4, 3), mm, the marker in each sensor's frame (default: zero, the IMU at
+        the marker).
     """
+    lever_arms_mm = np.zeros((4, 3)) if lever_arms_mm is None else np.asarray(lever_arms_mm, float)
+
     def make(i):
         def motion(t):
-            q, p = limb_frames(climber, t, model)
-            return quat_multiply(q[:, i], mounts[i]), p[:, i]
+            q, p = tracker_poses(climber, t, mounts, lever_arms_mm, model)
+            return q[:, i], p[:, i]
         return motion
 
     return [make(i) for i in range(4)]
@@ -320,8 +364,8 @@ def imu_scene(name: str, seconds: float = 10.0, model: ImuModel | None = None, s
     -------
     list of ImuRecording: one tracker, or the climber's four (``left_hand``, ``left_foot``,
     ``right_hand``, ``right_foot``, each mounted with a seeded rotation of up to about 20
-    degrees, assumed, stored as ``mounts`` on the first recording's scene via
-    :func:`climber_mounts`).
+    degrees, assumed (:func:`climber_mounts`), its IMU a seeded lever arm away from the marker
+    (:func:`climber_lever_arms`); the feet turn (:meth:`vreelab.sim.climber.Climber.foot_rotations`)).
     """
     model = model or ImuModel()
     rng = np.random.default_rng(seed)
@@ -337,7 +381,8 @@ def imu_scene(name: str, seconds: float = 10.0, model: ImuModel | None = None, s
         from .climber import Climber
 
         climber = Climber(duration_s=max(seconds - still_s, 1.0), seed=seed)
-        motions = climber_motions(climber, climber_mounts(seed), model)
+        mounts = climber_mounts(seed)
+        motions = climber_motions(climber, mounts, model, climber_lever_arms(climber, mounts, seed))
         return [simulate_imu(_delayed(m, still_s), seconds, model, disturbances=disturbances, name=limb,
                              rng=rng) for m, limb in zip(motions, LIMBS, strict=True)]
     raise ValueError(f"name: unknown IMU scene {name!r} (known: {', '.join(IMU_SCENES)})")
@@ -347,6 +392,54 @@ def climber_mounts(seed: int = 0) -> np.ndarray:
     """Seeded sensor-to-limb rotations (4, 4) of the climber's trackers (up to about 20 degrees, assumed)."""
     rng = np.random.default_rng([seed, 4])
     return quat_from_rotvec(rng.uniform(-0.35, 0.35, (4, 3)))
+
+
+# The tracker's housing (thesis 5.1.2): the IMU board lies at the bottom of the enclosure on the strap,
+# the LED's 15 mm diffusing sphere on top of it (BodyDimensions: enclosure 22 mm + sphere radius 7.5 mm
+# between the strap and the marker's centre). Assumed: the board's sensors sit 2-12 mm above the strap,
+# so the marker's centre is 18-28 mm out from the IMU along the housing's normal, and up to 8 mm to
+# either side of it on the board (the breakout is about 30 mm across and the LED need not sit
+# above the sensors).
+LEVER_ARM_NORMAL_MM = (18.0, 28.0)
+LEVER_ARM_LATERAL_MM = 8.0
+
+
+def climber_lever_arms(climber, mounts, seed: int = 0) -> np.ndarray:
+    """Seeded lever arms (4, 3), mm, of the climber's trackers: the marker in each sensor's frame.
+
+    Drawn in the limb frame (:func:`limb_frames`) along the housing's outward normal
+    (``LEVER_ARM_NORMAL_MM``: hands the limb frame's z, the back of the wrist; feet the foot marker's
+    stand-off direction, :class:`vreelab.sim.climber.BodyDimensions`) plus up to
+    ``LEVER_ARM_LATERAL_MM`` across it (both assumed, see there), then turned into the sensor frame
+    by the mounting rotation: ``R(q_sensor) r_sensor = R(q_limb) r_limb``.
+
+    Parameters
+    ----------
+    climber : Climber
+    mounts : ndarray of shape (4, 4), each tracker's sensor-to-limb quaternion (:func:`climber_mounts`)
+    seed : int
+
+    Returns
+    -------
+    ndarray of shape (4, 3), mm, sensor frame, trackers in :data:`vreelab.conventions.LIMBS` order
+    """
+    rng = np.random.default_rng([seed, 5])
+    depth = rng.uniform(*LEVER_ARM_NORMAL_MM, 4)
+    lateral = rng.uniform(-LEVER_ARM_LATERAL_MM, LEVER_ARM_LATERAL_MM, (4, 2))
+    out = np.empty((4, 3))
+    for i, name in enumerate(LIMBS):
+        if name.endswith("hand"):
+            normal = np.array([0.0, 0.0, 1.0])
+        else:
+            x, z = _foot_rest_axes(climber, i, 1)
+            rest = np.stack([x[0], np.cross(z[0], x[0]), z[0]], axis=1)  # limb to wall
+            normal = rest.T @ climber._foot[i]["normal"]
+        # Two directions across the normal.
+        a = _unit(np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0]))
+        b = np.cross(normal, a)
+        r_limb = depth[i] * normal + lateral[i, 0] * a + lateral[i, 1] * b
+        out[i] = quat_rotate(quat_conjugate(mounts[i]), r_limb)
+    return out
 
 
 def tumbling_motion(rate_rad_s: float = 1.0):

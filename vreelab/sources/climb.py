@@ -20,13 +20,22 @@ climber on the simulated wall:
   whatever of that window lies outside the region is invalid pixels, as outside a real image;
 * the four inertial trackers' raw samples (thesis 5.2.3) at ``imu_rate_hz`` (the firmware's
   default rate), each tracker with its own phase: :func:`vreelab.sim.imu.simulate_imu` of the
-  same climber, mounted with :func:`vreelab.sim.imu.climber_mounts`, with the simulator's
-  noise, bias, hard and soft iron. The trackers were switched on ``still_s`` before the
-  session, on the climber at rest: those samples are :meth:`SimulatedClimb.imu_history`.
+  same climber, mounted with :func:`vreelab.sim.imu.climber_mounts`, each IMU rigidly attached a
+  seeded lever arm away from its marker (:func:`vreelab.sim.imu.climber_lever_arms`:
+  ``marker = imu + R(q) lever_arm``, sensor frame; the accelerometer feels the IMU's point, the
+  cameras see the marker), the feet turning (:meth:`vreelab.sim.climber.Climber.foot_rotations`),
+  with the simulator's noise, bias, hard and soft iron. The trackers were switched on ``still_s``
+  before the session, on the climber at rest: those samples are :meth:`SimulatedClimb.imu_history`.
 
 Timestamps are the simulation clock in seconds from 0 (cameras: the host's capture timestamp,
-with each camera's clock offset and jitter; trackers: the sampling instant). A camera can be
-unplugged for a while (``outages``): it then delivers nothing in that interval.
+with each camera's clock offset and jitter; trackers: the sampling instant on the tracker's own
+clock, the true instant minus ``imu_clock_offsets_s``, zero by default). The truth
+(:meth:`~SimulatedClimb.marker_positions`, :meth:`~SimulatedClimb.orientations`,
+:meth:`~SimulatedClimb.imu_positions`, ...) is on the true clock: compare a sample with it at
+``timestamp_s + imu_clock_offsets_s[tracker - 1]`` (``t_camera = t_tracker + offset``, the
+convention of :mod:`vreelab.fusion.alignment`). A camera can be unplugged for a while
+(``outages``): it then delivers nothing in that interval. A marker's LED can be switched off for
+a while (``dark``): the IR frames of that interval do not show it (:class:`SimulatedWall`'s rule).
 
 Rendering costs milliseconds per IR frame and about ten per RGB region, more than real time
 allows. Without :meth:`SimulatedClimb.prepare` the events are rendered when reached (lockstep
@@ -48,8 +57,9 @@ import numpy as np
 
 from ..conventions import HAND_INDICES, HANDS, LIMBS
 from ..hand import hand_window
+from ..rotations import quat_conjugate, quat_multiply, quat_rotate
 from ..sim.hand import HandRenderer, decode_window
-from ..sim.imu import climber_motions, climber_mounts, simulate_imu
+from ..sim.imu import climber_lever_arms, climber_motions, climber_mounts, simulate_imu, wall_to_enu
 from ..sim.timing import frame_schedule
 from .frame import Frame, ImuSample
 from .simulator import SimulatedWall
@@ -88,6 +98,14 @@ class SimulatedClimb:
         t = 0 are :meth:`imu_history`, not events.
     knock : Knock, optional
         One IR camera knocked during the session (:class:`vreelab.sim.wall.Knock`; default none).
+    dark : dict of str -> list of (t0, t1), optional
+        Limb -> intervals [t0, t1), s, in which that marker's LED is off: it is not drawn in the IR
+        frames whose visibility instant (mid-readout, as the occlusion) falls inside (see
+        :class:`SimulatedWall`); :meth:`marker_views` counts no camera for it then. The RGB
+        regions and the IMU samples do not change.
+    imu_clock_offsets_s : array_like of shape (4,), optional
+        Each tracker's clock offset, s (default zeros): a sample's ``timestamp_s`` is its true
+        sampling instant minus the offset (``t_camera = t_tracker + offset``).
 
     Attributes
     ----------
@@ -101,23 +119,40 @@ class SimulatedClimb:
         Limb -> tracker ID, 1-4 in :data:`~vreelab.conventions.LIMBS` order.
     mounts : ndarray of shape (4, 4)
         Each tracker's sensor-to-limb quaternion (w, x, y, z).
+    imu_lever_arms_mm : ndarray of shape (4, 3)
+        Each tracker's marker in its sensor frame, mm: ``marker = imu + R(q_sensor) lever_arm``.
+    enu_to_world : ndarray of shape (4,)
+        The true rotation (w, x, y, z) from ENU to the world (board) frame.
     imu_phases_s : ndarray of shape (4,)
-        Time of each tracker's first sample, s.
+        True time of each tracker's first sample, s.
+    imu_clock_offsets_s : ndarray of shape (4,)
+        Each tracker's clock offset, s (``t_camera = t_tracker + offset``).
+    dark : dict of str -> tuple of (t0, t1)
+        The checked dark intervals, s.
     """
 
     def __init__(self, seconds: float = 30.0, seed: int = 0, params=None, imu_rate_hz: float = 100.0,
-                 outages=None, still_s: float = STILL_S, knock=None):
+                 outages=None, still_s: float = STILL_S, knock=None, dark=None, imu_clock_offsets_s=None):
         if not (isinstance(imu_rate_hz, (int, float)) and np.isfinite(imu_rate_hz) and imu_rate_hz > 0):
             raise ValueError(f"imu_rate_hz: expected a positive rate in Hz, got {imu_rate_hz!r}")
         if not (isinstance(still_s, (int, float)) and np.isfinite(still_s) and still_s >= 0):
             raise ValueError(f"still_s: expected a duration >= 0 in s, got {still_s!r}")
         self.still_s = float(still_s)
-        self.wall = SimulatedWall("climber", seconds, seed, params, include_rgb=True, knock=knock)
+        offsets = np.zeros(len(LIMBS)) if imu_clock_offsets_s is None else np.asarray(imu_clock_offsets_s)
+        if offsets.shape != (len(LIMBS),) or not np.issubdtype(offsets.dtype, np.number) \
+                or not np.all(np.isfinite(offsets)):
+            raise ValueError(f"imu_clock_offsets_s: expected {len(LIMBS)} finite offsets in s, "
+                             f"got {imu_clock_offsets_s!r}")
+        self.imu_clock_offsets_s = offsets.astype(float)
+        self.wall = SimulatedWall("climber", seconds, seed, params, include_rgb=True, knock=knock, dark=dark)
+        self.dark = self.wall.dark
         self.knock = knock
         self.params, self.seconds, self.seed = self.wall.params, self.wall.seconds, int(seed)
         self.marker_names = tuple(LIMBS)
         self.tracker_ids = {limb: k + 1 for k, limb in enumerate(LIMBS)}
         self.mounts = climber_mounts(self.seed)
+        self.imu_lever_arms_mm = climber_lever_arms(self.wall.scene.climber, self.mounts, self.seed)
+        self.enu_to_world = quat_conjugate(wall_to_enu(self.params.imu))
         self.imu_rate_hz = float(imu_rate_hz)
         streams = np.random.SeedSequence(self.seed).spawn(_IMU + 1)
         self._rgb = [c for c in self.wall.sim_cameras if c.camera.role == "rgb"]
@@ -158,6 +193,7 @@ class SimulatedClimb:
         cameras = [c.camera for c in self.wall.ir_cameras]
         hidden = np.asarray(self.wall.scene.occlusion(times, np.array([c.center for c in cameras])), bool)
         markers = self.marker_positions(times)
+        hidden = hidden | ~self.wall.lit(times)[:, None, :]  # a dark marker is seen by no camera
         views = np.zeros((len(times), len(LIMBS)), int)
         for k, camera in enumerate(cameras):
             points = markers.reshape(-1, 3)
@@ -182,20 +218,35 @@ class SimulatedClimb:
         return out
 
     def orientations(self, t) -> np.ndarray:
-        """True orientation (T, 4, 4) of each tracker's sensor to ENU (w, x, y, z) at times ``t`` (T,), s."""
+        """True orientation (T, 4, 4) of each tracker's sensor to ENU (w, x, y, z) at times ``t`` (T,), s
+        (true clock)."""
         times = np.atleast_1d(np.asarray(t, float))
         return np.stack([motion(times)[0] for motion in self._motions()], axis=1)
+
+    def orientations_world(self, t) -> np.ndarray:
+        """True orientation (T, 4, 4) of each tracker's sensor to the world (board) frame (w, x, y, z):
+        :attr:`enu_to_world` times :meth:`orientations`."""
+        return quat_multiply(self.enu_to_world, self.orientations(t))
+
+    def imu_positions(self, t) -> np.ndarray:
+        """True positions (T, 4, 3), mm, world, of the trackers' IMUs at times ``t`` (T,), s (true clock):
+        ``marker - R(q_world) lever_arm``, the point whose acceleration the accelerometer feels."""
+        times = np.atleast_1d(np.asarray(t, float))
+        return self.marker_positions(times) - quat_rotate(self.orientations_world(times),
+                                                          self.imu_lever_arms_mm[None])
 
     @property
     def imu_recordings(self):
         """The trackers' simulated recordings (list of :class:`vreelab.sim.imu.ImuRecording`, in
-        :data:`~vreelab.conventions.LIMBS` order); ``t`` is each tracker's sample times, s, from
-        ``-still_s`` (switched on before the session)."""
+        :data:`~vreelab.conventions.LIMBS` order); ``t`` is each tracker's sample timestamps, s, from
+        ``-still_s`` (switched on before the session), on its own clock: the true sampling instants
+        minus :attr:`imu_clock_offsets_s` (``truth`` is at the true instants)."""
         if self._imu is None:
             model = replace(self.params.imu, rate_hz=self.imu_rate_hz)
             recordings = []
-            for motion, phase, stream, limb in zip(self._motions(), self.imu_phases_s, self._imu_streams,
-                                                   LIMBS, strict=True):
+            for motion, phase, stream, limb, offset in zip(self._motions(), self.imu_phases_s,
+                                                           self._imu_streams, LIMBS,
+                                                           self.imu_clock_offsets_s, strict=True):
                 start = float(phase) - self.still_s  # the first sample's time; at rest until t = 0
 
                 def shifted(t, motion=motion, start=start):
@@ -204,7 +255,7 @@ class SimulatedClimb:
                 n = max(2, math.ceil((self.seconds - start) * self.imu_rate_hz))
                 recording = simulate_imu(shifted, n / self.imu_rate_hz, model, name=limb,
                                          rng=np.random.default_rng(stream))
-                recordings.append(replace(recording, t=recording.t + start))
+                recordings.append(replace(recording, t=recording.t + start - offset))
             self._imu = recordings
         return self._imu
 
@@ -258,7 +309,7 @@ class SimulatedClimb:
             pool = ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn"),
                                        initializer=_start_worker,
                                        initargs=(self.seconds, self.seed, self.params, self.imu_rate_hz,
-                                                 self.knock))
+                                                 self.knock, self.dark))
             results = pool.map(_worker_task, tasks)
         # The IMU samples while the workers start and render.
         self.imu_recordings  # noqa: B018 - simulated now, not at the first sample
@@ -306,10 +357,10 @@ class SimulatedClimb:
                 yield self.imu_sample(source, index)
 
     def imu_history(self) -> list:
-        """The trackers' samples before the session (t < 0: switched on, at rest), in time order
+        """The trackers' samples before the session (true time < 0: switched on, at rest), in time order
         (ties: tracker order); a live loop runs the trackers' filters over them before it starts."""
         samples = [(float(r.t[i]), k, i) for k, r in enumerate(self.imu_recordings)
-                   for i in np.flatnonzero(r.t < 0.0)]
+                   for i in np.flatnonzero(self._before_session(k))]
         return [self.imu_sample(k, i) for _, k, i in sorted(samples)]
 
     @property
@@ -348,8 +399,12 @@ class SimulatedClimb:
     # --- internals ---------------------------------------------------------------------
 
     def _motions(self):
-        return climber_motions(self.wall.scene.climber, self.mounts, replace(self.params.imu,
-                                                                             rate_hz=self.imu_rate_hz))
+        return climber_motions(self.wall.scene.climber, self.mounts,
+                               replace(self.params.imu, rate_hz=self.imu_rate_hz), self.imu_lever_arms_mm)
+
+    def _before_session(self, tracker):
+        """Which samples (N,) bool of a tracker were taken before t = 0 (true clock): the history."""
+        return self.imu_recordings[tracker].t + self.imu_clock_offsets_s[tracker] < 0.0
 
     def _check_outages(self, outages):
         names = [c.name for c in self.wall.sim_cameras]
@@ -382,7 +437,7 @@ class SimulatedClimb:
                 index = self._delivered(name, schedule)
                 parts.append((schedule.timestamp_s[index], kind, source, index))
         for source, recording in enumerate(self.imu_recordings):
-            index = np.flatnonzero(recording.t >= 0.0)  # before t = 0: the history
+            index = np.flatnonzero(~self._before_session(source))  # before t = 0: the history
             parts.append((recording.t[index], 2, source, index))
         times = np.concatenate([p[0] for p in parts])
         kinds = np.concatenate([np.full(len(p[0]), p[1]) for p in parts])
@@ -466,12 +521,12 @@ _BATCH = 30
 _WORKER = None
 
 
-def _start_worker(seconds, seed, params, imu_rate_hz, knock=None):
+def _start_worker(seconds, seed, params, imu_rate_hz, knock=None, dark=None):
     global _WORKER
     import cv2
 
     cv2.setNumThreads(1)  # one core per worker
-    _WORKER = SimulatedClimb(seconds, seed, params, imu_rate_hz, knock=knock)
+    _WORKER = SimulatedClimb(seconds, seed, params, imu_rate_hz, knock=knock, dark=dark)
 
 
 def _worker_task(task):

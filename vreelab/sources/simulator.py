@@ -41,7 +41,8 @@ class FrameTruth:
         ``"rows"``, ``"columns"`` or ``"columns-reversed"`` (see :class:`SimCamera`).
     exposure_s : float
     visible : ndarray of bool (M,)
-        Markers not occluded from this camera (decided at mid-frame).
+        Markers not occluded from this camera and lit (decided at mid-frame; see ``dark`` of
+        :class:`SimulatedWall`).
     delivered : bool
     """
 
@@ -53,6 +54,46 @@ class FrameTruth:
     exposure_s: float
     visible: np.ndarray
     delivered: bool
+
+
+def check_dark(dark, names) -> dict:
+    """Checked dark intervals: marker name -> tuple of (t0, t1), s, with finite t0 < t1.
+
+    Parameters
+    ----------
+    dark : dict of str -> sequence of (t0, t1), or None
+    names : sequence of str, the scene's marker names
+
+    Raises
+    ------
+    ValueError
+        naming ``dark`` and the marker, for an unknown marker or an interval that is not finite
+        ``t0 < t1``.
+    """
+    if dark is None:
+        return {}
+    if not isinstance(dark, dict):
+        raise ValueError(f"dark: expected a dict of marker -> list of (t0, t1) in s, got {dark!r}")
+    out = {}
+    for name, windows in dark.items():
+        if name not in names:
+            raise ValueError(f"dark: no marker {name!r} (known: {', '.join(names)})")
+        checked = []
+        try:
+            pairs = list(windows)
+        except TypeError:
+            raise ValueError(f"dark[{name!r}]: expected a list of (t0, t1) in s, got {windows!r}") from None
+        for interval in pairs:
+            try:
+                t0, t1 = (float(v) for v in interval)
+            except (TypeError, ValueError):
+                raise ValueError(f"dark[{name!r}]: expected a list of (t0, t1) in s, "
+                                 f"got {windows!r}") from None
+            if not (np.isfinite(t0) and np.isfinite(t1) and t0 < t1):
+                raise ValueError(f"dark[{name!r}]: expected finite t0 < t1 in s, got {interval!r}")
+            checked.append((t0, t1))
+        out[name] = tuple(checked)
+    return out
 
 
 class SimulatedWall:
@@ -77,17 +118,25 @@ class SimulatedWall:
         One IR camera knocked during the session (:class:`vreelab.sim.wall.Knock`; default none):
         its frames from then on are taken with the turned camera, while :attr:`cameras` keeps the
         pose before the knock.
+    dark : dict of str -> list of (t0, t1), optional
+        Marker name -> intervals [t0, t1), s, in which its LED is off (controlled optical gaps). The
+        rule: a marker is left out of a frame when the frame's visibility instant, the middle of
+        its readout (where the occlusion is decided too), falls in one of its intervals; so a
+        window hides the frames of about its own length, whole frames only (a real LED switched
+        off mid-exposure would leave a dimmer blob, not drawn here). :attr:`FrameTruth.visible`
+        says it as for an occluded marker.
     """
 
     def __init__(self, scene: str = "climber", seconds: float = 10.0, seed: int = 0,
                  params: SimParameters | None = None, include_rgb: bool = False,
-                 synchronised: bool = False, cameras_on_host: int = 2, knock=None):
+                 synchronised: bool = False, cameras_on_host: int = 2, knock=None, dark=None):
         if not np.isfinite(seconds) or seconds <= 0:
             raise ValueError(f"seconds: expected a positive duration, got {seconds}")
         self.params = params or SimParameters()
         self.seconds = float(seconds)
         self.seed = int(seed)
         self.scene = build_scene(scene, self.params, seconds, seed)
+        self.dark = check_dark(dark, self.scene.marker_names)
         streams = np.random.SeedSequence(seed).spawn(5)
         self.sim_cameras = build_cameras(self.params, int(streams[_CAMERAS].generate_state(1)[0]),
                                          include_rgb=include_rgb, knock=knock)
@@ -146,6 +195,17 @@ class SimulatedWall:
         if self.scene.positions is None:
             return np.zeros((len(np.atleast_1d(t)), 0, 3))
         return np.asarray(self.scene.positions(np.atleast_1d(np.asarray(t, float))), float)
+
+    def lit(self, t) -> np.ndarray:
+        """Whether each marker's LED is on at times ``t`` (T,), s: (T, M) bool (False in its ``dark``
+        intervals)."""
+        times = np.atleast_1d(np.asarray(t, float))
+        on = np.ones((len(times), len(self.scene.marker_names)), bool)
+        for name, windows in self.dark.items():
+            m = self.scene.marker_names.index(name)
+            for t0, t1 in windows:
+                on[:, m] &= ~((times >= t0) & (times < t1))
+        return on
 
     def truth(self, camera: str, index: int) -> FrameTruth:
         """Ground truth of frame ``index`` of ``camera``."""
@@ -261,20 +321,20 @@ class SimulatedWall:
 
     def _visible(self, sim_camera, start):
         n = len(self.scene.marker_names)
-        if self.scene.occlusion is None or n == 0:
-            return np.ones(n, bool)
         mid = start + 0.5 * (self.params.camera.frame_period_s * self.params.camera.readout_fraction)
+        if self.scene.occlusion is None or n == 0:
+            return self.lit(mid)[0]
         hidden = self.scene.occlusion(mid, sim_camera.camera.center[None])
-        return ~np.asarray(hidden, bool)[0]
+        return ~np.asarray(hidden, bool)[0] & self.lit(mid)[0]
 
     def _visible_many(self, sim_camera, starts):
         """:meth:`_visible` (F, M) of the frames starting at ``starts`` (F,) s, in one pass."""
         n = len(self.scene.marker_names)
-        if self.scene.occlusion is None or n == 0:
-            return np.ones((len(starts), n), bool)
         mid = starts + 0.5 * (self.params.camera.frame_period_s * self.params.camera.readout_fraction)
+        if self.scene.occlusion is None or n == 0:
+            return self.lit(mid)
         hidden = self.scene.occlusion(mid, sim_camera.camera.center[None])
-        return ~np.asarray(hidden, bool)[:, 0]
+        return ~np.asarray(hidden, bool)[:, 0] & self.lit(mid)
 
     def _render_board(self, sim_camera, index):
         boards = self.params.boards
