@@ -17,7 +17,9 @@ seeded plan of climbing moves drives them: one limb at a time (three points of
 contact) reaches or steps to a new hold along a minimum-jerk path (Flash &
 Hogan 1985) that lifts off the wall mid-move, pauses to grip, and the pelvis
 shifts between moves; some hand moves cross in front of the torso to a hold on
-the other side.
+the other side. The feet turn (toe down while stepping, a new yaw on each
+foothold, a slow sway while standing: :meth:`Climber.foot_rotations`) for the
+trackers' orientations only; the markers and the solids keep the unturned foot.
 
 World frame as everywhere in vreelab (DESIGN.md): mm, origin at the wall
 board's upper-left inner corner, x right, y up, z out of the wall towards the
@@ -187,7 +189,7 @@ class MotionParameters:
     # motion (AAOS normal values, Greene & Heckman 1994): plantarflexion 0-50 deg, dorsiflexion 0-20,
     # inversion 0-35, eversion 0-15; each figure below stays well inside it.
     foot_step_pitch_range_deg: tuple[float, float] = (10.0, 30.0)  # assumed: toe down mid-step
-    foot_yaw_deg: float = 20.0  # assumed: a foot turns in or out by up to this on each foothold (edging)
+    foot_yaw_deg: float = 20.0  # assumed: turned in or out (hip and ankle) on each foothold (edging)
     foot_sway_deg: float = 3.0  # assumed: roll and pitch while standing on a hold (smearing, weight shifts)
     foot_sway_frequency_range_hz: tuple[float, float] = (0.1, 0.4)  # assumed: slow, as weight shifts are
 
@@ -926,6 +928,7 @@ class Climber:
                 names += [f"{s}_upper_arm", f"{s}_forearm", f"{s}_hand"]
             else:
                 toe = j[f"{s}_toe"]
+                # The unturned foot: foot_rotations turns only the tracker (the IR frames stay as they were).
                 a += [j[f"{s}_hip"], j[f"{s}_knee"], toe + self._foot[i]["heel"]]
                 b += [j[f"{s}_knee"], j[f"{s}_ankle"], toe + self._foot[i]["toe"]]
                 radius += [dims.thigh_radius_mm, dims.shank_radius_mm, dims.foot_radius_mm]

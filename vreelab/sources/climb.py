@@ -59,7 +59,14 @@ from ..conventions import HAND_INDICES, HANDS, LIMBS
 from ..hand import hand_window
 from ..rotations import quat_conjugate, quat_multiply, quat_rotate
 from ..sim.hand import HandRenderer, decode_window
-from ..sim.imu import climber_lever_arms, climber_motions, climber_mounts, simulate_imu, wall_to_enu
+from ..sim.imu import (
+    climber_lever_arms,
+    climber_motions,
+    climber_mounts,
+    simulate_imu,
+    tracker_poses,
+    wall_to_enu,
+)
 from ..sim.timing import frame_schedule
 from .frame import Frame, ImuSample
 from .simulator import SimulatedWall
@@ -220,8 +227,7 @@ class SimulatedClimb:
     def orientations(self, t) -> np.ndarray:
         """True orientation (T, 4, 4) of each tracker's sensor to ENU (w, x, y, z) at times ``t`` (T,), s
         (true clock)."""
-        times = np.atleast_1d(np.asarray(t, float))
-        return np.stack([motion(times)[0] for motion in self._motions()], axis=1)
+        return self._poses(t)[0]
 
     def orientations_world(self, t) -> np.ndarray:
         """True orientation (T, 4, 4) of each tracker's sensor to the world (board) frame (w, x, y, z):
@@ -234,6 +240,13 @@ class SimulatedClimb:
         times = np.atleast_1d(np.asarray(t, float))
         return self.marker_positions(times) - quat_rotate(self.orientations_world(times),
                                                           self.imu_lever_arms_mm[None])
+
+    def _poses(self, t):
+        """The sensors' orientations (T, 4, 4) to ENU and the IMUs' positions (T, 4, 3), m, ENU: the
+        numbers :meth:`_motions` gives the IMU simulation."""
+        model = replace(self.params.imu, rate_hz=self.imu_rate_hz)
+        return tracker_poses(self.wall.scene.climber, np.atleast_1d(np.asarray(t, float)), self.mounts,
+                             self.imu_lever_arms_mm, model)
 
     @property
     def imu_recordings(self):
