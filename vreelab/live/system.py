@@ -408,6 +408,10 @@ def _setup_sim(seconds, seed, session, outages, lockstep, board, prepare_progres
                     "params": dataclasses.asdict(climb.params)}}
     if climb.knock is not None:  # a replay renders the knocked camera again
         meta["sim"]["knock"] = dataclasses.asdict(climb.knock)
+    if climb.dark:  # ... and the markers switched off
+        meta["sim"]["dark"] = {limb: [list(w) for w in windows] for limb, windows in climb.dark.items()}
+    if np.any(climb.imu_clock_offsets_s):
+        meta["sim"]["imu_clock_offsets_s"] = [float(v) for v in climb.imu_clock_offsets_s]
     setup = Setup("sim", kept, rgb, masks, report.volume_mm, session.threshold_dn, dict(session.tracker_ids),
                   magnetometer, {}, None, climb.params.camera.frame_period_s, climb.imu_rate_hz,
                   truth=climb, meta=meta, calibration=report.to_dict(), hand_backend=session.hand_backend)
@@ -508,7 +512,7 @@ def _regenerated_frames(recording):
         climb = SimulatedClimb(seconds=float(sim["seconds"]), seed=int(sim["seed"]),
                                imu_rate_hz=float(sim["imu_rate_hz"]), still_s=float(sim.get("still_s", 0.0)),
                                outages={k: tuple(v) for k, v in sim.get("outages", {}).items()} or None,
-                               knock=_knock(sim))
+                               knock=_knock(sim), **_sim_extras(sim))
         for event in climb.events():
             if hasattr(event, "camera") and (event.camera, event.index, *event.origin) in wanted:
                 yield dataclasses.replace(event, timestamp_s=event.timestamp_s + offset) if offset else event
@@ -523,12 +527,23 @@ def _knock(sim: dict):
     return Knock(**sim["knock"]) if sim.get("knock") else None
 
 
+def _sim_extras(sim: dict) -> dict:
+    """The dark markers and the trackers' clock offsets of a simulated recording's ``sim`` entry."""
+    extras = {}
+    if sim.get("dark"):
+        extras["dark"] = {limb: [tuple(w) for w in windows] for limb, windows in sim["dark"].items()}
+    if sim.get("imu_clock_offsets_s"):
+        extras["imu_clock_offsets_s"] = sim["imu_clock_offsets_s"]
+    return extras
+
+
 def _sim_truth(meta):
     from ..sources import SimulatedClimb
 
     sim = meta["sim"]
     return SimulatedClimb(seconds=float(sim["seconds"]), seed=int(sim["seed"]),
-                          imu_rate_hz=float(sim["imu_rate_hz"]), still_s=float(sim.get("still_s", 0.0)))
+                          imu_rate_hz=float(sim["imu_rate_hz"]), still_s=float(sim.get("still_s", 0.0)),
+                          **_sim_extras(sim))
 
 
 def _merge(frames, imu):
