@@ -271,3 +271,11 @@ def test_track_without_fusion_sends_no_pose():
     assert "fusion" not in result and not any(s.startswith("pose/") for s in result["streams_sent"])
     with pytest.raises(ValueError, match="fusion"):
         track("sim", seconds=0.5, lockstep=True, seed=3, fusion={"window": 3})
+
+
+def test_the_track_summary_names_the_fused_streams_and_each_trackers_state(fused_run):
+    from vreelab.cli.track import summary_text
+
+    result, _ = fused_run["result"]
+    text = summary_text(result)
+    assert "fusion: left_hand " in text and any(line.lstrip().startswith("pose/") for line in text.splitlines())

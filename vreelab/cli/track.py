@@ -12,7 +12,7 @@ from ._progress import Progress
 
 #: The thesis' figures the summary is shown beside (6.3.1 rates, 6.3.2 latency per frame set).
 THESIS_RATES_HZ = {"pos": THESIS["position_rate"].value, "quat": THESIS["orientation_rate"].value,
-                   "hand": None}
+                   "hand": None, "pose": None}
 THESIS_LATENCY_MS = THESIS["frame_latency"].value
 
 
@@ -46,6 +46,10 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--base-port", type=int, default=BASE_PORT,
                         help=f"the port of the protocol's {BASE_PORT}; every stream moves with it "
                              "(default: %(default)s)")
+    parser.add_argument("--no-fusion", action="store_true",
+                        help="do not fuse the trackers' IMU samples with the optical positions into the "
+                             "Pose: streams (default: fused; each tracker aligns itself on the first "
+                             "seconds; a replay fuses as its original did)")
     parser.add_argument("--board", choices=("auto", "on", "off"), default="auto",
                         help="the status board on stderr (default: %(default)s, on a terminal)")
     add_json(parser)
@@ -66,7 +70,7 @@ def run(args):
     with Progress("track: rendering the simulated session ahead", "frames") as progress:
         result = track(source, seconds=seconds, lockstep=args.lockstep, seed=args.seed, session=args.session,
                        host=args.bind, base_port=args.base_port, record=args.record,
-                       record_frames=args.record_frames,
+                       record_frames=args.record_frames, fusion=not args.no_fusion,
                        show_board={"auto": None, "on": True, "off": False}[args.board],
                        prepare_progress=progress)
     return result, summary_text(result)
@@ -99,6 +103,8 @@ def summary_text(result: dict) -> str:
         error = ""
         if "error_mm" in figures:
             error = f"rms {figures['error_mm']['rms']:.2f} mm, p95 {figures['error_mm']['p95']:.2f} mm"
+            if "error_deg" in figures:
+                error += f", rms {figures['error_deg']['rms']:.2f} deg"
         elif "error_deg" in figures:
             error = f"rms {figures['error_deg']['rms']:.2f} deg"
         elif "openness_error" in figures:
@@ -108,6 +114,10 @@ def summary_text(result: dict) -> str:
         lines.append(f"  {stream:18s} {figures['rate_hz']:8.1f} {thesis_text:>7s} {tracked_text:>8s} "
                      f"{_ms(latency['p50']):>7s} {_ms(latency['p99']):>7s}  {error}")
     lines.append(f"  (thesis: {THESIS_LATENCY_MS} ms per frame set from capture to transmission, 6.3.2)")
+    fusion = result.get("fusion")
+    if fusion is not None:
+        states = [f"{limb} {entry['state']}" for limb, entry in fusion["trackers"].items()]
+        lines.append(f"fusion: {'; '.join(states)}")
     stalled = [name for name, c in result["cameras"].items() if c.get("stalls")]
     if stalled:
         lines.append(f"cameras that stopped delivering for a while: {', '.join(stalled)}")
