@@ -17,6 +17,9 @@ import numpy as np
 def skew(v):
     """The cross-product matrix of ``v`` (..., 3): ``skew(a) @ b == cross(a, b)``, shape (..., 3, 3)."""
     v = np.asarray(v, float)
+    if v.shape == (3,):  # one vector (the filters' per-sample case): built directly, many times faster
+        x, y, z = float(v[0]), float(v[1]), float(v[2])
+        return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
     x, y, z = v[..., 0], v[..., 1], v[..., 2]
     zero = np.zeros_like(x)
     return np.stack([np.stack([zero, -z, y], -1), np.stack([z, zero, -x], -1),

@@ -63,6 +63,7 @@ from ..rotations import (
     quat_rotate,
     skew,
 )
+from . import _propagate_kernel as _kernel
 
 GRAVITY_MM_S2 = 9806.65  # standard gravity, mm/s^2
 
@@ -166,34 +167,8 @@ class FusedPose:
     flag: str
 
 
-def _rodrigues(phi):
-    """Rotation matrix (3, 3) of the rotation vector phi (3,), rad."""
-    angle = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
-    K = skew(phi)
-    if angle < 1e-8:
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + (math.sin(angle) / angle) * K + ((1.0 - math.cos(angle)) / (angle * angle)) * K @ K
-
-
-def _quat_matrix(q):
-    """Rotation matrix (3, 3) of one unit quaternion (4,) (as vreelab.rotations.quat_to_matrix)."""
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-
-
-def _quat_step(q, phi):
-    """q * exp(phi) for one quaternion (4,) and rotation vector phi (3,), rad; unit, w >= 0."""
-    angle = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
-    c = math.cos(0.5 * angle)
-    k = math.sin(0.5 * angle) / angle if angle > 1e-12 else 0.5
-    bw, bx, by, bz = c, k * phi[0], k * phi[1], k * phi[2]
-    aw, ax, ay, az = q
-    r = np.array([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                  aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])
-    r /= math.sqrt(r @ r)
-    return -r if r[0] < 0 else r
+_quat_matrix = _kernel.quat_matrix  # rotation matrix (3, 3) of one unit quaternion (4,)
+_quat_step = _kernel.quat_step  # q * exp(phi), unit, w >= 0
 
 
 def _vector(value, size):
@@ -283,9 +258,6 @@ class FusionFilter:
         self._q_bg = p.gyr_bias_walk ** 2
         self._Q_rate = np.concatenate([np.zeros(3), np.full(3, self._q_acc), np.full(3, self._q_gyr),
                                        np.full(3, self._q_ba), np.full(3, self._q_bg)])
-        self._diag = np.arange(15)
-        self._I3 = np.eye(3)
-        self._F = np.eye(15)  # the transition's constant blocks; the others are set per step
         self.reset()
 
     def reset(self) -> None:
@@ -539,34 +511,11 @@ class FusionFilter:
         dt = t - x.t
         if dt <= 0:
             return
-        w = 0.5 * (u0[0] + u1[0]) - x.b_g
-        f0, f1 = u0[1] - x.b_a, u1[1] - x.b_a
-        R0 = _quat_matrix(x.q)
-        dR = _rodrigues(w * dt)
-        R1 = R0 @ dR
-        a = 0.5 * (R0 @ f0 + R1 @ f1) + self.gravity
-        x.p = x.p + x.v * dt + 0.5 * a * dt * dt
-        x.v = x.v + a * dt
-        x.q = _quat_step(x.q, w * dt)
-        # Error-state transition (Sola 2017, eq. 269), with the interval's midpoint rotation.
-        Rm = R0 @ _rodrigues(0.5 * w * dt)
-        F = self._F
-        dv_dtheta = -Rm @ skew(0.5 * (f0 + f1)) * dt
-        F[0:3, 3:6] = self._I3 * dt
-        F[3:6, 6:9] = dv_dtheta
-        F[3:6, 9:12] = -Rm * dt
-        F[0:3, 6:9] = 0.5 * dt * dv_dtheta
-        F[0:3, 9:12] = -0.5 * dt * dt * Rm
-        F[6:9, 6:9] = dR.T
-        F[6:9, 12:15] = -self._I3 * dt
-        P = F @ x.P @ F.T
-        P[self._diag, self._diag] += self._Q_rate * dt
-        if blind:
-            acc, rate = self.params.blind_acc_m_s2 * 1000.0, self.params.blind_rate_rad_s
-            P[self._diag[0:3], self._diag[0:3]] += (0.5 * acc * dt * dt) ** 2
-            P[self._diag[3:6], self._diag[3:6]] += (acc * dt) ** 2
-            P[self._diag[6:9], self._diag[6:9]] += (rate * dt) ** 2
-        x.P = P
+        p = self.params
+        x.p, x.v, x.q, x.P = _kernel.propagate(
+            x.p, x.v, x.q, x.b_a, x.b_g, x.P, dt, np.asarray(u0[0], float), np.asarray(u0[1], float),
+            np.asarray(u1[0], float), np.asarray(u1[1], float), self.gravity, self._Q_rate, bool(blind),
+            p.blind_acc_m_s2 * 1000.0, p.blind_rate_rad_s)
         x.t = t
 
     def _update(self, x, fix):
@@ -666,7 +615,10 @@ class FusionFilter:
         # Fixes waiting for this sample join the time-ordered list.
         while self._pending and self._pending[0][0] <= sample[0]:
             bisect.insort(self._fixes, self._pending.pop(0), key=lambda f: f[0])
-        for fix in self._fixes:
+        # (A fix not yet applied is always after the newest state, or at its time: a late one rolls
+        # the state back before it; one waiting for a sample came after the newest one.)
+        first = bisect.bisect_left(self._fixes, x.t, key=lambda f: f[0])
+        for fix in self._fixes[first:]:
             if fix[0] > sample[0]:
                 break
             if fix[0] <= x.t and fix[3] is not None:
@@ -678,7 +630,7 @@ class FusionFilter:
         self._propagate(x, sample[0], self._reading(a, sample, x.t), (sample[1], sample[2]), blind)
         if sample[3] is not None:
             self._heading_update(x, sample[3])
-        if not (np.all(np.isfinite(x.p)) and np.all(np.isfinite(x.P))):
+        if not math.isfinite(float(x.p.sum() + x.P.sum())):  # (NaN and inf reach the sums)
             # Never keep a corrupted state: go back to the last good one.
             self._state = self._states[-1][1].copy()
             self.skipped["imu_invalid"] += 1

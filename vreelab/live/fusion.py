@@ -81,6 +81,15 @@ class _Tracker:
         self.estimated = alignment is None
 
 
+def warm_up() -> None:
+    """Compile the filter's step (numba, cached) before real time starts: a few samples and a fix."""
+    f = FusionFilter(initial_orientation=(1.0, 0.0, 0.0, 0.0))
+    for k in range(3):
+        f.predict(0.01 * k, (0.0, 0.0, 0.0), (0.0, 0.0, 9.81))
+    f.correct(0.005, (0.0, 0.0, 0.0), 1.0)
+    f.pose()
+
+
 def _estimate(arrays):
     """The alignment of one window (t_imu, gyr, acc, q, t_optical, positions), or why it failed."""
     try:

@@ -168,6 +168,10 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
     if not lockstep:
         board.step("prepare", RUNNING, "warming up")
         _warm_up(setup, params)
+        if requested_fusion is not False:
+            from .fusion import warm_up
+
+            warm_up()
         board.step("prepare", DONE)
     monitor = CameraMotionMonitor(_calibration_residuals(setup))
     position = PositionStage(tracker, monitor, on_moved=board.moved)
