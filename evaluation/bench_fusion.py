@@ -26,6 +26,7 @@ import time
 import numpy as np
 import pandas as pd
 
+from vreelab.conventions import LIMBS as LIMB_NAMES
 from vreelab.experiments.script import ScriptParser
 
 RATE_HZ = 200.0  # the fused stream's rate in the simulator's setting (the issue's >= 200 Hz)
@@ -70,7 +71,8 @@ def filter_section(seconds: float = 20.0, seed: int = 1) -> pd.DataFrame:
 
     def complementary():
         c = ComplementaryFilter()
-        c.update(recording.gyr[0], recording.acc[0], recording.mag[0], 1.0 / RATE_HZ)  # compiled before timing
+        # Compiled before timing.
+        c.update(recording.gyr[0], recording.acc[0], recording.mag[0], 1.0 / RATE_HZ)
         start = time.perf_counter()
         for i in range(len(recording.t)):
             c.update(recording.gyr[i], recording.acc[i], recording.mag[i], 1.0 / RATE_HZ)
@@ -113,7 +115,8 @@ def loop_section(seconds: float = 16.0, seed: int = 1) -> pd.DataFrame:
         rows.append({
             "fusion": fusion, "realtime_fraction": summary["realtime_fraction"],
             "stale_frames": summary["dropped"]["stale_frames"],
-            "pos_latency_p50_ms": float(np.median([streams[f"pos/{k}"]["latency_ms"]["p50"] for k in LIMB_NAMES])),
+            "pos_latency_p50_ms": float(np.median([streams[f"pos/{k}"]["latency_ms"]["p50"]
+                                                   for k in LIMB_NAMES])),
             "pos_latency_p99_ms": max(streams[f"pos/{k}"]["latency_ms"]["p99"] for k in LIMB_NAMES),
             "pose_streams": len(pose),
             "pose_latency_p99_ms": max((s["latency_ms"]["p99"] for s in pose), default=np.nan),
@@ -121,7 +124,6 @@ def loop_section(seconds: float = 16.0, seed: int = 1) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-LIMB_NAMES = ("left_hand", "left_foot", "right_hand", "right_foot")
 
 
 def main(argv=None) -> dict:
@@ -138,7 +140,8 @@ def main(argv=None) -> dict:
     out = {}
     if "filter" in args.section:
         table = filter_section(args.seconds, args.seed)
-        print(f"fusion filter, one tracker at {RATE_HZ:g} Hz for {args.seconds:g} s, fixes at {CAMERA_HZ:g} Hz")
+        print(f"fusion filter, one tracker at {RATE_HZ:g} Hz for {args.seconds:g} s, "
+              f"fixes at {CAMERA_HZ:g} Hz")
         print(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
         print(f"late fixes end in the on-time state within {table.attrs['late_minus_on_time_mm']:.2g} mm")
         out["filter"] = table

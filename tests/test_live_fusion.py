@@ -278,4 +278,5 @@ def test_the_track_summary_names_the_fused_streams_and_each_trackers_state(fused
 
     result, _ = fused_run["result"]
     text = summary_text(result)
-    assert "fusion: left_hand " in text and any(line.lstrip().startswith("pose/") for line in text.splitlines())
+    assert "fusion: left_hand " in text
+    assert any(line.lstrip().startswith("pose/") for line in text.splitlines())
