@@ -97,6 +97,15 @@ def test_live_benchmark_runs_the_whole_loop_both_ways():
     assert {"optical", "orientation", "blobs", "kalman"} <= set(result["stages"].stage)
 
 
+def test_fusion_benchmark_times_the_filter_on_the_same_samples_and_late_fixes_change_nothing():
+    table = load_script("bench_fusion").filter_section(seconds=1.5, seed=2)
+    assert list(table["samples"]) == [300, 300, 300]  # 1.5 s at 200 Hz, every method the same samples
+    assert table.loc[0, "ratio_to_complementary"] == 1.0
+    np.testing.assert_allclose(table["core_share_4_trackers"], 4 * 200 / table["samples_per_s"])
+    # The roll-back is exact: fixes 60 ms late end in the state of fixes on time.
+    assert table.attrs["late_minus_on_time_mm"] < 1e-6
+
+
 def test_orientation_benchmark_measures_each_method_on_the_same_samples():
     table = load_script("bench_orientation").bench(seconds=2.0, repeats=1).set_index("method")
     assert {"complementary update_batch (float64)", "complementary update_batch (float32)",
