@@ -171,6 +171,20 @@ _quat_matrix = _kernel.quat_matrix  # rotation matrix (3, 3) of one unit quatern
 _quat_step = _kernel.quat_step  # q * exp(phi), unit, w >= 0
 
 
+def _inject(x, dx, P):
+    """Add the error-state correction dx (15,) to the nominal state x, with the corrected covariance
+    P, and reset the error (Solà 2017, eq. 287: the orientation error's frame moves with it)."""
+    x.p = x.p + dx[0:3]
+    x.v = x.v + dx[3:6]
+    x.q = _quat_step(x.q, dx[6:9])
+    x.b_a = x.b_a + dx[9:12]
+    x.b_g = x.b_g + dx[12:15]
+    G = np.eye(15)
+    G[6:9, 6:9] = np.eye(3) - skew(0.5 * dx[6:9])
+    x.P = G @ P @ G.T
+    x.P = 0.5 * (x.P + x.P.T)
+
+
 def _vector(value, size):
     """A finite float vector of ``size`` or None."""
     try:
@@ -535,16 +549,7 @@ class FusionFilter:
         K = x.P @ H.T @ S_inv
         dx = K @ y
         IKH = np.eye(15) - K @ H
-        P = IKH @ x.P @ IKH.T + K @ np.diag(s * s) @ K.T  # Joseph form
-        x.p = x.p + dx[0:3]
-        x.v = x.v + dx[3:6]
-        x.q = _quat_step(x.q, dx[6:9])
-        x.b_a = x.b_a + dx[9:12]
-        x.b_g = x.b_g + dx[12:15]
-        G = np.eye(15)
-        G[6:9, 6:9] = np.eye(3) - skew(0.5 * dx[6:9])  # error reset (Solà 2017, eq. 287)
-        x.P = G @ P @ G.T
-        x.P = 0.5 * (x.P + x.P.T)
+        _inject(x, dx, IKH @ x.P @ IKH.T + K @ np.diag(s * s) @ K.T)  # Joseph form
         x.rejected_row = 0
         return True
 
@@ -575,16 +580,7 @@ class FusionFilter:
         K = x.P @ H / S
         dx = K * y
         IKH = np.eye(15) - np.outer(K, H)
-        P = IKH @ x.P @ IKH.T + r * np.outer(K, K)  # Joseph form
-        x.p = x.p + dx[0:3]
-        x.v = x.v + dx[3:6]
-        x.q = _quat_step(x.q, dx[6:9])
-        x.b_a = x.b_a + dx[9:12]
-        x.b_g = x.b_g + dx[12:15]
-        G = np.eye(15)
-        G[6:9, 6:9] = np.eye(3) - skew(0.5 * dx[6:9])
-        x.P = G @ P @ G.T
-        x.P = 0.5 * (x.P + x.P.T)
+        _inject(x, dx, IKH @ x.P @ IKH.T + r * np.outer(K, K))  # Joseph form
 
     def _restart_position(self, x, z, s, R):
         p = self.params
