@@ -394,3 +394,22 @@ def test_a_heading_far_off_from_the_start_is_turned_to_the_references():
     assert f.skipped["heading_restarts"] == 1
     assert f.skipped["heading_rejected"] == f.params.gate_max_rejections
     assert abs(_heading_error_deg(f.pose().quaternion, truth)) < 3.0 * _heading_std_deg(f)
+
+
+def test_an_unknown_lever_arm_is_estimated_from_the_fixes_as_the_tracker_turns():
+    rec, tf, z, _, truth, _ = simulate(hand_motion, 20.0, seed=4)
+    f = FusionFilter(enu_to_world=quat_conjugate(W2E), lever_arm_mm=np.zeros(3), lever_arm_std_mm=30.0,
+                     initial_orientation=hand_motion(np.array([tf[0]]))[0][0])
+    out = f.run_batch(rec.t, rec.gyr, rec.acc, tf, z, np.full(len(tf), NOISE_MM))
+    r = np.asarray(f.state()["r"])
+    # From 0 (the 25 mm lever arm entirely unknown) to within a few mm: its own reported std (3
+    # sigma) and a fraction of the lever arm.
+    r_std = np.sqrt(np.diag(np.asarray(f.state()["P"])[15:18, 15:18]))
+    assert np.all(np.abs(r - LEVER) < 3.0 * r_std + 0.5), (r, r_std)
+    assert np.linalg.norm(r - LEVER) < 0.25 * np.linalg.norm(LEVER)
+    late = rec.t > 5.0
+    assert np.sqrt(np.mean(np.sum((out["position"][late] - truth[late]) ** 2, axis=1))) < 2.0 * NOISE_MM
+    # A lever arm held as given stays as given.
+    g = FusionFilter(enu_to_world=quat_conjugate(W2E), lever_arm_mm=LEVER)
+    g.run_batch(rec.t[:400], rec.gyr[:400], rec.acc[:400], tf[:60], z[:60], np.full(60, NOISE_MM))
+    np.testing.assert_array_equal(g.state()["r"], LEVER)

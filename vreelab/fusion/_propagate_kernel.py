@@ -65,8 +65,9 @@ def propagate(p, v, q, b_a, b_g, P, dt, g0, a0, g1, a1, gravity, q_rate, blind, 
     """One interval of ``dt`` s with readings (g0, a0) at its start and (g1, a1) at its end.
 
     Parameters: the nominal state ``p`` (3,) mm, ``v`` (3,) mm/s, ``q`` (4,), ``b_a`` (3,) mm/s^2,
-    ``b_g`` (3,) rad/s, its covariance ``P`` (15, 15); readings rad/s and mm/s^2; ``gravity`` (3,)
-    mm/s^2 in the world; ``q_rate`` (15,) the process noise per second; ``blind``: the readings are
+    ``b_g`` (3,) rad/s (the lever arm, the last three error states, does not move), the covariance
+    ``P`` (n, n), n = len(q_rate); readings rad/s and mm/s^2; ``gravity`` (3,) mm/s^2 in the world;
+    ``q_rate`` (n,) the process noise per second; ``blind``: the readings are
     a guess, the covariance grows as for an unknown acceleration ``blind_acc`` mm/s^2 and rate
     ``blind_rate`` rad/s. Returns the new ``p, v, q, P``.
     """
@@ -82,7 +83,7 @@ def propagate(p, v, q, b_a, b_g, P, dt, g0, a0, g1, a1, gravity, q_rate, blind, 
     q_new = quat_step(q, w * dt)
     Rm = R0 @ rodrigues(0.5 * w * dt)
     dv_dtheta = -(Rm @ _skew(0.5 * (f0 + f1))) * dt
-    F = np.eye(15)
+    F = np.eye(len(q_rate))
     for i in range(3):
         F[i, 3 + i] = dt
         F[6 + i, 12 + i] = -dt
@@ -93,7 +94,7 @@ def propagate(p, v, q, b_a, b_g, P, dt, g0, a0, g1, a1, gravity, q_rate, blind, 
             F[i, 9 + j] = -0.5 * dt * dt * Rm[i, j]
             F[6 + i, 6 + j] = dR[j, i]
     P_new = F @ P @ F.T
-    for i in range(15):
+    for i in range(len(q_rate)):
         P_new[i, i] += q_rate[i] * dt
     if blind:
         for i in range(3):

@@ -17,8 +17,11 @@ of the wall), mm, s, rad; quaternions (w, x, y, z) sensor to world.
   ``b_g`` (3,) rad/s, gyroscope bias (both in the sensor frame). The marker sits at
   ``p + R(q) r`` with the lever arm ``r`` (3,) mm in the sensor frame; every output is the
   marker's position (what the optical stream reports).
-* Error state (15,): ``dp, dv, dtheta`` (local: ``q_true = q * exp(dtheta)``), ``db_a, db_g``;
-  covariance ``P`` (15, 15) in those units.
+  ``r`` (3,) mm, the lever arm, is a state too: a given lever arm is held where its std is 0,
+  estimated from the fixes where it is not (the marker and the IMU move apart as the tracker
+  turns).
+* Error state (18,): ``dp, dv, dtheta`` (local: ``q_true = q * exp(dtheta)``), ``db_a, db_g``,
+  ``dr``; covariance ``P`` (18, 18) in those units.
 
 Timing. The IMU's time plus ``clock_offset_s`` is the cameras' clock. Between two IMU samples
 the readings are linearly interpolated and each interval is integrated with its midpoint
@@ -77,6 +80,8 @@ SKIP_REASONS = ("imu_invalid", "imu_out_of_order", "imu_gap", "fix_invalid", "fi
                 "heading_restarts")
 
 FLAG_MEASURED, FLAG_PREDICTED = FLAGS[MEASURED], FLAGS[PREDICTED]  # the Pose: stream's flags
+#: The error state's size: position, velocity, orientation, the two biases, the lever arm.
+N_ERROR = 18
 
 _DEG = math.pi / 180.0
 
@@ -130,6 +135,10 @@ class FusionParameters:
     # magnetometer calibration, or from electronics nearby (thesis 6.2.3), turns the heading by
     # atan(1.5 / 20), about 4 deg: 5 deg, assumed.
     heading_std_rad: float = 5.0 * _DEG
+    # A lever arm not measured (the alignment could not determine it): the marker sits on the
+    # tracker's housing, within a few cm of the IMU board in any direction (assumed); the fixes
+    # estimate it as the tracker turns.
+    lever_arm_prior_std_mm: float = 30.0
 
     def __post_init__(self):
         for name, value in self.__dict__.items():
@@ -172,14 +181,15 @@ _quat_step = _kernel.quat_step  # q * exp(phi), unit, w >= 0
 
 
 def _inject(x, dx, P):
-    """Add the error-state correction dx (15,) to the nominal state x, with the corrected covariance
+    """Add the error-state correction dx (18,) to the nominal state x, with the corrected covariance
     P, and reset the error (Solà 2017, eq. 287: the orientation error's frame moves with it)."""
     x.p = x.p + dx[0:3]
     x.v = x.v + dx[3:6]
     x.q = _quat_step(x.q, dx[6:9])
     x.b_a = x.b_a + dx[9:12]
     x.b_g = x.b_g + dx[12:15]
-    G = np.eye(15)
+    x.r = x.r + dx[15:18]
+    G = np.eye(N_ERROR)
     G[6:9, 6:9] = np.eye(3) - skew(0.5 * dx[6:9])
     x.P = G @ P @ G.T
     x.P = 0.5 * (x.P + x.P.T)
@@ -199,16 +209,17 @@ def _vector(value, size):
 class _Nominal:
     """The nominal state and its covariance at time t (a small mutable record, copied by value)."""
 
-    __slots__ = ("P", "b_a", "b_g", "heading_rejected_row", "p", "q", "rejected_row", "t", "v")
+    __slots__ = ("P", "b_a", "b_g", "heading_rejected_row", "p", "q", "r", "rejected_row", "t", "v")
 
-    def __init__(self, t, p, v, q, b_a, b_g, P, rejected_row=0, heading_rejected_row=0):
-        self.t, self.p, self.v, self.q, self.b_a, self.b_g, self.P = t, p, v, q, b_a, b_g, P
+    def __init__(self, t, p, v, q, b_a, b_g, r, P, rejected_row=0, heading_rejected_row=0):
+        self.t, self.p, self.v, self.q, self.b_a, self.b_g, self.r, self.P = t, p, v, q, b_a, b_g, r, P
         self.rejected_row = rejected_row  # fixes rejected by the gate in a row (rolled back with the state)
         self.heading_rejected_row = heading_rejected_row  # heading references, likewise
 
     def copy(self):
         return _Nominal(self.t, self.p.copy(), self.v.copy(), self.q.copy(), self.b_a.copy(),
-                        self.b_g.copy(), self.P.copy(), self.rejected_row, self.heading_rejected_row)
+                        self.b_g.copy(), self.r.copy(), self.P.copy(), self.rejected_row,
+                        self.heading_rejected_row)
 
 
 class FusionFilter:
@@ -229,6 +240,8 @@ class FusionFilter:
         Rotation from ENU to the world frame (alignment); it sets the world's gravity
         ``R (0, 0, -g)``. Default :data:`ENU_TO_BOARD` (gravity (0, -9806.65, 0) mm/s^2).
     lever_arm_mm : array_like (3,), mm, the marker in the sensor frame (default 0)
+    lever_arm_std_mm : float, mm, its standard deviation per axis: 0 (default) holds it as given;
+        more lets the fixes estimate it (a tracker's unknown lever arm: ``lever_arm_prior_std_mm``)
     clock_offset_s : float, s, added to the IMU's timestamps to reach the cameras' clock
     initial_orientation : array_like (4,), optional, sensor to world at the start
 
@@ -238,6 +251,7 @@ class FusionFilter:
     """
 
     def __init__(self, params: FusionParameters | None = None, *, enu_to_world=None, lever_arm_mm=(0, 0, 0),
+                 lever_arm_std_mm: float = 0.0,
                  clock_offset_s: float = 0.0, initial_orientation=None):
         self.params = FusionParameters() if params is None else params
         if not isinstance(self.params, FusionParameters):
@@ -250,6 +264,11 @@ class FusionFilter:
         self.lever_arm = _vector(lever_arm_mm, 3)
         if self.lever_arm is None:
             raise ValueError(f"lever_arm_mm: expected 3 finite numbers (mm), got {lever_arm_mm!r}")
+        if isinstance(lever_arm_std_mm, bool) or not isinstance(lever_arm_std_mm, int | float) \
+                or not math.isfinite(lever_arm_std_mm) or lever_arm_std_mm < 0:
+            raise ValueError(f"lever_arm_std_mm: expected a finite number >= 0 (mm), "
+                             f"got {lever_arm_std_mm!r}")
+        self.lever_arm_std_mm = float(lever_arm_std_mm)
         if not (isinstance(clock_offset_s, int | float) and math.isfinite(clock_offset_s)):
             raise ValueError(f"clock_offset_s: expected a finite number (s), got {clock_offset_s!r}")
         self.clock_offset_s = float(clock_offset_s)
@@ -270,8 +289,9 @@ class FusionFilter:
         self._q_gyr = p.gyr_noise_density ** 2
         self._q_ba = (p.acc_bias_walk * 1000.0) ** 2
         self._q_bg = p.gyr_bias_walk ** 2
+        # (The lever arm is rigid: no process noise.)
         self._Q_rate = np.concatenate([np.zeros(3), np.full(3, self._q_acc), np.full(3, self._q_gyr),
-                                       np.full(3, self._q_ba), np.full(3, self._q_bg)])
+                                       np.full(3, self._q_ba), np.full(3, self._q_bg), np.zeros(3)])
         self.reset()
 
     def reset(self) -> None:
@@ -423,36 +443,37 @@ class FusionFilter:
                 else:
                     self._propagate(x, t, self._reading(u, nxt, x.t), self._reading(u, nxt, t))
         R = _quat_matrix(x.q)
-        H = self._H(R)
+        H = self._H(R, x.r)
         cov = H @ x.P @ H.T
         flag = FLAG_MEASURED if x.t - self._last_accepted_before(x.t) < self.params.measured_within_s \
             else FLAG_PREDICTED
-        return FusedPose(x.t, x.p + R @ self.lever_arm, x.q.copy(), np.sqrt(np.diag(cov)), flag)
+        return FusedPose(x.t, x.p + R @ x.r, x.q.copy(), np.sqrt(np.diag(cov)), flag)
 
     def state(self) -> dict:
         """The newest nominal state as plain numbers (JSON-able): ``t`` s, ``p`` mm (IMU), ``v`` mm/s,
-        ``q`` (sensor to world), ``b_a`` mm/s^2, ``b_g`` rad/s, ``P`` (15, 15), ``skipped``; None
+        ``q`` (sensor to world), ``b_a`` mm/s^2, ``b_g`` rad/s, ``r`` mm (the lever arm), ``P`` (18, 18),
+        ``skipped``; None
         before the start. :meth:`from_state` continues from it (without the history)."""
         if self._state is None:
             return None
         x = self._state
         return {"t": x.t, "p": x.p.tolist(), "v": x.v.tolist(), "q": x.q.tolist(), "b_a": x.b_a.tolist(),
-                "b_g": x.b_g.tolist(), "P": x.P.tolist(), "skipped": dict(self.skipped)}
+                "b_g": x.b_g.tolist(), "r": x.r.tolist(), "P": x.P.tolist(), "skipped": dict(self.skipped)}
 
     def from_state(self, state: dict) -> FusionFilter:
         """Continue from a :meth:`state` (the history starts afresh); returns self."""
-        check_state(state, "FusionFilter", ("t", "p", "v", "q", "b_a", "b_g", "P", "skipped"))
+        check_state(state, "FusionFilter", ("t", "p", "v", "q", "b_a", "b_g", "r", "P", "skipped"))
         values = {}
-        for name, size in (("p", 3), ("v", 3), ("q", 4), ("b_a", 3), ("b_g", 3)):
+        for name, size in (("p", 3), ("v", 3), ("q", 4), ("b_a", 3), ("b_g", 3), ("r", 3)):
             values[name] = _vector(state[name], size)
             if values[name] is None:
                 raise ValueError(f"state: {name}: expected {size} finite numbers")
         P = np.asarray(state["P"], float)
-        if P.shape != (15, 15) or not np.all(np.isfinite(P)):
-            raise ValueError("state: P: expected a finite (15, 15) matrix")
+        if P.shape != (N_ERROR, N_ERROR) or not np.all(np.isfinite(P)):
+            raise ValueError(f"state: P: expected a finite ({N_ERROR}, {N_ERROR}) matrix")
         self.reset()
         self._state = _Nominal(float(state["t"]), values["p"], values["v"], quat_normalize(values["q"]),
-                               values["b_a"], values["b_g"], P)
+                               values["b_a"], values["b_g"], values["r"], P)
         self._states = [(-1, self._state.copy())]
         self.skipped.update({k: int(v) for k, v in state["skipped"].items() if k in SKIP_REASONS})
         return self
@@ -496,10 +517,12 @@ class FusionFilter:
         return out
 
     # ------------------------------------------------------------ internals
-    def _H(self, R):
-        H = np.zeros((3, 15))
+    @staticmethod
+    def _H(R, r):
+        H = np.zeros((3, N_ERROR))
         H[:, 0:3] = np.eye(3)
-        H[:, 6:9] = -R @ skew(self.lever_arm)
+        H[:, 6:9] = -R @ skew(r)
+        H[:, 15:18] = R
         return H
 
     def _last_accepted_before(self, t):
@@ -536,8 +559,8 @@ class FusionFilter:
         """Correct x (at the fix's time) with the fix; returns whether it was accepted."""
         _, z, s, _ = fix
         R = _quat_matrix(x.q)
-        H = self._H(R)
-        y = z - (x.p + R @ self.lever_arm)
+        H = self._H(R, x.r)
+        y = z - (x.p + R @ x.r)
         S = H @ x.P @ H.T + np.diag(s * s)
         S_inv = np.linalg.inv(S)
         if x.rejected_row >= self.params.gate_max_rejections:
@@ -548,7 +571,7 @@ class FusionFilter:
             return False
         K = x.P @ H.T @ S_inv
         dx = K @ y
-        IKH = np.eye(15) - K @ H
+        IKH = np.eye(N_ERROR) - K @ H
         _inject(x, dx, IKH @ x.P @ IKH.T + K @ np.diag(s * s) @ K.T)  # Joseph form
         x.rejected_row = 0
         return True
@@ -559,7 +582,7 @@ class FusionFilter:
         d = quat_multiply(reference, x.q * np.array([1.0, -1.0, -1.0, -1.0]))  # world frame: q_ref q^-1
         y = 2.0 * math.atan2(float(up @ d[1:]), float(d[0]))  # its twist about the vertical
         y = (y + math.pi) % (2.0 * math.pi) - math.pi
-        H = np.zeros(15)
+        H = np.zeros(N_ERROR)
         H[6:9] = up @ _quat_matrix(x.q)  # the world-frame turn R dtheta, along the vertical
         r = self.params.heading_std_rad ** 2
         S = float(H @ x.P @ H) + r
@@ -579,12 +602,12 @@ class FusionFilter:
         x.heading_rejected_row = 0
         K = x.P @ H / S
         dx = K * y
-        IKH = np.eye(15) - np.outer(K, H)
+        IKH = np.eye(N_ERROR) - np.outer(K, H)
         _inject(x, dx, IKH @ x.P @ IKH.T + r * np.outer(K, K))  # Joseph form
 
     def _restart_position(self, x, z, s, R):
         p = self.params
-        x.p = z - R @ self.lever_arm
+        x.p = z - R @ x.r
         x.v = np.zeros(3)
         x.P[0:6, :] = 0.0
         x.P[:, 0:6] = 0.0
@@ -675,18 +698,22 @@ class FusionFilter:
         p = self.params
         t, z, s, _ = fix
         R = _quat_matrix(q)
-        P = np.zeros((15, 15))
+        P = np.zeros((N_ERROR, N_ERROR))
         P[0:3, 0:3] = np.diag(s * s)
         P[3:6, 3:6] = np.eye(3) * p.velocity_std_mm_s ** 2
         P[6:9, 6:9] = np.eye(3) * p.orientation_std_rad ** 2
         P[9:12, 9:12] = np.eye(3) * (p.acc_bias_std * 1000.0) ** 2
         P[12:15, 12:15] = np.eye(3) * p.gyr_bias_std ** 2
-        # Lever-arm uncertainty from the orientation's std enters the IMU position's covariance.
+        P[15:18, 15:18] = np.eye(3) * self.lever_arm_std_mm ** 2
+        # The IMU is the fix less the turned lever arm, p = z - R r: dp = dz + R [r]x dtheta - R dr.
         J = R @ skew(self.lever_arm)
-        P[0:3, 0:3] += J @ P[6:9, 6:9] @ J.T
+        P[0:3, 0:3] += J @ P[6:9, 6:9] @ J.T + R @ P[15:18, 15:18] @ R.T
         P[0:3, 6:9] = J @ P[6:9, 6:9]
         P[6:9, 0:3] = P[0:3, 6:9].T
-        self._state = _Nominal(t, z - R @ self.lever_arm, np.zeros(3), q, np.zeros(3), np.zeros(3), P)
+        P[0:3, 15:18] = -R @ P[15:18, 15:18]
+        P[15:18, 0:3] = P[0:3, 15:18].T
+        self._state = _Nominal(t, z - R @ self.lever_arm, np.zeros(3), q, np.zeros(3), np.zeros(3),
+                               self.lever_arm.copy(), P)
         fix[3] = True
         self._last_accepted = t
         first = bisect.bisect_right([s[0] for s in self._imu], t)

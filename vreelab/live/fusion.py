@@ -105,8 +105,13 @@ def _estimate(arrays):
 
 
 def _filter(alignment, params, initial_orientation=None):
-    lever = alignment.lever_arm_mm if alignment.lever_arm_determined else np.zeros(3)
-    return FusionFilter(params, enu_to_world=alignment.enu_to_board, lever_arm_mm=np.nan_to_num(lever),
+    """A tracker's filter: the alignment's rotation and clock offset; its lever arm where it was
+    determined (the filter refines it within its std), else estimated from zero by the filter."""
+    if alignment.lever_arm_determined:
+        lever, std = alignment.lever_arm_mm, float(np.max(alignment.lever_arm_std_mm))
+    else:
+        lever, std = np.zeros(3), params.lever_arm_prior_std_mm
+    return FusionFilter(params, enu_to_world=alignment.enu_to_board, lever_arm_mm=lever, lever_arm_std_mm=std,
                         clock_offset_s=alignment.clock_offset_s, initial_orientation=initial_orientation)
 
 
