@@ -47,11 +47,11 @@ SEARCH_S = 0.1
 #: everything kept since (up to MAX_ALIGN_S: more motion, a better fit).
 RETRY_S = 2.0
 MAX_ALIGN_S = 20.0
-#: A self-alignment is refused while its own standard errors exceed these: 1 degree of rotation
-#: error or 2 ms of clock offset each move a pose by about 10 mm after 0.5 s without the marker
-#: (a simulated sweep of vreelab.fusion's filter), half the 20 mm it may drift then; a fit with
-#: twice these standard errors (the tracker's own orientation's errors dominate them, about 1
-#: degree and a few ms over 5-15 s of climbing, simulated) is still too short of motion.
+#: A self-alignment is refused while its own standard errors exceed these, twice the goals of a
+#: rotation within 1 degree and a clock offset within 2 ms (each of those errors alone moves a pose
+#: by about 10 mm after 0.5 s without the marker, half of the 20 mm allowed then). Twice: the
+#: tracker's own filter's orientation errors dominate the fit's residuals and so its standard
+#: errors, and its heading error, which the rotation takes on, the heading reference cancels.
 ACCEPT_ROTATION_STD_DEG = 2.0
 ACCEPT_OFFSET_STD_S = 0.005
 #: A fused pose is flagged ``M`` while a fix was accepted within this long: the optical tracker
