@@ -47,9 +47,9 @@ def add_parser(subparsers) -> None:
                         help=f"the port of the protocol's {BASE_PORT}; every stream moves with it "
                              "(default: %(default)s)")
     parser.add_argument("--no-fusion", action="store_true",
-                        help="do not fuse the trackers' IMU samples with the optical positions into the "
-                             "Pose: streams (default: fused; each tracker aligns itself on the first "
-                             "seconds; a replay fuses as its original did)")
+                        help="leave out the fused Pose: streams (the trackers' IMU samples with the optical "
+                             "positions; each tracker aligns itself on the first seconds; a replay fuses "
+                             "as its original did) (default: off, fused)")
     parser.add_argument("--board", choices=("auto", "on", "off"), default="auto",
                         help="the status board on stderr (default: %(default)s, on a terminal)")
     add_json(parser)
