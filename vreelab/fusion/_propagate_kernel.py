@@ -61,13 +61,15 @@ def quat_step(q, phi):
 
 
 @njit(cache=True)
-def propagate(p, v, q, b_a, b_g, P, dt, g0, a0, g1, a1, gravity, q_rate, blind, blind_acc, blind_rate):
+def propagate(p, v, q, b_a, b_g, P, dt, g0, a0, g1, a1, gravity, tilt_basis, q_rate, blind, blind_acc,
+              blind_rate):
     """One interval of ``dt`` s with readings (g0, a0) at its start and (g1, a1) at its end.
 
     Parameters: the nominal state ``p`` (3,) mm, ``v`` (3,) mm/s, ``q`` (4,), ``b_a`` (3,) mm/s^2,
-    ``b_g`` (3,) rad/s (the lever arm, the last three error states, does not move), the covariance
-    ``P`` (n, n), n = len(q_rate); readings rad/s and mm/s^2; ``gravity`` (3,) mm/s^2 in the world;
-    ``q_rate`` (n,) the process noise per second; ``blind``: the readings are
+    ``b_g`` (3,) rad/s (the lever arm, error states 15-17, does not move), the covariance ``P``
+    (n, n), n = len(q_rate); readings rad/s and mm/s^2; ``gravity`` (3,) mm/s^2 in the world and
+    ``tilt_basis`` (3, 2) the two horizontal directions about which its tilt error (error states
+    18 and 19) turns it; ``q_rate`` (n,) the process noise per second; ``blind``: the readings are
     a guess, the covariance grows as for an unknown acceleration ``blind_acc`` mm/s^2 and rate
     ``blind_rate`` rad/s. Returns the new ``p, v, q, P``.
     """
@@ -93,6 +95,12 @@ def propagate(p, v, q, b_a, b_g, P, dt, g0, a0, g1, a1, gravity, q_rate, blind, 
             F[i, 6 + j] = 0.5 * dt * dv_dtheta[i, j]
             F[i, 9 + j] = -0.5 * dt * dt * Rm[i, j]
             F[6 + i, 6 + j] = dR[j, i]
+    # The world's gravity turned by the tilt error dpsi (error states 18, 19): dg = -[g]x E dpsi.
+    G = -(_skew(gravity) @ tilt_basis)
+    for i in range(3):
+        for j in range(2):
+            F[3 + i, 18 + j] = G[i, j] * dt
+            F[i, 18 + j] = 0.5 * dt * dt * G[i, j]
     P_new = F @ P @ F.T
     for i in range(len(q_rate)):
         P_new[i, i] += q_rate[i] * dt

@@ -19,9 +19,12 @@ of the wall), mm, s, rad; quaternions (w, x, y, z) sensor to world.
   marker's position (what the optical stream reports).
   ``r`` (3,) mm, the lever arm, is a state too: a given lever arm is held where its std is 0,
   estimated from the fixes where it is not (the marker and the IMU move apart as the tracker
-  turns).
-* Error state (18,): ``dp, dv, dtheta`` (local: ``q_true = q * exp(dtheta)``), ``db_a, db_g``,
-  ``dr``; covariance ``P`` (18, 18) in those units.
+  turns). So is ``g`` (3,) mm/s^2, gravity in the world: the alignment's, held where its tilt
+  std is 0, else refined, as the tracker turns, from the fixes (a tilt of the world's vertical
+  is a world-fixed acceleration, which no sensor-fixed accelerometer offset explains).
+* Error state (20,): ``dp, dv, dtheta`` (local: ``q_true = q * exp(dtheta)``), ``db_a, db_g``,
+  ``dr``, ``dpsi`` (2,) (gravity turned about two horizontal directions); covariance ``P``
+  (20, 20) in those units.
 
 Timing. The IMU's time plus ``clock_offset_s`` is the cameras' clock. Between two IMU samples
 the readings are linearly interpolated and each interval is integrated with its midpoint
@@ -80,8 +83,9 @@ SKIP_REASONS = ("imu_invalid", "imu_out_of_order", "imu_gap", "fix_invalid", "fi
                 "heading_restarts")
 
 FLAG_MEASURED, FLAG_PREDICTED = FLAGS[MEASURED], FLAGS[PREDICTED]  # the Pose: stream's flags
-#: The error state's size: position, velocity, orientation, the two biases, the lever arm.
-N_ERROR = 18
+#: The error state's size: position, velocity, orientation, the two biases, the lever arm, the
+#: gravity's tilt.
+N_ERROR = 20
 
 _DEG = math.pi / 180.0
 
@@ -139,6 +143,11 @@ class FusionParameters:
     # tracker's housing, within a few cm of the IMU board in any direction (assumed); the fixes
     # estimate it as the tracker turns.
     lever_arm_prior_std_mm: float = 30.0
+    # The world's vertical from an alignment on the tracker's own orientations inherits their tilt
+    # errors in motion (the complementary filter: 1-3 degrees RMS on the simulated climber's
+    # trackers, tests/test_live.py's figures), so a live self-alignment's tilt is given this std
+    # about each horizontal axis and refined (assumed: a few degrees).
+    gravity_tilt_prior_std_rad: float = 3.0 * _DEG
 
     def __post_init__(self):
         for name, value in self.__dict__.items():
@@ -189,10 +198,20 @@ def _inject(x, dx, P):
     x.b_a = x.b_a + dx[9:12]
     x.b_g = x.b_g + dx[12:15]
     x.r = x.r + dx[15:18]
+    x.g = quat_rotate(quat_from_rotvec(_tilt_basis(x.g) @ dx[18:20]), x.g)
     G = np.eye(N_ERROR)
     G[6:9, 6:9] = np.eye(3) - skew(0.5 * dx[6:9])
     x.P = G @ P @ G.T
     x.P = 0.5 * (x.P + x.P.T)
+
+
+def _tilt_basis(g):
+    """Two horizontal unit vectors (3, 2), at right angles to gravity ``g`` (3,) and each other."""
+    u = g / np.linalg.norm(g)
+    a = np.array([1.0, 0.0, 0.0]) if abs(u[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
+    e1 = np.cross(u, a)
+    e1 /= np.linalg.norm(e1)
+    return np.column_stack([e1, np.cross(u, e1)])
 
 
 def _vector(value, size):
@@ -209,16 +228,17 @@ def _vector(value, size):
 class _Nominal:
     """The nominal state and its covariance at time t (a small mutable record, copied by value)."""
 
-    __slots__ = ("P", "b_a", "b_g", "heading_rejected_row", "p", "q", "r", "rejected_row", "t", "v")
+    __slots__ = ("P", "b_a", "b_g", "g", "heading_rejected_row", "p", "q", "r", "rejected_row", "t", "v")
 
-    def __init__(self, t, p, v, q, b_a, b_g, r, P, rejected_row=0, heading_rejected_row=0):
-        self.t, self.p, self.v, self.q, self.b_a, self.b_g, self.r, self.P = t, p, v, q, b_a, b_g, r, P
+    def __init__(self, t, p, v, q, b_a, b_g, r, g, P, rejected_row=0, heading_rejected_row=0):
+        self.t, self.p, self.v, self.q, self.b_a, self.b_g, self.r, self.g = t, p, v, q, b_a, b_g, r, g
+        self.P = P
         self.rejected_row = rejected_row  # fixes rejected by the gate in a row (rolled back with the state)
         self.heading_rejected_row = heading_rejected_row  # heading references, likewise
 
     def copy(self):
         return _Nominal(self.t, self.p.copy(), self.v.copy(), self.q.copy(), self.b_a.copy(),
-                        self.b_g.copy(), self.r.copy(), self.P.copy(), self.rejected_row,
+                        self.b_g.copy(), self.r.copy(), self.g.copy(), self.P.copy(), self.rejected_row,
                         self.heading_rejected_row)
 
 
@@ -242,6 +262,9 @@ class FusionFilter:
     lever_arm_mm : array_like (3,), mm, the marker in the sensor frame (default 0)
     lever_arm_std_mm : float, mm, its standard deviation per axis: 0 (default) holds it as given;
         more lets the fixes estimate it (a tracker's unknown lever arm: ``lever_arm_prior_std_mm``)
+    gravity_tilt_std_rad : float, rad, the standard deviation of the world's vertical that
+        ``enu_to_world`` gives, about each horizontal axis: 0 (default) holds it; more lets the
+        fixes refine it (an alignment's tilt error)
     clock_offset_s : float, s, added to the IMU's timestamps to reach the cameras' clock
     initial_orientation : array_like (4,), optional, sensor to world at the start
 
@@ -251,7 +274,7 @@ class FusionFilter:
     """
 
     def __init__(self, params: FusionParameters | None = None, *, enu_to_world=None, lever_arm_mm=(0, 0, 0),
-                 lever_arm_std_mm: float = 0.0,
+                 lever_arm_std_mm: float = 0.0, gravity_tilt_std_rad: float = 0.0,
                  clock_offset_s: float = 0.0, initial_orientation=None):
         self.params = FusionParameters() if params is None else params
         if not isinstance(self.params, FusionParameters):
@@ -269,6 +292,11 @@ class FusionFilter:
             raise ValueError(f"lever_arm_std_mm: expected a finite number >= 0 (mm), "
                              f"got {lever_arm_std_mm!r}")
         self.lever_arm_std_mm = float(lever_arm_std_mm)
+        if isinstance(gravity_tilt_std_rad, bool) or not isinstance(gravity_tilt_std_rad, int | float) \
+                or not math.isfinite(gravity_tilt_std_rad) or gravity_tilt_std_rad < 0:
+            raise ValueError(f"gravity_tilt_std_rad: expected a finite number >= 0 (rad), "
+                             f"got {gravity_tilt_std_rad!r}")
+        self.gravity_tilt_std_rad = float(gravity_tilt_std_rad)
         if not (isinstance(clock_offset_s, int | float) and math.isfinite(clock_offset_s)):
             raise ValueError(f"clock_offset_s: expected a finite number (s), got {clock_offset_s!r}")
         self.clock_offset_s = float(clock_offset_s)
@@ -291,7 +319,7 @@ class FusionFilter:
         self._q_bg = p.gyr_bias_walk ** 2
         # (The lever arm is rigid: no process noise.)
         self._Q_rate = np.concatenate([np.zeros(3), np.full(3, self._q_acc), np.full(3, self._q_gyr),
-                                       np.full(3, self._q_ba), np.full(3, self._q_bg), np.zeros(3)])
+                                       np.full(3, self._q_ba), np.full(3, self._q_bg), np.zeros(5)])
         self.reset()
 
     def reset(self) -> None:
@@ -438,7 +466,7 @@ class FusionFilter:
                 x = x.copy()
                 if u is None:
                     # No IMU sample: readings of a constant velocity, unmeasured.
-                    still = (x.b_g.copy(), _quat_matrix(x.q).T @ -self.gravity + x.b_a)
+                    still = (x.b_g.copy(), _quat_matrix(x.q).T @ -x.g + x.b_a)
                     self._propagate(x, t, still, still, blind=True)
                 else:
                     self._propagate(x, t, self._reading(u, nxt, x.t), self._reading(u, nxt, t))
@@ -451,20 +479,21 @@ class FusionFilter:
 
     def state(self) -> dict:
         """The newest nominal state as plain numbers (JSON-able): ``t`` s, ``p`` mm (IMU), ``v`` mm/s,
-        ``q`` (sensor to world), ``b_a`` mm/s^2, ``b_g`` rad/s, ``r`` mm (the lever arm), ``P`` (18, 18),
-        ``skipped``; None
+        ``q`` (sensor to world), ``b_a`` mm/s^2, ``b_g`` rad/s, ``r`` mm (the lever arm), ``g`` mm/s^2
+        (gravity in the world), ``P`` (20, 20), ``skipped``; None
         before the start. :meth:`from_state` continues from it (without the history)."""
         if self._state is None:
             return None
         x = self._state
         return {"t": x.t, "p": x.p.tolist(), "v": x.v.tolist(), "q": x.q.tolist(), "b_a": x.b_a.tolist(),
-                "b_g": x.b_g.tolist(), "r": x.r.tolist(), "P": x.P.tolist(), "skipped": dict(self.skipped)}
+                "b_g": x.b_g.tolist(), "r": x.r.tolist(), "g": x.g.tolist(), "P": x.P.tolist(),
+                "skipped": dict(self.skipped)}
 
     def from_state(self, state: dict) -> FusionFilter:
         """Continue from a :meth:`state` (the history starts afresh); returns self."""
-        check_state(state, "FusionFilter", ("t", "p", "v", "q", "b_a", "b_g", "r", "P", "skipped"))
+        check_state(state, "FusionFilter", ("t", "p", "v", "q", "b_a", "b_g", "r", "g", "P", "skipped"))
         values = {}
-        for name, size in (("p", 3), ("v", 3), ("q", 4), ("b_a", 3), ("b_g", 3), ("r", 3)):
+        for name, size in (("p", 3), ("v", 3), ("q", 4), ("b_a", 3), ("b_g", 3), ("r", 3), ("g", 3)):
             values[name] = _vector(state[name], size)
             if values[name] is None:
                 raise ValueError(f"state: {name}: expected {size} finite numbers")
@@ -473,7 +502,7 @@ class FusionFilter:
             raise ValueError(f"state: P: expected a finite ({N_ERROR}, {N_ERROR}) matrix")
         self.reset()
         self._state = _Nominal(float(state["t"]), values["p"], values["v"], quat_normalize(values["q"]),
-                               values["b_a"], values["b_g"], values["r"], P)
+                               values["b_a"], values["b_g"], values["r"], values["g"], P)
         self._states = [(-1, self._state.copy())]
         self.skipped.update({k: int(v) for k, v in state["skipped"].items() if k in SKIP_REASONS})
         return self
@@ -551,8 +580,8 @@ class FusionFilter:
         p = self.params
         x.p, x.v, x.q, x.P = _kernel.propagate(
             x.p, x.v, x.q, x.b_a, x.b_g, x.P, dt, np.asarray(u0[0], float), np.asarray(u0[1], float),
-            np.asarray(u1[0], float), np.asarray(u1[1], float), self.gravity, self._Q_rate, bool(blind),
-            p.blind_acc_m_s2 * 1000.0, p.blind_rate_rad_s)
+            np.asarray(u1[0], float), np.asarray(u1[1], float), x.g, _tilt_basis(x.g), self._Q_rate,
+            bool(blind), p.blind_acc_m_s2 * 1000.0, p.blind_rate_rad_s)
         x.t = t
 
     def _update(self, x, fix):
@@ -578,7 +607,7 @@ class FusionFilter:
 
     def _heading_update(self, x, reference):
         """Correct x's heading (the turn about the world's vertical) towards ``reference``."""
-        up = -self.gravity / np.linalg.norm(self.gravity)
+        up = -x.g / np.linalg.norm(x.g)
         d = quat_multiply(reference, x.q * np.array([1.0, -1.0, -1.0, -1.0]))  # world frame: q_ref q^-1
         y = 2.0 * math.atan2(float(up @ d[1:]), float(d[0]))  # its twist about the vertical
         y = (y + math.pi) % (2.0 * math.pi) - math.pi
@@ -667,7 +696,7 @@ class FusionFilter:
         if self._imu:
             u = (self._imu[-1][1], self._imu[-1][2])
         else:  # no IMU sample yet: readings of a constant velocity (no acceleration, no turn)
-            u = (x.b_g.copy(), _quat_matrix(x.q).T @ -self.gravity + x.b_a)
+            u = (x.b_g.copy(), _quat_matrix(x.q).T @ -x.g + x.b_a)
         for fix in self._pending:
             self._propagate(x, fix[0], u, u, blind=True)
             self._apply(self._state, fix)
@@ -705,6 +734,7 @@ class FusionFilter:
         P[9:12, 9:12] = np.eye(3) * (p.acc_bias_std * 1000.0) ** 2
         P[12:15, 12:15] = np.eye(3) * p.gyr_bias_std ** 2
         P[15:18, 15:18] = np.eye(3) * self.lever_arm_std_mm ** 2
+        P[18:20, 18:20] = np.eye(2) * self.gravity_tilt_std_rad ** 2
         # The IMU is the fix less the turned lever arm, p = z - R r: dp = dz + R [r]x dtheta - R dr.
         J = R @ skew(self.lever_arm)
         P[0:3, 0:3] += J @ P[6:9, 6:9] @ J.T + R @ P[15:18, 15:18] @ R.T
@@ -713,7 +743,7 @@ class FusionFilter:
         P[0:3, 15:18] = -R @ P[15:18, 15:18]
         P[15:18, 0:3] = P[0:3, 15:18].T
         self._state = _Nominal(t, z - R @ self.lever_arm, np.zeros(3), q, np.zeros(3), np.zeros(3),
-                               self.lever_arm.copy(), P)
+                               self.lever_arm.copy(), self.gravity.copy(), P)
         fix[3] = True
         self._last_accepted = t
         first = bisect.bisect_right([s[0] for s in self._imu], t)

@@ -106,12 +106,14 @@ def _estimate(arrays):
 
 def _filter(alignment, params, initial_orientation=None):
     """A tracker's filter: the alignment's rotation and clock offset; its lever arm where it was
-    determined (the filter refines it within its std), else estimated from zero by the filter."""
+    determined (the filter refines it within its std), else estimated from zero by the filter; the
+    world's vertical refined from the alignment's."""
     if alignment.lever_arm_determined:
         lever, std = alignment.lever_arm_mm, float(np.max(alignment.lever_arm_std_mm))
     else:
         lever, std = np.zeros(3), params.lever_arm_prior_std_mm
     return FusionFilter(params, enu_to_world=alignment.enu_to_board, lever_arm_mm=lever, lever_arm_std_mm=std,
+                        gravity_tilt_std_rad=params.gravity_tilt_prior_std_rad,
                         clock_offset_s=alignment.clock_offset_s, initial_orientation=initial_orientation)
 
 
