@@ -92,6 +92,21 @@ THESIS = {
     "hand_latency": Reference(
         "6.5", "latency of the hand-pose estimation after one minute", 1.0, "s",
         "not real-time: latency above 1 s after 1 min"),
+    # The HTC Vive, the thesis' reference system (2.2.3, 6.3.1, quoting [37]): not measured by the thesis.
+    "vive_accuracy": Reference(
+        "2.2.3, 6.2.1", "the HTC Vive's accuracy as published [37]", 1.0, "mm",
+        "HTC Vive: accuracy ±1 mm [37]"),
+    "vive_precision": Reference(
+        "2.2.3, 6.2.2", "the HTC Vive's precision as published [37]", 0.15, "mm",
+        "HTC Vive: precision ±0.15 mm [37]"),
+    "vive_latency": Reference(
+        "2.2.3", "the HTC Vive's latency as published [37]", 1.0, "ms", "HTC Vive: latency 1 ms [37]"),
+    "vive_update_rate": Reference(
+        "2.2.3", "the HTC Vive's update rate as published [37] (its IMU between laser sweeps)", 1000.0, "Hz",
+        "HTC Vive: update rate over 1,000 Hz [37]"),
+    "vive_rate": Reference(
+        "6.3.1", "update rate of the HTC Vive's controller [37]", 366.0, "Hz",
+        "HTC Vive controller: 366 Hz [37]"),
 }
 
 
