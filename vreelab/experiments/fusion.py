@@ -1,0 +1,813 @@
+"""IMU + optical fusion against the simulator's truth (beyond the thesis; thesis 2.2.3, 6.3.1, 6.4.1).
+
+The thesis' tracker sends its marker's position (``Pos:``, 60 Hz from 30 fps cameras, Kalman
+interpolated, lost in the dead zone, 6.3.1, 6.4.1) and its IMU's orientation (``Quat:``) as
+separate streams; the HTC Vive, its reference, updates its pose from the IMU between optical fixes
+(2.2.3: a few hundred Hz, about 1 ms). The live loop's fusion stage does the same with our parts
+(the ``Pose:`` streams, one message per IMU sample). Here both run on one simulated climb, in
+lockstep (the simulated clock: every event handled), and are compared against the simulator's
+truth:
+
+* **update rate**: messages per second of each stream over the evaluated span;
+* **latency**: the send time minus the measurement's time (what an output waits for later input),
+  and the lag that best aligns a stream with the truth (:func:`fit_lag_s`), at the measurement's
+  time (the filter's own lag) and at the send time (motion to output: how old the motion is that a
+  receiver sees when the message arrives);
+* **position error** (3-D) during normal tracking (the marker seen by at least two cameras: a
+  track can start) and in controlled optical gaps (the marker's LED switched off, ``dark``
+  windows of 0.2 / 0.5 / 1 s placed by :func:`plan_gaps` on a limb while it moves, after the
+  fusion's alignment span): the error at the end of the gap, its largest within, the share of the
+  gap a stream reports anything at all (:func:`gap_figures`: no output is "no position", never an
+  invented error), the fused stream's reported standard deviation, and the jump when the marker
+  is seen again (:func:`largest_step_mm`) beside the optical measurement noise;
+* **orientation error**: the fused orientation (sensor to world) against the truth turned into the
+  world frame, beside the ``Quat:`` stream's (sensor to ENU) against the truth in ENU;
+* **alignment**: the fusion's own estimates (ENU-to-world rotation, clock offset, lever arm)
+  against the simulator's.
+
+The RGB cameras are switched off for the run (an outage over the whole session): the hand pose
+plays no part in either stream and rendering it would triple the run's time.
+
+Units: mm, s (tables: ms, deg where named); quaternions (w, x, y, z); frames as DESIGN
+"Conventions" (world = board frame).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from ..conventions import LIMBS, ORIENTATION_STREAMS, POSITION_STREAMS
+from ..metrics import orientation_errors
+from ..rotations import quat_multiply
+
+#: The gap lengths of the issue, s.
+GAP_LENGTHS_S = (0.2, 0.5, 1.0)
+#: The fusion stage aligns each tracker on the session's first seconds (its ``align_s``): no gap
+#: is placed before this, s (the stage's figure; the run checks that the poses started by then).
+ALIGN_S = 5.0
+#: After the fused streams start, the filters settle this long before anything is evaluated, s
+#: (assumed: a few tens of optical fixes; the filter starts from the first fix with 1 m/s and 5 deg
+#: uncertainty, see :class:`vreelab.fusion.FusionParameters`).
+SETTLE_S = 1.0
+#: A gap must have the marker seen by at least two cameras this long before and after it (so that
+#: the gap is the imposed one, not the body's dead zone, and the track is running), s: about ten
+#: camera frames.
+GUARD_S = 0.3
+#: After a gap the trackers recover this long: no other gap starts then, and the span is left out of
+#: the normal-tracking error (the optical track restarts from two cameras' fixes), s (assumed).
+RECOVERY_S = 1.0
+#: A limb "moves" through a gap if its mean speed there is at least this, mm/s: a resting hand or
+#: foot on a hold sways by a few mm/s in the simulator, a reach moves at hundreds of mm/s.
+MOVING_MM_S = 150.0
+#: Step of the candidate gap starts, s (a few IMU samples; fine against a reach of about 0.5 s).
+GAP_STEP_S = 0.05
+#: Grid of the truth's visibility used to plan gaps and to mark normal tracking, s (a third of a
+#: camera frame: marker_views costs about 0.4 ms per instant).
+VIEW_STEP_S = 0.01
+#: The evaluated span ends this long before the last message, s: more than the optical stream's
+#: send delay (a frame and a half plus the reorder margin), so both streams cover the whole span.
+END_MARGIN_S = 0.2
+#: The lag fit searches within this much of zero, s (beyond it the linearised fit is meaningless).
+MAX_LAG_S = 0.25
+#: After a gap the snap back is looked for this long, s: the first optical fix arrives a frame and
+#: its delivery lag (about 40 ms) after the LED is on again; the optical track restarts after a
+#: few frames.
+SNAP_S = 0.3
+#: Time before the gap start shown in the error curves, s.
+CURVE_BEFORE_S = 0.2
+#: Time after the gap end shown in the error curves, s.
+CURVE_AFTER_S = 0.5
+#: Kinds of stream compared.
+OPTICAL, FUSED = "optical", "fused"
+
+
+def pose_stream(limb: str) -> str:
+    """The fused stream of ``limb``: ``pose/<limb>``."""
+    from .. import conventions
+
+    streams = getattr(conventions, "POSE_STREAMS", None)
+    return streams[limb] if streams else f"pose/{limb}"
+
+
+@dataclass(frozen=True)
+class Gap:
+    """One controlled optical gap: the marker of ``limb`` dark in ``[t0, t1)`` (s, truth clock)."""
+
+    limb: str
+    t0: float
+    t1: float
+
+    @property
+    def length_s(self) -> float:
+        return self.t1 - self.t0
+
+
+@dataclass
+class FusionRun:
+    """One lockstep run of the live loop with its fused streams, and what it is compared against.
+
+    Attributes
+    ----------
+    seed : int
+    seconds : float
+        Seconds tracked.
+    imu_rate_hz : float
+    gaps : list of Gap
+    summary, details : dict
+        :func:`vreelab.live.track`'s.
+    truth : SimulatedClimb
+        The climb (``details["truth"]``).
+    truth_offset_s : float
+        The loop's clock minus the truth's, s.
+    start_s, end_s : float
+        The evaluated span, s (loop clock): from :data:`SETTLE_S` after the last limb's first pose
+        to :data:`END_MARGIN_S` before the last message.
+    views : tuple of ndarray
+        ``(t (V,), views (V, 4))``: the cameras seeing each marker on a :data:`VIEW_STEP_S` grid
+        (truth clock).
+    """
+
+    seed: int
+    seconds: float
+    imu_rate_hz: float
+    gaps: list
+    summary: dict
+    details: dict
+    truth: object
+    truth_offset_s: float
+    start_s: float
+    end_s: float
+    views: tuple = field(default_factory=tuple)
+
+
+# --- metrics on arrays (pure) ----------------------------------------------------------------
+
+def fit_lag_s(t, xyz, truth, max_lag_s: float = MAX_LAG_S, iterations: int = 4, h_s: float = 0.002):
+    """The lag that best aligns a position stream with the truth, s.
+
+    Least squares of ``xyz(t) = truth(t - lag) + b`` over the samples (``b`` a constant offset per
+    axis), linearised about the current lag with the truth's velocity and iterated: the step is the
+    least-squares solution of ``e = b - dlag * v`` (``e`` the error against ``truth(t - lag)``, ``v``
+    its velocity). Moving samples carry the fit (a resting one has ``v = 0``).
+
+    Parameters
+    ----------
+    t : array_like of shape (N,)
+        The samples' times, s.
+    xyz : array_like of shape (N, 3)
+        The stream's positions, mm.
+    truth : callable
+        ``truth(times (N,)) -> (N, 3)`` mm: the true path.
+    max_lag_s : float
+        The lag is clipped to ``[-max_lag_s, max_lag_s]``.
+    iterations : int
+    h_s : float
+        Step of the central difference of the truth's velocity, s.
+
+    Returns
+    -------
+    float
+        The lag, s (positive: the stream shows the past). NaN when there are fewer than 10 samples
+        or the truth does not move.
+    """
+    t = np.asarray(t, float).reshape(-1)
+    xyz = np.asarray(xyz, float).reshape(-1, 3)
+    if len(t) != len(xyz):
+        raise ValueError(f"xyz: expected {len(t)} rows as t, got {len(xyz)}")
+    ok = np.all(np.isfinite(xyz), axis=1) & np.isfinite(t)
+    t, xyz = t[ok], xyz[ok]
+    if len(t) < 10:
+        return math.nan
+    lag = 0.0
+    for _ in range(iterations):
+        p = np.asarray(truth(t - lag), float)
+        v = (np.asarray(truth(t - lag + h_s), float) - np.asarray(truth(t - lag - h_s), float)) / (2 * h_s)
+        e = xyz - p
+        # Unknowns: dlag, b (3). Rows per axis: e_a = b_a - dlag * v_a.
+        A = np.zeros((3 * len(t), 4))
+        A[:, 0] = -v.reshape(-1)
+        A[np.arange(3 * len(t)), 1 + np.tile(np.arange(3), len(t))] = 1.0
+        if not np.sum(v ** 2) > 1e-9 * len(t):
+            return math.nan
+        solution, *_ = np.linalg.lstsq(A, e.reshape(-1), rcond=None)
+        lag = float(np.clip(lag + solution[0], -max_lag_s, max_lag_s))
+        if abs(solution[0]) < 1e-7:
+            break
+    return lag
+
+
+def coverage_fraction(t, t0: float, t1: float, rate_hz: float) -> float:
+    """The share of the gap ``[t0, t1)`` a stream reports anything in: its messages there over the
+    messages of its nominal rate (at most 1).
+
+    Parameters
+    ----------
+    t : array_like of shape (N,)
+        The stream's message times, s.
+    t0, t1 : float
+        The gap, s.
+    rate_hz : float
+        The stream's nominal rate, Hz.
+    """
+    if not (t1 > t0 and rate_hz > 0):
+        raise ValueError(f"t0, t1, rate_hz: expected t0 < t1 and a positive rate, got {t0}, {t1}, {rate_hz}")
+    t = np.asarray(t, float)
+    inside = np.count_nonzero((t >= t0) & (t < t1))
+    return float(min(1.0, inside / ((t1 - t0) * rate_hz)))
+
+
+def gap_figures(t, error_mm, t0: float, t1: float, rate_hz: float) -> dict:
+    """A stream's figures in one gap.
+
+    Parameters
+    ----------
+    t : array_like of shape (N,)
+        The stream's message times, s.
+    error_mm : array_like of shape (N,)
+        Each message's 3-D error against the truth, mm.
+    t0, t1 : float
+        The gap, s.
+    rate_hz : float
+        The stream's nominal rate, Hz (the coverage's denominator, and how close to ``t1`` a message
+        must be to count as the gap's end: within one and a half periods).
+
+    Returns
+    -------
+    dict
+        ``messages`` (in the gap), ``coverage`` (:func:`coverage_fraction`), ``end_error_mm`` (the
+        last message within 1.5 periods before ``t1``; NaN if none: no position at the gap's end),
+        ``max_error_mm`` (the largest in the gap; NaN if no message: no position at all).
+    """
+    t = np.asarray(t, float)
+    error = np.asarray(error_mm, float)
+    if t.shape != error.shape:
+        raise ValueError(f"error_mm: expected the shape of t {t.shape}, got {error.shape}")
+    inside = (t >= t0) & (t < t1)
+    end = inside & (t >= t1 - 1.5 / rate_hz)
+    return {"messages": int(inside.sum()), "coverage": coverage_fraction(t, t0, t1, rate_hz),
+            "end_error_mm": float(error[end][np.argmax(t[end])]) if end.any() else math.nan,
+            "max_error_mm": float(error[inside].max()) if inside.any() else math.nan}
+
+
+def largest_step_mm(t, error_vectors, t_from: float, t_to: float) -> float:
+    """The largest change of a stream's error vector from one message to the next, the next in
+    ``[t_from, t_to]``, mm: a jump the truth's motion does not explain (a snap back onto a fix).
+
+    Parameters
+    ----------
+    t : array_like of shape (N,)
+        Message times, s, increasing.
+    error_vectors : array_like of shape (N, 3)
+        Each message's position minus the truth, mm.
+    t_from, t_to : float
+        s.
+
+    Returns
+    -------
+    float
+        mm; NaN when no message pair ends in the interval.
+    """
+    t = np.asarray(t, float)
+    e = np.asarray(error_vectors, float).reshape(-1, 3)
+    if len(t) != len(e):
+        raise ValueError(f"error_vectors: expected {len(t)} rows as t, got {len(e)}")
+    if len(t) < 2:
+        return math.nan
+    steps = np.linalg.norm(np.diff(e, axis=0), axis=1)
+    chosen = (t[1:] >= t_from) & (t[1:] <= t_to)
+    return float(steps[chosen].max()) if chosen.any() else math.nan
+
+
+def angle_deg(q, q_true) -> np.ndarray:
+    """The angle (N,) between orientations ``q`` and ``q_true`` (N, 4) (w, x, y, z), deg."""
+    q, q_true = np.asarray(q, float).reshape(-1, 4), np.asarray(q_true, float).reshape(-1, 4)
+    total, _, _ = orientation_errors(q, q_true)
+    return np.degrees(total)
+
+
+def in_windows(t, windows) -> np.ndarray:
+    """Whether each time (N,) lies in any of the windows (list of ``(t0, t1)``, s)."""
+    t = np.asarray(t, float)
+    out = np.zeros(t.shape, bool)
+    for t0, t1 in windows:
+        out |= (t >= t0) & (t < t1)
+    return out
+
+
+# --- planning the gaps -----------------------------------------------------------------------
+
+def plan_gaps(truth, lengths=GAP_LENGTHS_S, per_length: int = 1, start_s: float = ALIGN_S + SETTLE_S,
+              end_s: float | None = None) -> list:
+    """Dark windows on limbs while they move, after the alignment span.
+
+    Greedy, longest gaps first: among the candidate windows (starts every :data:`GAP_STEP_S`) of a
+    limb whose mean speed there is at least :data:`MOVING_MM_S`, whose marker the truth shows to at
+    least two cameras for :data:`GUARD_S` before and after, and that keep :data:`RECOVERY_S` (plus
+    the guard) from every gap already chosen on any limb, the one the limb travels farthest in. The
+    limbs take turns (the limb with fewest gaps first) so the gaps spread across them.
+
+    Parameters
+    ----------
+    truth : SimulatedClimb
+        Its ``marker_positions`` and ``marker_views`` (the same motion with or without dark windows).
+    lengths : sequence of float
+        Gap lengths, s.
+    per_length : int
+        Gaps of each length.
+    start_s : float
+        No gap starts before this, s.
+    end_s : float, optional
+        Every gap and its recovery end before this, s (default: the climb's end).
+
+    Returns
+    -------
+    list of Gap
+        In order of their start.
+
+    Raises
+    ------
+    ValueError
+        When not all gaps fit (the run is too short, or the climber does not move enough).
+    """
+    if per_length < 1:
+        raise ValueError(f"per_length: expected at least 1, got {per_length}")
+    end_s = float(truth.seconds) if end_s is None else float(end_s)
+    t = np.arange(max(0.0, start_s - GUARD_S), end_s, VIEW_STEP_S)
+    p = truth.marker_positions(t)
+    views = truth.marker_views(t)
+    travelled = np.concatenate([np.zeros((1, len(LIMBS))),
+                                np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=2), axis=0)])
+    chosen = []
+    counts = dict.fromkeys(LIMBS, 0)
+    for length in sorted([float(x) for x in lengths for _ in range(per_length)], reverse=True):
+        best = None
+        for limb in sorted(LIMBS, key=lambda name: counts[name]):
+            k = LIMBS.index(limb)
+            for t0 in np.arange(start_s, end_s - length - RECOVERY_S, GAP_STEP_S):
+                t1 = t0 + length
+                if any(t0 < g.t1 + RECOVERY_S + GUARD_S and g.t0 < t1 + RECOVERY_S + GUARD_S for g in chosen):
+                    continue
+                i0, i1 = np.searchsorted(t, [t0, t1])
+                distance = travelled[min(i1, len(t) - 1), k] - travelled[i0, k]
+                if distance / length < MOVING_MM_S:
+                    continue
+                guard = ((t >= t0 - GUARD_S) & (t < t0)) | ((t >= t1) & (t < t1 + GUARD_S))
+                if np.any(views[guard, k] < 2):
+                    continue
+                if best is None or distance > best[0]:
+                    best = (distance, Gap(limb, round(float(t0), 6), round(float(t1), 6)))
+            if best is not None and best[1].limb == limb:
+                break  # the limb with fewest gaps has a window: take its best
+        if best is None:
+            raise ValueError(f"lengths: no window for a {length:g} s gap on a moving limb between "
+                             f"{start_s:g} and {end_s:g} s (a longer run or fewer gaps)")
+        chosen.append(best[1])
+        counts[best[1].limb] += 1
+    return sorted(chosen, key=lambda g: g.t0)
+
+
+def dark_windows(gaps) -> dict:
+    """The climb's ``dark`` argument: limb -> list of ``(t0, t1)``."""
+    out = {}
+    for gap in gaps:
+        out.setdefault(gap.limb, []).append((gap.t0, gap.t1))
+    return out
+
+
+# --- the run ---------------------------------------------------------------------------------
+
+def run_fusion(seconds: float, seed: int = 1, lengths=GAP_LENGTHS_S, per_length: int = 1,
+               imu_rate_hz: float = 200.0, clock_offsets_s=None) -> FusionRun:
+    """One lockstep run of the live loop on a simulated climb with controlled optical gaps.
+
+    Parameters
+    ----------
+    seconds : float
+        Seconds to track (the alignment takes the first :data:`ALIGN_S`, then the gaps).
+    seed : int
+    lengths : sequence of float
+        Gap lengths, s (:func:`plan_gaps`).
+    per_length : int
+        Gaps of each length.
+    imu_rate_hz : float
+        The simulated trackers' rate, Hz (the issue's firmware setting: 200).
+    clock_offsets_s : array_like of shape (4,), optional
+        The trackers' clock offsets (``t_camera = t_tracker + offset``), s (the climb's default).
+
+    Returns
+    -------
+    FusionRun
+    """
+    from ..live import track
+    from ..sources import SimulatedClimb
+
+    if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds > ALIGN_S + SETTLE_S):
+        raise ValueError(f"seconds: expected more than {ALIGN_S + SETTLE_S:g} s (the alignment and the "
+                         f"filters' settling), got {seconds!r}")
+    duration = float(seconds) + 0.5  # the run ends on its clock, not on the source
+    plain = SimulatedClimb(seconds=duration, seed=seed, imu_rate_hz=imu_rate_hz)
+    gaps = plan_gaps(plain, lengths, per_length, end_s=float(seconds) - END_MARGIN_S)
+    rgb_off = {c.name: (-1.0, duration + 1.0) for c in plain.cameras if c.role == "rgb"}
+    extra = {} if clock_offsets_s is None else {"imu_clock_offsets_s": clock_offsets_s}
+    climb = SimulatedClimb(seconds=duration, seed=seed, imu_rate_hz=imu_rate_hz, outages=rgb_off,
+                           dark=dark_windows(gaps), **extra)
+    summary, details = track(climb, seconds=float(seconds), lockstep=True, details=True, show_board=False)
+    offset = float(details["truth_offset_s"])
+    log = details["log"]
+    firsts = [log[pose_stream(limb)][0].t_s for limb in LIMBS if log.get(pose_stream(limb))]
+    if len(firsts) < len(LIMBS):
+        raise ValueError(f"seconds: the fused streams of {len(LIMBS) - len(firsts)} limb(s) never started "
+                         f"in {seconds:g} s")
+    start = max(firsts) + SETTLE_S
+    if gaps and gaps[0].t0 + offset < start:
+        raise ValueError(f"the fused streams started at {max(firsts):.2f} s, after the first gap "
+                         f"({gaps[0].t0:.2f} s): the alignment took longer than {ALIGN_S:g} s")
+    last = max(m.t_s for stream in (*POSITION_STREAMS.values(), *map(pose_stream, LIMBS))
+               for m in log.get(stream, [])[-1:])
+    grid = np.arange(0.0, duration, VIEW_STEP_S)
+    return FusionRun(int(seed), float(seconds), float(imu_rate_hz), gaps, summary, details, climb, offset,
+                     float(start), float(last - END_MARGIN_S), (grid, climb.marker_views(grid)))
+
+
+# --- per stream ------------------------------------------------------------------------------
+
+def stream_arrays(run: FusionRun, stream: str) -> dict:
+    """A stream's messages as arrays: ``t`` (N,) s (loop clock), ``sent`` (N,) s, ``xyz`` (N, 3) mm
+    (position streams), ``q`` (N, 4) (orientation and pose streams), ``flag`` (N,) str."""
+    messages = run.details["log"].get(stream, [])
+    out = {"t": np.array([m.t_s for m in messages], float),
+           "sent": np.array([m.sent_s for m in messages], float)}
+    if messages and "xyz" in messages[0].fields:
+        out["xyz"] = np.array([m.fields["xyz"] for m in messages], float).reshape(-1, 3)
+    if messages and "q" in messages[0].fields:
+        out["q"] = np.array([m.fields["q"] for m in messages], float).reshape(-1, 4)
+    if messages and "flag" in messages[0].fields:
+        out["flag"] = np.array([m.fields["flag"] for m in messages])
+    return out
+
+
+def true_positions(run: FusionRun, t, limb: str) -> np.ndarray:
+    """The true marker positions (N, 3) mm of ``limb`` at loop times ``t`` (N,)."""
+    t = np.asarray(t, float)
+    if not len(t):
+        return np.zeros((0, 3))
+    return run.truth.marker_positions(t - run.truth_offset_s)[:, LIMBS.index(limb)]
+
+
+def true_orientations_world(run: FusionRun, t, limb: str) -> np.ndarray:
+    """The true sensor-to-world orientations (N, 4) of ``limb``'s tracker at loop times ``t``:
+    ``enu_to_world * orientations(t)`` (the simulator's are sensor to ENU)."""
+    k = LIMBS.index(limb)
+    q = run.truth.orientations(np.asarray(t, float) - run.truth_offset_s)[:, k]
+    return quat_multiply(np.broadcast_to(np.asarray(run.truth.enu_to_world, float), q.shape), q)
+
+
+def _views_at(run: FusionRun, t, limb: str) -> np.ndarray:
+    grid, views = run.views
+    i = np.clip(np.rint((np.asarray(t, float) - run.truth_offset_s - grid[0]) / VIEW_STEP_S).astype(int), 0,
+                len(grid) - 1)
+    return views[i, LIMBS.index(limb)]
+
+
+def normal_mask(run: FusionRun, t, limb: str) -> np.ndarray:
+    """Normal tracking at loop times ``t`` (N,): inside the evaluated span, the marker seen by at least
+    two cameras, and outside the limb's gaps and their :data:`RECOVERY_S`."""
+    t = np.asarray(t, float)
+    windows = [(g.t0 + run.truth_offset_s, g.t1 + run.truth_offset_s + RECOVERY_S)
+               for g in run.gaps if g.limb == limb]
+    return (t >= run.start_s) & (t < run.end_s) & (_views_at(run, t, limb) >= 2) & ~in_windows(t, windows)
+
+
+def _streams(limb: str) -> dict:
+    return {OPTICAL: POSITION_STREAMS[limb], FUSED: pose_stream(limb)}
+
+
+def _design_rate(run: FusionRun, kind: str) -> float:
+    return 2.0 / run.truth.params.camera.frame_period_s if kind == OPTICAL else run.imu_rate_hz
+
+
+# --- tables ----------------------------------------------------------------------------------
+
+def rate_table(runs) -> pd.DataFrame:
+    """Per run, limb and kind of stream: messages in the evaluated span and the rate, Hz.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``seed, limb, kind, stream, messages, span_s, rate_hz, design_hz`` (twice the camera rate for
+        the optical stream, the IMU rate for the fused one).
+    """
+    rows = []
+    for run in runs:
+        span = run.end_s - run.start_s
+        for limb in LIMBS:
+            for kind, stream in _streams(limb).items():
+                t = stream_arrays(run, stream)["t"]
+                n = int(np.count_nonzero((t >= run.start_s) & (t < run.end_s)))
+                rows.append({"seed": run.seed, "limb": limb, "kind": kind, "stream": stream, "messages": n,
+                             "span_s": span, "rate_hz": n / span, "design_hz": _design_rate(run, kind)})
+    return pd.DataFrame(rows)
+
+
+def latency_table(runs) -> pd.DataFrame:
+    """Per run, limb and kind: send delay and fitted lags, ms.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``seed, limb, kind, send_p50_ms, send_p99_ms`` (send time minus the measurement's time),
+        ``lag_ms`` (:func:`fit_lag_s` of the positions at their measurement times: the filter's own
+        lag), ``motion_to_output_ms`` (the same fitted at the send times: the age of the motion a
+        receiver sees), over the normal-tracking messages.
+    """
+    rows = []
+    for run in runs:
+        for limb in LIMBS:
+            def path(t, limb=limb, run=run):
+                return true_positions(run, t, limb)
+            for kind, stream in _streams(limb).items():
+                a = stream_arrays(run, stream)
+                delay = 1000.0 * (a["sent"] - a["t"])
+                normal = normal_mask(run, a["t"], limb) if len(a["t"]) else np.zeros(0, bool)
+                xyz = a.get("xyz", np.zeros((0, 3)))[normal]
+                rows.append({"seed": run.seed, "limb": limb, "kind": kind,
+                             "send_p50_ms": float(np.percentile(delay, 50)) if len(delay) else math.nan,
+                             "send_p99_ms": float(np.percentile(delay, 99)) if len(delay) else math.nan,
+                             "lag_ms": 1000.0 * fit_lag_s(a["t"][normal], xyz, path),
+                             "motion_to_output_ms": 1000.0 * fit_lag_s(a["sent"][normal], xyz, path)})
+    return pd.DataFrame(rows)
+
+
+def tracking_table(runs) -> pd.DataFrame:
+    """Per run, limb and kind: the 3-D position error during normal tracking (:func:`normal_mask`).
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``seed, limb, kind, messages, rms_mm, p95_mm, max_mm``.
+    """
+    rows = []
+    for run in runs:
+        for limb in LIMBS:
+            for kind, stream in _streams(limb).items():
+                a = stream_arrays(run, stream)
+                chosen = normal_mask(run, a["t"], limb) if len(a["t"]) else np.zeros(0, bool)
+                d = np.linalg.norm(a["xyz"][chosen] - true_positions(run, a["t"][chosen], limb), axis=1) \
+                    if chosen.any() else np.zeros(0)
+                rows.append({"seed": run.seed, "limb": limb, "kind": kind, "messages": len(d),
+                             "rms_mm": float(np.sqrt(np.mean(d ** 2))) if len(d) else math.nan,
+                             "p95_mm": float(np.percentile(d, 95)) if len(d) else math.nan,
+                             "max_mm": float(d.max()) if len(d) else math.nan})
+    return pd.DataFrame(rows)
+
+
+def _position_std(run: FusionRun, limb: str) -> np.ndarray:
+    std = run.details.get("fusion", {}).get("position_std_mm", {}).get(limb)
+    return np.zeros((0, 3)) if std is None else np.asarray(std, float).reshape(-1, 3)
+
+
+def gap_table(runs, noise: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Per gap and kind of stream: what it reported in the gap and how far off it was.
+
+    Parameters
+    ----------
+    runs : list of FusionRun
+    noise : pandas.DataFrame, optional
+        :func:`tracking_table` (default: computed): the optical stream's normal-tracking RMS of the
+        limb is the measurement noise the jump is set against.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``seed, limb, length_s, t0_s, t1_s, kind, messages, coverage, end_error_mm, max_error_mm``
+        (:func:`gap_figures`; NaN: no position), ``speed_mm_s`` (the limb's mean speed in the gap),
+        ``std_end_mm`` (fused: the reported 3-D standard deviation at the gap's end),
+        ``jump_mm`` (fused: :func:`largest_step_mm` within :data:`SNAP_S` after the gap),
+        ``noise_mm`` (the optical stream's normal-tracking RMS of the limb).
+    """
+    noise = tracking_table(runs) if noise is None else noise
+    rows = []
+    for run in runs:
+        for gap in run.gaps:
+            t0, t1 = gap.t0 + run.truth_offset_s, gap.t1 + run.truth_offset_s
+            grid = np.linspace(t0, t1, 41)
+            speed = float(np.linalg.norm(np.diff(true_positions(run, grid, gap.limb), axis=0), axis=1).sum()
+                          / gap.length_s)
+            part = noise[(noise["seed"] == run.seed) & (noise["limb"] == gap.limb)
+                         & (noise["kind"] == OPTICAL)]
+            for kind, stream in _streams(gap.limb).items():
+                a = stream_arrays(run, stream)
+                e = a["xyz"] - true_positions(run, a["t"], gap.limb) if len(a["t"]) else np.zeros((0, 3))
+                figures = gap_figures(a["t"], np.linalg.norm(e, axis=1), t0, t1, _design_rate(run, kind))
+                row = {"seed": run.seed, "limb": gap.limb, "length_s": gap.length_s, "t0_s": t0, "t1_s": t1,
+                       "kind": kind, **figures, "speed_mm_s": speed, "std_end_mm": math.nan,
+                       "jump_mm": math.nan,
+                       "noise_mm": float(part["rms_mm"].iloc[0]) if len(part) else math.nan}
+                if kind == FUSED and len(a["t"]):
+                    std = _position_std(run, gap.limb)
+                    end = np.flatnonzero((a["t"] < t1) & (a["t"] >= t0))
+                    if len(std) == len(a["t"]) and len(end):
+                        row["std_end_mm"] = float(np.linalg.norm(std[end[-1]]))
+                    row["jump_mm"] = largest_step_mm(a["t"], e, t1, t1 + SNAP_S)
+                rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def gap_curves(runs) -> pd.DataFrame:
+    """The error against the time since each gap's start (long form), for the figures.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``seed, limb, length_s, kind, since_start_s, error_mm, std_mm`` (fused: reported 3-D std;
+        NaN for the optical stream), from :data:`CURVE_BEFORE_S` before the gap to
+        :data:`CURVE_AFTER_S` after it.
+    """
+    parts = []
+    for run in runs:
+        for gap in run.gaps:
+            t0, t1 = gap.t0 + run.truth_offset_s, gap.t1 + run.truth_offset_s
+            for kind, stream in _streams(gap.limb).items():
+                a = stream_arrays(run, stream)
+                if not len(a["t"]):
+                    continue
+                chosen = (a["t"] >= t0 - CURVE_BEFORE_S) & (a["t"] < t1 + CURVE_AFTER_S)
+                e = np.linalg.norm(a["xyz"][chosen] - true_positions(run, a["t"][chosen], gap.limb), axis=1)
+                std = _position_std(run, gap.limb) if kind == FUSED else np.zeros((0, 3))
+                std = np.linalg.norm(std[chosen], axis=1) if len(std) == len(a["t"]) \
+                    else np.full(len(e), math.nan)
+                parts.append(pd.DataFrame({"seed": run.seed, "limb": gap.limb, "length_s": gap.length_s,
+                                           "kind": kind, "since_start_s": a["t"][chosen] - t0, "error_mm": e,
+                                           "std_mm": std}))
+    columns = ["seed", "limb", "length_s", "kind", "since_start_s", "error_mm", "std_mm"]
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=columns)
+
+
+def gap_path(run: FusionRun, gap: Gap | None = None) -> dict:
+    """One limb's path through a gap, for the figure: truth, optical and fused positions.
+
+    Parameters
+    ----------
+    run : FusionRun
+    gap : Gap, optional
+        Default: the run's longest gap.
+
+    Returns
+    -------
+    dict
+        ``gap`` (Gap), ``t0``, ``t1`` (loop clock, s); per stream ``"truth"``, ``"optical"``,
+        ``"fused"`` a dict of ``t`` (N,) s and ``xyz`` (N, 3) mm; ``"fused"`` also ``std`` (N, 3) mm
+        (NaN when the stage reports none).
+    """
+    gap = max(run.gaps, key=lambda g: g.length_s) if gap is None else gap
+    t0, t1 = gap.t0 + run.truth_offset_s, gap.t1 + run.truth_offset_s
+    lo, hi = t0 - 2 * CURVE_BEFORE_S, t1 + CURVE_AFTER_S
+    out = {"gap": gap, "t0": t0, "t1": t1}
+    grid = np.arange(lo, hi, 1.0 / run.imu_rate_hz)
+    out["truth"] = {"t": grid, "xyz": true_positions(run, grid, gap.limb)}
+    for kind, stream in _streams(gap.limb).items():
+        a = stream_arrays(run, stream)
+        chosen = (a["t"] >= lo) & (a["t"] < hi) if len(a["t"]) else np.zeros(0, bool)
+        out[kind] = {"t": a["t"][chosen], "xyz": a.get("xyz", np.zeros((0, 3)))[chosen]}
+        if kind == FUSED:
+            std = _position_std(run, gap.limb)
+            out[kind]["std"] = std[chosen] if len(std) == len(a["t"]) \
+                else np.full((int(chosen.sum()), 3), math.nan)
+    return out
+
+
+def orientation_table(runs) -> pd.DataFrame:
+    """Per run, limb and kind: the orientation's angle to the truth over the evaluated span, deg.
+
+    The ``Quat:`` stream (sensor to ENU) against the truth in ENU; the fused one (sensor to world)
+    against the truth turned into the world frame (:func:`true_orientations_world`).
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``seed, limb, kind`` (``"quat"`` or ``"fused"``), ``messages, rms_deg, p95_deg``.
+    """
+    rows = []
+    for run in runs:
+        for limb in LIMBS:
+            for kind, stream in (("quat", ORIENTATION_STREAMS[limb]), (FUSED, pose_stream(limb))):
+                a = stream_arrays(run, stream)
+                chosen = (a["t"] >= run.start_s) & (a["t"] < run.end_s) if len(a["t"]) else np.zeros(0, bool)
+                if chosen.any():
+                    t = a["t"][chosen]
+                    truth = true_orientations_world(run, t, limb) if kind == FUSED else \
+                        run.truth.orientations(t - run.truth_offset_s)[:, LIMBS.index(limb)]
+                    angle = angle_deg(a["q"][chosen], truth)
+                else:
+                    angle = np.zeros(0)
+                rows.append({"seed": run.seed, "limb": limb, "kind": kind, "messages": len(angle),
+                             "rms_deg": float(np.sqrt(np.mean(angle ** 2))) if len(angle) else math.nan,
+                             "p95_deg": float(np.percentile(angle, 95)) if len(angle) else math.nan})
+    return pd.DataFrame(rows)
+
+
+def alignment_table(runs) -> pd.DataFrame:
+    """Per run and limb: the fusion's alignment against the simulator's.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``seed, limb, aligned`` (the stage found one), ``rotation_error_deg`` (the estimated
+        ENU-to-world rotation against the true one), ``rotation_std_deg`` (its own), ``clock_offset_ms``
+        (estimated), ``clock_offset_error_ms``, ``lever_arm_error_mm`` (3-D; NaN where it was not
+        determined), ``lever_arm_determined``.
+    """
+    rows = []
+    for run in runs:
+        alignments = run.details.get("fusion", {}).get("alignment", {})
+        true_offsets = np.asarray(getattr(run.truth, "imu_clock_offsets_s", np.zeros(len(LIMBS))), float)
+        true_arms = np.asarray(getattr(run.truth, "imu_lever_arms_mm", np.full((len(LIMBS), 3), math.nan)),
+                               float)
+        for k, limb in enumerate(LIMBS):
+            a = alignments.get(limb)
+            row = {"seed": run.seed, "limb": limb, "aligned": a is not None, "rotation_error_deg": math.nan,
+                   "rotation_std_deg": math.nan, "clock_offset_ms": math.nan,
+                   "clock_offset_error_ms": math.nan,
+                   "lever_arm_error_mm": math.nan, "lever_arm_determined": False}
+            if a is not None:
+                q = np.asarray(a["enu_to_board"], float)
+                arm = np.array([math.nan if v is None else v for v in a["lever_arm_mm"]], float)
+                rotation = float(angle_deg(q, np.asarray(run.truth.enu_to_world, float))[0])
+                row.update({"rotation_error_deg": rotation,
+                            "rotation_std_deg": math.nan if a.get("rotation_std_deg") is None
+                            else float(a["rotation_std_deg"]),
+                            "clock_offset_ms": 1000.0 * float(a["clock_offset_s"]),
+                            "clock_offset_error_ms": 1000.0 * (float(a["clock_offset_s"]) - true_offsets[k]),
+                            "lever_arm_error_mm": float(np.linalg.norm(arm - true_arms[k])),
+                            "lever_arm_determined": bool(a.get("lever_arm_determined"))})
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def figures(tables: dict) -> dict:
+    """The summary's figures from the tables (:func:`rate_table` ... as ``rates``, ``latency``,
+    ``tracking``, ``gaps``, ``orientation``, ``alignment``).
+
+    Returns
+    -------
+    dict
+        ``fused_rate_hz`` (the slowest limb's), ``optical_rate_hz`` (mean), ``fused_latency_ms`` /
+        ``optical_latency_ms`` (motion to output, the worst limb's), ``fused_send_p99_ms``,
+        ``fused_gap_max_mm`` / ``fused_gap_end_mm`` (0.5 s gaps, the worst gap's), ``optical_gap_coverage``
+        (0.5 s gaps, mean), ``optical_gap_max_mm`` (the worst, NaN where no gap had a position),
+        ``fused_normal_rms_mm`` / ``optical_normal_rms_mm`` (RMS over the limbs' RMS),
+        ``jump_mm`` (the largest), ``jump_noise_ratio`` (largest jump over its limb's noise),
+        ``fused_orientation_rms_deg`` / ``quat_orientation_rms_deg``, ``rotation_error_deg``,
+        ``clock_offset_error_ms`` (the worst limb's, absolute), ``lever_arm_error_mm`` (the worst
+        determined one).
+    """
+    rates, latency, tracking = tables["rates"], tables["latency"], tables["tracking"]
+    gaps, orientation, alignment = tables["gaps"], tables["orientation"], tables["alignment"]
+
+    def kind(table, name):
+        return table[table["kind"] == name]
+
+    def rms(values):
+        values = np.asarray(values, float)
+        return float(np.sqrt(np.nanmean(values ** 2))) if np.isfinite(values).any() else math.nan
+
+    def worst(values):
+        values = np.asarray(values, float)
+        return float(np.nanmax(values)) if np.isfinite(values).any() else math.nan
+
+    half = gaps[np.isclose(gaps["length_s"], 0.5)]
+    fused_gaps = kind(gaps, FUSED)
+    ratio = fused_gaps["jump_mm"] / fused_gaps["noise_mm"]
+    return {
+        "fused_rate_hz": float(kind(rates, FUSED)["rate_hz"].min()),
+        "optical_rate_hz": float(kind(rates, OPTICAL)["rate_hz"].mean()),
+        "fused_latency_ms": worst(kind(latency, FUSED)["motion_to_output_ms"]),
+        "optical_latency_ms": worst(kind(latency, OPTICAL)["motion_to_output_ms"]),
+        "fused_send_p99_ms": worst(kind(latency, FUSED)["send_p99_ms"]),
+        "fused_gap_max_mm": worst(kind(half, FUSED)["max_error_mm"]),
+        "fused_gap_end_mm": worst(kind(half, FUSED)["end_error_mm"]),
+        "optical_gap_coverage": float(kind(half, OPTICAL)["coverage"].mean()),
+        "optical_gap_max_mm": worst(kind(half, OPTICAL)["max_error_mm"]),
+        "fused_normal_rms_mm": rms(kind(tracking, FUSED)["rms_mm"]),
+        "optical_normal_rms_mm": rms(kind(tracking, OPTICAL)["rms_mm"]),
+        "jump_mm": worst(fused_gaps["jump_mm"]),
+        "jump_noise_ratio": worst(ratio),
+        "fused_orientation_rms_deg": rms(kind(orientation, FUSED)["rms_deg"]),
+        "quat_orientation_rms_deg": rms(kind(orientation, "quat")["rms_deg"]),
+        "rotation_error_deg": worst(alignment["rotation_error_deg"]),
+        "clock_offset_error_ms": worst(np.abs(alignment["clock_offset_error_ms"])),
+        "lever_arm_error_mm": worst(alignment.loc[alignment["lever_arm_determined"], "lever_arm_error_mm"]),
+    }
+
+
+def all_tables(runs) -> dict:
+    """Every table of the experiment: ``rates, latency, tracking, gaps, gap_curves, orientation,
+    alignment`` (pandas.DataFrame each)."""
+    tracking = tracking_table(runs)
+    return {"rates": rate_table(runs), "latency": latency_table(runs), "tracking": tracking,
+            "gaps": gap_table(runs, tracking), "gap_curves": gap_curves(runs),
+            "orientation": orientation_table(runs), "alignment": alignment_table(runs)}
