@@ -63,6 +63,7 @@ EXPERIMENTS = {
     "packet_loss": "packet_loss",
     "hand_pose": "hand_pose",
     "wand_calibration": "wand_calibration",
+    "fusion": "fusion",
 }
 
 #: The design's experiment table, one thesis result per row: the summary must set each beside

@@ -227,3 +227,19 @@ def test_tables_of_a_synthetic_run_give_its_known_figures():
     assert summary["fused_gap_max_mm"] == pytest.approx(30.0 * 0.495, abs=0.01)
     assert summary["optical_gap_coverage"] == 0.0 and math.isnan(summary["optical_gap_max_mm"])
     assert summary["rotation_error_deg"] == pytest.approx(0.5, abs=1e-6)
+
+
+def test_the_script_reports_the_synthetic_run_within_its_bounds(tmp_path, monkeypatch):
+    from tests.scripts import load_script
+
+    script = load_script("fusion")
+    monkeypatch.setattr(script.fusion, "run_fusion", lambda seconds, seed, **kwargs: _synthetic_run())
+    report = script.main(["--out", str(tmp_path), "--quick"])
+    rows = {row["quantity"]: row for row in report.rows}
+    gap = rows["fused 3-D error in 0.5 s optical gaps (largest in any gap)"]
+    assert gap["vreelab"] == pytest.approx(30.0 * 0.495, abs=0.01) and gap["ok"]
+    assert rows["fused pose rate (slowest limb)"]["thesis_key"] == "vive_rate"
+    assert all(row["ok"] in (True, None) for row in report.rows)
+    assert math.isnan(rows["optical 3-D error in 0.5 s gaps where it reports one (largest; blank: none)"]["vreelab"])
+    for name in report.files:
+        assert (tmp_path / name).stat().st_size > 0

@@ -1831,3 +1831,105 @@ def plot_camera_errors(axes, table, bounds=None):
         ax.set_xticks(x, table["camera"], fontsize=8)
         ax.set_ylabel(f"{quantity} ({unit}), after alignment", fontsize=8)
         ax.legend(fontsize=7)
+
+
+# ------------------------------------------------------------- fusion (beyond the thesis: IMU + optical)
+#: Colours of the fusion figures: the truth black, the thesis' optical stream and the fused one in
+#: Okabe & Ito's orange and blue (colour-blind safe), the gap grey.
+FUSION_COLORS = {"truth": "black", "optical": "#E69F00", "fused": "#0072B2", "gap": "0.85"}
+
+
+def plot_fusion_gap_path(axes, path: dict, components=None):
+    """One limb's path through an optical gap: the truth, the optical stream and the fused stream
+    with its +-2 std band, one axis per coordinate.
+
+    Parameters
+    ----------
+    axes : sequence of matplotlib Axes
+        One per coordinate drawn.
+    path : dict
+        :func:`vreelab.experiments.fusion.gap_path`.
+    components : sequence of int, optional
+        World axes drawn (0 x, 1 y, 2 z); default: the ones the truth moves most along.
+    """
+    truth = path["truth"]
+    if components is None:
+        components = np.argsort(-np.ptp(truth["xyz"], axis=0))[:len(axes)]
+    t0, t1 = path["t0"], path["t1"]
+    for ax, c in zip(axes, components, strict=False):
+        ax.axvspan(0.0, t1 - t0, color=FUSION_COLORS["gap"], label="LED off (gap)")
+        ax.plot(truth["t"] - t0, truth["xyz"][:, c], color=FUSION_COLORS["truth"], lw=1, label="truth")
+        fused = path["fused"]
+        if len(fused["t"]):
+            band = 2.0 * fused["std"][:, c]
+            ax.fill_between(fused["t"] - t0, fused["xyz"][:, c] - band, fused["xyz"][:, c] + band,
+                            color=FUSION_COLORS["fused"], alpha=0.25, lw=0, label="fused +-2 std (reported)")
+            ax.plot(fused["t"] - t0, fused["xyz"][:, c], color=FUSION_COLORS["fused"], lw=1,
+                    label="fused (pose/, IMU rate)")
+        optical = path["optical"]
+        if len(optical["t"]):
+            ax.plot(optical["t"] - t0, optical["xyz"][:, c], ".", ms=3, color=FUSION_COLORS["optical"],
+                    label="optical (pos/, 60 Hz)")
+        ax.set_ylabel(f"{'xyz'[c]} (mm, world)")
+    axes[-1].set_xlabel("time since the gap's start (s)")
+    axes[0].set_title(f"{path['gap'].limb}: a {path['gap'].length_s:g} s optical gap")
+    axes[0].legend(fontsize=7, loc="best")
+
+
+def plot_fusion_gap_errors(axes, curves, lengths, goal_mm=None, goal_length_s=None):
+    """The 3-D position error against the time since the gap's start, one axis per gap length:
+    every gap's optical and fused error, the fused stream's reported 3-D std dashed.
+
+    Parameters
+    ----------
+    axes : sequence of matplotlib Axes
+        One per gap length.
+    curves : pandas.DataFrame
+        :func:`vreelab.experiments.fusion.gap_curves`.
+    lengths : sequence of float
+        The gap lengths, s.
+    goal_mm : float, optional
+        Drawn as a dashed line on the axis of ``goal_length_s``.
+    goal_length_s : float, optional
+    """
+    for ax, length in zip(axes, lengths, strict=True):
+        part = curves[np.isclose(curves["length_s"].astype(float), length)]
+        ax.axvspan(0.0, length, color=FUSION_COLORS["gap"])
+        for (_seed, _limb, kind), each in part.groupby(["seed", "limb", "kind"], sort=False):
+            label = f"{kind}" if not ax.get_legend_handles_labels()[1].count(kind) else None
+            ax.plot(each["since_start_s"], each["error_mm"], color=FUSION_COLORS[kind], lw=1,
+                    marker="." if kind == "optical" else None, ms=3, label=label)
+            if kind == "fused" and np.isfinite(each["std_mm"]).any():
+                ax.plot(each["since_start_s"], each["std_mm"], color=FUSION_COLORS[kind], lw=0.8, ls="--",
+                        label=None if ax.get_legend_handles_labels()[1].count("fused std") else "fused std")
+        if goal_mm is not None and goal_length_s is not None and np.isclose(length, goal_length_s):
+            ax.axhline(goal_mm, color="k", ls=":", lw=1, label=f"goal {goal_mm:g} mm")
+        ax.set_yscale("symlog", linthresh=1.0)
+        ax.set_title(f"{length:g} s gaps ({part.groupby(['seed', 'limb']).ngroups} of them)", fontsize=9)
+        ax.set_xlabel("time since the gap's start (s)")
+        if ax.get_legend_handles_labels()[1]:
+            ax.legend(fontsize=7, loc="upper left")
+    axes[0].set_ylabel("3-D position error (mm)")
+
+
+def plot_fusion_rate_latency(axes, table):
+    """Bars of the update rate and the latency of each stream beside the thesis' and the Vive's.
+
+    Parameters
+    ----------
+    axes : two matplotlib Axes
+    table : pandas.DataFrame
+        :func:`vreelab.experiments.fusion.comparison_table` (``what, rate_hz, latency_ms, source``).
+    """
+    colors = {"vreelab": FUSION_COLORS["fused"], "thesis": FUSION_COLORS["optical"], "HTC Vive": "0.5"}
+    for ax, column, unit in zip(axes, ("rate_hz", "latency_ms"), ("Hz", "ms"), strict=True):
+        part = table[np.isfinite(table[column].astype(float))]
+        y = np.arange(len(part))
+        ax.barh(y, part[column], color=[colors.get(s, "tab:grey") for s in part["source"]])
+        for k, value in enumerate(part[column]):
+            ax.text(value, k, f" {value:.3g}", va="center", fontsize=7)
+        ax.set_yticks(y, part["what"], fontsize=7)
+        ax.invert_yaxis()
+        ax.set_xlabel(f"{'update rate' if unit == 'Hz' else 'latency'} ({unit})")
+    axes[0].set_title("update rate", fontsize=9)
+    axes[1].set_title("latency (motion to output; published figures)", fontsize=9)

@@ -43,6 +43,7 @@ import pandas as pd
 from ..conventions import LIMBS, ORIENTATION_STREAMS, POSITION_STREAMS
 from ..metrics import orientation_errors
 from ..rotations import quat_multiply
+from .thesis import THESIS
 
 #: The gap lengths of the issue, s.
 GAP_LENGTHS_S = (0.2, 0.5, 1.0)
@@ -811,3 +812,35 @@ def all_tables(runs) -> dict:
     return {"rates": rate_table(runs), "latency": latency_table(runs), "tracking": tracking,
             "gaps": gap_table(runs, tracking), "gap_curves": gap_curves(runs),
             "orientation": orientation_table(runs), "alignment": alignment_table(runs)}
+
+
+def comparison_table(summary: dict) -> pd.DataFrame:
+    """Rate and latency of both streams beside the thesis' and the HTC Vive's published figures.
+
+    Parameters
+    ----------
+    summary : dict
+        :func:`figures`.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``what, source`` (``vreelab``, ``thesis``, ``HTC Vive``), ``rate_hz, latency_ms`` (vreelab:
+        motion to output, fitted; the thesis: its processing time per frame set, 6.3.2; the Vive: as
+        published [37]), ``section`` (the thesis' section, for the published figures).
+    """
+    def ref(key):
+        return float(THESIS[key].value)
+
+    rows = [("vreelab optical pos/ (this run, simulated)", "vreelab", summary["optical_rate_hz"],
+             summary["optical_latency_ms"], ""),
+            ("vreelab fused pose/ (this run, simulated)", "vreelab", summary["fused_rate_hz"],
+             summary["fused_latency_ms"], ""),
+            ("thesis: positions (processing per frame set)", "thesis", ref("position_rate"),
+             ref("frame_latency"), f"{THESIS['position_rate'].section}, {THESIS['frame_latency'].section}"),
+            ("thesis: orientations", "thesis", ref("orientation_rate"), math.nan,
+             THESIS["orientation_rate"].section),
+            ("HTC Vive controller [37]", "HTC Vive", ref("vive_rate"), math.nan, THESIS["vive_rate"].section),
+            ("HTC Vive [37]", "HTC Vive", ref("vive_update_rate"), ref("vive_latency"),
+             THESIS["vive_update_rate"].section)]
+    return pd.DataFrame(rows, columns=["what", "source", "rate_hz", "latency_ms", "section"])
