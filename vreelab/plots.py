@@ -1927,7 +1927,7 @@ def plot_fusion_rate_latency(axes, table):
         y = np.arange(len(part))
         ax.barh(y, part[column], color=[colors.get(s, "tab:grey") for s in part["source"]])
         for k, value in enumerate(part[column]):
-            ax.text(value, k, f" {value:.3g}", va="center", fontsize=7)
+            ax.text(value, k, f" {value:.4g}", va="center", fontsize=7)
         ax.set_yticks(y, part["what"], fontsize=7)
         ax.invert_yaxis()
         ax.set_xlabel(f"{'update rate' if unit == 'Hz' else 'latency'} ({unit})")
