@@ -37,7 +37,8 @@ Summary rows and their bounds:
 Every figure is a model prediction of the simulator (its IMU model: white noise, bias and its
 random walk as the data sheets; exact cameras and calibration from the wall board; the heading from
 the magnetometer model): the notebook ``19_fusion`` says what that leaves out. ``--quick`` (or
-``VREELAB_QUICK=1``) tracks 12 s (alignment on the first 5 s, one gap of each length after it).
+``VREELAB_QUICK=1``) tracks 15 s (the fusion aligns itself on the first 8 s, then one gap of each
+length).
 
 Usage: ``python evaluation/fusion.py [--quick] [--seconds S] [--seeds N ...] [--per-length N]
 [--out FOLDER]``.
@@ -69,15 +70,18 @@ CLOCK_GOAL_MS = 2.0
 
 def main(argv=None) -> Report:
     parser = ScriptParser(__doc__, out=DEFAULT_OUT)
-    parser.add_sized("--seconds", full=40.0, quick=12.0, type=float,
-                     help="seconds of each simulated climb tracked (the first 5 s align the fusion)")
+    parser.add_sized("--seconds", full=40.0, quick=15.0, type=float,
+                     help="seconds of each simulated climb tracked (the fusion aligns itself on the "
+                          "first 8 s)")
     parser.add_sized("--seeds", full=[1, 2], quick=[1], type=int, nargs="+",
                      help="seeds of the simulated climbs (one run each)")
-    parser.add_sized("--per-length", full=2, quick=1, type=int,
+    parser.add_sized("--per-length", full=3, quick=1, type=int,
                      help="gaps of each length (0.2, 0.5, 1 s) per run")
     args = parser.parse_args(argv)
-    if not args.seconds > fusion.ALIGN_S + fusion.SETTLE_S:
-        parser.error(f"--seconds: expected more than {fusion.ALIGN_S + fusion.SETTLE_S:g} s, got {args.seconds}")
+    shortest = fusion.alignment_span_s() + fusion.SETTLE_S + fusion.GUARD_S
+    if not args.seconds > shortest:
+        parser.error(f"--seconds: expected more than {shortest:g} s (the fusion's alignment), "
+                     f"got {args.seconds}")
     if args.per_length < 1:
         parser.error(f"--per-length: expected at least 1, got {args.per_length}")
     start = time.perf_counter()
@@ -94,7 +98,8 @@ def main(argv=None) -> Report:
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True, layout="constrained")
     plots.plot_fusion_gap_path(axes, fusion.gap_path(runs[0]))
     plots.save_figure(fig, out / "fusion_gap_path.png", dpi=90)
-    fig, axes = plt.subplots(1, len(fusion.GAP_LENGTHS_S), figsize=(12, 4), sharey=True, layout="constrained")
+    fig, axes = plt.subplots(1, len(fusion.GAP_LENGTHS_S), figsize=(12, 4), sharey=True,
+                             layout="constrained")
     plots.plot_fusion_gap_errors(axes, tables["gap_curves"], fusion.GAP_LENGTHS_S, GAP_GOAL_MM, 0.5)
     plots.save_figure(fig, out / "fusion_gap_errors.png", dpi=80)
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.5), layout="constrained")
@@ -109,8 +114,8 @@ def main(argv=None) -> Report:
         summary_row(EXPERIMENT, "fused pose rate (slowest limb)", figures["fused_rate_hz"], "Hz",
                     thesis="vive_rate", data=data,
                     bound=Bound(low=IMU_RATE_HZ - 1.0 / span,
-                                reason=f"one pose per IMU sample ({IMU_RATE_HZ:g} Hz, the issue), one message "
-                                       "less at the evaluated span's edges")),
+                                reason=f"one pose per IMU sample ({IMU_RATE_HZ:g} Hz, the issue), one "
+                                       "message less at the evaluated span's edges")),
         summary_row(EXPERIMENT, "optical position rate, same run (mean of four limbs)",
                     figures["optical_rate_hz"], "Hz", thesis="position_rate", data=data),
         summary_row(EXPERIMENT, "fused latency, motion to output (lag fitted at the send times, worst limb)",

@@ -128,7 +128,7 @@ def test_gaps_are_placed_on_moving_limbs_apart():
         t0, t1 = MOVES[LIMBS.index(gap.limb)]
         assert t0 - 1e-9 <= gap.t0 and gap.t1 <= t1 + 1e-9  # the limb moves all through its gap
     for a, b in itertools.pairwise(gaps):
-        assert b.t0 >= a.t1 + fusion.RECOVERY_S
+        assert b.limb != a.limb or b.t0 >= a.t1 + fusion.RECOVERY_S
     assert fusion.dark_windows(gaps)[gaps[0].limb] == [(gaps[0].t0, gaps[0].t1)]
 
 
@@ -240,6 +240,7 @@ def test_the_script_reports_the_synthetic_run_within_its_bounds(tmp_path, monkey
     assert gap["vreelab"] == pytest.approx(30.0 * 0.495, abs=0.01) and gap["ok"]
     assert rows["fused pose rate (slowest limb)"]["thesis_key"] == "vive_rate"
     assert all(row["ok"] in (True, None) for row in report.rows)
-    assert math.isnan(rows["optical 3-D error in 0.5 s gaps where it reports one (largest; blank: none)"]["vreelab"])
+    optical = rows["optical 3-D error in 0.5 s gaps where it reports one (largest; blank: none)"]
+    assert math.isnan(optical["vreelab"])
     for name in report.files:
         assert (tmp_path / name).stat().st_size > 0

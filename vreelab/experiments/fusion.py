@@ -47,19 +47,17 @@ from .thesis import THESIS
 
 #: The gap lengths of the issue, s.
 GAP_LENGTHS_S = (0.2, 0.5, 1.0)
-#: The fusion stage aligns each tracker on the session's first seconds (its ``align_s``): no gap
-#: is placed before this, s (the stage's figure; the run checks that the poses started by then).
-ALIGN_S = 5.0
 #: After the fused streams start, the filters settle this long before anything is evaluated, s
-#: (assumed: a few tens of optical fixes; the filter starts from the first fix with 1 m/s and 5 deg
-#: uncertainty, see :class:`vreelab.fusion.FusionParameters`).
-SETTLE_S = 1.0
+#: (assumed: the stage starts a filter on the last second of its alignment window, a few tens of
+#: optical fixes, so half a second more leaves its start well behind).
+SETTLE_S = 0.5
 #: A gap must have the marker seen by at least two cameras this long before and after it (so that
 #: the gap is the imposed one, not the body's dead zone, and the track is running), s: about ten
 #: camera frames.
 GUARD_S = 0.3
-#: After a gap the trackers recover this long: no other gap starts then, and the span is left out of
-#: the normal-tracking error (the optical track restarts from two cameras' fixes), s (assumed).
+#: After a gap the trackers recover this long: no other gap of the same limb starts then, and the
+#: span is left out of the normal-tracking error (the optical track restarts from two cameras'
+#: fixes), s (assumed).
 RECOVERY_S = 1.0
 #: A limb "moves" through a gap if its mean speed there is at least this, mm/s: a resting hand or
 #: foot on a hold sways by a few mm/s in the simulator, a reach moves at hundreds of mm/s.
@@ -104,7 +102,7 @@ class Gap:
 
     @property
     def length_s(self) -> float:
-        return self.t1 - self.t0
+        return round(self.t1 - self.t0, 6)
 
 
 @dataclass
@@ -301,15 +299,16 @@ def in_windows(t, windows) -> np.ndarray:
 
 # --- planning the gaps -----------------------------------------------------------------------
 
-def plan_gaps(truth, lengths=GAP_LENGTHS_S, per_length: int = 1, start_s: float = ALIGN_S + SETTLE_S,
+def plan_gaps(truth, lengths=GAP_LENGTHS_S, per_length: int = 1, start_s: float = 0.0,
               end_s: float | None = None) -> list:
     """Dark windows on limbs while they move, after the alignment span.
 
     Greedy, longest gaps first: among the candidate windows (starts every :data:`GAP_STEP_S`) of a
     limb whose mean speed there is at least :data:`MOVING_MM_S`, whose marker the truth shows to at
     least two cameras for :data:`GUARD_S` before and after, and that keep :data:`RECOVERY_S` (plus
-    the guard) from every gap already chosen on any limb, the one the limb travels farthest in. The
-    limbs take turns (the limb with fewest gaps first) so the gaps spread across them.
+    the guard) from the limb's gaps already chosen, the one the limb travels farthest in. The limbs
+    take turns (the limb with fewest gaps first) so the gaps spread across them; gaps of different
+    limbs may overlap in time (each tracker has its own filter).
 
     Parameters
     ----------
@@ -322,7 +321,8 @@ def plan_gaps(truth, lengths=GAP_LENGTHS_S, per_length: int = 1, start_s: float 
     start_s : float
         No gap starts before this, s.
     end_s : float, optional
-        Every gap and its recovery end before this, s (default: the climb's end).
+        Every gap ends :data:`CURVE_AFTER_S` before this, s (default: the climb's end): its snap back
+        and its recovery are seen.
 
     Returns
     -------
@@ -337,20 +337,21 @@ def plan_gaps(truth, lengths=GAP_LENGTHS_S, per_length: int = 1, start_s: float 
     if per_length < 1:
         raise ValueError(f"per_length: expected at least 1, got {per_length}")
     end_s = float(truth.seconds) if end_s is None else float(end_s)
-    t = np.arange(max(0.0, start_s - GUARD_S), end_s, VIEW_STEP_S)
+    t = np.arange(max(0.0, start_s - GUARD_S), end_s + GUARD_S, VIEW_STEP_S)
     p = truth.marker_positions(t)
     views = truth.marker_views(t)
     travelled = np.concatenate([np.zeros((1, len(LIMBS))),
                                 np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=2), axis=0)])
     chosen = []
     counts = dict.fromkeys(LIMBS, 0)
+    apart = RECOVERY_S + GUARD_S
     for length in sorted([float(x) for x in lengths for _ in range(per_length)], reverse=True):
         best = None
         for limb in sorted(LIMBS, key=lambda name: counts[name]):
             k = LIMBS.index(limb)
-            for t0 in np.arange(start_s, end_s - length - RECOVERY_S, GAP_STEP_S):
+            for t0 in np.arange(start_s, end_s - length - CURVE_AFTER_S + 1e-9, GAP_STEP_S):
                 t1 = t0 + length
-                if any(t0 < g.t1 + RECOVERY_S + GUARD_S and g.t0 < t1 + RECOVERY_S + GUARD_S for g in chosen):
+                if any(g.limb == limb and t0 < g.t1 + apart and g.t0 < t1 + apart for g in chosen):
                     continue
                 i0, i1 = np.searchsorted(t, [t0, t1])
                 distance = travelled[min(i1, len(t) - 1), k] - travelled[i0, k]
@@ -368,7 +369,7 @@ def plan_gaps(truth, lengths=GAP_LENGTHS_S, per_length: int = 1, start_s: float 
                              f"{start_s:g} and {end_s:g} s (a longer run or fewer gaps)")
         chosen.append(best[1])
         counts[best[1].limb] += 1
-    return sorted(chosen, key=lambda g: g.t0)
+    return sorted(chosen, key=lambda g: (g.t0, g.limb))
 
 
 def dark_windows(gaps) -> dict:
@@ -381,14 +382,26 @@ def dark_windows(gaps) -> dict:
 
 # --- the run ---------------------------------------------------------------------------------
 
+def alignment_span_s() -> float:
+    """How long the live fusion stage aligns a tracker on before it fuses, s (its ``ALIGN_S``)."""
+    from ..live.fusion import ALIGN_S
+
+    return float(ALIGN_S)
+
+
 def run_fusion(seconds: float, seed: int = 1, lengths=GAP_LENGTHS_S, per_length: int = 1,
                imu_rate_hz: float = 200.0, clock_offsets_s=None) -> FusionRun:
     """One lockstep run of the live loop on a simulated climb with controlled optical gaps.
 
+    The gaps start after the stage's alignment span (:func:`alignment_span_s`), :data:`SETTLE_S`
+    and :data:`GUARD_S`. A gap that still starts before its limb's fused stream has settled (its
+    alignment needed a retry: too little motion yet) is left out of ``gaps`` and kept in
+    ``details["gaps_before_fusion"]``.
+
     Parameters
     ----------
     seconds : float
-        Seconds to track (the alignment takes the first :data:`ALIGN_S`, then the gaps).
+        Seconds to track.
     seed : int
     lengths : sequence of float
         Gap lengths, s (:func:`plan_gaps`).
@@ -406,12 +419,13 @@ def run_fusion(seconds: float, seed: int = 1, lengths=GAP_LENGTHS_S, per_length:
     from ..live import track
     from ..sources import SimulatedClimb
 
-    if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds > ALIGN_S + SETTLE_S):
-        raise ValueError(f"seconds: expected more than {ALIGN_S + SETTLE_S:g} s (the alignment and the "
+    first_gap_s = alignment_span_s() + SETTLE_S + GUARD_S
+    if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds > first_gap_s):
+        raise ValueError(f"seconds: expected more than {first_gap_s:g} s (the fusion's alignment and the "
                          f"filters' settling), got {seconds!r}")
     duration = float(seconds) + 0.5  # the run ends on its clock, not on the source
     plain = SimulatedClimb(seconds=duration, seed=seed, imu_rate_hz=imu_rate_hz)
-    gaps = plan_gaps(plain, lengths, per_length, end_s=float(seconds) - END_MARGIN_S)
+    gaps = plan_gaps(plain, lengths, per_length, start_s=first_gap_s, end_s=float(seconds) - END_MARGIN_S)
     rgb_off = {c.name: (-1.0, duration + 1.0) for c in plain.cameras if c.role == "rgb"}
     extra = {} if clock_offsets_s is None else {"imu_clock_offsets_s": clock_offsets_s}
     climb = SimulatedClimb(seconds=duration, seed=seed, imu_rate_hz=imu_rate_hz, outages=rgb_off,
@@ -419,14 +433,13 @@ def run_fusion(seconds: float, seed: int = 1, lengths=GAP_LENGTHS_S, per_length:
     summary, details = track(climb, seconds=float(seconds), lockstep=True, details=True, show_board=False)
     offset = float(details["truth_offset_s"])
     log = details["log"]
-    firsts = [log[pose_stream(limb)][0].t_s for limb in LIMBS if log.get(pose_stream(limb))]
+    firsts = {limb: log[pose_stream(limb)][0].t_s for limb in LIMBS if log.get(pose_stream(limb))}
     if len(firsts) < len(LIMBS):
-        raise ValueError(f"seconds: the fused streams of {len(LIMBS) - len(firsts)} limb(s) never started "
-                         f"in {seconds:g} s")
-    start = max(firsts) + SETTLE_S
-    if gaps and gaps[0].t0 + offset < start:
-        raise ValueError(f"the fused streams started at {max(firsts):.2f} s, after the first gap "
-                         f"({gaps[0].t0:.2f} s): the alignment took longer than {ALIGN_S:g} s")
+        missing = ", ".join(sorted(set(LIMBS) - set(firsts)))
+        raise ValueError(f"seconds: the fused streams of {missing} never started in {seconds:g} s")
+    start = max(firsts.values()) + SETTLE_S
+    details["gaps_before_fusion"] = [g for g in gaps if g.t0 + offset < firsts[g.limb] + SETTLE_S]
+    gaps = [g for g in gaps if g not in details["gaps_before_fusion"]]
     last = max(m.t_s for stream in (*POSITION_STREAMS.values(), *map(pose_stream, LIMBS))
                for m in log.get(stream, [])[-1:])
     grid = np.arange(0.0, duration, VIEW_STEP_S)
