@@ -29,6 +29,20 @@ def test_fit_lag_recovers_a_known_delay(lag_s):
     assert fusion.fit_lag_s(t, xyz, _path) == pytest.approx(lag_s, abs=5e-4)
 
 
+def test_one_lag_fits_parts_with_their_own_offsets_and_says_how_well():
+    rng = np.random.default_rng(1)
+    t = np.arange(0.0, 3.0, 1 / 200)
+
+    def other(s):
+        return 2.0 * _path(s + 1.0)
+
+    parts = [(t, _path(t - 0.02) + np.array([50.0, 0.0, 0.0]) + rng.normal(0, 0.3, (len(t), 3)), _path),
+             (t, other(t - 0.02) - np.array([0.0, 80.0, 5.0]) + rng.normal(0, 0.3, (len(t), 3)), other)]
+    lag, std = fusion.fit_lag(parts)
+    assert 0 < std < 1e-3
+    assert abs(lag - 0.02) < 4 * std
+
+
 def test_fit_lag_of_a_resting_truth_is_undetermined():
     t = np.arange(0.0, 2.0, 0.01)
     assert math.isnan(fusion.fit_lag_s(t, np.zeros((len(t), 3)), lambda s: np.zeros((len(s), 3))))
@@ -202,6 +216,8 @@ def test_tables_of_a_synthetic_run_give_its_known_figures():
         assert latency.loc[(limb, "optical"), "motion_to_output_ms"] == pytest.approx(40.0, abs=1e-3)
         assert latency.loc[(limb, "fused"), "motion_to_output_ms"] == pytest.approx(1.0, abs=1e-3)
     assert math.isnan(latency.loc[(LIMBS[3], "fused"), "lag_ms"])
+    assert latency.loc[("all", "optical"), "motion_to_output_ms"] == pytest.approx(40.0, abs=1e-3)
+    assert latency.loc[("all", "fused"), "motion_to_output_ms"] == pytest.approx(1.0, abs=1e-3)
     gaps = tables["gaps"].set_index("kind")
     assert gaps.loc["optical", "coverage"] == 0.0 and math.isnan(gaps.loc["optical", "max_error_mm"])
     assert gaps.loc["fused", "coverage"] == pytest.approx(1.0)
@@ -212,6 +228,7 @@ def test_tables_of_a_synthetic_run_give_its_known_figures():
     tracking = tables["tracking"].set_index(["limb", "kind"])
     assert tracking.loc[(LIMBS[1], "optical"), "rms_mm"] == pytest.approx(0.0, abs=1e-9)
     assert tracking.loc[(LIMBS[1], "fused"), "max_mm"] <= 0.4 + 1e-9  # 1 ms at 400 mm/s; gap left out
+    assert tracking.loc[(LIMBS[1], "fused"), "step_max_mm"] <= 0.4 + 1e-9  # the reach's start and end
     orientation = tables["orientation"].set_index(["limb", "kind"])
     assert orientation.loc[(LIMBS[0], "fused"), "rms_deg"] == pytest.approx(2.0, abs=1e-6)
     assert orientation.loc[(LIMBS[0], "quat"), "rms_deg"] == pytest.approx(0.0, abs=1e-5)

@@ -145,22 +145,20 @@ class FusionRun:
 
 # --- metrics on arrays (pure) ----------------------------------------------------------------
 
-def fit_lag_s(t, xyz, truth, max_lag_s: float = MAX_LAG_S, iterations: int = 4, h_s: float = 0.002):
-    """The lag that best aligns a position stream with the truth, s.
+def fit_lag(parts, max_lag_s: float = MAX_LAG_S, iterations: int = 6, h_s: float = 0.002) -> tuple:
+    """The lag that best aligns position streams with the truth, s, and its standard error.
 
-    Least squares of ``xyz(t) = truth(t - lag) + b`` over the samples (``b`` a constant offset per
-    axis), linearised about the current lag with the truth's velocity and iterated: the step is the
-    least-squares solution of ``e = b - dlag * v`` (``e`` the error against ``truth(t - lag)``, ``v``
-    its velocity). Moving samples carry the fit (a resting one has ``v = 0``).
+    Least squares of ``xyz(t) = truth(t - lag) + b`` over the samples of every part (one lag for all;
+    ``b`` a constant offset per part and axis), linearised about the current lag with the truth's
+    velocity and iterated: with the error ``e`` against ``truth(t - lag)`` and the velocity ``v``,
+    both less their means per part and axis (which removes ``b``), the step is
+    ``-sum(e . v) / sum(v . v)``. Moving samples carry the fit (a resting one has ``v = 0``).
 
     Parameters
     ----------
-    t : array_like of shape (N,)
-        The samples' times, s.
-    xyz : array_like of shape (N, 3)
-        The stream's positions, mm.
-    truth : callable
-        ``truth(times (N,)) -> (N, 3)`` mm: the true path.
+    parts : list of (t, xyz, truth)
+        ``t`` (N,) the samples' times, s; ``xyz`` (N, 3) the stream's positions, mm; ``truth`` a
+        callable ``truth(times (N,)) -> (N, 3)`` mm, the true path of that part.
     max_lag_s : float
         The lag is clipped to ``[-max_lag_s, max_lag_s]``.
     iterations : int
@@ -169,34 +167,62 @@ def fit_lag_s(t, xyz, truth, max_lag_s: float = MAX_LAG_S, iterations: int = 4, 
 
     Returns
     -------
-    float
-        The lag, s (positive: the stream shows the past). NaN when there are fewer than 10 samples
-        or the truth does not move.
+    lag_s : float
+        Positive: the stream shows the past. NaN when there are fewer than 10 samples in all or the
+        truth does not move.
+    std_s : float
+        Its standard error from the residuals, taken as independent (an error that is correlated
+        from sample to sample makes it optimistic).
     """
-    t = np.asarray(t, float).reshape(-1)
-    xyz = np.asarray(xyz, float).reshape(-1, 3)
-    if len(t) != len(xyz):
-        raise ValueError(f"xyz: expected {len(t)} rows as t, got {len(xyz)}")
-    ok = np.all(np.isfinite(xyz), axis=1) & np.isfinite(t)
-    t, xyz = t[ok], xyz[ok]
-    if len(t) < 10:
-        return math.nan
+    clean = []
+    for t, xyz, truth in parts:
+        t = np.asarray(t, float).reshape(-1)
+        xyz = np.asarray(xyz, float).reshape(-1, 3)
+        if len(t) != len(xyz):
+            raise ValueError(f"parts: expected as many positions as times, got {len(xyz)} for {len(t)}")
+        ok = np.all(np.isfinite(xyz), axis=1) & np.isfinite(t)
+        if ok.sum() >= 2:
+            clean.append((t[ok], xyz[ok], truth))
+    n = sum(len(t) for t, _, _ in clean)
+    if n < 10:
+        return math.nan, math.nan
     lag = 0.0
     for _ in range(iterations):
-        p = np.asarray(truth(t - lag), float)
-        v = (np.asarray(truth(t - lag + h_s), float) - np.asarray(truth(t - lag - h_s), float)) / (2 * h_s)
-        e = xyz - p
-        # Unknowns: dlag, b (3). Rows per axis: e_a = b_a - dlag * v_a.
-        A = np.zeros((3 * len(t), 4))
-        A[:, 0] = -v.reshape(-1)
-        A[np.arange(3 * len(t)), 1 + np.tile(np.arange(3), len(t))] = 1.0
-        if not np.sum(v ** 2) > 1e-9 * len(t):
-            return math.nan
-        solution, *_ = np.linalg.lstsq(A, e.reshape(-1), rcond=None)
-        lag = float(np.clip(lag + solution[0], -max_lag_s, max_lag_s))
-        if abs(solution[0]) < 1e-7:
+        e_v, v_v, residual = 0.0, 0.0, []
+        for t, xyz, truth in clean:
+            p = np.asarray(truth(t - lag), float)
+            ahead, behind = np.asarray(truth(t - lag + h_s), float), np.asarray(truth(t - lag - h_s), float)
+            v = (ahead - behind) / (2 * h_s)
+            e = xyz - p
+            e, v = e - e.mean(axis=0), v - v.mean(axis=0)
+            e_v += float(np.sum(e * v))
+            v_v += float(np.sum(v * v))
+            residual.append((e, v))
+        if not v_v > 1e-6 * n:  # below 1 um/s RMS: the truth rests
+            return math.nan, math.nan
+        step = -e_v / v_v
+        lag = float(np.clip(lag + step, -max_lag_s, max_lag_s))
+        if abs(step) < 1e-7:
             break
-    return lag
+    squares = sum(float(np.sum((e + step * v) ** 2)) for e, v in residual)
+    dof = max(1, 3 * n - 1 - 3 * len(clean))
+    return lag, math.sqrt(squares / dof / v_v)
+
+
+def fit_lag_s(t, xyz, truth, max_lag_s: float = MAX_LAG_S) -> float:
+    """:func:`fit_lag` of one stream: the lag, s (NaN: too few samples or no motion).
+
+    Parameters
+    ----------
+    t : array_like of shape (N,)
+        The samples' times, s.
+    xyz : array_like of shape (N, 3)
+        The stream's positions, mm.
+    truth : callable
+        ``truth(times (N,)) -> (N, 3)`` mm.
+    max_lag_s : float
+    """
+    return fit_lag([(t, xyz, truth)], max_lag_s)[0]
 
 
 def coverage_fraction(t, t0: float, t1: float, rate_hz: float) -> float:
@@ -528,32 +554,49 @@ def rate_table(runs) -> pd.DataFrame:
 
 
 def latency_table(runs) -> pd.DataFrame:
-    """Per run, limb and kind: send delay and fitted lags, ms.
+    """Per run, limb and kind: send delay and fitted lags, ms; and per kind all of them pooled.
 
     Returns
     -------
     pandas.DataFrame
-        ``seed, limb, kind, send_p50_ms, send_p99_ms`` (send time minus the measurement's time),
-        ``lag_ms`` (:func:`fit_lag_s` of the positions at their measurement times: the filter's own
-        lag), ``motion_to_output_ms`` (the same fitted at the send times: the age of the motion a
-        receiver sees), over the normal-tracking messages.
+        ``seed, limb`` (``"all"`` in the pooled rows: one lag fitted to every limb of every run),
+        ``kind, send_p50_ms, send_p99_ms`` (send time minus the measurement's time, over the
+        evaluated span), ``lag_ms, lag_std_ms`` (:func:`fit_lag` of the positions at their
+        measurement times: the filter's own lag), ``motion_to_output_ms, motion_to_output_std_ms``
+        (the same fitted at the send times: the age of the motion a receiver sees), over the
+        normal-tracking messages (:func:`normal_mask`).
     """
-    rows = []
+    rows, pooled = [], {}
     for run in runs:
         for limb in LIMBS:
             def path(t, limb=limb, run=run):
                 return true_positions(run, t, limb)
             for kind, stream in _streams(limb).items():
                 a = stream_arrays(run, stream)
-                delay = 1000.0 * (a["sent"] - a["t"])
+                span = (a["t"] >= run.start_s) & (a["t"] < run.end_s)
+                delay = 1000.0 * (a["sent"] - a["t"])[span]
                 normal = normal_mask(run, a["t"], limb) if len(a["t"]) else np.zeros(0, bool)
                 xyz = a.get("xyz", np.zeros((0, 3)))[normal]
+                at_t, at_sent = (a["t"][normal], xyz, path), (a["sent"][normal], xyz, path)
+                entry = pooled.setdefault(kind, {"t": [], "sent": [], "delay": []})
+                entry["t"].append(at_t)
+                entry["sent"].append(at_sent)
+                entry["delay"].append(delay)
                 rows.append({"seed": run.seed, "limb": limb, "kind": kind,
-                             "send_p50_ms": float(np.percentile(delay, 50)) if len(delay) else math.nan,
-                             "send_p99_ms": float(np.percentile(delay, 99)) if len(delay) else math.nan,
-                             "lag_ms": 1000.0 * fit_lag_s(a["t"][normal], xyz, path),
-                             "motion_to_output_ms": 1000.0 * fit_lag_s(a["sent"][normal], xyz, path)})
+                             **_lag_columns(delay, [at_t], [at_sent])})
+    for kind, entry in pooled.items():
+        rows.append({"seed": "all", "limb": "all", "kind": kind,
+                     **_lag_columns(np.concatenate(entry["delay"]), entry["t"], entry["sent"])})
     return pd.DataFrame(rows)
+
+
+def _lag_columns(delay_ms, at_t, at_sent) -> dict:
+    lag, lag_std = fit_lag(at_t)
+    late, late_std = fit_lag(at_sent)
+    return {"send_p50_ms": float(np.percentile(delay_ms, 50)) if len(delay_ms) else math.nan,
+            "send_p99_ms": float(np.percentile(delay_ms, 99)) if len(delay_ms) else math.nan,
+            "lag_ms": 1000.0 * lag, "lag_std_ms": 1000.0 * lag_std,
+            "motion_to_output_ms": 1000.0 * late, "motion_to_output_std_ms": 1000.0 * late_std}
 
 
 def tracking_table(runs) -> pd.DataFrame:
@@ -562,7 +605,10 @@ def tracking_table(runs) -> pd.DataFrame:
     Returns
     -------
     pandas.DataFrame
-        ``seed, limb, kind, messages, rms_mm, p95_mm, max_mm``.
+        ``seed, limb, kind, messages, rms_mm, p95_mm, max_mm``, and ``step_p99_mm``, ``step_max_mm``:
+        the change of the error vector from one message to the next (both in normal tracking), the
+        scale a jump after a gap is to be read against (late fixes move the pose in normal tracking
+        too).
     """
     rows = []
     for run in runs:
@@ -570,12 +616,16 @@ def tracking_table(runs) -> pd.DataFrame:
             for kind, stream in _streams(limb).items():
                 a = stream_arrays(run, stream)
                 chosen = normal_mask(run, a["t"], limb) if len(a["t"]) else np.zeros(0, bool)
-                d = np.linalg.norm(a["xyz"][chosen] - true_positions(run, a["t"][chosen], limb), axis=1) \
-                    if chosen.any() else np.zeros(0)
+                e = a["xyz"] - true_positions(run, a["t"], limb) if len(a["t"]) else np.zeros((0, 3))
+                d = np.linalg.norm(e[chosen], axis=1)
+                both = chosen[1:] & chosen[:-1]
+                steps = np.linalg.norm(np.diff(e, axis=0), axis=1)[both] if len(e) > 1 else np.zeros(0)
                 rows.append({"seed": run.seed, "limb": limb, "kind": kind, "messages": len(d),
                              "rms_mm": float(np.sqrt(np.mean(d ** 2))) if len(d) else math.nan,
                              "p95_mm": float(np.percentile(d, 95)) if len(d) else math.nan,
-                             "max_mm": float(d.max()) if len(d) else math.nan})
+                             "max_mm": float(d.max()) if len(d) else math.nan,
+                             "step_p99_mm": float(np.percentile(steps, 99)) if len(steps) else math.nan,
+                             "step_max_mm": float(steps.max()) if len(steps) else math.nan})
     return pd.DataFrame(rows)
 
 
@@ -770,11 +820,14 @@ def figures(tables: dict) -> dict:
     -------
     dict
         ``fused_rate_hz`` (the slowest limb's), ``optical_rate_hz`` (mean), ``fused_latency_ms`` /
-        ``optical_latency_ms`` (motion to output, the worst limb's), ``fused_send_p99_ms``,
+        ``optical_latency_ms`` (motion to output) and ``fused_lag_ms`` / ``optical_lag_ms`` (at the
+        measurement times), each one lag fitted to all limbs and runs, ``fused_send_p99_ms``,
+        ``optical_send_p50_ms``,
         ``fused_gap_max_mm`` / ``fused_gap_end_mm`` (0.5 s gaps, the worst gap's), ``optical_gap_coverage``
         (0.5 s gaps, mean), ``optical_gap_max_mm`` (the worst, NaN where no gap had a position),
         ``fused_normal_rms_mm`` / ``optical_normal_rms_mm`` (RMS over the limbs' RMS),
         ``jump_mm`` (the largest), ``jump_noise_ratio`` (largest jump over its limb's noise),
+        ``normal_step_p99_mm`` (fused: the largest of the limbs' p99 step in normal tracking),
         ``fused_orientation_rms_deg`` / ``quat_orientation_rms_deg``, ``rotation_error_deg``,
         ``clock_offset_error_ms`` (the worst limb's, absolute), ``lever_arm_error_mm`` (the worst
         determined one).
@@ -793,15 +846,19 @@ def figures(tables: dict) -> dict:
         values = np.asarray(values, float)
         return float(np.nanmax(values)) if np.isfinite(values).any() else math.nan
 
+    pooled = latency[latency["limb"] == "all"].set_index("kind")
     half = gaps[np.isclose(gaps["length_s"], 0.5)]
     fused_gaps = kind(gaps, FUSED)
     ratio = fused_gaps["jump_mm"] / fused_gaps["noise_mm"]
     return {
         "fused_rate_hz": float(kind(rates, FUSED)["rate_hz"].min()),
         "optical_rate_hz": float(kind(rates, OPTICAL)["rate_hz"].mean()),
-        "fused_latency_ms": worst(kind(latency, FUSED)["motion_to_output_ms"]),
-        "optical_latency_ms": worst(kind(latency, OPTICAL)["motion_to_output_ms"]),
-        "fused_send_p99_ms": worst(kind(latency, FUSED)["send_p99_ms"]),
+        "fused_latency_ms": float(pooled.loc[FUSED, "motion_to_output_ms"]),
+        "optical_latency_ms": float(pooled.loc[OPTICAL, "motion_to_output_ms"]),
+        "fused_lag_ms": float(pooled.loc[FUSED, "lag_ms"]),
+        "optical_lag_ms": float(pooled.loc[OPTICAL, "lag_ms"]),
+        "fused_send_p99_ms": float(pooled.loc[FUSED, "send_p99_ms"]),
+        "optical_send_p50_ms": float(pooled.loc[OPTICAL, "send_p50_ms"]),
         "fused_gap_max_mm": worst(kind(half, FUSED)["max_error_mm"]),
         "fused_gap_end_mm": worst(kind(half, FUSED)["end_error_mm"]),
         "optical_gap_coverage": float(kind(half, OPTICAL)["coverage"].mean()),
@@ -810,6 +867,7 @@ def figures(tables: dict) -> dict:
         "optical_normal_rms_mm": rms(kind(tracking, OPTICAL)["rms_mm"]),
         "jump_mm": worst(fused_gaps["jump_mm"]),
         "jump_noise_ratio": worst(ratio),
+        "normal_step_p99_mm": worst(kind(tracking, FUSED)["step_p99_mm"]),
         "fused_orientation_rms_deg": rms(kind(orientation, FUSED)["rms_deg"]),
         "quat_orientation_rms_deg": rms(kind(orientation, "quat")["rms_deg"]),
         "rotation_error_deg": worst(alignment["rotation_error_deg"]),
