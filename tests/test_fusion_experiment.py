@@ -164,7 +164,7 @@ def _messages(stream, t, sent, fields):
 def _synthetic_run():
     """Optical: exact positions at 60 Hz sent 40 ms late, nothing in the gap. Fused: 200 Hz sent at
     once, 1 ms behind the truth, an error growing 30 mm/s through the gap and snapping back by
-    2 mm; orientations 2 deg off (fused, world) and exact (quat, ENU)."""
+    2 mm; orientations 2 deg off (fused, world) and exact (quat, ENU, on the tracker's clock)."""
     climb = _Climb(MOVES)
     gap = fusion.Gap(LIMBS[1], 8.2, 8.7)
     log, std = {}, {}
@@ -189,8 +189,9 @@ def _synthetic_run():
                                                   [{"xyz": tuple(p), "q": tuple(r), "flag": "M"}
                                                    for p, r in zip(xyz, q, strict=True)])
         std[limb] = np.where(inside[:, None], 5.0 + 40 * (t[:, None] - gap.t0), 1.0) * np.ones((1, 3))
-        t = np.arange(0.0, 13.9, 1 / 200)
-        log[ORIENTATION_STREAMS[limb]] = _messages(ORIENTATION_STREAMS[limb], t, t,
+        t = np.arange(0.0, 13.9, 1 / 200)  # true instants; stamped on the tracker's clock
+        stamps = t - climb.imu_clock_offsets_s[k]
+        log[ORIENTATION_STREAMS[limb]] = _messages(ORIENTATION_STREAMS[limb], stamps, stamps,
                                                    [{"q": tuple(r)} for r in climb.orientations(t)[:, k]])
     alignment = {limb: {"enu_to_board": list(quat_multiply(quat_from_rotvec([0.0, math.radians(0.5), 0.0]),
                                                            ENU_TO_WORLD)),
@@ -221,6 +222,8 @@ def test_tables_of_a_synthetic_run_give_its_known_figures():
     gaps = tables["gaps"].set_index("kind")
     assert gaps.loc["optical", "coverage"] == 0.0 and math.isnan(gaps.loc["optical", "max_error_mm"])
     assert gaps.loc["fused", "coverage"] == pytest.approx(1.0)
+    assert gaps.loc["fused", "predicted_fraction"] == 0.0
+    assert math.isnan(gaps.loc["optical", "predicted_fraction"])  # no message: no share
     assert gaps.loc["fused", "end_error_mm"] == pytest.approx(30.0 * 0.495, abs=0.01)
     assert gaps.loc["fused", "jump_mm"] == pytest.approx(30.0 * 0.495 - 2.0, abs=0.01)
     assert gaps.loc["fused", "std_end_mm"] == pytest.approx(math.sqrt(3) * (5.0 + 40 * 0.495), abs=0.01)

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from ..conventions import LIMBS, ORIENTATION_STREAMS, POSITION_STREAMS
+from ..conventions import FLAGS, LIMBS, ORIENTATION_STREAMS, POSITION_STREAMS, PREDICTED
 from ..metrics import orientation_errors
 from ..rotations import quat_multiply
 from .thesis import THESIS
@@ -80,6 +80,11 @@ SNAP_S = 0.3
 CURVE_BEFORE_S = 0.2
 #: Time after the gap end shown in the error curves, s.
 CURVE_AFTER_S = 0.5
+#: The trackers' clocks run behind the cameras' by up to this much, s: the host stamps a tracker's
+#: samples on their arrival, so what is left is the Wi-Fi link's latency (3.5 ms one way, thesis
+#: 6.3.2) and its jitter (assumed: up to 10 ms in all). Each run draws its four offsets in
+#: ``[-LINK_LATENCY_S, 0]`` from its seed (``t_camera = t_tracker + offset``).
+LINK_LATENCY_S = 0.010
 #: Kinds of stream compared.
 OPTICAL, FUSED = "optical", "fused"
 
@@ -436,7 +441,8 @@ def run_fusion(seconds: float, seed: int = 1, lengths=GAP_LENGTHS_S, per_length:
     imu_rate_hz : float
         The simulated trackers' rate, Hz (the issue's firmware setting: 200).
     clock_offsets_s : array_like of shape (4,), optional
-        The trackers' clock offsets (``t_camera = t_tracker + offset``), s (the climb's default).
+        The trackers' clock offsets (``t_camera = t_tracker + offset``), s (default: drawn from the
+        seed in ``[-LINK_LATENCY_S, 0]``).
 
     Returns
     -------
@@ -453,9 +459,10 @@ def run_fusion(seconds: float, seed: int = 1, lengths=GAP_LENGTHS_S, per_length:
     plain = SimulatedClimb(seconds=duration, seed=seed, imu_rate_hz=imu_rate_hz)
     gaps = plan_gaps(plain, lengths, per_length, start_s=first_gap_s, end_s=float(seconds) - END_MARGIN_S)
     rgb_off = {c.name: (-1.0, duration + 1.0) for c in plain.cameras if c.role == "rgb"}
-    extra = {} if clock_offsets_s is None else {"imu_clock_offsets_s": clock_offsets_s}
+    if clock_offsets_s is None:
+        clock_offsets_s = -np.random.default_rng(seed).uniform(0.0, LINK_LATENCY_S, len(LIMBS))
     climb = SimulatedClimb(seconds=duration, seed=seed, imu_rate_hz=imu_rate_hz, outages=rgb_off,
-                           dark=dark_windows(gaps), **extra)
+                           dark=dark_windows(gaps), imu_clock_offsets_s=clock_offsets_s)
     summary, details = track(climb, seconds=float(seconds), lockstep=True, details=True, show_board=False)
     offset = float(details["truth_offset_s"])
     log = details["log"]
@@ -648,8 +655,9 @@ def gap_table(runs, noise: pd.DataFrame | None = None) -> pd.DataFrame:
     -------
     pandas.DataFrame
         ``seed, limb, length_s, t0_s, t1_s, kind, messages, coverage, end_error_mm, max_error_mm``
-        (:func:`gap_figures`; NaN: no position), ``speed_mm_s`` (the limb's mean speed in the gap),
-        ``std_end_mm`` (fused: the reported 3-D standard deviation at the gap's end),
+        (:func:`gap_figures`; NaN: no position), ``predicted_fraction`` (of the messages in the gap,
+        those flagged ``P``: predicted, no measurement since the previous one), ``speed_mm_s`` (the
+        limb's mean speed in the gap), ``std_end_mm`` (fused: the reported 3-D standard deviation at the gap's end),
         ``jump_mm`` (fused: :func:`largest_step_mm` within :data:`SNAP_S` after the gap),
         ``noise_mm`` (the optical stream's normal-tracking RMS of the limb).
     """
@@ -667,6 +675,9 @@ def gap_table(runs, noise: pd.DataFrame | None = None) -> pd.DataFrame:
                 a = stream_arrays(run, stream)
                 e = a["xyz"] - true_positions(run, a["t"], gap.limb) if len(a["t"]) else np.zeros((0, 3))
                 figures = gap_figures(a["t"], np.linalg.norm(e, axis=1), t0, t1, _design_rate(run, kind))
+                inside = (a["t"] >= t0) & (a["t"] < t1) if len(a["t"]) else np.zeros(0, bool)
+                figures["predicted_fraction"] = float(np.mean(a["flag"][inside] == FLAGS[PREDICTED])) \
+                    if inside.any() else math.nan
                 row = {"seed": run.seed, "limb": gap.limb, "length_s": gap.length_s, "t0_s": t0, "t1_s": t1,
                        "kind": kind, **figures, "speed_mm_s": speed, "std_end_mm": math.nan,
                        "jump_mm": math.nan,
@@ -747,8 +758,9 @@ def gap_path(run: FusionRun, gap: Gap | None = None) -> dict:
 def orientation_table(runs) -> pd.DataFrame:
     """Per run, limb and kind: the orientation's angle to the truth over the evaluated span, deg.
 
-    The ``Quat:`` stream (sensor to ENU) against the truth in ENU; the fused one (sensor to world)
-    against the truth turned into the world frame (:func:`true_orientations_world`).
+    The ``Quat:`` stream (sensor to ENU, stamped on the tracker's clock) against the truth in ENU at
+    the true instant (``t + imu_clock_offsets_s``); the fused one (sensor to world, on the cameras'
+    clock) against the truth turned into the world frame (:func:`true_orientations_world`).
 
     Returns
     -------
@@ -763,8 +775,10 @@ def orientation_table(runs) -> pd.DataFrame:
                 chosen = (a["t"] >= run.start_s) & (a["t"] < run.end_s) if len(a["t"]) else np.zeros(0, bool)
                 if chosen.any():
                     t = a["t"][chosen]
+                    k = LIMBS.index(limb)
+                    clock = float(np.asarray(getattr(run.truth, "imu_clock_offsets_s", np.zeros(4)))[k])
                     truth = true_orientations_world(run, t, limb) if kind == FUSED else \
-                        run.truth.orientations(t - run.truth_offset_s)[:, LIMBS.index(limb)]
+                        run.truth.orientations(t + clock - run.truth_offset_s)[:, k]
                     angle = angle_deg(a["q"][chosen], truth)
                 else:
                     angle = np.zeros(0)
