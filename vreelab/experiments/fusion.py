@@ -657,8 +657,8 @@ def gap_table(runs, noise: pd.DataFrame | None = None) -> pd.DataFrame:
         ``seed, limb, length_s, t0_s, t1_s, kind, messages, coverage, end_error_mm, max_error_mm``
         (:func:`gap_figures`; NaN: no position), ``predicted_fraction`` (of the messages in the gap,
         those flagged ``P``: predicted, no measurement since the previous one), ``speed_mm_s`` (the
-        limb's mean speed in the gap), ``std_end_mm`` (fused: the reported 3-D standard deviation at the gap's end),
-        ``jump_mm`` (fused: :func:`largest_step_mm` within :data:`SNAP_S` after the gap),
+        limb's mean speed in the gap), ``std_end_mm`` (fused: the reported 3-D standard deviation at
+        the gap's end), ``jump_mm`` (fused: :func:`largest_step_mm` within :data:`SNAP_S` after the gap),
         ``noise_mm`` (the optical stream's normal-tracking RMS of the limb).
     """
     noise = tracking_table(runs) if noise is None else noise
