@@ -130,6 +130,14 @@ def main(argv=None) -> Report:
                                                          "0.5 s gaps")),
         summary_row(EXPERIMENT, "fused 3-D error at the end of 0.5 s gaps (worst gap)",
                     figures["fused_gap_end_mm"], "mm", data=data),
+        summary_row(EXPERIMENT, "fused: error at the end of 0.5 s gaps over its reported std (largest)",
+                    figures["fused_error_over_std"], "ratio", data=data),
+        summary_row(EXPERIMENT, f"fused: time after 0.5 s gaps until its error stays below "
+                                f"{fusion.RECOVERED_MM:g} mm (slowest)", figures["fused_recovery_s"], "s",
+                    data=data),
+        summary_row(EXPERIMENT, f"optical: time after 0.5 s gaps until its error stays below "
+                                f"{fusion.RECOVERED_MM:g} mm (slowest)", figures["optical_recovery_s"], "s",
+                    data=data),
         summary_row(EXPERIMENT, "optical stream: share of the 0.5 s gaps it reports anything in",
                     figures["optical_gap_coverage"], "fraction", data=data),
         summary_row(EXPERIMENT, "optical 3-D error in 0.5 s gaps where it reports one (largest; blank: none)",

@@ -87,6 +87,14 @@ def test_the_largest_step_finds_a_snap():
     assert math.isnan(fusion.largest_step_mm(t, e, 5.0, 6.0))
 
 
+def test_recovery_is_the_last_time_above_the_threshold_after_the_gap():
+    t = np.arange(0.0, 3.0, 0.005)
+    error = np.where((t >= 1.0) & (t < 1.8), 20.0, 1.0)  # 0.3 s more after a gap ending at 1.5 s
+    assert fusion.recovery_time_s(t, error, 1.5) == pytest.approx(0.295)
+    assert fusion.recovery_time_s(t, np.ones(len(t)), 1.5) == 0.0
+    assert math.isnan(fusion.recovery_time_s(t[t < 1.0], np.ones(int((t < 1.0).sum())), 1.5))
+
+
 def test_angle_of_a_known_rotation():
     q = np.tile([1.0, 0.0, 0.0, 0.0], (3, 1))
     turned = quat_multiply(quat_from_rotvec([0.0, 0.0, math.radians(10.0)]), q)
@@ -228,6 +236,9 @@ def test_tables_of_a_synthetic_run_give_its_known_figures():
     assert gaps.loc["fused", "jump_mm"] == pytest.approx(30.0 * 0.495 - 2.0, abs=0.01)
     assert gaps.loc["fused", "std_end_mm"] == pytest.approx(math.sqrt(3) * (5.0 + 40 * 0.495), abs=0.01)
     assert gaps.loc["fused", "speed_mm_s"] == pytest.approx(400.0, rel=1e-6)
+    assert gaps.loc["fused", "recovery_s"] == 0.0 and gaps.loc["optical", "recovery_s"] == 0.0
+    assert gaps.loc["fused", "error_over_std"] == pytest.approx(
+        gaps.loc["fused", "end_error_mm"] / gaps.loc["fused", "std_end_mm"])
     tracking = tables["tracking"].set_index(["limb", "kind"])
     assert tracking.loc[(LIMBS[1], "optical"), "rms_mm"] == pytest.approx(0.0, abs=1e-9)
     assert tracking.loc[(LIMBS[1], "fused"), "max_mm"] <= 0.4 + 1e-9  # 1 ms at 400 mm/s; gap left out

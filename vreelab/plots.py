@@ -1897,10 +1897,16 @@ def plot_fusion_gap_errors(axes, curves, lengths, goal_mm=None, goal_length_s=No
         ax.axvspan(0.0, length, color=FUSION_COLORS["gap"])
         for (_seed, _limb, kind), each in part.groupby(["seed", "limb", "kind"], sort=False):
             label = f"{kind}" if not ax.get_legend_handles_labels()[1].count(kind) else None
-            ax.plot(each["since_start_s"], each["error_mm"], color=FUSION_COLORS[kind], lw=1,
-                    marker="." if kind == "optical" else None, ms=3, label=label)
+            since = each["since_start_s"].to_numpy(float)
+            # A hole in a stream (no message for more than 50 ms: 3 optical periods) is left blank.
+            holes = np.flatnonzero(np.diff(since) > 0.05) + 1
+            since = np.insert(since, holes, np.nan)
+            error = np.insert(each["error_mm"].to_numpy(float), holes, np.nan)
+            ax.plot(since, error, color=FUSION_COLORS[kind], lw=1, marker="." if kind == "optical" else None,
+                    ms=3, label=label)
             if kind == "fused" and np.isfinite(each["std_mm"]).any():
-                ax.plot(each["since_start_s"], each["std_mm"], color=FUSION_COLORS[kind], lw=0.8, ls="--",
+                std = np.insert(each["std_mm"].to_numpy(float), holes, np.nan)
+                ax.plot(since, std, color=FUSION_COLORS[kind], lw=0.8, ls="--",
                         label=None if ax.get_legend_handles_labels()[1].count("fused std") else "fused std")
         if goal_mm is not None and goal_length_s is not None and np.isclose(length, goal_length_s):
             ax.axhline(goal_mm, color="k", ls=":", lw=1, label=f"goal {goal_mm:g} mm")

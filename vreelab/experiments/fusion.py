@@ -72,10 +72,12 @@ VIEW_STEP_S = 0.01
 END_MARGIN_S = 0.2
 #: The lag fit searches within this much of zero, s (beyond it the linearised fit is meaningless).
 MAX_LAG_S = 0.25
-#: After a gap the snap back is looked for this long, s: the first optical fix arrives a frame and
-#: its delivery lag (about 40 ms) after the LED is on again; the optical track restarts after a
-#: few frames.
-SNAP_S = 0.3
+#: After a gap the snap back is looked for this long, s: the recovery span (:data:`RECOVERY_S`); the
+#: first optical fix arrives a frame and its delivery lag (about 40 ms) after the LED is on again.
+SNAP_S = RECOVERY_S
+#: A stream has recovered from a gap once its 3-D error stays below this, mm: a quarter of the
+#: issue's 20 mm goal for a gap, well above the normal-tracking error (about 1 mm).
+RECOVERED_MM = 5.0
 #: Time before the gap start shown in the error curves, s.
 CURVE_BEFORE_S = 0.2
 #: Time after the gap end shown in the error curves, s.
@@ -310,6 +312,29 @@ def largest_step_mm(t, error_vectors, t_from: float, t_to: float) -> float:
     steps = np.linalg.norm(np.diff(e, axis=0), axis=1)
     chosen = (t[1:] >= t_from) & (t[1:] <= t_to)
     return float(steps[chosen].max()) if chosen.any() else math.nan
+
+
+def recovery_time_s(t, error_mm, t1: float, threshold_mm: float = RECOVERED_MM, window_s: float = SNAP_S):
+    """How long after a gap's end ``t1`` a stream's error is last above ``threshold_mm`` within
+    ``window_s``, s: 0 when it is below from the start; NaN without any message in the window.
+
+    Parameters
+    ----------
+    t : array_like of shape (N,)
+        Message times, s.
+    error_mm : array_like of shape (N,)
+        3-D errors, mm.
+    t1 : float
+        The gap's end, s.
+    threshold_mm, window_s : float
+    """
+    t = np.asarray(t, float)
+    error = np.asarray(error_mm, float)
+    inside = (t >= t1) & (t <= t1 + window_s)
+    if not inside.any():
+        return math.nan
+    above = inside & (error > threshold_mm)
+    return float(t[above].max() - t1) if above.any() else 0.0
 
 
 def angle_deg(q, q_true) -> np.ndarray:
@@ -658,8 +683,11 @@ def gap_table(runs, noise: pd.DataFrame | None = None) -> pd.DataFrame:
         (:func:`gap_figures`; NaN: no position), ``predicted_fraction`` (of the messages in the gap,
         those flagged ``P``: predicted, no measurement since the previous one), ``speed_mm_s`` (the
         limb's mean speed in the gap), ``std_end_mm`` (fused: the reported 3-D standard deviation at
-        the gap's end), ``jump_mm`` (fused: :func:`largest_step_mm` within :data:`SNAP_S` after the gap),
-        ``noise_mm`` (the optical stream's normal-tracking RMS of the limb).
+        the gap's end), ``error_over_std`` (fused: the error at the end over that std: about 1 if the
+        reported uncertainty is honest), ``recovery_s`` (:func:`recovery_time_s`: how long after the
+        gap the error stays above :data:`RECOVERED_MM`), ``jump_mm`` (fused: :func:`largest_step_mm`
+        within :data:`SNAP_S` after the gap), ``noise_mm`` (the optical stream's normal-tracking RMS
+        of the limb).
     """
     noise = tracking_table(runs) if noise is None else noise
     rows = []
@@ -680,6 +708,8 @@ def gap_table(runs, noise: pd.DataFrame | None = None) -> pd.DataFrame:
                     if inside.any() else math.nan
                 row = {"seed": run.seed, "limb": gap.limb, "length_s": gap.length_s, "t0_s": t0, "t1_s": t1,
                        "kind": kind, **figures, "speed_mm_s": speed, "std_end_mm": math.nan,
+                       "error_over_std": math.nan,
+                       "recovery_s": recovery_time_s(a["t"], np.linalg.norm(e, axis=1), t1),
                        "jump_mm": math.nan,
                        "noise_mm": float(part["rms_mm"].iloc[0]) if len(part) else math.nan}
                 if kind == FUSED and len(a["t"]):
@@ -687,6 +717,7 @@ def gap_table(runs, noise: pd.DataFrame | None = None) -> pd.DataFrame:
                     end = np.flatnonzero((a["t"] < t1) & (a["t"] >= t0))
                     if len(std) == len(a["t"]) and len(end):
                         row["std_end_mm"] = float(np.linalg.norm(std[end[-1]]))
+                        row["error_over_std"] = row["end_error_mm"] / row["std_end_mm"]
                     row["jump_mm"] = largest_step_mm(a["t"], e, t1, t1 + SNAP_S)
                 rows.append(row)
     return pd.DataFrame(rows)
@@ -842,6 +873,8 @@ def figures(tables: dict) -> dict:
         ``fused_normal_rms_mm`` / ``optical_normal_rms_mm`` (RMS over the limbs' RMS),
         ``jump_mm`` (the largest), ``jump_noise_ratio`` (largest jump over its limb's noise),
         ``normal_step_p99_mm`` (fused: the largest of the limbs' p99 step in normal tracking),
+        ``fused_recovery_s`` / ``optical_recovery_s`` (0.5 s gaps, the slowest), ``fused_error_over_std``
+        (0.5 s gaps, the largest),
         ``fused_orientation_rms_deg`` / ``quat_orientation_rms_deg``, ``rotation_error_deg``,
         ``clock_offset_error_ms`` (the worst limb's, absolute), ``lever_arm_error_mm`` (the worst
         determined one).
@@ -882,6 +915,9 @@ def figures(tables: dict) -> dict:
         "jump_mm": worst(fused_gaps["jump_mm"]),
         "jump_noise_ratio": worst(ratio),
         "normal_step_p99_mm": worst(kind(tracking, FUSED)["step_p99_mm"]),
+        "fused_recovery_s": worst(kind(half, FUSED)["recovery_s"]),
+        "optical_recovery_s": worst(kind(half, OPTICAL)["recovery_s"]),
+        "fused_error_over_std": worst(kind(half, FUSED)["error_over_std"]),
         "fused_orientation_rms_deg": rms(kind(orientation, FUSED)["rms_deg"]),
         "quat_orientation_rms_deg": rms(kind(orientation, "quat")["rms_deg"]),
         "rotation_error_deg": worst(alignment["rotation_error_deg"]),
