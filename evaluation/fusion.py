@@ -53,6 +53,7 @@ import matplotlib.pyplot as plt
 import pandas as pd
 
 from vreelab import plots
+from vreelab.conventions import LIMBS
 from vreelab.experiments import fusion
 from vreelab.experiments.script import ScriptParser, prepare_out, write_table
 from vreelab.experiments.summary import Bound, Report, summary_row
@@ -108,7 +109,7 @@ def main(argv=None) -> Report:
 
     climb = runs[0].truth
     period_ms = 1000.0 * climb.params.camera.frame_period_s
-    span = min(run.end_s - run.start_s for run in runs)
+    span = min(run.end_s - run.start(limb) for run in runs for limb in LIMBS)
     data = f"simulated climb, lockstep, {IMU_RATE_HZ:g} Hz IMU, seeds {' '.join(map(str, args.seeds))}"
     rows = [
         summary_row(EXPERIMENT, "fused pose rate (slowest limb)", figures["fused_rate_hz"], "Hz",
@@ -168,8 +169,11 @@ def main(argv=None) -> Report:
     print(f"{args.seconds:g} s of the simulated climb per seed, seeds {args.seeds}, {IMU_RATE_HZ:g} Hz IMU, "
           f"lockstep; gaps:")
     for run in runs:
+        early = run.details.get("gaps_before_fusion", ())
         print(f"  seed {run.seed}: " + ", ".join(f"{g.limb} {g.t0:.2f}-{g.t1:.2f} s" for g in run.gaps)
-              + f"; evaluated {run.start_s:.2f}-{run.end_s:.2f} s")
+              + "; evaluated from " + ", ".join(f"{limb} {run.start(limb):.2f}" for limb in LIMBS)
+              + f" to {run.end_s:.2f} s; left out (before the fusion had settled): "
+              + (", ".join(f"{g.limb} {g.t0:.2f} s" for g in early) or "none"))
     for name in ("comparison", "rates", "latency", "tracking", "gaps", "orientation", "alignment"):
         print(f"\n{name}:")
         print(tables[name].round(3).to_string(index=False))

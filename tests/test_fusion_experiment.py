@@ -275,3 +275,32 @@ def test_the_script_reports_the_synthetic_run_within_its_bounds(tmp_path, monkey
     assert math.isnan(optical["vreelab"])
     for name in report.files:
         assert (tmp_path / name).stat().st_size > 0
+
+
+def test_a_short_live_run_with_a_dark_marker(monkeypatch):
+    """The whole loop on a short simulated climb, the fusion aligning on 4 s instead of 8 (the run
+    stays short): the dark marker's optical stream only predicts, the fused one goes on at 200 Hz."""
+    import functools
+
+    from vreelab.live import fusion as live_fusion
+    from vreelab.live import system
+
+    monkeypatch.setattr(live_fusion, "ALIGN_S", 4.0)
+    monkeypatch.setattr(system, "FusionStage", functools.partial(live_fusion.FusionStage, align_s=4.0))
+    run = fusion.run_fusion(7.0, seed=1, lengths=(0.5,))
+    assert len(run.gaps) == 1 and run.gaps[0].t0 >= 4.0
+    tables = fusion.all_tables([run])
+    rates = tables["rates"]
+    fused = rates[rates["kind"] == "fused"]
+    np.testing.assert_allclose(fused["rate_hz"], 200.0, atol=1.5 / (run.end_s - run.start_s))
+    gaps = tables["gaps"].set_index("kind")
+    assert gaps.loc["optical", "predicted_fraction"] >= 0.9  # nothing measured while the LED is off
+    assert gaps.loc["fused", "coverage"] == pytest.approx(1.0, abs=0.02)
+    # Normal tracking leaves out the gap and its recovery (within the evaluated span) of that limb only.
+    tracking = tables["tracking"].set_index(["limb", "kind"])
+    gap = run.gaps[0]
+    left_out = min(gap.t1 + fusion.RECOVERY_S, run.end_s) - max(gap.t0, run.start(gap.limb))
+    normal = tracking.loc[(gap.limb, "fused"), "messages"]
+    assert 0 < normal <= 200.0 * (run.end_s - run.start(gap.limb) - left_out) + 2
+    assert tables["alignment"]["aligned"].all()
+    assert np.isfinite(tables["alignment"]["clock_offset_error_ms"]).all()

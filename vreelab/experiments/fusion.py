@@ -130,11 +130,14 @@ class FusionRun:
     truth_offset_s : float
         The loop's clock minus the truth's, s.
     start_s, end_s : float
-        The evaluated span, s (loop clock): from :data:`SETTLE_S` after the last limb's first pose
-        to :data:`END_MARGIN_S` before the last message.
+        The evaluated span common to all limbs, s (loop clock): from :data:`SETTLE_S` after the last
+        limb's first pose to :data:`END_MARGIN_S` before the last message.
     views : tuple of ndarray
         ``(t (V,), views (V, 4))``: the cameras seeing each marker on a :data:`VIEW_STEP_S` grid
         (truth clock).
+    limb_starts : dict
+        limb -> the start of that limb's evaluated span, s: :data:`SETTLE_S` after its first pose
+        (a tracker whose self-alignment needed a retry starts later; default ``start_s``).
     """
 
     seed: int
@@ -148,6 +151,11 @@ class FusionRun:
     start_s: float
     end_s: float
     views: tuple = field(default_factory=tuple)
+    limb_starts: dict = field(default_factory=dict)
+
+    def start(self, limb: str) -> float:
+        """The start of ``limb``'s evaluated span, s (loop clock)."""
+        return float(self.limb_starts.get(limb, self.start_s))
 
 
 # --- metrics on arrays (pure) ----------------------------------------------------------------
@@ -502,7 +510,8 @@ def run_fusion(seconds: float, seed: int = 1, lengths=GAP_LENGTHS_S, per_length:
                for m in log.get(stream, [])[-1:])
     grid = np.arange(0.0, duration, VIEW_STEP_S)
     return FusionRun(int(seed), float(seconds), float(imu_rate_hz), gaps, summary, details, climb, offset,
-                     float(start), float(last - END_MARGIN_S), (grid, climb.marker_views(grid)))
+                     float(start), float(last - END_MARGIN_S), (grid, climb.marker_views(grid)),
+                     {limb: float(first + SETTLE_S) for limb, first in firsts.items()})
 
 
 # --- per stream ------------------------------------------------------------------------------
@@ -551,7 +560,7 @@ def normal_mask(run: FusionRun, t, limb: str) -> np.ndarray:
     t = np.asarray(t, float)
     windows = [(g.t0 + run.truth_offset_s, g.t1 + run.truth_offset_s + RECOVERY_S)
                for g in run.gaps if g.limb == limb]
-    return (t >= run.start_s) & (t < run.end_s) & (_views_at(run, t, limb) >= 2) & ~in_windows(t, windows)
+    return (t >= run.start(limb)) & (t < run.end_s) & (_views_at(run, t, limb) >= 2) & ~in_windows(t, windows)
 
 
 def _streams(limb: str) -> dict:
@@ -575,11 +584,11 @@ def rate_table(runs) -> pd.DataFrame:
     """
     rows = []
     for run in runs:
-        span = run.end_s - run.start_s
         for limb in LIMBS:
+            span = run.end_s - run.start(limb)
             for kind, stream in _streams(limb).items():
                 t = stream_arrays(run, stream)["t"]
-                n = int(np.count_nonzero((t >= run.start_s) & (t < run.end_s)))
+                n = int(np.count_nonzero((t >= run.start(limb)) & (t < run.end_s)))
                 rows.append({"seed": run.seed, "limb": limb, "kind": kind, "stream": stream, "messages": n,
                              "span_s": span, "rate_hz": n / span, "design_hz": _design_rate(run, kind)})
     return pd.DataFrame(rows)
@@ -605,7 +614,7 @@ def latency_table(runs) -> pd.DataFrame:
                 return true_positions(run, t, limb)
             for kind, stream in _streams(limb).items():
                 a = stream_arrays(run, stream)
-                span = (a["t"] >= run.start_s) & (a["t"] < run.end_s)
+                span = (a["t"] >= run.start(limb)) & (a["t"] < run.end_s)
                 delay = 1000.0 * (a["sent"] - a["t"])[span]
                 normal = normal_mask(run, a["t"], limb) if len(a["t"]) else np.zeros(0, bool)
                 xyz = a.get("xyz", np.zeros((0, 3)))[normal]
@@ -803,7 +812,8 @@ def orientation_table(runs) -> pd.DataFrame:
         for limb in LIMBS:
             for kind, stream in (("quat", ORIENTATION_STREAMS[limb]), (FUSED, pose_stream(limb))):
                 a = stream_arrays(run, stream)
-                chosen = (a["t"] >= run.start_s) & (a["t"] < run.end_s) if len(a["t"]) else np.zeros(0, bool)
+                chosen = (a["t"] >= run.start(limb)) & (a["t"] < run.end_s) if len(a["t"]) \
+                    else np.zeros(0, bool)
                 if chosen.any():
                     t = a["t"][chosen]
                     k = LIMBS.index(limb)
