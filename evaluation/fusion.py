@@ -99,10 +99,10 @@ def main(argv=None) -> Report:
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True, layout="constrained")
     plots.plot_fusion_gap_path(axes, fusion.gap_path(runs[0]))
     plots.save_figure(fig, out / "fusion_gap_path.png", dpi=90)
-    fig, axes = plt.subplots(1, len(fusion.GAP_LENGTHS_S), figsize=(12, 4), sharey=True,
+    fig, axes = plt.subplots(1, len(fusion.GAP_LENGTHS_S), figsize=(11, 3.5), sharey=True,
                              layout="constrained")
     plots.plot_fusion_gap_errors(axes, tables["gap_curves"], fusion.GAP_LENGTHS_S, GAP_GOAL_MM, 0.5)
-    plots.save_figure(fig, out / "fusion_gap_errors.png", dpi=80)
+    plots.save_figure(fig, out / "fusion_gap_errors.png", dpi=72)  # many curves: below 150 kB
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.5), layout="constrained")
     plots.plot_fusion_rate_latency(axes, tables["comparison"])
     plots.save_figure(fig, out / "fusion_rate_latency.png", dpi=90)

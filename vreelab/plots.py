@@ -1902,8 +1902,7 @@ def plot_fusion_gap_errors(axes, curves, lengths, goal_mm=None, goal_length_s=No
             holes = np.flatnonzero(np.diff(since) > 0.05) + 1
             since = np.insert(since, holes, np.nan)
             error = np.insert(each["error_mm"].to_numpy(float), holes, np.nan)
-            ax.plot(since, error, color=FUSION_COLORS[kind], lw=1, marker="." if kind == "optical" else None,
-                    ms=3, label=label)
+            ax.plot(since, error, color=FUSION_COLORS[kind], lw=1, label=label)
             if kind == "fused" and np.isfinite(each["std_mm"]).any():
                 std = np.insert(each["std_mm"].to_numpy(float), holes, np.nan)
                 ax.plot(since, std, color=FUSION_COLORS[kind], lw=0.8, ls="--",

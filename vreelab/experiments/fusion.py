@@ -769,7 +769,8 @@ def gap_path(run: FusionRun, gap: Gap | None = None) -> dict:
     ----------
     run : FusionRun
     gap : Gap, optional
-        Default: the run's longest gap.
+        Default: of the run's gaps nearest 0.5 s long (the issue's goal), the one its limb travels
+        farthest in.
 
     Returns
     -------
@@ -778,7 +779,14 @@ def gap_path(run: FusionRun, gap: Gap | None = None) -> dict:
         ``"fused"`` a dict of ``t`` (N,) s and ``xyz`` (N, 3) mm; ``"fused"`` also ``std`` (N, 3) mm
         (NaN when the stage reports none).
     """
-    gap = max(run.gaps, key=lambda g: g.length_s) if gap is None else gap
+    if gap is None:
+        nearest = min(abs(g.length_s - 0.5) for g in run.gaps)
+        candidates = [g for g in run.gaps if abs(g.length_s - 0.5) == nearest]
+
+        def travel(g):
+            p = true_positions(run, np.linspace(g.t0, g.t1, 21) + run.truth_offset_s, g.limb)
+            return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+        gap = max(candidates, key=travel)
     t0, t1 = gap.t0 + run.truth_offset_s, gap.t1 + run.truth_offset_s
     lo, hi = t0 - 2 * CURVE_BEFORE_S, t1 + CURVE_AFTER_S
     out = {"gap": gap, "t0": t0, "t1": t1}
