@@ -119,7 +119,7 @@ def main(argv=None) -> Report:
                                        "message less at the evaluated span's edges")),
         summary_row(EXPERIMENT, "optical position rate, same run (mean of four limbs)",
                     figures["optical_rate_hz"], "Hz", thesis="position_rate", data=data),
-        summary_row(EXPERIMENT, "fused latency, motion to output (one lag fitted at the send times, all limbs)",
+        summary_row(EXPERIMENT, "fused latency, motion to output (one lag fitted at send times, all limbs)",
                     figures["fused_latency_ms"], "ms", thesis="vive_latency", data=data,
                     bound=Bound(high=period_ms, reason=f"one camera frame period ({period_ms:.1f} ms), "
                                                        "the issue's goal")),
