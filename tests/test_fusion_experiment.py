@@ -43,6 +43,17 @@ def test_one_lag_fits_parts_with_their_own_offsets_and_says_how_well():
     assert abs(lag - 0.02) < 4 * std
 
 
+def test_a_constant_offset_at_rest_does_not_bias_the_lag_of_a_reach():
+    t = np.arange(0.0, 4.0, 1 / 60)
+
+    def reach(s):  # rests, reaches 300 mm in 0.6 s (a smooth step), rests
+        u = np.clip((np.asarray(s, float) - 1.5) / 0.6, 0.0, 1.0)
+        return np.stack([300.0 * (3 * u ** 2 - 2 * u ** 3), 0 * u, 0 * u], axis=1)
+
+    offset = np.array([2.0, 0.0, 0.0])
+    assert fusion.fit_lag_s(t, reach(t - 0.015) + offset, reach) == pytest.approx(0.015, abs=1e-4)
+
+
 def test_fit_lag_of_a_resting_truth_is_undetermined():
     t = np.arange(0.0, 2.0, 0.01)
     assert math.isnan(fusion.fit_lag_s(t, np.zeros((len(t), 3)), lambda s: np.zeros((len(s), 3))))
@@ -219,12 +230,13 @@ def test_tables_of_a_synthetic_run_give_its_known_figures():
     assert rates.loc[(LIMBS[0], "fused"), "rate_hz"] == pytest.approx(200.0, abs=1 / 11.7)
     assert rates.loc[(LIMBS[0], "optical"), "rate_hz"] == pytest.approx(60.0, abs=1 / 11.7)
     latency = tables["latency"].set_index(["limb", "kind"])
-    for limb in LIMBS[:3]:  # the fourth never moves in the span: no lag to fit
+    for limb in (LIMBS[0], LIMBS[2]):  # the second moves 0.2 s out of its gap, the fourth never
         assert latency.loc[(limb, "optical"), "send_p50_ms"] == pytest.approx(40.0)
         assert latency.loc[(limb, "optical"), "lag_ms"] == pytest.approx(0.0, abs=1e-3)
         assert latency.loc[(limb, "optical"), "motion_to_output_ms"] == pytest.approx(40.0, abs=1e-3)
         assert latency.loc[(limb, "fused"), "motion_to_output_ms"] == pytest.approx(1.0, abs=1e-3)
     assert math.isnan(latency.loc[(LIMBS[3], "fused"), "lag_ms"])
+    assert math.isnan(latency.loc[(LIMBS[1], "optical"), "lag_ms"])  # less than MIN_MOVING_S moving
     assert latency.loc[("all", "optical"), "motion_to_output_ms"] == pytest.approx(40.0, abs=1e-3)
     assert latency.loc[("all", "fused"), "motion_to_output_ms"] == pytest.approx(1.0, abs=1e-3)
     gaps = tables["gaps"].set_index("kind")

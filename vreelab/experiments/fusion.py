@@ -62,6 +62,8 @@ RECOVERY_S = 1.0
 #: A limb "moves" through a gap if its mean speed there is at least this, mm/s: a resting hand or
 #: foot on a hold sways by a few mm/s in the simulator, a reach moves at hundreds of mm/s.
 MOVING_MM_S = 150.0
+#: The lag fit needs at least this long of moving samples (:data:`MOVING_MM_S`), s: about one reach.
+MIN_MOVING_S = 0.3
 #: Step of the candidate gap starts, s (a few IMU samples; fine against a reach of about 0.5 s).
 GAP_STEP_S = 0.05
 #: Grid of the truth's visibility used to plan gaps and to mark normal tracking, s (a third of a
@@ -160,14 +162,17 @@ class FusionRun:
 
 # --- metrics on arrays (pure) ----------------------------------------------------------------
 
-def fit_lag(parts, max_lag_s: float = MAX_LAG_S, iterations: int = 6, h_s: float = 0.002) -> tuple:
+def fit_lag(parts, max_lag_s: float = MAX_LAG_S, iterations: int = 12, h_s: float = 0.002,
+            moving_mm_s: float = MOVING_MM_S, min_moving_s: float = MIN_MOVING_S) -> tuple:
     """The lag that best aligns position streams with the truth, s, and its standard error.
 
-    Least squares of ``xyz(t) = truth(t - lag) + b`` over the samples of every part (one lag for all;
-    ``b`` a constant offset per part and axis), linearised about the current lag with the truth's
-    velocity and iterated: with the error ``e`` against ``truth(t - lag)`` and the velocity ``v``,
-    both less their means per part and axis (which removes ``b``), the step is
-    ``-sum(e . v) / sum(v . v)``. Moving samples carry the fit (a resting one has ``v = 0``).
+    Least squares of ``xyz(t) = truth(t - lag) + b`` (one lag for all parts; ``b`` a constant offset
+    per part and axis), linearised about the current lag with the truth's velocity and iterated:
+    with the error ``e`` against ``truth(t - lag)``, ``b`` its mean over all the part's samples
+    (mostly at rest: a stream's constant offset), and the velocity ``v``, the step is
+    ``-sum((e - b) . v) / sum(v . v)`` over the samples whose true speed is at least
+    ``moving_mm_s``: a resting sample says nothing about a lag, and any other error of the stream
+    (a drift, a wrong rotation) would project onto the little velocity it has.
 
     Parameters
     ----------
@@ -179,48 +184,57 @@ def fit_lag(parts, max_lag_s: float = MAX_LAG_S, iterations: int = 6, h_s: float
     iterations : int
     h_s : float
         Step of the central difference of the truth's velocity, s.
+    moving_mm_s : float
+        Samples slower than this are left out, mm/s.
+    min_moving_s : float
+        Fewer moving samples than this long of the stream (at its median sample interval, all
+        parts together) leave the lag undetermined, s.
 
     Returns
     -------
     lag_s : float
-        Positive: the stream shows the past. NaN when there are fewer than 10 samples in all or the
-        truth does not move.
+        Positive: the stream shows the past. NaN when the truth moves too little.
     std_s : float
         Its standard error from the residuals, taken as independent (an error that is correlated
         from sample to sample makes it optimistic).
     """
-    clean = []
+    clean, moving_s = [], 0.0
     for t, xyz, truth in parts:
         t = np.asarray(t, float).reshape(-1)
         xyz = np.asarray(xyz, float).reshape(-1, 3)
         if len(t) != len(xyz):
             raise ValueError(f"parts: expected as many positions as times, got {len(xyz)} for {len(t)}")
         ok = np.all(np.isfinite(xyz), axis=1) & np.isfinite(t)
-        if ok.sum() >= 2:
-            clean.append((t[ok], xyz[ok], truth))
-    n = sum(len(t) for t, _, _ in clean)
-    if n < 10:
+        t, xyz = t[ok], xyz[ok]
+        if len(t) < 2:
+            continue
+        speed = np.linalg.norm(np.asarray(truth(t + h_s), float) - np.asarray(truth(t - h_s), float),
+                               axis=1) / (2 * h_s)
+        moving = speed >= moving_mm_s
+        if moving.sum() >= 2:
+            clean.append((t, xyz, truth, moving))
+            moving_s += moving.sum() * float(np.median(np.diff(t)))
+    n = sum(int(m.sum()) for *_, m in clean)
+    if n < 10 or moving_s < min_moving_s:
         return math.nan, math.nan
     lag = 0.0
     for _ in range(iterations):
         e_v, v_v, residual = 0.0, 0.0, []
-        for t, xyz, truth in clean:
-            p = np.asarray(truth(t - lag), float)
-            ahead, behind = np.asarray(truth(t - lag + h_s), float), np.asarray(truth(t - lag - h_s), float)
+        for t, xyz, truth, moving in clean:
+            e = xyz - np.asarray(truth(t - lag), float)
+            e = e[moving] - e.mean(axis=0)
+            tm = t[moving]
+            ahead, behind = np.asarray(truth(tm - lag + h_s), float), np.asarray(truth(tm - lag - h_s), float)
             v = (ahead - behind) / (2 * h_s)
-            e = xyz - p
-            e, v = e - e.mean(axis=0), v - v.mean(axis=0)
             e_v += float(np.sum(e * v))
             v_v += float(np.sum(v * v))
             residual.append((e, v))
-        if not v_v > 1e-6 * n:  # below 1 um/s RMS: the truth rests
-            return math.nan, math.nan
         step = -e_v / v_v
         lag = float(np.clip(lag + step, -max_lag_s, max_lag_s))
         if abs(step) < 1e-7:
             break
     squares = sum(float(np.sum((e + step * v) ** 2)) for e, v in residual)
-    dof = max(1, 3 * n - 1 - 3 * len(clean))
+    dof = max(1, 3 * n - 1)
     return lag, math.sqrt(squares / dof / v_v)
 
 
