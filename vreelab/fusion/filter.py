@@ -17,8 +17,11 @@ of the wall), mm, s, rad; quaternions (w, x, y, z) sensor to world.
   ``b_g`` (3,) rad/s, gyroscope bias (both in the sensor frame). The marker sits at
   ``p + R(q) r`` with the lever arm ``r`` (3,) mm in the sensor frame; every output is the
   marker's position (what the optical stream reports).
-* Error state (15,): ``dp, dv, dtheta`` (local: ``q_true = q * exp(dtheta)``), ``db_a, db_g``;
-  covariance ``P`` (15, 15) in those units.
+  ``r`` (3,) mm, the lever arm, is a state too: a given lever arm is held where its std is 0,
+  estimated from the fixes where it is not (the marker and the IMU move apart as the tracker
+  turns).
+* Error state (18,): ``dp, dv, dtheta`` (local: ``q_true = q * exp(dtheta)``), ``db_a, db_g``,
+  ``dr``; covariance ``P`` (18, 18) in those units.
 
 Timing. The IMU's time plus ``clock_offset_s`` is the cameras' clock. Between two IMU samples
 the readings are linearly interpolated and each interval is integrated with its midpoint
@@ -63,6 +66,7 @@ from ..rotations import (
     quat_rotate,
     skew,
 )
+from . import _propagate_kernel as _kernel
 
 GRAVITY_MM_S2 = 9806.65  # standard gravity, mm/s^2
 
@@ -76,6 +80,8 @@ SKIP_REASONS = ("imu_invalid", "imu_out_of_order", "imu_gap", "fix_invalid", "fi
                 "heading_restarts")
 
 FLAG_MEASURED, FLAG_PREDICTED = FLAGS[MEASURED], FLAGS[PREDICTED]  # the Pose: stream's flags
+#: The error state's size: position, velocity, orientation, the two biases, the lever arm.
+N_ERROR = 18
 
 _DEG = math.pi / 180.0
 
@@ -129,6 +135,10 @@ class FusionParameters:
     # magnetometer calibration, or from electronics nearby (thesis 6.2.3), turns the heading by
     # atan(1.5 / 20), about 4 deg: 5 deg, assumed.
     heading_std_rad: float = 5.0 * _DEG
+    # A lever arm not measured (the alignment could not determine it): the marker sits on the
+    # tracker's housing, within a few cm of the IMU board in any direction (assumed); the fixes
+    # estimate it as the tracker turns.
+    lever_arm_prior_std_mm: float = 30.0
 
     def __post_init__(self):
         for name, value in self.__dict__.items():
@@ -166,34 +176,23 @@ class FusedPose:
     flag: str
 
 
-def _rodrigues(phi):
-    """Rotation matrix (3, 3) of the rotation vector phi (3,), rad."""
-    angle = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
-    K = skew(phi)
-    if angle < 1e-8:
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + (math.sin(angle) / angle) * K + ((1.0 - math.cos(angle)) / (angle * angle)) * K @ K
+_quat_matrix = _kernel.quat_matrix  # rotation matrix (3, 3) of one unit quaternion (4,)
+_quat_step = _kernel.quat_step  # q * exp(phi), unit, w >= 0
 
 
-def _quat_matrix(q):
-    """Rotation matrix (3, 3) of one unit quaternion (4,) (as vreelab.rotations.quat_to_matrix)."""
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-
-
-def _quat_step(q, phi):
-    """q * exp(phi) for one quaternion (4,) and rotation vector phi (3,), rad; unit, w >= 0."""
-    angle = math.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
-    c = math.cos(0.5 * angle)
-    k = math.sin(0.5 * angle) / angle if angle > 1e-12 else 0.5
-    bw, bx, by, bz = c, k * phi[0], k * phi[1], k * phi[2]
-    aw, ax, ay, az = q
-    r = np.array([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                  aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])
-    r /= math.sqrt(r @ r)
-    return -r if r[0] < 0 else r
+def _inject(x, dx, P):
+    """Add the error-state correction dx (18,) to the nominal state x, with the corrected covariance
+    P, and reset the error (Solà 2017, eq. 287: the orientation error's frame moves with it)."""
+    x.p = x.p + dx[0:3]
+    x.v = x.v + dx[3:6]
+    x.q = _quat_step(x.q, dx[6:9])
+    x.b_a = x.b_a + dx[9:12]
+    x.b_g = x.b_g + dx[12:15]
+    x.r = x.r + dx[15:18]
+    G = np.eye(N_ERROR)
+    G[6:9, 6:9] = np.eye(3) - skew(0.5 * dx[6:9])
+    x.P = G @ P @ G.T
+    x.P = 0.5 * (x.P + x.P.T)
 
 
 def _vector(value, size):
@@ -210,16 +209,17 @@ def _vector(value, size):
 class _Nominal:
     """The nominal state and its covariance at time t (a small mutable record, copied by value)."""
 
-    __slots__ = ("P", "b_a", "b_g", "heading_rejected_row", "p", "q", "rejected_row", "t", "v")
+    __slots__ = ("P", "b_a", "b_g", "heading_rejected_row", "p", "q", "r", "rejected_row", "t", "v")
 
-    def __init__(self, t, p, v, q, b_a, b_g, P, rejected_row=0, heading_rejected_row=0):
-        self.t, self.p, self.v, self.q, self.b_a, self.b_g, self.P = t, p, v, q, b_a, b_g, P
+    def __init__(self, t, p, v, q, b_a, b_g, r, P, rejected_row=0, heading_rejected_row=0):
+        self.t, self.p, self.v, self.q, self.b_a, self.b_g, self.r, self.P = t, p, v, q, b_a, b_g, r, P
         self.rejected_row = rejected_row  # fixes rejected by the gate in a row (rolled back with the state)
         self.heading_rejected_row = heading_rejected_row  # heading references, likewise
 
     def copy(self):
         return _Nominal(self.t, self.p.copy(), self.v.copy(), self.q.copy(), self.b_a.copy(),
-                        self.b_g.copy(), self.P.copy(), self.rejected_row, self.heading_rejected_row)
+                        self.b_g.copy(), self.r.copy(), self.P.copy(), self.rejected_row,
+                        self.heading_rejected_row)
 
 
 class FusionFilter:
@@ -240,6 +240,8 @@ class FusionFilter:
         Rotation from ENU to the world frame (alignment); it sets the world's gravity
         ``R (0, 0, -g)``. Default :data:`ENU_TO_BOARD` (gravity (0, -9806.65, 0) mm/s^2).
     lever_arm_mm : array_like (3,), mm, the marker in the sensor frame (default 0)
+    lever_arm_std_mm : float, mm, its standard deviation per axis: 0 (default) holds it as given;
+        more lets the fixes estimate it (a tracker's unknown lever arm: ``lever_arm_prior_std_mm``)
     clock_offset_s : float, s, added to the IMU's timestamps to reach the cameras' clock
     initial_orientation : array_like (4,), optional, sensor to world at the start
 
@@ -249,6 +251,7 @@ class FusionFilter:
     """
 
     def __init__(self, params: FusionParameters | None = None, *, enu_to_world=None, lever_arm_mm=(0, 0, 0),
+                 lever_arm_std_mm: float = 0.0,
                  clock_offset_s: float = 0.0, initial_orientation=None):
         self.params = FusionParameters() if params is None else params
         if not isinstance(self.params, FusionParameters):
@@ -261,6 +264,11 @@ class FusionFilter:
         self.lever_arm = _vector(lever_arm_mm, 3)
         if self.lever_arm is None:
             raise ValueError(f"lever_arm_mm: expected 3 finite numbers (mm), got {lever_arm_mm!r}")
+        if isinstance(lever_arm_std_mm, bool) or not isinstance(lever_arm_std_mm, int | float) \
+                or not math.isfinite(lever_arm_std_mm) or lever_arm_std_mm < 0:
+            raise ValueError(f"lever_arm_std_mm: expected a finite number >= 0 (mm), "
+                             f"got {lever_arm_std_mm!r}")
+        self.lever_arm_std_mm = float(lever_arm_std_mm)
         if not (isinstance(clock_offset_s, int | float) and math.isfinite(clock_offset_s)):
             raise ValueError(f"clock_offset_s: expected a finite number (s), got {clock_offset_s!r}")
         self.clock_offset_s = float(clock_offset_s)
@@ -281,11 +289,9 @@ class FusionFilter:
         self._q_gyr = p.gyr_noise_density ** 2
         self._q_ba = (p.acc_bias_walk * 1000.0) ** 2
         self._q_bg = p.gyr_bias_walk ** 2
+        # (The lever arm is rigid: no process noise.)
         self._Q_rate = np.concatenate([np.zeros(3), np.full(3, self._q_acc), np.full(3, self._q_gyr),
-                                       np.full(3, self._q_ba), np.full(3, self._q_bg)])
-        self._diag = np.arange(15)
-        self._I3 = np.eye(3)
-        self._F = np.eye(15)  # the transition's constant blocks; the others are set per step
+                                       np.full(3, self._q_ba), np.full(3, self._q_bg), np.zeros(3)])
         self.reset()
 
     def reset(self) -> None:
@@ -437,36 +443,37 @@ class FusionFilter:
                 else:
                     self._propagate(x, t, self._reading(u, nxt, x.t), self._reading(u, nxt, t))
         R = _quat_matrix(x.q)
-        H = self._H(R)
+        H = self._H(R, x.r)
         cov = H @ x.P @ H.T
         flag = FLAG_MEASURED if x.t - self._last_accepted_before(x.t) < self.params.measured_within_s \
             else FLAG_PREDICTED
-        return FusedPose(x.t, x.p + R @ self.lever_arm, x.q.copy(), np.sqrt(np.diag(cov)), flag)
+        return FusedPose(x.t, x.p + R @ x.r, x.q.copy(), np.sqrt(np.diag(cov)), flag)
 
     def state(self) -> dict:
         """The newest nominal state as plain numbers (JSON-able): ``t`` s, ``p`` mm (IMU), ``v`` mm/s,
-        ``q`` (sensor to world), ``b_a`` mm/s^2, ``b_g`` rad/s, ``P`` (15, 15), ``skipped``; None
+        ``q`` (sensor to world), ``b_a`` mm/s^2, ``b_g`` rad/s, ``r`` mm (the lever arm), ``P`` (18, 18),
+        ``skipped``; None
         before the start. :meth:`from_state` continues from it (without the history)."""
         if self._state is None:
             return None
         x = self._state
         return {"t": x.t, "p": x.p.tolist(), "v": x.v.tolist(), "q": x.q.tolist(), "b_a": x.b_a.tolist(),
-                "b_g": x.b_g.tolist(), "P": x.P.tolist(), "skipped": dict(self.skipped)}
+                "b_g": x.b_g.tolist(), "r": x.r.tolist(), "P": x.P.tolist(), "skipped": dict(self.skipped)}
 
     def from_state(self, state: dict) -> FusionFilter:
         """Continue from a :meth:`state` (the history starts afresh); returns self."""
-        check_state(state, "FusionFilter", ("t", "p", "v", "q", "b_a", "b_g", "P", "skipped"))
+        check_state(state, "FusionFilter", ("t", "p", "v", "q", "b_a", "b_g", "r", "P", "skipped"))
         values = {}
-        for name, size in (("p", 3), ("v", 3), ("q", 4), ("b_a", 3), ("b_g", 3)):
+        for name, size in (("p", 3), ("v", 3), ("q", 4), ("b_a", 3), ("b_g", 3), ("r", 3)):
             values[name] = _vector(state[name], size)
             if values[name] is None:
                 raise ValueError(f"state: {name}: expected {size} finite numbers")
         P = np.asarray(state["P"], float)
-        if P.shape != (15, 15) or not np.all(np.isfinite(P)):
-            raise ValueError("state: P: expected a finite (15, 15) matrix")
+        if P.shape != (N_ERROR, N_ERROR) or not np.all(np.isfinite(P)):
+            raise ValueError(f"state: P: expected a finite ({N_ERROR}, {N_ERROR}) matrix")
         self.reset()
         self._state = _Nominal(float(state["t"]), values["p"], values["v"], quat_normalize(values["q"]),
-                               values["b_a"], values["b_g"], P)
+                               values["b_a"], values["b_g"], values["r"], P)
         self._states = [(-1, self._state.copy())]
         self.skipped.update({k: int(v) for k, v in state["skipped"].items() if k in SKIP_REASONS})
         return self
@@ -510,10 +517,12 @@ class FusionFilter:
         return out
 
     # ------------------------------------------------------------ internals
-    def _H(self, R):
-        H = np.zeros((3, 15))
+    @staticmethod
+    def _H(R, r):
+        H = np.zeros((3, N_ERROR))
         H[:, 0:3] = np.eye(3)
-        H[:, 6:9] = -R @ skew(self.lever_arm)
+        H[:, 6:9] = -R @ skew(r)
+        H[:, 15:18] = R
         return H
 
     def _last_accepted_before(self, t):
@@ -539,42 +548,19 @@ class FusionFilter:
         dt = t - x.t
         if dt <= 0:
             return
-        w = 0.5 * (u0[0] + u1[0]) - x.b_g
-        f0, f1 = u0[1] - x.b_a, u1[1] - x.b_a
-        R0 = _quat_matrix(x.q)
-        dR = _rodrigues(w * dt)
-        R1 = R0 @ dR
-        a = 0.5 * (R0 @ f0 + R1 @ f1) + self.gravity
-        x.p = x.p + x.v * dt + 0.5 * a * dt * dt
-        x.v = x.v + a * dt
-        x.q = _quat_step(x.q, w * dt)
-        # Error-state transition (Sola 2017, eq. 269), with the interval's midpoint rotation.
-        Rm = R0 @ _rodrigues(0.5 * w * dt)
-        F = self._F
-        dv_dtheta = -Rm @ skew(0.5 * (f0 + f1)) * dt
-        F[0:3, 3:6] = self._I3 * dt
-        F[3:6, 6:9] = dv_dtheta
-        F[3:6, 9:12] = -Rm * dt
-        F[0:3, 6:9] = 0.5 * dt * dv_dtheta
-        F[0:3, 9:12] = -0.5 * dt * dt * Rm
-        F[6:9, 6:9] = dR.T
-        F[6:9, 12:15] = -self._I3 * dt
-        P = F @ x.P @ F.T
-        P[self._diag, self._diag] += self._Q_rate * dt
-        if blind:
-            acc, rate = self.params.blind_acc_m_s2 * 1000.0, self.params.blind_rate_rad_s
-            P[self._diag[0:3], self._diag[0:3]] += (0.5 * acc * dt * dt) ** 2
-            P[self._diag[3:6], self._diag[3:6]] += (acc * dt) ** 2
-            P[self._diag[6:9], self._diag[6:9]] += (rate * dt) ** 2
-        x.P = P
+        p = self.params
+        x.p, x.v, x.q, x.P = _kernel.propagate(
+            x.p, x.v, x.q, x.b_a, x.b_g, x.P, dt, np.asarray(u0[0], float), np.asarray(u0[1], float),
+            np.asarray(u1[0], float), np.asarray(u1[1], float), self.gravity, self._Q_rate, bool(blind),
+            p.blind_acc_m_s2 * 1000.0, p.blind_rate_rad_s)
         x.t = t
 
     def _update(self, x, fix):
         """Correct x (at the fix's time) with the fix; returns whether it was accepted."""
         _, z, s, _ = fix
         R = _quat_matrix(x.q)
-        H = self._H(R)
-        y = z - (x.p + R @ self.lever_arm)
+        H = self._H(R, x.r)
+        y = z - (x.p + R @ x.r)
         S = H @ x.P @ H.T + np.diag(s * s)
         S_inv = np.linalg.inv(S)
         if x.rejected_row >= self.params.gate_max_rejections:
@@ -585,17 +571,8 @@ class FusionFilter:
             return False
         K = x.P @ H.T @ S_inv
         dx = K @ y
-        IKH = np.eye(15) - K @ H
-        P = IKH @ x.P @ IKH.T + K @ np.diag(s * s) @ K.T  # Joseph form
-        x.p = x.p + dx[0:3]
-        x.v = x.v + dx[3:6]
-        x.q = _quat_step(x.q, dx[6:9])
-        x.b_a = x.b_a + dx[9:12]
-        x.b_g = x.b_g + dx[12:15]
-        G = np.eye(15)
-        G[6:9, 6:9] = np.eye(3) - skew(0.5 * dx[6:9])  # error reset (Solà 2017, eq. 287)
-        x.P = G @ P @ G.T
-        x.P = 0.5 * (x.P + x.P.T)
+        IKH = np.eye(N_ERROR) - K @ H
+        _inject(x, dx, IKH @ x.P @ IKH.T + K @ np.diag(s * s) @ K.T)  # Joseph form
         x.rejected_row = 0
         return True
 
@@ -605,7 +582,7 @@ class FusionFilter:
         d = quat_multiply(reference, x.q * np.array([1.0, -1.0, -1.0, -1.0]))  # world frame: q_ref q^-1
         y = 2.0 * math.atan2(float(up @ d[1:]), float(d[0]))  # its twist about the vertical
         y = (y + math.pi) % (2.0 * math.pi) - math.pi
-        H = np.zeros(15)
+        H = np.zeros(N_ERROR)
         H[6:9] = up @ _quat_matrix(x.q)  # the world-frame turn R dtheta, along the vertical
         r = self.params.heading_std_rad ** 2
         S = float(H @ x.P @ H) + r
@@ -625,21 +602,12 @@ class FusionFilter:
         x.heading_rejected_row = 0
         K = x.P @ H / S
         dx = K * y
-        IKH = np.eye(15) - np.outer(K, H)
-        P = IKH @ x.P @ IKH.T + r * np.outer(K, K)  # Joseph form
-        x.p = x.p + dx[0:3]
-        x.v = x.v + dx[3:6]
-        x.q = _quat_step(x.q, dx[6:9])
-        x.b_a = x.b_a + dx[9:12]
-        x.b_g = x.b_g + dx[12:15]
-        G = np.eye(15)
-        G[6:9, 6:9] = np.eye(3) - skew(0.5 * dx[6:9])
-        x.P = G @ P @ G.T
-        x.P = 0.5 * (x.P + x.P.T)
+        IKH = np.eye(N_ERROR) - np.outer(K, H)
+        _inject(x, dx, IKH @ x.P @ IKH.T + r * np.outer(K, K))  # Joseph form
 
     def _restart_position(self, x, z, s, R):
         p = self.params
-        x.p = z - R @ self.lever_arm
+        x.p = z - R @ x.r
         x.v = np.zeros(3)
         x.P[0:6, :] = 0.0
         x.P[:, 0:6] = 0.0
@@ -666,7 +634,10 @@ class FusionFilter:
         # Fixes waiting for this sample join the time-ordered list.
         while self._pending and self._pending[0][0] <= sample[0]:
             bisect.insort(self._fixes, self._pending.pop(0), key=lambda f: f[0])
-        for fix in self._fixes:
+        # (A fix not yet applied is always after the newest state, or at its time: a late one rolls
+        # the state back before it; one waiting for a sample came after the newest one.)
+        first = bisect.bisect_left(self._fixes, x.t, key=lambda f: f[0])
+        for fix in self._fixes[first:]:
             if fix[0] > sample[0]:
                 break
             if fix[0] <= x.t and fix[3] is not None:
@@ -678,7 +649,7 @@ class FusionFilter:
         self._propagate(x, sample[0], self._reading(a, sample, x.t), (sample[1], sample[2]), blind)
         if sample[3] is not None:
             self._heading_update(x, sample[3])
-        if not (np.all(np.isfinite(x.p)) and np.all(np.isfinite(x.P))):
+        if not math.isfinite(float(x.p.sum() + x.P.sum())):  # (NaN and inf reach the sums)
             # Never keep a corrupted state: go back to the last good one.
             self._state = self._states[-1][1].copy()
             self.skipped["imu_invalid"] += 1
@@ -727,18 +698,22 @@ class FusionFilter:
         p = self.params
         t, z, s, _ = fix
         R = _quat_matrix(q)
-        P = np.zeros((15, 15))
+        P = np.zeros((N_ERROR, N_ERROR))
         P[0:3, 0:3] = np.diag(s * s)
         P[3:6, 3:6] = np.eye(3) * p.velocity_std_mm_s ** 2
         P[6:9, 6:9] = np.eye(3) * p.orientation_std_rad ** 2
         P[9:12, 9:12] = np.eye(3) * (p.acc_bias_std * 1000.0) ** 2
         P[12:15, 12:15] = np.eye(3) * p.gyr_bias_std ** 2
-        # Lever-arm uncertainty from the orientation's std enters the IMU position's covariance.
+        P[15:18, 15:18] = np.eye(3) * self.lever_arm_std_mm ** 2
+        # The IMU is the fix less the turned lever arm, p = z - R r: dp = dz + R [r]x dtheta - R dr.
         J = R @ skew(self.lever_arm)
-        P[0:3, 0:3] += J @ P[6:9, 6:9] @ J.T
+        P[0:3, 0:3] += J @ P[6:9, 6:9] @ J.T + R @ P[15:18, 15:18] @ R.T
         P[0:3, 6:9] = J @ P[6:9, 6:9]
         P[6:9, 0:3] = P[0:3, 6:9].T
-        self._state = _Nominal(t, z - R @ self.lever_arm, np.zeros(3), q, np.zeros(3), np.zeros(3), P)
+        P[0:3, 15:18] = -R @ P[15:18, 15:18]
+        P[15:18, 0:3] = P[0:3, 15:18].T
+        self._state = _Nominal(t, z - R @ self.lever_arm, np.zeros(3), q, np.zeros(3), np.zeros(3),
+                               self.lever_arm.copy(), P)
         fix[3] = True
         self._last_accepted = t
         first = bisect.bisect_right([s[0] for s in self._imu], t)

@@ -47,11 +47,11 @@ SEARCH_S = 0.1
 #: everything kept since (up to MAX_ALIGN_S: more motion, a better fit).
 RETRY_S = 2.0
 MAX_ALIGN_S = 20.0
-#: A self-alignment is refused while its own standard errors exceed these: 1 degree of rotation
-#: error or 2 ms of clock offset each move a pose by about 10 mm after 0.5 s without the marker
-#: (a simulated sweep of vreelab.fusion's filter), half the 20 mm it may drift then; a fit with
-#: twice these standard errors (the tracker's own orientation's errors dominate them, about 1
-#: degree and a few ms over 5-15 s of climbing, simulated) is still too short of motion.
+#: A self-alignment is refused while its own standard errors exceed these, twice the goals of a
+#: rotation within 1 degree and a clock offset within 2 ms (each of those errors alone moves a pose
+#: by about 10 mm after 0.5 s without the marker, half of the 20 mm allowed then). Twice: the
+#: tracker's own filter's orientation errors dominate the fit's residuals and so its standard
+#: errors, and its heading error, which the rotation takes on, the heading reference cancels.
 ACCEPT_ROTATION_STD_DEG = 2.0
 ACCEPT_OFFSET_STD_S = 0.005
 #: A fused pose is flagged ``M`` while a fix was accepted within this long: the optical tracker
@@ -81,6 +81,15 @@ class _Tracker:
         self.estimated = alignment is None
 
 
+def warm_up() -> None:
+    """Compile the filter's step (numba, cached) before real time starts: a few samples and a fix."""
+    f = FusionFilter(initial_orientation=(1.0, 0.0, 0.0, 0.0))
+    for k in range(3):
+        f.predict(0.01 * k, (0.0, 0.0, 0.0), (0.0, 0.0, 9.81))
+    f.correct(0.005, (0.0, 0.0, 0.0), 1.0)
+    f.pose()
+
+
 def _estimate(arrays):
     """The alignment of one window (t_imu, gyr, acc, q, t_optical, positions), or why it failed."""
     try:
@@ -96,8 +105,13 @@ def _estimate(arrays):
 
 
 def _filter(alignment, params, initial_orientation=None):
-    lever = alignment.lever_arm_mm if alignment.lever_arm_determined else np.zeros(3)
-    return FusionFilter(params, enu_to_world=alignment.enu_to_board, lever_arm_mm=np.nan_to_num(lever),
+    """A tracker's filter: the alignment's rotation and clock offset; its lever arm where it was
+    determined (the filter refines it within its std), else estimated from zero by the filter."""
+    if alignment.lever_arm_determined:
+        lever, std = alignment.lever_arm_mm, float(np.max(alignment.lever_arm_std_mm))
+    else:
+        lever, std = np.zeros(3), params.lever_arm_prior_std_mm
+    return FusionFilter(params, enu_to_world=alignment.enu_to_board, lever_arm_mm=lever, lever_arm_std_mm=std,
                         clock_offset_s=alignment.clock_offset_s, initial_orientation=initial_orientation)
 
 
