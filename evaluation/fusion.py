@@ -1,22 +1,25 @@
 """IMU + optical fusion on the simulated climber against truth (beyond the thesis; 2.2.3, 6.3.1, 6.4.1).
 
-Runs the whole live loop (``vreelab.live.track``, lockstep: the simulated clock) on simulated
-climbs whose trackers sample at 200 Hz, with controlled optical gaps: the marker's LED switched off
-for 0.2 / 0.5 / 1 s while its limb moves, after the fusion's alignment on the session's first
-seconds (``vreelab.experiments.fusion.plan_gaps``). The thesis' Kalman-interpolated optical stream
-(``pos/<limb>``, 60 Hz) and the fused stream (``pose/<limb>``, one message per IMU sample) of the
-same run are compared against the simulator's truth. Writes, into ``--out``:
+Runs the whole live loop (``vreelab.live.track``, lockstep: the simulated clock; the RGB cameras
+off, the hand pose plays no part) on simulated climbs whose trackers sample at 200 Hz, their
+clocks a few ms behind the cameras' (drawn from the seed), with controlled optical gaps: the
+marker's LED switched off for 0.2 / 0.5 / 1 s while its limb moves, after the fusion's own
+alignment on the session's first seconds (``vreelab.experiments.fusion.plan_gaps``). The thesis'
+Kalman-interpolated optical stream (``pos/<limb>``, 60 Hz) and the fused stream (``pose/<limb>``,
+one message per IMU sample) of the same run are compared against the simulator's truth. Writes,
+into ``--out``:
 
-* ``fusion_gap_path.png``: a limb's path through its longest gap (truth, optical, fused with its
+* ``fusion_gap_path.png``: a limb's path through a 0.5 s gap (truth, optical, fused with its
   reported +-2 std band);
 * ``fusion_gap_errors.png``: the 3-D error against the time since the gap's start, per gap length;
 * ``fusion_rate_latency.png``: both streams' rate and latency beside the thesis' and the Vive's;
 * ``comparison.csv`` (those figures), ``rates.csv`` (per seed, limb and stream), ``latency.csv``
   (send delay p50 / p99, the fitted lag at the measurement and at the send time), ``tracking.csv``
   (normal-tracking error: the marker seen by at least two cameras, away from the gaps),
-  ``gaps.csv`` (per gap and stream: coverage, error at the end and largest within, NaN where the
-  stream gave no position; the fused std at the end and the jump when the marker is seen again,
-  beside the optical noise), ``gap_curves.csv``, ``orientation.csv`` (fused against the truth in
+  ``gaps.csv`` (per gap and stream: coverage, share predicted, error at the end and largest
+  within, NaN where the stream gave no position, the time to recover below 5 mm after it; the
+  fused std at the end, the error over it, and the jump when the marker is seen again, beside
+  the optical noise), ``gap_curves.csv``, ``orientation.csv`` (fused against the truth in
   the world frame, ``Quat:`` against the truth in ENU), ``alignment.csv`` (the fusion's estimates
   against the simulator's).
 
@@ -31,8 +34,9 @@ Summary rows and their bounds:
   beside the optical stream's coverage of those gaps and its error where it has one;
 * alignment: the ENU-to-world rotation within 1 deg and the clock offset within 2 ms of the
   simulator's, the worst tracker (the issue's "done" figures);
-* normal-tracking error fused and optical, the orientation error fused and ``Quat:``, the lever
-  arm's error and the jump at reacquisition against the optical noise: no bound (figures to read).
+* normal-tracking error fused and optical, the fused error over its reported std and the recovery
+  time after 0.5 s gaps, the orientation error fused and ``Quat:``, the lever arm's error and the
+  jump at reacquisition against the optical noise: no bound (figures to read).
 
 Every figure is a model prediction of the simulator (its IMU model: white noise, bias and its
 random walk as the data sheets; exact cameras and calibration from the wall board; the heading from
