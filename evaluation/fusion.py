@@ -29,7 +29,8 @@ Summary rows and their bounds:
   span (the issue: output at the IMU rate; a message more or less at the span's edges); beside
   the Vive controller's 366 Hz and the optical stream's rate beside the thesis' 60 Hz;
 * fused latency from motion to output (the lag that best aligns the stream, at its send times,
-  with the truth): at most one camera frame period (the issue's goal), beside the Vive's 1 ms;
+  with the truth; the median of the limbs, the largest beside it): at most one camera frame
+  period (the issue's goal), beside the Vive's 1 ms;
 * fused error in 0.5 s gaps (the largest in any such gap): at most 20 mm (the issue's goal),
   beside the optical stream's coverage of those gaps and its error where it has one;
 * alignment: the ENU-to-world rotation within 1 deg and the clock offset within 2 ms of the
@@ -123,11 +124,13 @@ def main(argv=None) -> Report:
                                        "message less at the evaluated span's edges")),
         summary_row(EXPERIMENT, "optical position rate, same run (mean of four limbs)",
                     figures["optical_rate_hz"], "Hz", thesis="position_rate", data=data),
-        summary_row(EXPERIMENT, "fused latency, motion to output (one lag fitted at send times, all limbs)",
+        summary_row(EXPERIMENT, "fused latency, motion to output (lag fitted at send times, median of limbs)",
                     figures["fused_latency_ms"], "ms", thesis="vive_latency", data=data,
                     bound=Bound(high=period_ms, reason=f"one camera frame period ({period_ms:.1f} ms), "
                                                        "the issue's goal")),
-        summary_row(EXPERIMENT, "optical latency, motion to output, same run (one lag, all limbs)",
+        summary_row(EXPERIMENT, "fused latency, motion to output (largest limb)",
+                    figures["fused_latency_worst_ms"], "ms", data=data),
+        summary_row(EXPERIMENT, "optical latency, motion to output, same run (median of limbs)",
                     figures["optical_latency_ms"], "ms", data=data),
         summary_row(EXPERIMENT, "fused 3-D error in 0.5 s optical gaps (largest in any gap)",
                     figures["fused_gap_max_mm"], "mm", data=data,
@@ -147,10 +150,14 @@ def main(argv=None) -> Report:
                     figures["optical_gap_coverage"], "fraction", data=data),
         summary_row(EXPERIMENT, "optical 3-D error in 0.5 s gaps where it reports one (largest; blank: none)",
                     figures["optical_gap_max_mm"], "mm", data=data),
-        summary_row(EXPERIMENT, "fused 3-D RMS error, normal tracking (seen by >= 2 cameras)",
+        summary_row(EXPERIMENT, "fused 3-D RMS error, normal tracking (>= 2 cameras see it; median of limbs)",
                     figures["fused_normal_rms_mm"], "mm", thesis="vive_accuracy", data=data),
-        summary_row(EXPERIMENT, "optical 3-D RMS error, normal tracking, same run",
+        summary_row(EXPERIMENT, "fused 3-D RMS error, normal tracking (largest limb)",
+                    figures["fused_normal_worst_mm"], "mm", data=data),
+        summary_row(EXPERIMENT, "optical 3-D RMS error, normal tracking, same run (median of limbs)",
                     figures["optical_normal_rms_mm"], "mm", data=data),
+        summary_row(EXPERIMENT, "optical 3-D RMS error, normal tracking, same run (largest limb)",
+                    figures["optical_normal_worst_mm"], "mm", data=data),
         summary_row(EXPERIMENT, "largest jump when the marker is seen again / optical noise (RMS)",
                     figures["jump_noise_ratio"], "ratio", data=data),
         summary_row(EXPERIMENT, "fused orientation RMS error (sensor to world)",

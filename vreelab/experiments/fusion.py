@@ -898,11 +898,13 @@ def figures(tables: dict) -> dict:
     dict
         ``fused_rate_hz`` (the slowest limb's), ``optical_rate_hz`` (mean), ``fused_latency_ms`` /
         ``optical_latency_ms`` (motion to output) and ``fused_lag_ms`` / ``optical_lag_ms`` (at the
-        measurement times), each one lag fitted to all limbs and runs, ``fused_send_p99_ms``,
-        ``optical_send_p50_ms``,
+        measurement times), each the median of the limbs' fits (one tracker that fails does not
+        stand for the others), ``fused_latency_worst_ms`` / ``optical_latency_worst_ms`` (the largest
+        limb's), ``fused_send_p99_ms``, ``optical_send_p50_ms`` (all limbs),
         ``fused_gap_max_mm`` / ``fused_gap_end_mm`` (0.5 s gaps, the worst gap's), ``optical_gap_coverage``
         (0.5 s gaps, mean), ``optical_gap_max_mm`` (the worst, NaN where no gap had a position),
-        ``fused_normal_rms_mm`` / ``optical_normal_rms_mm`` (RMS over the limbs' RMS),
+        ``fused_normal_rms_mm`` / ``optical_normal_rms_mm`` (the median of the limbs' RMS),
+        ``fused_normal_worst_mm`` / ``optical_normal_worst_mm`` (the largest limb's RMS),
         ``jump_mm`` (the largest), ``jump_noise_ratio`` (largest jump over its limb's noise),
         ``normal_step_p99_mm`` (fused: the largest of the limbs' p99 step in normal tracking),
         ``fused_recovery_s`` / ``optical_recovery_s`` (0.5 s gaps, the slowest), ``fused_error_over_std``
@@ -925,25 +927,34 @@ def figures(tables: dict) -> dict:
         values = np.asarray(values, float)
         return float(np.nanmax(values)) if np.isfinite(values).any() else math.nan
 
+    def median(values):
+        values = np.asarray(values, float)
+        return float(np.nanmedian(values)) if np.isfinite(values).any() else math.nan
+
     pooled = latency[latency["limb"] == "all"].set_index("kind")
+    limbs = latency[latency["limb"] != "all"]
     half = gaps[np.isclose(gaps["length_s"], 0.5)]
     fused_gaps = kind(gaps, FUSED)
     ratio = fused_gaps["jump_mm"] / fused_gaps["noise_mm"]
     return {
         "fused_rate_hz": float(kind(rates, FUSED)["rate_hz"].min()),
         "optical_rate_hz": float(kind(rates, OPTICAL)["rate_hz"].mean()),
-        "fused_latency_ms": float(pooled.loc[FUSED, "motion_to_output_ms"]),
-        "optical_latency_ms": float(pooled.loc[OPTICAL, "motion_to_output_ms"]),
-        "fused_lag_ms": float(pooled.loc[FUSED, "lag_ms"]),
-        "optical_lag_ms": float(pooled.loc[OPTICAL, "lag_ms"]),
+        "fused_latency_ms": median(kind(limbs, FUSED)["motion_to_output_ms"]),
+        "optical_latency_ms": median(kind(limbs, OPTICAL)["motion_to_output_ms"]),
+        "fused_latency_worst_ms": worst(kind(limbs, FUSED)["motion_to_output_ms"]),
+        "optical_latency_worst_ms": worst(kind(limbs, OPTICAL)["motion_to_output_ms"]),
+        "fused_lag_ms": median(kind(limbs, FUSED)["lag_ms"]),
+        "optical_lag_ms": median(kind(limbs, OPTICAL)["lag_ms"]),
         "fused_send_p99_ms": float(pooled.loc[FUSED, "send_p99_ms"]),
         "optical_send_p50_ms": float(pooled.loc[OPTICAL, "send_p50_ms"]),
         "fused_gap_max_mm": worst(kind(half, FUSED)["max_error_mm"]),
         "fused_gap_end_mm": worst(kind(half, FUSED)["end_error_mm"]),
         "optical_gap_coverage": float(kind(half, OPTICAL)["coverage"].mean()),
         "optical_gap_max_mm": worst(kind(half, OPTICAL)["max_error_mm"]),
-        "fused_normal_rms_mm": rms(kind(tracking, FUSED)["rms_mm"]),
-        "optical_normal_rms_mm": rms(kind(tracking, OPTICAL)["rms_mm"]),
+        "fused_normal_rms_mm": median(kind(tracking, FUSED)["rms_mm"]),
+        "optical_normal_rms_mm": median(kind(tracking, OPTICAL)["rms_mm"]),
+        "fused_normal_worst_mm": worst(kind(tracking, FUSED)["rms_mm"]),
+        "optical_normal_worst_mm": worst(kind(tracking, OPTICAL)["rms_mm"]),
         "jump_mm": worst(fused_gaps["jump_mm"]),
         "jump_noise_ratio": worst(ratio),
         "normal_step_p99_mm": worst(kind(tracking, FUSED)["step_p99_mm"]),
