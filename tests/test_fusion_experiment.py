@@ -217,8 +217,12 @@ def _synthetic_run():
                         "clock_offset_s": climb.imu_clock_offsets_s[k] + 0.001,
                         "lever_arm_mm": [10.0, 0.0, 8.0], "lever_arm_determined": True,
                         "rotation_std_deg": 0.1} for k, limb in enumerate(LIMBS)}
+    refined = {limb: {"enu_to_world": list(quat_multiply(quat_from_rotvec([math.radians(0.2), 0.0, 0.0]),
+                                                         ENU_TO_WORLD)),
+                      "clock_offset_s": climb.imu_clock_offsets_s[k] - 0.0005,
+                      "lever_arm_mm": alignment[limb]["lever_arm_mm"]} for k, limb in enumerate(LIMBS)}
     details = {"log": log, "truth": climb, "truth_offset_s": 0.0,
-               "fusion": {"alignment": alignment, "position_std_mm": std, "skipped": {}}}
+               "fusion": {"alignment": alignment, "refined": refined, "position_std_mm": std, "skipped": {}}}
     grid = np.arange(0.0, 14.0, fusion.VIEW_STEP_S)
     return fusion.FusionRun(1, 13.9, 200.0, [gap], {}, details, climb, 0.0, 2.0, 13.7,
                             (grid, climb.marker_views(grid)))
@@ -262,6 +266,9 @@ def test_tables_of_a_synthetic_run_give_its_known_figures():
     np.testing.assert_allclose(alignment["rotation_error_deg"], 0.5, atol=1e-6)
     np.testing.assert_allclose(alignment["clock_offset_error_ms"], 1.0, atol=1e-9)
     np.testing.assert_allclose(alignment["lever_arm_error_mm"], 3.0, atol=1e-9)
+    np.testing.assert_allclose(alignment["refined_rotation_error_deg"], 0.2, atol=1e-6)
+    np.testing.assert_allclose(alignment["refined_clock_offset_error_ms"], -0.5, atol=1e-9)
+    np.testing.assert_allclose(alignment["refined_lever_arm_error_mm"], 3.0, atol=1e-9)
     curves = tables["gap_curves"]
     fused = curves[curves["kind"] == "fused"]
     assert fused["since_start_s"].min() >= -fusion.CURVE_BEFORE_S
@@ -270,6 +277,8 @@ def test_tables_of_a_synthetic_run_give_its_known_figures():
     assert summary["fused_gap_max_mm"] == pytest.approx(30.0 * 0.495, abs=0.01)
     assert summary["optical_gap_coverage"] == 0.0 and math.isnan(summary["optical_gap_max_mm"])
     assert summary["rotation_error_deg"] == pytest.approx(0.5, abs=1e-6)
+    assert summary["refined_rotation_error_deg"] == pytest.approx(0.2, abs=1e-6)
+    assert summary["refined_clock_offset_error_ms"] == pytest.approx(0.5, abs=1e-9)
 
 
 def test_the_script_reports_the_synthetic_run_within_its_bounds(tmp_path, monkeypatch):

@@ -413,3 +413,31 @@ def test_an_unknown_lever_arm_is_estimated_from_the_fixes_as_the_tracker_turns()
     g = FusionFilter(enu_to_world=quat_conjugate(W2E), lever_arm_mm=LEVER)
     g.run_batch(rec.t[:400], rec.gyr[:400], rec.acc[:400], tf[:60], z[:60], np.full(60, NOISE_MM))
     np.testing.assert_array_equal(g.state()["r"], LEVER)
+
+
+def test_a_tilted_vertical_and_a_wrong_clock_offset_are_refined_from_the_fixes():
+    """An alignment 2 degrees tilted and 5 ms off (what a self-alignment on the tracker's own
+    orientations can leave): the fixes of a turning tracker bring both back."""
+    rec, tf, z, _, _, _ = simulate(hand_motion, 20.0, seed=5)
+    true_world = quat_conjugate(W2E)
+    tilted = quat_multiply(quat_from_rotvec([math.radians(2.0), 0.0, math.radians(0.5)]), true_world)
+    f = FusionFilter(enu_to_world=tilted, lever_arm_mm=LEVER, gravity_tilt_std_rad=math.radians(3.0),
+                     clock_offset_s=0.005, clock_offset_std_s=0.005,
+                     initial_orientation=hand_motion(np.array([tf[0]]))[0][0])
+    out = f.run_batch(rec.t, rec.gyr, rec.acc, tf, z, np.full(len(tf), NOISE_MM))
+    refined = f.refined()
+    up = quat_rotate(refined["enu_to_world"], [0.0, 0.0, 1.0])
+    tilt_deg = math.degrees(math.acos(min(1.0, up @ [0.0, 1.0, 0.0])))
+    assert tilt_deg < 0.3 and tilt_deg < 3.0 * refined["tilt_std_deg"] + 0.1, (tilt_deg, refined)
+    assert abs(refined["clock_offset_s"]) < 0.001, refined["clock_offset_s"]
+    # The poses are stamped on the cameras' clock as the filter has it (IMU time + 5 ms): the
+    # marker then, which the refined offset puts right.
+    q_out, p_out = hand_motion(out["t"])
+    marker = p_out + quat_rotate(q_out, LEVER)
+    late = rec.t > 10.0
+    assert np.sqrt(np.mean(np.sum((out["position"][late] - marker[late]) ** 2, axis=1))) < 2.0 * NOISE_MM
+    # Held (std 0), neither moves.
+    g = FusionFilter(enu_to_world=tilted, lever_arm_mm=LEVER, clock_offset_s=0.005)
+    g.run_batch(rec.t[:400], rec.gyr[:400], rec.acc[:400], tf[:60], z[:60], np.full(60, NOISE_MM))
+    np.testing.assert_allclose(g.refined()["enu_to_world"], tilted, atol=1e-12)
+    assert g.refined()["clock_offset_s"] == 0.005

@@ -42,7 +42,7 @@ import pandas as pd
 
 from ..conventions import FLAGS, LIMBS, ORIENTATION_STREAMS, POSITION_STREAMS, PREDICTED
 from ..metrics import orientation_errors
-from ..rotations import quat_multiply
+from ..rotations import quat_multiply, quat_rotate
 from .thesis import THESIS
 
 #: The gap lengths of the issue, s.
@@ -860,7 +860,11 @@ def alignment_table(runs) -> pd.DataFrame:
         ``seed, limb, aligned`` (the stage found one), ``rotation_error_deg`` (the estimated
         ENU-to-world rotation against the true one), ``rotation_std_deg`` (its own), ``clock_offset_ms``
         (estimated), ``clock_offset_error_ms``, ``lever_arm_error_mm`` (3-D; NaN where it was not
-        determined), ``lever_arm_determined``.
+        determined), ``lever_arm_determined``: the stage's self-alignment; and ``refined_*`` of the
+        same (``refined_rotation_error_deg``, ``refined_tilt_error_deg``: the world's vertical
+        alone, ``refined_clock_offset_error_ms``, ``refined_lever_arm_error_mm``): the alignment as
+        the limb's filter had refined it from the fixes by the end of the run (NaN where the stage
+        gave none).
     """
     rows = []
     for run in runs:
@@ -873,7 +877,23 @@ def alignment_table(runs) -> pd.DataFrame:
             row = {"seed": run.seed, "limb": limb, "aligned": a is not None, "rotation_error_deg": math.nan,
                    "rotation_std_deg": math.nan, "clock_offset_ms": math.nan,
                    "clock_offset_error_ms": math.nan,
-                   "lever_arm_error_mm": math.nan, "lever_arm_determined": False}
+                   "lever_arm_error_mm": math.nan, "lever_arm_determined": False,
+                   "refined_rotation_error_deg": math.nan, "refined_tilt_error_deg": math.nan,
+                   "refined_clock_offset_error_ms": math.nan,
+                   "refined_lever_arm_error_mm": math.nan}
+            refined = run.details.get("fusion", {}).get("refined", {}).get(limb)
+            if refined is not None:
+                turned = np.asarray(refined["enu_to_world"], float)
+                arm = np.asarray(refined["lever_arm_mm"], float)
+                true_up = quat_rotate(np.asarray(run.truth.enu_to_world, float), [0.0, 0.0, 1.0])
+                up = quat_rotate(turned, [0.0, 0.0, 1.0])
+                row.update({
+                    "refined_rotation_error_deg": float(angle_deg(turned, np.asarray(run.truth.enu_to_world,
+                                                                                     float))[0]),
+                    "refined_tilt_error_deg": math.degrees(math.acos(min(1.0, float(up @ true_up)))),
+                    "refined_clock_offset_error_ms": 1000.0 * (float(refined["clock_offset_s"])
+                                                               - true_offsets[k]),
+                    "refined_lever_arm_error_mm": float(np.linalg.norm(arm - true_arms[k]))})
             if a is not None:
                 q = np.asarray(a["enu_to_board"], float)
                 arm = np.array([math.nan if v is None else v for v in a["lever_arm_mm"]], float)
@@ -911,7 +931,10 @@ def figures(tables: dict) -> dict:
         (0.5 s gaps, the largest),
         ``fused_orientation_rms_deg`` / ``quat_orientation_rms_deg``, ``rotation_error_deg``,
         ``clock_offset_error_ms`` (the worst limb's, absolute), ``lever_arm_error_mm`` (the worst
-        determined one).
+        determined one): the self-alignment's; ``refined_rotation_error_deg``,
+        ``refined_tilt_error_deg`` (the world's vertical alone), ``refined_clock_offset_error_ms``,
+        ``refined_lever_arm_error_mm``: the same of the alignment as the filters had refined it by
+        the run's end.
     """
     rates, latency, tracking = tables["rates"], tables["latency"], tables["tracking"]
     gaps, orientation, alignment = tables["gaps"], tables["orientation"], tables["alignment"]
@@ -966,6 +989,10 @@ def figures(tables: dict) -> dict:
         "rotation_error_deg": worst(alignment["rotation_error_deg"]),
         "clock_offset_error_ms": worst(np.abs(alignment["clock_offset_error_ms"])),
         "lever_arm_error_mm": worst(alignment.loc[alignment["lever_arm_determined"], "lever_arm_error_mm"]),
+        "refined_rotation_error_deg": worst(alignment["refined_rotation_error_deg"]),
+        "refined_tilt_error_deg": worst(alignment["refined_tilt_error_deg"]),
+        "refined_clock_offset_error_ms": worst(np.abs(alignment["refined_clock_offset_error_ms"])),
+        "refined_lever_arm_error_mm": worst(alignment["refined_lever_arm_error_mm"]),
     }
 
 

@@ -22,9 +22,13 @@ of the wall), mm, s, rad; quaternions (w, x, y, z) sensor to world.
   turns). So is ``g`` (3,) mm/s^2, gravity in the world: the alignment's, held where its tilt
   std is 0, else refined, as the tracker turns, from the fixes (a tilt of the world's vertical
   is a world-fixed acceleration, which no sensor-fixed accelerometer offset explains).
-* Error state (20,): ``dp, dv, dtheta`` (local: ``q_true = q * exp(dtheta)``), ``db_a, db_g``,
-  ``dr``, ``dpsi`` (2,) (gravity turned about two horizontal directions); covariance ``P``
-  (20, 20) in those units.
+  And ``e`` s, the error of ``clock_offset_s``: the state at the filter's time t is the
+  tracker's at the cameras' t + e, so a fix at the cameras' t sees the marker at ``p + R r - e
+  v`` (online temporal calibration, as in M. Li and A. Mourikis, "Online temporal calibration
+  for camera-IMU systems", IJRR 2014); held at 0 where its std is 0.
+* Error state (21,): ``dp, dv, dtheta`` (local: ``q_true = q * exp(dtheta)``), ``db_a, db_g``,
+  ``dr``, ``dpsi`` (2,) (gravity turned about two horizontal directions), ``de``; covariance
+  ``P`` (21, 21) in those units.
 
 Timing. The IMU's time plus ``clock_offset_s`` is the cameras' clock. Between two IMU samples
 the readings are linearly interpolated and each interval is integrated with its midpoint
@@ -80,12 +84,12 @@ ENU_TO_BOARD = quat_from_rotvec([-math.pi / 2, 0.0, 0.0])
 #: Reasons for which :class:`FusionFilter` leaves out an IMU sample or an optical fix.
 SKIP_REASONS = ("imu_invalid", "imu_out_of_order", "imu_gap", "fix_invalid", "fix_too_old",
                 "fix_before_start", "fix_rejected", "restarts", "heading_invalid", "heading_rejected",
-                "heading_restarts")
+                "heading_restarts", "gravity_invalid")
 
 FLAG_MEASURED, FLAG_PREDICTED = FLAGS[MEASURED], FLAGS[PREDICTED]  # the Pose: stream's flags
 #: The error state's size: position, velocity, orientation, the two biases, the lever arm, the
-#: gravity's tilt.
-N_ERROR = 20
+#: gravity's tilt, the clock offset's error.
+N_ERROR = 21
 
 _DEG = math.pi / 180.0
 
@@ -176,6 +180,7 @@ class FusedPose:
     quaternion : ndarray (4,), w x y z, sensor to world
     position_std : ndarray (3,), mm, per-axis standard deviation of ``position`` (from P)
     flag : str, 'M' if a fix corrected the state within the last camera period, else 'P'
+    since_fix_s : float, s, since the last fix that corrected the state (inf: none)
     """
 
     t: float
@@ -183,6 +188,7 @@ class FusedPose:
     quaternion: np.ndarray
     position_std: np.ndarray
     flag: str
+    since_fix_s: float = 0.0
 
 
 _quat_matrix = _kernel.quat_matrix  # rotation matrix (3, 3) of one unit quaternion (4,)
@@ -198,11 +204,19 @@ def _inject(x, dx, P):
     x.b_a = x.b_a + dx[9:12]
     x.b_g = x.b_g + dx[12:15]
     x.r = x.r + dx[15:18]
+    x.e = x.e + float(dx[20])
     x.g = quat_rotate(quat_from_rotvec(_tilt_basis(x.g) @ dx[18:20]), x.g)
     G = np.eye(N_ERROR)
     G[6:9, 6:9] = np.eye(3) - skew(0.5 * dx[6:9])
     x.P = G @ P @ G.T
     x.P = 0.5 * (x.P + x.P.T)
+
+
+def _marker(x, R):
+    """The marker's position (3,) at the cameras' time of state x: the IMU plus the turned lever arm,
+    moved back by the clock offset's error e (the state at the filter's time t is the tracker's at
+    the cameras' t + e, so the cameras' t is the state's t - e)."""
+    return x.p + R @ x.r - x.e * x.v
 
 
 def _tilt_basis(g):
@@ -228,9 +242,10 @@ def _vector(value, size):
 class _Nominal:
     """The nominal state and its covariance at time t (a small mutable record, copied by value)."""
 
-    __slots__ = ("P", "b_a", "b_g", "g", "heading_rejected_row", "p", "q", "r", "rejected_row", "t", "v")
+    __slots__ = ("P", "b_a", "b_g", "e", "g", "heading_rejected_row", "p", "q", "r", "rejected_row", "t", "v")
 
-    def __init__(self, t, p, v, q, b_a, b_g, r, g, P, rejected_row=0, heading_rejected_row=0):
+    def __init__(self, t, p, v, q, b_a, b_g, r, g, e, P, rejected_row=0, heading_rejected_row=0):
+        self.e = e
         self.t, self.p, self.v, self.q, self.b_a, self.b_g, self.r, self.g = t, p, v, q, b_a, b_g, r, g
         self.P = P
         self.rejected_row = rejected_row  # fixes rejected by the gate in a row (rolled back with the state)
@@ -238,8 +253,8 @@ class _Nominal:
 
     def copy(self):
         return _Nominal(self.t, self.p.copy(), self.v.copy(), self.q.copy(), self.b_a.copy(),
-                        self.b_g.copy(), self.r.copy(), self.g.copy(), self.P.copy(), self.rejected_row,
-                        self.heading_rejected_row)
+                        self.b_g.copy(), self.r.copy(), self.g.copy(), self.e, self.P.copy(),
+                        self.rejected_row, self.heading_rejected_row)
 
 
 class FusionFilter:
@@ -265,6 +280,8 @@ class FusionFilter:
     gravity_tilt_std_rad : float, rad, the standard deviation of the world's vertical that
         ``enu_to_world`` gives, about each horizontal axis: 0 (default) holds it; more lets the
         fixes refine it (an alignment's tilt error)
+    clock_offset_std_s : float, s, the standard deviation of ``clock_offset_s``: 0 (default)
+        holds it; more lets the fixes refine it (an alignment's offset error)
     clock_offset_s : float, s, added to the IMU's timestamps to reach the cameras' clock
     initial_orientation : array_like (4,), optional, sensor to world at the start
 
@@ -275,6 +292,7 @@ class FusionFilter:
 
     def __init__(self, params: FusionParameters | None = None, *, enu_to_world=None, lever_arm_mm=(0, 0, 0),
                  lever_arm_std_mm: float = 0.0, gravity_tilt_std_rad: float = 0.0,
+                 clock_offset_std_s: float = 0.0,
                  clock_offset_s: float = 0.0, initial_orientation=None):
         self.params = FusionParameters() if params is None else params
         if not isinstance(self.params, FusionParameters):
@@ -297,6 +315,11 @@ class FusionFilter:
             raise ValueError(f"gravity_tilt_std_rad: expected a finite number >= 0 (rad), "
                              f"got {gravity_tilt_std_rad!r}")
         self.gravity_tilt_std_rad = float(gravity_tilt_std_rad)
+        if isinstance(clock_offset_std_s, bool) or not isinstance(clock_offset_std_s, int | float) \
+                or not math.isfinite(clock_offset_std_s) or clock_offset_std_s < 0:
+            raise ValueError(f"clock_offset_std_s: expected a finite number >= 0 (s), "
+                             f"got {clock_offset_std_s!r}")
+        self.clock_offset_std_s = float(clock_offset_std_s)
         if not (isinstance(clock_offset_s, int | float) and math.isfinite(clock_offset_s)):
             raise ValueError(f"clock_offset_s: expected a finite number (s), got {clock_offset_s!r}")
         self.clock_offset_s = float(clock_offset_s)
@@ -319,7 +342,7 @@ class FusionFilter:
         self._q_bg = p.gyr_bias_walk ** 2
         # (The lever arm is rigid: no process noise.)
         self._Q_rate = np.concatenate([np.zeros(3), np.full(3, self._q_acc), np.full(3, self._q_gyr),
-                                       np.full(3, self._q_ba), np.full(3, self._q_bg), np.zeros(5)])
+                                       np.full(3, self._q_ba), np.full(3, self._q_bg), np.zeros(6)])
         self.reset()
 
     def reset(self) -> None:
@@ -338,7 +361,7 @@ class FusionFilter:
     def started(self) -> bool:
         return self._state is not None
 
-    def predict(self, t: float, gyr, acc, heading_reference=None) -> None:
+    def predict(self, t: float, gyr, acc, heading_reference=None, gravity_reference=None) -> None:
         """One IMU sample: propagate the state to its time (and apply fixes it covers).
 
         Parameters
@@ -354,9 +377,28 @@ class FusionFilter:
             follows the gyroscope (see the module's "Limits"). Pass it at a few Hz: its error is
             slow, not white, and a reference at every sample would be trusted too much.
 
+        gravity_reference : tuple, optional
+            ``(g (3,), std_rad)``: gravity's direction in the world as another estimate has it (the
+            other trackers of one climber share the world's vertical; one that turns much knows it
+            best) and its standard deviation about each horizontal axis; it corrects the gravity
+            tilt states, is kept with the sample as the heading reference is, and should come as
+            rarely (its error is slow).
+
         A non-finite sample, or one not after the newest sample, is skipped and counted (a
-        non-finite or non-unit heading reference alone is dropped and counted).
+        non-finite or non-unit heading reference, or a bad gravity reference, alone is dropped
+        and counted).
         """
+        gravity = None
+        if gravity_reference is not None:
+            try:
+                g_ref, std = gravity_reference
+                g_ref, std = _vector(g_ref, 3), float(std)
+            except (TypeError, ValueError):
+                g_ref, std = None, math.nan
+            if g_ref is None or not np.linalg.norm(g_ref) > 0 or not (math.isfinite(std) and std > 0):
+                self.skipped["gravity_invalid"] += 1
+            else:
+                gravity = (g_ref / np.linalg.norm(g_ref), std)
         reference = None
         if heading_reference is not None:
             reference = _vector(heading_reference, 4)
@@ -378,7 +420,7 @@ class FusionFilter:
             return
         if self._imu and t - self._imu[-1][0] > self.params.max_dt_s:
             self.skipped["imu_gap"] += 1
-        self._imu.append((t, w, f * 1000.0, reference))
+        self._imu.append((t, w, f * 1000.0, reference, gravity))
         if self._state is not None:
             self._step(len(self._imu) - 1)
         else:
@@ -471,38 +513,61 @@ class FusionFilter:
                 else:
                     self._propagate(x, t, self._reading(u, nxt, x.t), self._reading(u, nxt, t))
         R = _quat_matrix(x.q)
-        H = self._H(R, x.r)
+        H = self._H(R, x)
         cov = H @ x.P @ H.T
-        flag = FLAG_MEASURED if x.t - self._last_accepted_before(x.t) < self.params.measured_within_s \
-            else FLAG_PREDICTED
-        return FusedPose(x.t, x.p + R @ x.r, x.q.copy(), np.sqrt(np.diag(cov)), flag)
+        since = x.t - self._last_accepted_before(x.t)
+        flag = FLAG_MEASURED if since < self.params.measured_within_s else FLAG_PREDICTED
+        return FusedPose(x.t, _marker(x, R), x.q.copy(), np.sqrt(np.diag(cov)), flag, float(since))
+
+    def refined(self) -> dict | None:
+        """What the fixes have made of the alignment so far (None before the start): ``enu_to_world``
+        (4,) with the world's vertical turned to the refined gravity, ``clock_offset_s`` (the given
+        one plus the estimated error), ``lever_arm_mm`` (3,), and their standard deviations
+        ``tilt_std_deg`` (the larger horizontal axis), ``clock_offset_std_s``, ``lever_arm_std_mm``
+        (3,)."""
+        if self._state is None:
+            return None
+        x = self._state
+        g0, g = self.gravity / np.linalg.norm(self.gravity), x.g / np.linalg.norm(x.g)
+        axis = np.cross(g0, g)
+        angle = math.atan2(float(np.linalg.norm(axis)), float(g0 @ g))
+        turn = quat_from_rotvec(axis / np.linalg.norm(axis) * angle if angle > 1e-12 else np.zeros(3))
+        std = np.sqrt(np.diag(x.P))
+        return {"enu_to_world": quat_normalize(quat_multiply(turn, self.enu_to_world)),
+                "clock_offset_s": self.clock_offset_s + x.e, "lever_arm_mm": x.r.copy(),
+                "tilt_std_deg": math.degrees(float(np.max(std[18:20]))), "clock_offset_std_s": float(std[20]),
+                "lever_arm_std_mm": std[15:18].copy()}
 
     def state(self) -> dict:
         """The newest nominal state as plain numbers (JSON-able): ``t`` s, ``p`` mm (IMU), ``v`` mm/s,
         ``q`` (sensor to world), ``b_a`` mm/s^2, ``b_g`` rad/s, ``r`` mm (the lever arm), ``g`` mm/s^2
-        (gravity in the world), ``P`` (20, 20), ``skipped``; None
+        (gravity in the world), ``e`` s (the clock offset's error), ``P`` (21, 21), ``skipped``; None
         before the start. :meth:`from_state` continues from it (without the history)."""
         if self._state is None:
             return None
         x = self._state
         return {"t": x.t, "p": x.p.tolist(), "v": x.v.tolist(), "q": x.q.tolist(), "b_a": x.b_a.tolist(),
-                "b_g": x.b_g.tolist(), "r": x.r.tolist(), "g": x.g.tolist(), "P": x.P.tolist(),
+                "b_g": x.b_g.tolist(), "r": x.r.tolist(), "g": x.g.tolist(), "e": x.e, "P": x.P.tolist(),
                 "skipped": dict(self.skipped)}
 
     def from_state(self, state: dict) -> FusionFilter:
         """Continue from a :meth:`state` (the history starts afresh); returns self."""
-        check_state(state, "FusionFilter", ("t", "p", "v", "q", "b_a", "b_g", "r", "g", "P", "skipped"))
+        check_state(state, "FusionFilter", ("t", "p", "v", "q", "b_a", "b_g", "r", "g", "e", "P",
+                                                "skipped"))
         values = {}
         for name, size in (("p", 3), ("v", 3), ("q", 4), ("b_a", 3), ("b_g", 3), ("r", 3), ("g", 3)):
             values[name] = _vector(state[name], size)
             if values[name] is None:
                 raise ValueError(f"state: {name}: expected {size} finite numbers")
+        e = _vector([state["e"]] if isinstance(state["e"], int | float) else None, 1)
+        if e is None:
+            raise ValueError("state: e: expected a finite number (s)")
         P = np.asarray(state["P"], float)
         if P.shape != (N_ERROR, N_ERROR) or not np.all(np.isfinite(P)):
             raise ValueError(f"state: P: expected a finite ({N_ERROR}, {N_ERROR}) matrix")
         self.reset()
         self._state = _Nominal(float(state["t"]), values["p"], values["v"], quat_normalize(values["q"]),
-                               values["b_a"], values["b_g"], values["r"], values["g"], P)
+                               values["b_a"], values["b_g"], values["r"], values["g"], float(e[0]), P)
         self._states = [(-1, self._state.copy())]
         self.skipped.update({k: int(v) for k, v in state["skipped"].items() if k in SKIP_REASONS})
         return self
@@ -547,11 +612,14 @@ class FusionFilter:
 
     # ------------------------------------------------------------ internals
     @staticmethod
-    def _H(R, r):
+    def _H(R, x):
+        """The marker position's Jacobian (3, N_ERROR) at state x (see :func:`_marker`)."""
         H = np.zeros((3, N_ERROR))
         H[:, 0:3] = np.eye(3)
-        H[:, 6:9] = -R @ skew(r)
+        H[:, 3:6] = -x.e * np.eye(3)
+        H[:, 6:9] = -R @ skew(x.r)
         H[:, 15:18] = R
+        H[:, 20] = -x.v
         return H
 
     def _last_accepted_before(self, t):
@@ -588,8 +656,8 @@ class FusionFilter:
         """Correct x (at the fix's time) with the fix; returns whether it was accepted."""
         _, z, s, _ = fix
         R = _quat_matrix(x.q)
-        H = self._H(R, x.r)
-        y = z - (x.p + R @ x.r)
+        H = self._H(R, x)
+        y = z - _marker(x, R)
         S = H @ x.P @ H.T + np.diag(s * s)
         S_inv = np.linalg.inv(S)
         if x.rejected_row >= self.params.gate_max_rejections:
@@ -633,6 +701,25 @@ class FusionFilter:
         dx = K * y
         IKH = np.eye(N_ERROR) - np.outer(K, H)
         _inject(x, dx, IKH @ x.P @ IKH.T + r * np.outer(K, K))  # Joseph form
+
+    def _gravity_update(self, x, u_ref, std):
+        """Correct x's gravity tilt towards the direction ``u_ref`` (unit) of std ``std`` rad."""
+        u = x.g / np.linalg.norm(x.g)
+        y = _tilt_basis(x.g).T @ np.cross(u, u_ref)  # the turn from u to u_ref, small, horizontal
+        H = np.zeros((2, N_ERROR))
+        H[:, 18:20] = np.eye(2)
+        S = H @ x.P @ H.T + np.eye(2) * std * std
+        K = x.P @ H.T @ np.linalg.inv(S)
+        IKH = np.eye(N_ERROR) - K @ H
+        _inject(x, K @ y, IKH @ x.P @ IKH.T + (std * std) * K @ K.T)  # Joseph form
+
+    def vertical(self):
+        """Gravity in the world as the newest state has it, (g (3,) mm/s^2, its tilt std rad: the
+        larger horizontal axis), or None before the start (another tracker's gravity reference)."""
+        if self._state is None:
+            return None
+        x = self._state
+        return x.g.copy(), math.sqrt(float(max(x.P[18, 18], x.P[19, 19])))
 
     def _restart_position(self, x, z, s, R):
         p = self.params
@@ -678,6 +765,8 @@ class FusionFilter:
         self._propagate(x, sample[0], self._reading(a, sample, x.t), (sample[1], sample[2]), blind)
         if sample[3] is not None:
             self._heading_update(x, sample[3])
+        if sample[4] is not None:
+            self._gravity_update(x, *sample[4])
         if not math.isfinite(float(x.p.sum() + x.P.sum())):  # (NaN and inf reach the sums)
             # Never keep a corrupted state: go back to the last good one.
             self._state = self._states[-1][1].copy()
@@ -735,6 +824,7 @@ class FusionFilter:
         P[12:15, 12:15] = np.eye(3) * p.gyr_bias_std ** 2
         P[15:18, 15:18] = np.eye(3) * self.lever_arm_std_mm ** 2
         P[18:20, 18:20] = np.eye(2) * self.gravity_tilt_std_rad ** 2
+        P[20, 20] = self.clock_offset_std_s ** 2
         # The IMU is the fix less the turned lever arm, p = z - R r: dp = dz + R [r]x dtheta - R dr.
         J = R @ skew(self.lever_arm)
         P[0:3, 0:3] += J @ P[6:9, 6:9] @ J.T + R @ P[15:18, 15:18] @ R.T
@@ -743,7 +833,7 @@ class FusionFilter:
         P[0:3, 15:18] = -R @ P[15:18, 15:18]
         P[15:18, 0:3] = P[0:3, 15:18].T
         self._state = _Nominal(t, z - R @ self.lever_arm, np.zeros(3), q, np.zeros(3), np.zeros(3),
-                               self.lever_arm.copy(), self.gravity.copy(), P)
+                               self.lever_arm.copy(), self.gravity.copy(), 0.0, P)
         fix[3] = True
         self._last_accepted = t
         first = bisect.bisect_right([s[0] for s in self._imu], t)

@@ -7,9 +7,12 @@ the marker's pose at the sample's time (the IMU's rate); every measured optical 
 marker (the position stage's ``M`` outputs, at their capture time, with the optical filter's
 standard deviation) corrects it, at its time: it arrives after later IMU samples (the optical
 tracker waits for later frames), and the filter rolls back for it. Through an optical gap (dead
-zone, occlusion) the pose goes on from the IMU, flagged ``P``, its uncertainty growing. The
+zone, occlusion) the pose goes on from the IMU, flagged ``P``, its uncertainty growing, for up
+to ``MAX_COAST_S``. The
 tracker's own orientation (the orientation stage's quaternion, heading from the magnetometer)
-is the filter's heading reference a few times a second.
+is the filter's heading reference a few times a second; the world's vertical, a state of each
+filter, is shared: a tracker whose vertical is far less certain than another's takes that one's
+as a reference (the feet, which rest, from the hands, which turn).
 
 Alignment. A tracker whose alignment (:class:`vreelab.fusion.ImuAlignment`: ENU to the board
 frame, clock offset, lever arm) is not given aligns itself on the session's first seconds:
@@ -58,6 +61,13 @@ ACCEPT_OFFSET_STD_S = 0.005
 #: gives an output once the next frames of every camera have come (up to two frame periods of the
 #: 30 fps cameras after it, vreelab.optical.AsyncTracker), plus one frame: three frame periods.
 MEASURED_WITHIN_S = 3.0 / 30.0
+#: A tracker whose marker has not been seen for this long stops sending (as the optical stream
+#: stops after its filter's max_prediction_s, 0.5 s), until a fix comes: twice the longest gap the
+#: fusion is evaluated on (1 s); an IMU-only position drifts with the square of the time, so the
+#: 5-20 mm of a 0.5 s gap become about 16 times that in 2 s, more than a game can use.
+MAX_COAST_S = 2.0
+#: A tracker takes another's vertical when that one's tilt std is below this share of its own.
+SHARE_GRAVITY_RATIO = 0.5
 #: The tracker's own orientation corrects the heading this often, s (its error is slow: a
 #: reference at every sample would be trusted as if its errors were independent).
 HEADING_PERIOD_S = 0.2
@@ -78,6 +88,7 @@ class _Tracker:
         self.next_heading = -math.inf
         self.position_std = []  # per Pose message sent
         self.job = None  # a self-alignment running in the background
+        self.coasted_out = 0  # poses not sent: the marker unseen for longer than MAX_COAST_S
         self.estimated = alignment is None
 
 
@@ -107,7 +118,9 @@ def _estimate(arrays):
 def _filter(alignment, params, initial_orientation=None):
     """A tracker's filter: the alignment's rotation and clock offset; its lever arm where it was
     determined (the filter refines it within its std), else estimated from zero by the filter; the
-    world's vertical refined from the alignment's."""
+    world's vertical refined from the alignment's. The clock offset is held: refining it too (the
+    filter can, ``clock_offset_std_s``) made it worse on the simulated climb's hands (2-7 ms off,
+    against 0.6-3 ms held), the optical stream's own timing errors taken for the offset's."""
     if alignment.lever_arm_determined:
         lever, std = alignment.lever_arm_mm, float(np.max(alignment.lever_arm_std_mm))
     else:
@@ -194,18 +207,41 @@ class FusionStage:
             if q_enu is not None and not tracker.filter.started:
                 # A given alignment: the filter starts (at its first fix) in the tracker's own orientation.
                 tracker.filter.initial_orientation = quat_multiply(tracker.alignment.enu_to_board, q_enu)
-            reference = None
+            reference = gravity = None
             if q_enu is not None and t >= tracker.next_heading:
                 reference = quat_multiply(tracker.alignment.enu_to_board, q_enu)
                 tracker.next_heading = t + self.heading_period_s
-            tracker.filter.predict(t, sample.gyr, sample.acc, heading_reference=reference)
+                gravity = self._shared_gravity(tracker)
+            tracker.filter.predict(t, sample.gyr, sample.acc, heading_reference=reference,
+                                   gravity_reference=gravity)
         pose = tracker.filter.pose(t + tracker.filter.clock_offset_s)
         if pose is None:
+            return
+        if pose.since_fix_s > MAX_COAST_S:
+            tracker.coasted_out += 1
             return
         seq = outputs.send(POSE_STREAMS[tracker.limb], pose.t, xyz=tuple(float(v) for v in pose.position),
                            q=tuple(float(v) for v in pose.quaternion), flag=pose.flag)
         if seq is not None:
             tracker.position_std.append(pose.position_std)
+
+    def _shared_gravity(self, tracker: _Tracker):
+        """The world's vertical of the tracker that knows it best, when it knows it far better than
+        ``tracker`` does (the trackers of one climber share it; a hand that turns much pins it down,
+        a foot that rests does not), as ``(g, std)`` for :meth:`FusionFilter.predict`, else None."""
+        own = tracker.filter.vertical()
+        if own is None:
+            return None
+        best = None
+        for other in self.trackers.values():
+            if other is tracker or other.filter is None:
+                continue
+            theirs = other.filter.vertical()
+            if theirs is not None and (best is None or theirs[1] < best[1]):
+                best = theirs
+        # Only a much better one (half the std), so that two trackers never feed each other's
+        # estimate back as news.
+        return best if best is not None and best[1] < SHARE_GRAVITY_RATIO * own[1] else None
 
     def finish(self, outputs) -> None:
         self.stop(outputs)
@@ -270,10 +306,20 @@ class FusionStage:
         tracker.imu.clear()
         tracker.fixes.clear()
 
+    def refined(self, limb: str) -> dict | None:
+        """The alignment as the limb's filter has refined it from the fixes so far
+        (:meth:`vreelab.fusion.FusionFilter.refined`, plain numbers), or None before its start."""
+        tracker = self.by_limb[limb]
+        refined = None if tracker.filter is None else tracker.filter.refined()
+        if refined is None:
+            return None
+        return {k: (v.tolist() if isinstance(v, np.ndarray) else float(v)) for k, v in refined.items()}
+
     def summary(self) -> dict:
         """Per limb: ``state`` ("fusing", "aligning", "not aligned: <why>"), ``alignment`` (its
-        :meth:`~vreelab.fusion.ImuAlignment.to_dict`, or None), ``self_aligned``, ``skipped`` (the
-        filter's counts); and ``quaternion_only`` samples."""
+        :meth:`~vreelab.fusion.ImuAlignment.to_dict`, or None), ``self_aligned``, ``refined``
+        (:meth:`refined`), ``coasted_out`` (poses not sent: the marker unseen for longer than
+        :data:`MAX_COAST_S`), ``skipped`` (the filter's counts); and ``quaternion_only`` samples."""
         out = {}
         for tracker in self.trackers.values():
             if tracker.filter is not None and tracker.filter.started:
@@ -286,5 +332,6 @@ class FusionStage:
                 state = "aligning"
             alignment = None if tracker.alignment is None else tracker.alignment.to_dict()
             out[tracker.limb] = {"state": state, "alignment": alignment, "self_aligned": tracker.estimated,
+                                 "refined": self.refined(tracker.limb), "coasted_out": tracker.coasted_out,
                                  "skipped": {} if tracker.filter is None else dict(tracker.filter.skipped)}
         return {"trackers": out, "quaternion_only": self.quaternion_only}

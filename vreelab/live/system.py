@@ -280,6 +280,7 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
                      "fusion": None if fuser is None else {
                          "alignment": {t.limb: None if t.alignment is None else t.alignment.to_dict()
                                        for t in fuser.trackers.values()},
+                         "refined": {limb: fuser.refined(limb) for limb in fuser.by_limb},
                          "position_std_mm": {t.limb: np.array(t.position_std).reshape(-1, 3)
                                              for t in fuser.trackers.values()},
                          "skipped": {t.limb: {} if t.filter is None else dict(t.filter.skipped)
