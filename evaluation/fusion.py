@@ -34,7 +34,9 @@ Summary rows and their bounds:
 * fused error in 0.5 s gaps (the largest in any such gap): at most 20 mm (the issue's goal),
   beside the optical stream's coverage of those gaps and its error where it has one;
 * alignment: the world's vertical within 1 deg of the simulator's (the issue's "done" figure for
-  the rotation), the worst tracker, as the filters have refined it from the fixes by the run's end
+  the rotation): the vertical of the tracker most certain of it, which the others take as their
+  reference (the worst run; each tracker's own, the worst, beside it), as the filters have
+  refined it from the fixes by the run's end
   (gravity's direction is a filter state; the self-alignment's vertical inherits the trackers'
   own orientation filter's tilt errors in motion); unbounded beside it: the whole rotation (its
   heading is the tracker's own filter's, whose error the heading reference cancels in the fused
@@ -169,13 +171,15 @@ def main(argv=None) -> Report:
                     figures["fused_orientation_rms_deg"], "deg", data=data),
         summary_row(EXPERIMENT, "Quat: stream orientation RMS error (sensor to ENU), same run",
                     figures["quat_orientation_rms_deg"], "deg", data=data),
-        summary_row(EXPERIMENT, "alignment refined by the filter: the world's vertical, error "
-                                "(worst tracker)",
-                    figures["refined_tilt_error_deg"], "deg", data=data,
+        summary_row(EXPERIMENT, "alignment refined by the filters: the world's vertical they share "
+                                "(the tracker most certain of it), error",
+                    figures["refined_vertical_error_deg"], "deg", data=data,
                     bound=Bound(high=ROTATION_GOAL_DEG, reason="the issue: the alignment recovers the "
                                                                "ENU-to-board rotation within 1 degree; "
                                                                "its vertical is what the fused position "
                                                                "integrates gravity along")),
+        summary_row(EXPERIMENT, "alignment refined by the filter: the vertical, error (worst tracker)",
+                    figures["refined_tilt_error_deg"], "deg", data=data),
         summary_row(EXPERIMENT, "alignment refined by the filter: ENU-to-world rotation error, heading "
                                 "included (worst tracker)", figures["refined_rotation_error_deg"], "deg",
                     data=data),

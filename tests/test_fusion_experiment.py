@@ -220,7 +220,8 @@ def _synthetic_run():
     refined = {limb: {"enu_to_world": list(quat_multiply(quat_from_rotvec([math.radians(0.2), 0.0, 0.0]),
                                                          ENU_TO_WORLD)),
                       "clock_offset_s": climb.imu_clock_offsets_s[k] - 0.0005,
-                      "lever_arm_mm": alignment[limb]["lever_arm_mm"]} for k, limb in enumerate(LIMBS)}
+                      "lever_arm_mm": alignment[limb]["lever_arm_mm"], "tilt_std_deg": 0.1 + k}
+               for k, limb in enumerate(LIMBS)}
     details = {"log": log, "truth": climb, "truth_offset_s": 0.0,
                "fusion": {"alignment": alignment, "refined": refined, "position_std_mm": std, "skipped": {}}}
     grid = np.arange(0.0, 14.0, fusion.VIEW_STEP_S)
@@ -279,6 +280,8 @@ def test_tables_of_a_synthetic_run_give_its_known_figures():
     assert summary["rotation_error_deg"] == pytest.approx(0.5, abs=1e-6)
     assert summary["refined_rotation_error_deg"] == pytest.approx(0.2, abs=1e-6)
     assert summary["refined_clock_offset_error_ms"] == pytest.approx(0.5, abs=1e-9)
+    # A turn of 0.2 degrees about the world's x tilts its vertical (y) by as much.
+    assert summary["refined_vertical_error_deg"] == pytest.approx(0.2, abs=1e-6)
 
 
 def test_the_script_reports_the_synthetic_run_within_its_bounds(tmp_path, monkeypatch):

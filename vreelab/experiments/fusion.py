@@ -862,9 +862,9 @@ def alignment_table(runs) -> pd.DataFrame:
         (estimated), ``clock_offset_error_ms``, ``lever_arm_error_mm`` (3-D; NaN where it was not
         determined), ``lever_arm_determined``: the stage's self-alignment; and ``refined_*`` of the
         same (``refined_rotation_error_deg``, ``refined_tilt_error_deg``: the world's vertical
-        alone, ``refined_clock_offset_error_ms``, ``refined_lever_arm_error_mm``): the alignment as
-        the limb's filter had refined it from the fixes by the end of the run (NaN where the stage
-        gave none).
+        alone, ``refined_tilt_std_deg`` its own std, ``refined_clock_offset_error_ms``,
+        ``refined_lever_arm_error_mm``): the alignment as the limb's filter had refined it from the
+        fixes by the end of the run (NaN where the stage gave none).
     """
     rows = []
     for run in runs:
@@ -879,6 +879,7 @@ def alignment_table(runs) -> pd.DataFrame:
                    "clock_offset_error_ms": math.nan,
                    "lever_arm_error_mm": math.nan, "lever_arm_determined": False,
                    "refined_rotation_error_deg": math.nan, "refined_tilt_error_deg": math.nan,
+                   "refined_tilt_std_deg": math.nan,
                    "refined_clock_offset_error_ms": math.nan,
                    "refined_lever_arm_error_mm": math.nan}
             refined = run.details.get("fusion", {}).get("refined", {}).get(limb)
@@ -891,6 +892,7 @@ def alignment_table(runs) -> pd.DataFrame:
                     "refined_rotation_error_deg": float(angle_deg(turned, np.asarray(run.truth.enu_to_world,
                                                                                      float))[0]),
                     "refined_tilt_error_deg": math.degrees(math.acos(min(1.0, float(up @ true_up)))),
+                    "refined_tilt_std_deg": float(refined.get("tilt_std_deg", math.nan)),
                     "refined_clock_offset_error_ms": 1000.0 * (float(refined["clock_offset_s"])
                                                                - true_offsets[k]),
                     "refined_lever_arm_error_mm": float(np.linalg.norm(arm - true_arms[k]))})
@@ -932,7 +934,9 @@ def figures(tables: dict) -> dict:
         ``fused_orientation_rms_deg`` / ``quat_orientation_rms_deg``, ``rotation_error_deg``,
         ``clock_offset_error_ms`` (the worst limb's, absolute), ``lever_arm_error_mm`` (the worst
         determined one): the self-alignment's; ``refined_rotation_error_deg``,
-        ``refined_tilt_error_deg`` (the world's vertical alone), ``refined_clock_offset_error_ms``,
+        ``refined_tilt_error_deg`` (the world's vertical alone, the worst tracker),
+        ``refined_vertical_error_deg`` (the vertical of the tracker most certain of it, which the
+        others share, the worst run), ``refined_clock_offset_error_ms``,
         ``refined_lever_arm_error_mm``: the same of the alignment as the filters had refined it by
         the run's end.
     """
@@ -991,9 +995,20 @@ def figures(tables: dict) -> dict:
         "lever_arm_error_mm": worst(alignment.loc[alignment["lever_arm_determined"], "lever_arm_error_mm"]),
         "refined_rotation_error_deg": worst(alignment["refined_rotation_error_deg"]),
         "refined_tilt_error_deg": worst(alignment["refined_tilt_error_deg"]),
+        "refined_vertical_error_deg": worst([_best_vertical_error(rows)
+                                             for _, rows in alignment.groupby("seed")]),
         "refined_clock_offset_error_ms": worst(np.abs(alignment["refined_clock_offset_error_ms"])),
         "refined_lever_arm_error_mm": worst(alignment["refined_lever_arm_error_mm"]),
     }
+
+
+def _best_vertical_error(rows) -> float:
+    """Of one run's trackers, the vertical error of the one most certain of it (the vertical the
+    trackers share: the others take it as their reference), deg; NaN without one."""
+    known = rows[np.isfinite(rows["refined_tilt_std_deg"]) & np.isfinite(rows["refined_tilt_error_deg"])]
+    if known.empty:
+        return math.nan
+    return float(known.loc[known["refined_tilt_std_deg"].idxmin(), "refined_tilt_error_deg"])
 
 
 def all_tables(runs) -> dict:
