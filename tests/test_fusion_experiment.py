@@ -293,7 +293,7 @@ def test_the_script_reports_the_synthetic_run_within_its_bounds(tmp_path, monkey
     rows = {row["quantity"]: row for row in report.rows}
     gap = rows["fused 3-D error in 0.5 s optical gaps (largest in any gap)"]
     assert gap["vreelab"] == pytest.approx(30.0 * 0.495, abs=0.01) and gap["ok"]
-    assert rows["fused pose rate (slowest limb)"]["thesis_key"] == "vive_rate"
+    assert rows["fused pose rate while sending (slowest limb)"]["thesis_key"] == "vive_rate"
     assert all(row["ok"] in (True, None) for row in report.rows)
     optical = rows["optical 3-D error in 0.5 s gaps where it reports one (largest; blank: none)"]
     assert math.isnan(optical["vreelab"])

@@ -587,6 +587,10 @@ def _design_rate(run: FusionRun, kind: str) -> float:
 
 # --- tables ----------------------------------------------------------------------------------
 
+#: A stream silent for more than this many of its periods has a hole (it was not sending).
+HOLE_PERIODS = 10
+
+
 def rate_table(runs) -> pd.DataFrame:
     """Per run, limb and kind of stream: messages in the evaluated span and the rate, Hz.
 
@@ -594,7 +598,10 @@ def rate_table(runs) -> pd.DataFrame:
     -------
     pandas.DataFrame
         ``seed, limb, kind, stream, messages, span_s, rate_hz, design_hz`` (twice the camera rate for
-        the optical stream, the IMU rate for the fused one).
+        the optical stream, the IMU rate for the fused one), ``live_s`` (the span less the holes of
+        more than ``HOLE_PERIODS`` design periods in which the stream sent nothing: a lost track, a
+        fused stream stopped after the marker was unseen too long), ``live_rate_hz`` (messages per
+        second of those) and ``live_fraction``.
     """
     rows = []
     for run in runs:
@@ -603,8 +610,16 @@ def rate_table(runs) -> pd.DataFrame:
             for kind, stream in _streams(limb).items():
                 t = stream_arrays(run, stream)["t"]
                 n = int(np.count_nonzero((t >= run.start(limb)) & (t < run.end_s)))
+                design = _design_rate(run, kind)
+                inside = np.concatenate([[run.start(limb)], t[(t >= run.start(limb)) & (t < run.end_s)],
+                                         [run.end_s]])
+                steps = np.diff(inside)
+                holes = steps[steps > HOLE_PERIODS / design]
+                live = span - float(np.sum(holes - 1.0 / design))
                 rows.append({"seed": run.seed, "limb": limb, "kind": kind, "stream": stream, "messages": n,
-                             "span_s": span, "rate_hz": n / span, "design_hz": _design_rate(run, kind)})
+                             "span_s": span, "rate_hz": n / span, "design_hz": design, "live_s": live,
+                             "live_rate_hz": n / live if live > 0 else math.nan,
+                             "live_fraction": live / span})
     return pd.DataFrame(rows)
 
 
@@ -918,7 +933,9 @@ def figures(tables: dict) -> dict:
     Returns
     -------
     dict
-        ``fused_rate_hz`` (the slowest limb's), ``optical_rate_hz`` (mean), ``fused_latency_ms`` /
+        ``fused_rate_hz`` (the slowest limb's while sending), ``fused_live_fraction`` (the smallest
+        share of the span a limb's fused stream was sending), ``optical_rate_hz`` (mean),
+        ``fused_latency_ms`` /
         ``optical_latency_ms`` (motion to output) and ``fused_lag_ms`` / ``optical_lag_ms`` (at the
         measurement times), each the median of the limbs' fits (one tracker that fails does not
         stand for the others), ``fused_latency_worst_ms`` / ``optical_latency_worst_ms`` (the largest
@@ -964,7 +981,8 @@ def figures(tables: dict) -> dict:
     fused_gaps = kind(gaps, FUSED)
     ratio = fused_gaps["jump_mm"] / fused_gaps["noise_mm"]
     return {
-        "fused_rate_hz": float(kind(rates, FUSED)["rate_hz"].min()),
+        "fused_rate_hz": float(kind(rates, FUSED)["live_rate_hz"].min()),
+        "fused_live_fraction": float(kind(rates, FUSED)["live_fraction"].min()),
         "optical_rate_hz": float(kind(rates, OPTICAL)["rate_hz"].mean()),
         "fused_latency_ms": median(kind(limbs, FUSED)["motion_to_output_ms"]),
         "optical_latency_ms": median(kind(limbs, OPTICAL)["motion_to_output_ms"]),

@@ -11,8 +11,8 @@ zone, occlusion) the pose goes on from the IMU, flagged ``P``, its uncertainty g
 to ``MAX_COAST_S``. The
 tracker's own orientation (the orientation stage's quaternion, heading from the magnetometer)
 is the filter's heading reference a few times a second; the world's vertical, a state of each
-filter, is shared: a tracker whose vertical is far less certain than another's takes that one's
-as a reference (the feet, which rest, from the hands, which turn).
+filter, is shared: each tracker takes the others' median vertical as a reference as often (a foot
+that rests gets the hands', which turn).
 
 Alignment. A tracker whose alignment (:class:`vreelab.fusion.ImuAlignment`: ENU to the board
 frame, clock offset, lever arm) is not given aligns itself on the session's first seconds:
@@ -66,8 +66,9 @@ MEASURED_WITHIN_S = 3.0 / 30.0
 #: fusion is evaluated on (1 s); an IMU-only position drifts with the square of the time, so the
 #: 5-20 mm of a 0.5 s gap become about 16 times that in 2 s, more than a game can use.
 MAX_COAST_S = 2.0
-#: A tracker takes another's vertical when that one's tilt std is below this share of its own.
-SHARE_GRAVITY_RATIO = 0.5
+#: The shared vertical's std is at least this (the median of a few trackers' estimates, each a
+#: few tenths of a degree off on the simulated climb: assumed 0.3 deg).
+SHARE_FLOOR_RAD = math.radians(0.3)
 #: The tracker's own orientation corrects the heading this often, s (its error is slow: a
 #: reference at every sample would be trusted as if its errors were independent).
 HEADING_PERIOD_S = 0.2
@@ -226,22 +227,23 @@ class FusionStage:
             tracker.position_std.append(pose.position_std)
 
     def _shared_gravity(self, tracker: _Tracker):
-        """The world's vertical of the tracker that knows it best, when it knows it far better than
-        ``tracker`` does (the trackers of one climber share it; a hand that turns much pins it down,
-        a foot that rests does not), as ``(g, std)`` for :meth:`FusionFilter.predict`, else None."""
-        own = tracker.filter.vertical()
-        if own is None:
+        """The world's vertical as the other trackers have it, as ``(g, std)`` for
+        :meth:`FusionFilter.predict`, or None (fewer than two others fusing).
+
+        The trackers of one climber share the vertical; each filter's own estimate can be wrong
+        with a small std (a foot that mostly rests cannot tell a tilt from its accelerometer's
+        offset), so the reference is the others' median direction (robust to one of them wrong),
+        with their median std, at least SHARE_FLOOR_RAD.
+        """
+        others = [o.filter.vertical() for o in self.trackers.values()
+                  if o is not tracker and o.filter is not None]
+        others = [v for v in others if v is not None]
+        if len(others) < 2:
             return None
-        best = None
-        for other in self.trackers.values():
-            if other is tracker or other.filter is None:
-                continue
-            theirs = other.filter.vertical()
-            if theirs is not None and (best is None or theirs[1] < best[1]):
-                best = theirs
-        # Only a much better one (half the std), so that two trackers never feed each other's
-        # estimate back as news.
-        return best if best is not None and best[1] < SHARE_GRAVITY_RATIO * own[1] else None
+        directions = np.array([g / np.linalg.norm(g) for g, _ in others])
+        median = np.median(directions, axis=0)
+        std = max(float(np.median([s for _, s in others])), SHARE_FLOOR_RAD)
+        return median * np.linalg.norm(others[0][0]) / np.linalg.norm(median), std
 
     def finish(self, outputs) -> None:
         self.stop(outputs)
