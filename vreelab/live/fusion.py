@@ -90,6 +90,7 @@ class _Tracker:
         self.position_std = []  # per Pose message sent
         self.job = None  # a self-alignment running in the background
         self.coasted_out = 0  # poses not sent: the marker unseen for longer than MAX_COAST_S
+        self.waiting = []  # fixes since the tracker's last IMU sample
         self.estimated = alignment is None
 
 
@@ -179,22 +180,27 @@ class FusionStage:
         return isinstance(event, ImuSample)
 
     def on_fix(self, limb: str, t: float, xyz, std) -> None:
-        """One measured optical position of ``limb`` at capture time ``t`` (the position stage's)."""
+        """One measured optical position of ``limb`` at capture time ``t`` (the position stage's).
+
+        Kept until the tracker's next IMU sample, whose event applies it (the filter's roll-back
+        is this stage's work, not the optical stage's, and no pose is made in between)."""
         tracker = self.by_limb.get(limb)
-        if tracker is None:
-            return
-        if tracker.filter is not None:
-            tracker.filter.correct(t, xyz, std)
-        else:
-            tracker.fixes.append((float(t), np.array(xyz, float), np.array(std, float)))
+        if tracker is not None:
+            tracker.waiting.append((float(t), np.array(xyz, float), np.array(std, float)))
 
     def on_event(self, sample: ImuSample, outputs) -> None:
         tracker = self.trackers.get(int(sample.tracker))
         if tracker is None:
             return  # the orientation stage counts unknown trackers
+        waiting, tracker.waiting = tracker.waiting, []
         if sample.gyr is None or sample.acc is None:
-            self.quaternion_only += 1
+            self.quaternion_only += 1  # (and its fixes: nothing to fuse them with)
             return
+        for fix in waiting:
+            if tracker.filter is not None:
+                tracker.filter.correct(*fix)
+            else:
+                tracker.fixes.append(fix)
         t = float(sample.timestamp_s)
         newest = self.orientation.latest.get(int(sample.tracker))
         q_enu = newest[1] if newest is not None and newest[0] == sample.timestamp_s else None
