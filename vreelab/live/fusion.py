@@ -95,6 +95,7 @@ class _Tracker:
         self.filter = None if alignment is None else _filter(alignment, params)
         self.imu = deque()  # while aligning: (t, gyr, acc, q sensor to ENU)
         self.fixes = deque()  # while aligning: (t, xyz, std)
+        self.observations = deque()  # while aligning: (t, camera, uv), the blobs behind the fixes
         self.next_attempt = -math.inf
         self.error = None  # why the last self-alignment failed
         self.next_heading = -math.inf
@@ -204,6 +205,13 @@ class FusionStage:
         if tracker is not None:
             tracker.waiting.append((float(t), np.array(xyz, float), np.array(std, float)))
 
+    def on_observation(self, limb: str, t: float, camera, uv) -> None:
+        """One blob the optical tracker's filter of ``limb`` took (the position stage's): kept while
+        the tracker aligns itself, whose trajectory is fitted to them."""
+        tracker = self.by_limb.get(limb)
+        if tracker is not None and tracker.filter is None:
+            tracker.observations.append((float(t), camera, np.array(uv, float)))
+
     def on_event(self, sample: ImuSample, outputs) -> None:
         tracker = self.trackers.get(int(sample.tracker))
         if tracker is None:
@@ -294,7 +302,7 @@ class FusionStage:
     def _align(self, tracker: _Tracker, t: float) -> None:
         """Try the self-alignment on the newest ``align_s`` of the tracker's samples and fixes."""
         horizon = t - max(self.align_s, MAX_ALIGN_S)
-        for kept in (tracker.imu, tracker.fixes):
+        for kept in (tracker.imu, tracker.fixes, tracker.observations):
             while kept and kept[0][0] < horizon:
                 kept.popleft()
         if tracker.job is not None:
@@ -346,6 +354,7 @@ class FusionStage:
                 tracker.filter.correct(f[0], f[1], f[2])
         tracker.imu.clear()
         tracker.fixes.clear()
+        tracker.observations.clear()
 
     def refined(self, limb: str) -> dict | None:
         """The alignment as the limb's filter has refined it from the fixes so far

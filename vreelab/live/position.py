@@ -39,6 +39,10 @@ class PositionStage:
         # Called on_fix(limb, t, xyz (3,) mm, std (3,) mm) for every measured ('M') output: the
         # fusion stage's optical fixes.
         self.fix_listeners = []
+        # Called on_observation(limb, t, camera, uv (2,) px) for every blob the tracker's filter of
+        # the limb takes (the fusion stage's self-alignment fits its trajectory to them).
+        self.observation_listeners = []
+        tracker.on_observation = self._observation
         self.monitor = monitor
         self.on_moved = on_moved
         if monitor is not None:
@@ -47,6 +51,10 @@ class PositionStage:
     def _residual(self, t, camera, limb, residual):
         if self.monitor.update(t, camera, residual) and self.on_moved is not None:
             self.on_moved(camera, t)
+
+    def _observation(self, t, camera, limb, uv):
+        for listener in self.observation_listeners:
+            listener(LIMBS[limb], t, camera, uv)
 
     def handles(self, event) -> bool:
         return getattr(event, "camera", None) in self.cameras

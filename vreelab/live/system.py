@@ -249,6 +249,7 @@ def track(source: str = "sim", *, seconds: float | None = 30.0, lockstep: bool =
     if fusion_options is not False:
         fuser = FusionStage(setup.tracker_ids, orientation, background=not lockstep, **fusion_options)
         position.fix_listeners.append(fuser.on_fix)
+        position.observation_listeners.append(fuser.on_observation)
         stages.append(fuser)
     board.step("tracking", RUNNING)
     if not lockstep:

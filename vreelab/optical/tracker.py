@@ -281,12 +281,17 @@ class AsyncTracker:
         the nearest limb's position predicted at ``t`` (before this blob updates it), whether the
         filter then takes the blob or not (the moved-camera check,
         :class:`vreelab.optical.CameraMotionMonitor`).
+    on_observation : callable, optional
+        ``on_observation(t, camera, limb, uv)`` for every blob a tracked limb's filter takes:
+        ``camera`` the :class:`~vreelab.camera.Camera`, ``limb`` its index, ``uv`` (2,) px, ``t``
+        the time it was applied at (the observations themselves, beside the filter's outputs:
+        the IMU fusion's self-alignment fits a trajectory to them, :mod:`vreelab.fusion.trajectory`).
     """
 
     def __init__(self, cameras, masks=None, params=None, allocator=None,
                  pool_window_s: float = 1.0 / 30.0, reorder_margin_s: float = 0.008,
                  coarse_gate_px: float = 150.0, timer=None, output_period_s: float | None = None,
-                 on_residual=None):
+                 on_residual=None, on_observation=None):
         from .allocation import LimbAllocator
 
         self.cameras = {c.name: c for c in cameras}
@@ -312,6 +317,7 @@ class AsyncTracker:
         self._measured = set()  # limbs measured since the last fixed-rate output
         self._ticks = []
         self.on_residual = on_residual
+        self.on_observation = on_observation
 
     def update(self, frame):
         """One camera's frame; returns the outputs of the observations that became due.
@@ -485,6 +491,8 @@ class AsyncTracker:
                 if best is not None:
                     used = filters[best].update_pixel(t, camera, uv, gate=False)
                     if used:
+                        if self.on_observation is not None:
+                            self.on_observation(float(t), camera, best, uv)
                         used_by_frame[key].add(best)
                         self._measured.add(best)
                         self.allocator.t = t
