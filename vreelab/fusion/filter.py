@@ -64,6 +64,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._state import check_state
+from ..camera import Camera, project_points_jacobian
 from ..conventions import FLAGS, MEASURED, PREDICTED
 from ..rotations import (
     orientation_from_vectors,
@@ -84,7 +85,8 @@ ENU_TO_BOARD = quat_from_rotvec([-math.pi / 2, 0.0, 0.0])
 #: Reasons for which :class:`FusionFilter` leaves out an IMU sample or an optical fix.
 SKIP_REASONS = ("imu_invalid", "imu_out_of_order", "imu_gap", "fix_invalid", "fix_too_old",
                 "fix_before_start", "fix_rejected", "restarts", "heading_invalid", "heading_rejected",
-                "heading_restarts", "gravity_invalid")
+                "heading_restarts", "gravity_invalid", "pixel_invalid", "pixel_too_old", "pixel_before_start",
+                "pixel_rejected", "pixel_behind_camera")
 
 FLAG_MEASURED, FLAG_PREDICTED = FLAGS[MEASURED], FLAGS[PREDICTED]  # the Pose: stream's flags
 #: The error state's size: position, velocity, orientation, the two biases, the lever arm, the
@@ -344,6 +346,7 @@ class FusionFilter:
 
         self._gate = chi2.ppf(1.0 - p.gate_false_rejection, 3) if p.gate_false_rejection > 0 else math.inf
         self._gate_1 = chi2.ppf(1.0 - p.gate_false_rejection, 1) if p.gate_false_rejection > 0 else math.inf
+        self._gate_2 = chi2.ppf(1.0 - p.gate_false_rejection, 2) if p.gate_false_rejection > 0 else math.inf
         # Noise densities as variances per second in the state's units (mm, rad).
         self._q_acc = (p.acc_noise_density * 1000.0) ** 2
         self._q_gyr = p.gyr_noise_density ** 2
@@ -358,7 +361,10 @@ class FusionFilter:
         """Forget everything: the next valid fix starts the filter again."""
         # (t, gyr, acc, heading reference or None) in time order, cameras' clock, rad/s, mm/s^2
         self._imu = []
-        self._fixes = []  # [t, z, std, accepted] in time order, not yet older than the history
+        # [t, z, std, accepted, kind, camera, reason] in time order, not yet older than the history:
+        # kind "fix" (z (3,) mm), "restart" (a fix that only starts or restarts), "pixel" (z = uv (2,)
+        # px seen by camera); accepted None until applied; reason the skip counted for it, or None.
+        self._fixes = []
         self._states = []  # (index into _imu or -1 for the start, _Nominal after that sample)
         self._pending = []  # fixes newer than the newest IMU sample
         self._rollback_t = math.inf  # the earliest late fix filed and not yet applied
@@ -452,12 +458,49 @@ class FusionFilter:
         """
         self.correct_all([(t, position_mm, std_mm)])
 
-    def correct_all(self, fixes) -> None:
-        """Several fixes that arrived together, each ``(t, position_mm, std_mm)`` as for
-        :meth:`correct`: the same result as one :meth:`correct` after another, with one roll-back
-        (to the earliest late one) instead of one each."""
+    def correct_pixel(self, t: float, camera: Camera, uv, std_px) -> None:
+        """One camera's observation of the marker (its blob's centroid), exposed at ``t``.
+
+        The update of a tight coupling: the measurement is the projection of the marker's position
+        (the position update's ``p + R r - e v``) into the camera, with lens distortion, linearised
+        with :func:`vreelab.camera.project_points_jacobian` (px/mm) times the marker's Jacobian. Each
+        blob is one measurement with its own noise, where a fix is the optical filter's estimate
+        from many of them (smoothed: its errors correlated from one fix to the next).
+
+        Parameters
+        ----------
+        t : float, s, cameras' clock (the blob's exposure time)
+        camera : Camera, with extrinsics
+        uv : array_like (2,), px, distorted pixel coordinates
+        std_px : float or array_like (2,), px, the centroid's standard deviation per image axis
+
+        Applied at its time like a fix (rolling back when it arrives late), with a chi-square gate
+        of 2 dof. Pixels cannot start the filter nor restart a lost one (one view does not fix a
+        position): before the start they are counted and left out, and after ``gate_max_rejections``
+        rejections in a row the next fix restarts it (see :meth:`correct_all`'s ``restart_only``). A
+        marker behind the camera (no projection) is counted and left out.
+        """
+        self.correct_all((), [(t, camera, uv, std_px)])
+
+    def correct_all(self, fixes, pixels=(), restart_only: bool = False) -> None:
+        """Several fixes and pixel observations that arrived together: the same result as one
+        :meth:`correct` and :meth:`correct_pixel` after another, with one roll-back (to the earliest
+        late one) instead of one each.
+
+        Parameters
+        ----------
+        fixes : iterable of ``(t, position_mm, std_mm)``, as for :meth:`correct`
+        pixels : iterable of ``(t, camera, uv, std_px)``, as for :meth:`correct_pixel`
+        restart_only : bool
+            The fixes only start the filter, or restart it after ``gate_max_rejections`` rejections
+            in a row; otherwise they are left out, uncounted (a filter the pixels correct: the fixes
+            are estimates from the same blobs).
+        """
+        kind = "restart" if restart_only else "fix"
         for t, position_mm, std_mm in fixes:
-            self._insert(t, position_mm, std_mm)
+            self._insert(t, position_mm, std_mm, kind)
+        for t, camera, uv, std_px in pixels:
+            self._insert(t, uv, std_px, "pixel", camera)
         self._roll_back()
 
     def _roll_back(self) -> None:
@@ -473,19 +516,28 @@ class FusionFilter:
         for i in range(self._states[-1][0] + 1, len(self._imu)):
             self._step(i)
 
-    def _insert(self, t, position_mm, std_mm) -> None:
-        """Validate one fix and file it: pending (before the start, or newer than the newest IMU
-        sample), or among the fixes applied again from its time at the next :meth:`_roll_back`."""
-        z = _vector(position_mm, 3)
+    def _insert(self, t, position_mm, std_mm, kind="fix", camera=None) -> None:
+        """Validate one fix (or pixel observation: ``position_mm`` its uv, ``std_mm`` px) and file
+        it: pending (before the start, or newer than the newest IMU sample), or among the fixes
+        applied again from its time at the next :meth:`_roll_back`."""
+        pixel = kind == "pixel"
+        if pixel and not (isinstance(camera, Camera) and camera.has_pose):
+            raise ValueError(f"camera: expected a Camera with extrinsics, got {camera!r}")
+        size, what = (2, "pixel") if pixel else (3, "fix")
+        z = _vector(position_mm, size)
         try:
             t = float(t)
-            s = _vector(np.broadcast_to(np.asarray(std_mm, float), 3) if np.ndim(std_mm) == 0 else std_mm, 3)
+            s = _vector(np.broadcast_to(np.asarray(std_mm, float), size) if np.ndim(std_mm) == 0 else std_mm,
+                        size)
         except (TypeError, ValueError):
             t, s = math.nan, None
         if z is None or s is None or np.any(s <= 0) or not math.isfinite(t):
-            self.skipped["fix_invalid"] += 1
+            self.skipped[f"{what}_invalid"] += 1
             return
-        fix = [t, z, s, None]
+        fix = [t, z, s, None, kind, camera, None]
+        if self._state is None and pixel:
+            self.skipped["pixel_before_start"] += 1  # (one view cannot start the filter)
+            return
         if self._state is None:
             bisect.insort(self._pending, fix, key=lambda f: f[0])
             while self._pending[0][0] < self._pending[-1][0] - self.params.history_s:
@@ -501,7 +553,7 @@ class FusionFilter:
             return
         oldest = self._states[0][1].t
         if t <= oldest:
-            self.skipped["fix_too_old"] += 1
+            self.skipped[f"{what}_too_old"] += 1
             return
         bisect.insort(self._fixes, fix, key=lambda f: f[0])
         self._rollback_t = min(self._rollback_t, t)
@@ -685,25 +737,35 @@ class FusionFilter:
         x.t = t
 
     def _update(self, x, fix):
-        """Correct x (at the fix's time) with the fix; returns whether it was accepted."""
-        _, z, s, _ = fix
+        """Correct x (at the fix's time) with the fix or pixel observation; returns whether it was
+        accepted and the skip reason to count for it (None: nothing to count)."""
+        _, z, s, _, kind, camera, _ = fix
         R = _quat_matrix(x.q)
+        if kind != "pixel" and x.rejected_row >= self.params.gate_max_rejections:
+            self._restart_position(x, z, s, R)
+            return True, None
+        if kind == "restart":
+            return False, None  # (the pixels correct the filter; this fix is only for a restart)
         H = self._H(R, x)
-        y = z - _marker(x, R)
+        marker = _marker(x, R)
+        if kind == "pixel":
+            uv, J = project_points_jacobian(camera, marker)
+            if not np.all(np.isfinite(J)):
+                return False, "pixel_behind_camera"
+            y, H, gate, reason = z - uv, J @ H, self._gate_2, "pixel_rejected"
+        else:
+            y, gate, reason = z - marker, self._gate, "fix_rejected"
         S = H @ x.P @ H.T + np.diag(s * s)
         S_inv = np.linalg.inv(S)
-        if x.rejected_row >= self.params.gate_max_rejections:
-            self._restart_position(x, z, s, R)
-            return True
-        if float(y @ S_inv @ y) > self._gate:
+        if float(y @ S_inv @ y) > gate:
             x.rejected_row += 1
-            return False
+            return False, reason
         K = x.P @ H.T @ S_inv
         dx = K @ y
         IKH = np.eye(N_ERROR) - K @ H
         _inject(x, dx, IKH @ x.P @ IKH.T + K @ np.diag(s * s) @ K.T)  # Joseph form
         x.rejected_row = 0
-        return True
+        return True, None
 
     def _heading_update(self, x, reference):
         """Correct x's heading (the turn about the world's vertical) towards ``reference``."""
@@ -785,12 +847,12 @@ class FusionFilter:
         self.skipped["restarts"] += 1
 
     def _apply(self, x, fix):
-        accepted = self._update(x, fix)
-        if fix[3] is not None and fix[3] != accepted:
-            self.skipped["fix_rejected"] += -1 if accepted else 1
-        elif fix[3] is None and not accepted:
-            self.skipped["fix_rejected"] += 1
-        fix[3] = accepted
+        accepted, reason = self._update(x, fix)
+        if fix[6] is not None:
+            self.skipped[fix[6]] -= 1  # (applied again after a roll-back: counted as it goes now)
+        if reason is not None:
+            self.skipped[reason] += 1
+        fix[3], fix[6] = accepted, reason
 
     def _step(self, i):
         """Propagate from the newest state to IMU sample i, applying the fixes in between."""
@@ -866,7 +928,7 @@ class FusionFilter:
 
     def _start(self, fix, q):
         p = self.params
-        t, z, s, _ = fix
+        t, z, s = fix[:3]
         R = _quat_matrix(q)
         P = np.zeros((N_ERROR, N_ERROR))
         P[0:3, 0:3] = np.diag(s * s)

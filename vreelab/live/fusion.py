@@ -39,6 +39,7 @@ import numpy as np
 from ..conventions import POSE_STREAMS
 from ..fusion import FusionFilter, FusionParameters, estimate_alignment
 from ..fusion.blend import CorrectionBlend
+from ..optical import KalmanParameters
 from ..rotations import quat_multiply
 from ..sources import ImuSample
 
@@ -103,6 +104,7 @@ class _Tracker:
         self.job = None  # a self-alignment running in the background
         self.coasted_out = 0  # poses not sent: the marker unseen for longer than MAX_COAST_S
         self.waiting = []  # fixes since the tracker's last IMU sample
+        self.pixels = []  # blobs since the tracker's last IMU sample, once its filter runs (observations)
         self.estimated = alignment is None
         # The output's offset from the filter (its corrections spread over the next outputs); its
         # step per output is the marker's measurement noise while tracked (NOISE_FIXES).
@@ -164,6 +166,13 @@ class FusionStage:
     params : FusionParameters, optional
     align_s, retry_s, heading_period_s : float
         :data:`ALIGN_S`, :data:`RETRY_S`, :data:`HEADING_PERIOD_S`.
+    observations : bool
+        A running filter is corrected by its marker's blobs (:meth:`on_observation`,
+        :meth:`vreelab.fusion.FusionFilter.correct_pixel`) instead of its fixes, which then only
+        start or restart it; False: by the fixes.
+    pixel_std_px : float, px
+        The blobs' centroid noise per image axis (default the optical filter's own,
+        ``KalmanParameters().pixel_noise_px``).
     background : bool
         Estimate the alignments in a worker thread (real time: a fit takes a few hundred ms, which
         would stall the loop); False (lockstep) fits in line, so that a run is reproducible.
@@ -173,11 +182,20 @@ class FusionStage:
 
     def __init__(self, tracker_ids: dict, orientation, alignments=None,
                  params: FusionParameters | None = None, align_s: float = ALIGN_S, retry_s: float = RETRY_S,
-                 heading_period_s: float = HEADING_PERIOD_S, background: bool = False):
+                 heading_period_s: float = HEADING_PERIOD_S, background: bool = False,
+                 observations: bool = False, pixel_std_px: float | None = None):
         durations = (("align_s", align_s), ("retry_s", retry_s), ("heading_period_s", heading_period_s))
         for name, value in durations:
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: expected a positive duration in s, got {value!r}")
+        if not isinstance(observations, bool):
+            raise ValueError(f"observations: expected True or False, got {observations!r}")
+        self.observations = observations
+        pixel_std_px = KalmanParameters().pixel_noise_px if pixel_std_px is None else pixel_std_px
+        if isinstance(pixel_std_px, bool) or not (isinstance(pixel_std_px, int | float)
+                                                  and math.isfinite(pixel_std_px) and pixel_std_px > 0):
+            raise ValueError(f"pixel_std_px: expected a positive number (px), got {pixel_std_px!r}")
+        self.pixel_std_px = float(pixel_std_px)
         self.params = params or FusionParameters(measured_within_s=MEASURED_WITHIN_S)
         self.orientation = orientation
         self.align_s, self.retry_s = float(align_s), float(retry_s)
@@ -211,12 +229,26 @@ class FusionStage:
         tracker = self.by_limb.get(limb)
         if tracker is not None and tracker.filter is None:
             tracker.observations.append((float(t), camera, np.array(uv, float)))
+        elif tracker is not None:
+            self._observed(tracker, t, camera, uv)
+
+    def _observed(self, tracker: _Tracker, t: float, camera, uv) -> None:
+        """A blob of a tracker whose filter runs: kept, as its fixes, until its next IMU sample (with
+        ``observations``; else the fixes correct it)."""
+        if self.observations:
+            tracker.pixels.append((float(t), camera, np.array(uv, float), self.pixel_std_px))
+
+    def _correct(self, tracker: _Tracker, fixes, pixels) -> None:
+        """Correct a tracker's filter with what came since its last IMU sample: its fixes, or (with
+        ``observations``) its blobs, the fixes then only starting or restarting it."""
+        tracker.filter.correct_all(fixes, pixels, restart_only=self.observations)
 
     def on_event(self, sample: ImuSample, outputs) -> None:
         tracker = self.trackers.get(int(sample.tracker))
         if tracker is None:
             return  # the orientation stage counts unknown trackers
         waiting, tracker.waiting = tracker.waiting, []
+        pixels, tracker.pixels = tracker.pixels, []
         if sample.gyr is None or sample.acc is None:
             self.quaternion_only += 1  # (and its fixes: nothing to fuse them with)
             return
@@ -225,7 +257,8 @@ class FusionStage:
         # the output keeps to it (CorrectionBlend). Only a fix or a reference corrects the state;
         # after a pause the stream restarts as it is.
         predicted = None
-        if tracker.filter is not None and tracker.sending and (waiting or t >= tracker.next_heading):
+        corrected = waiting or pixels or t >= tracker.next_heading
+        if tracker.filter is not None and tracker.sending and corrected:
             predicted = tracker.filter.pose(t + tracker.filter.clock_offset_s)
         tracker.sending = False
         for fix in waiting:
@@ -233,7 +266,7 @@ class FusionStage:
             if math.isfinite(noise) and noise > 0:
                 tracker.noise.append(noise)
         if tracker.filter is not None:
-            tracker.filter.correct_all(waiting)
+            self._correct(tracker, waiting, pixels)
         else:
             tracker.fixes.extend(waiting)
         newest = self.orientation.latest.get(int(sample.tracker))

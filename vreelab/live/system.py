@@ -333,7 +333,7 @@ def _fusion_options(fusion):
         return False
     if fusion is True:
         return {}
-    known = ("align_s", "retry_s", "heading_period_s")
+    known = ("align_s", "retry_s", "heading_period_s", "observations", "pixel_std_px")
     if not isinstance(fusion, dict) or any(k not in known for k in fusion):
         raise ValueError(f"fusion: expected True, False or a dict of {', '.join(known)}, got {fusion!r}")
     return dict(fusion)
