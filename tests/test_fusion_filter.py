@@ -12,6 +12,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from vreelab.camera import Camera, look_at, project_points
 from vreelab.fusion.filter import SKIP_REASONS, FusionFilter, FusionParameters, _quat_matrix
 from vreelab.rotations import quat_conjugate, quat_from_rotvec, quat_multiply, quat_rotate
 from vreelab.sim.imu import simulate_imu, wall_to_enu
@@ -501,3 +502,151 @@ def test_late_fixes_applied_together_give_the_state_of_one_after_another():
     np.testing.assert_allclose(a["p"], b["p"], atol=1e-6)
     np.testing.assert_allclose(a["P"], b["P"], rtol=1e-6, atol=1e-9)
     assert a["skipped"] == b["skipped"]
+
+
+# --------------------------------------------------------------- pixel observations (tight coupling)
+
+PIXEL_NOISE_PX = 0.2  # the optical filter's centroid noise (KalmanParameters.pixel_noise_px)
+
+
+def pixel_cameras():
+    """Two cameras 2.5-3 m in front of the wall, left and right of the marker (C920-like: f 1360 px,
+    some radial distortion), as the thesis' rigs."""
+    K = [[1360.0, 0.0, 960.0], [0.0, 1360.0, 540.0], [0.0, 0.0, 1.0]]
+    dist = [0.05, -0.1, 0.0, 0.0, 0.0]
+    target = [500.0, 1200.0, 400.0]
+    return [Camera(name, K, dist, (1920, 1080), *look_at(center, target))
+            for name, center in (("left", [-900.0, 1600.0, 2900.0]), ("right", [1900.0, 1500.0, 2700.0]))]
+
+
+def simulate_pixels(motion, seconds, seed=1, latency_s=0.0):
+    """IMU recording, a first fix (3 mm off, std 5 mm) and every camera's noisy pixel of the marker
+    at 30 Hz (the cameras half a frame apart), with their arrival times; marker truth per sample."""
+    rec, tf, _, _, truth, qt = simulate(motion, seconds, seed)
+    rng = np.random.default_rng(seed + 200)
+    pixels = []
+    for k, camera in enumerate(pixel_cameras()):
+        t = np.arange(0.0, seconds, 1.0 / CAMERA_HZ) + 0.011 + k / (2 * CAMERA_HZ)
+        q, p = motion(t)
+        uv = project_points(camera, p + quat_rotate(q, LEVER)) + rng.normal(0.0, PIXEL_NOISE_PX, (len(t), 2))
+        pixels += [(ti + latency_s, ti, camera, uvi) for ti, uvi in zip(t, uv, strict=True)]
+    q, p = motion(tf[:1])
+    first = (tf[0], p[0] + quat_rotate(q[0], LEVER) + np.array([3.0, -2.0, 3.0]), 5.0)
+    return rec, first, sorted(pixels, key=lambda o: o[0]), truth, qt
+
+
+def run_pixels(motion, seconds, seed=1, latency_s=0.0):
+    """A filter started by one fix, then corrected by pixels only, each delivered at its arrival."""
+    rec, first, pixels, truth, qt = simulate_pixels(motion, seconds, seed, latency_s)
+    f = FusionFilter(enu_to_world=quat_conjugate(W2E), lever_arm_mm=LEVER, initial_orientation=qt[0])
+    f.correct(*first)
+    j = 0
+    positions, stds = [], []
+    for k, t in enumerate(rec.t):
+        f.predict(t, rec.gyr[k], rec.acc[k])
+        arrived = []
+        while j < len(pixels) and pixels[j][0] <= t:
+            arrived.append((pixels[j][1], pixels[j][2], pixels[j][3], PIXEL_NOISE_PX))
+            j += 1
+        f.correct_all((), arrived)
+        pose = f.pose()
+        positions.append(pose.position if pose is not None else np.full(3, np.nan))
+        stds.append(pose.position_std if pose is not None else np.full(3, np.nan))
+    f.correct_all((), [(o[1], o[2], o[3], PIXEL_NOISE_PX) for o in pixels[j:]])  # (arrived after the last sample)
+    return f, rec, np.array(positions), np.array(stds), truth
+
+
+def test_a_static_marker_seen_by_two_cameras_converges_to_the_truth_within_its_std():
+    f, rec, xyz, std, truth = run_pixels(static_motion, 5.0)
+    assert f.skipped["pixel_rejected"] <= 2  # the gate's 1e-3 false rejections of some 300 pixels
+    assert f.skipped == {**dict.fromkeys(SKIP_REASONS, 0), "pixel_rejected": f.skipped["pixel_rejected"]}
+    # From the start fix's 3 mm off (std 5 mm) to well under a millimetre, within its reported std.
+    late = rec.t > 2.0
+    assert np.all(std[late] < 0.5)
+    z = (xyz[late] - truth[late]) / std[late]
+    assert np.abs(z).max() < 4.0, np.abs(z).max()
+    assert np.linalg.norm(xyz[-1] - truth[-1]) < 0.5
+    assert np.linalg.norm(xyz[rec.t > 0.2][0] - truth[rec.t > 0.2][0]) < 2.0  # the pixels correct at once
+
+
+def test_a_moving_marker_is_followed_from_pixels_alone():
+    f, rec, xyz, std, truth = run_pixels(hand_motion, 4.0)
+    settled = rec.t > 1.0
+    error = np.linalg.norm(xyz[settled] - truth[settled], axis=1)
+    assert np.sqrt(np.mean(error ** 2)) < 1.0, np.sqrt(np.mean(error ** 2))
+    assert f.skipped["pixel_rejected"] <= 2  # the gate's 1e-3 false rejections of some 230 pixels
+
+
+def test_a_late_pixel_gives_the_same_state_as_one_on_time():
+    on_time = run_pixels(hand_motion, 3.0)[0]
+    late = run_pixels(hand_motion, 3.0, latency_s=0.050)[0]
+    for name in ("p", "v", "q", "b_a", "b_g", "P"):
+        np.testing.assert_allclose(late.state()[name], on_time.state()[name], atol=1e-6, rtol=0)
+    assert late.state()["skipped"] == on_time.state()["skipped"]
+
+
+def pixel_filter():
+    f, rec, _, _, truth = run_pixels(static_motion, 2.0)
+    return f, rec, truth
+
+
+def test_a_pixel_outside_the_gate_is_rejected_and_counted():
+    f, rec, truth = pixel_filter()
+    camera = pixel_cameras()[0]
+    t = rec.t[-1] - 0.012  # late: applied at its time
+    uv = project_points(camera, truth[-1])
+    before = f.state()
+    f.correct_pixel(t, camera, uv + np.array([12.0, 0.0]), PIXEL_NOISE_PX)  # a reflection 12 px off
+    assert f.skipped["pixel_rejected"] == 1
+    np.testing.assert_allclose(f.state()["p"], before["p"], atol=1e-9)
+    f.correct_pixel(t, camera, uv + np.array([0.3, 0.0]), PIXEL_NOISE_PX)  # within the noise: taken
+    assert f.skipped["pixel_rejected"] == 1
+    assert np.abs(np.asarray(f.state()["p"]) - before["p"]).max() > 1e-4
+
+
+def test_a_marker_behind_the_camera_is_skipped_and_bad_pixels_are_counted():
+    f, rec, truth = pixel_filter()
+    front = pixel_cameras()[0]
+    behind = Camera("behind", front.K, front.dist, front.image_size,
+                    *look_at([500.0, 1200.0, -500.0], [500.0, 1200.0, -3000.0]))  # faces away, into the wall
+    assert not np.all(np.isfinite(project_points(behind, truth[-1])))
+    before = f.state()
+    t = rec.t[-1] - 0.012
+    f.correct_pixel(t, behind, [960.0, 540.0], PIXEL_NOISE_PX)
+    assert f.skipped["pixel_behind_camera"] == 1
+    np.testing.assert_allclose(f.state()["p"], before["p"], atol=1e-9)  # (P: the interval split at t)
+    f.correct_pixel(t, front, [np.nan, 540.0], PIXEL_NOISE_PX)
+    f.correct_pixel(t, front, [960.0, 540.0], 0.0)
+    assert f.skipped["pixel_invalid"] == 2
+    f.correct_pixel(rec.t[-1] - 5.0, front, [960.0, 540.0], PIXEL_NOISE_PX)
+    assert f.skipped["pixel_too_old"] == 1
+    assert np.all(np.isfinite(f.pose().position))
+    with pytest.raises(ValueError, match="camera"):
+        f.correct_pixel(t, "left", [960.0, 540.0], PIXEL_NOISE_PX)
+    # Before the start a pixel is counted and left: one view does not give a position.
+    g = FusionFilter(initial_orientation=(1.0, 0.0, 0.0, 0.0))
+    g.correct_pixel(0.0, front, [960.0, 540.0], PIXEL_NOISE_PX)
+    assert not g.started and g.skipped["pixel_before_start"] == 1
+
+
+def test_restart_only_fixes_start_and_restart_a_filter_the_pixels_correct():
+    f, rec, truth = pixel_filter()
+    camera = pixel_cameras()[0]
+    before = f.state()
+    t = rec.t[-1] - 0.01
+    f.correct_all([(t, truth[-1] + np.array([4.0, 0.0, 0.0]), 1.0)], restart_only=True)  # while running: unused
+    np.testing.assert_allclose(f.state()["p"], before["p"], atol=1e-9)
+    assert f.skipped == before["skipped"]
+    # The marker is lost (its pixels 40 px off): after gate_max_rejections the next fix restarts it.
+    moved = truth[-1] + np.array([0.0, 100.0, 0.0])
+    dt = 1.0 / MODEL.rate_hz
+    for k in range(1, 60):
+        t = rec.t[-1] + k * dt
+        f.predict(t, rec.gyr[-1], rec.acc[-1])
+        if k % 3 == 0:
+            f.correct_pixel(t, camera, project_points(camera, truth[-1]) + [40.0, 0.0], PIXEL_NOISE_PX)
+    assert f.skipped["pixel_rejected"] == f.params.gate_max_rejections + 9
+    assert f.skipped["restarts"] == 0
+    f.correct_all([(t, moved, 1.0)], restart_only=True)
+    assert f.skipped["restarts"] == 1
+    np.testing.assert_allclose(f.pose().position, moved, atol=3.0)

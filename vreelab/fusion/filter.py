@@ -64,8 +64,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._state import check_state
-from ..camera import Camera, project_points_jacobian
+from ..camera import Camera
 from ..conventions import FLAGS, MEASURED, PREDICTED
+from ..optical._filter_kernels import project_point
 from ..rotations import (
     orientation_from_vectors,
     quat_from_rotvec,
@@ -154,6 +155,12 @@ class FusionParameters:
     # trackers, tests/test_live.py's figures), so a live self-alignment's tilt is given this std
     # about each horizontal axis and refined (assumed: a few degrees).
     gravity_tilt_prior_std_rad: float = 3.0 * _DEG
+    # A pixel observation's exposure time is known to within this: a webcam frame's time is its host
+    # timestamp less a known delay, and the timestamp's delivery jitter (USB, driver) stays in it
+    # (the simulator: |N(0, 2 ms)| on every frame, vreelab.sim.params.Timing, assumed). A half-normal's
+    # std is sqrt(1 - 2/pi) of its scale: 1.2 ms (its mean, 1.6 ms, is a constant delay, the clock
+    # offset's). A time error moves the blob along its image motion: J v dt.
+    pixel_time_std_s: float = 0.002 * math.sqrt(1.0 - 2.0 / math.pi)
 
     def __post_init__(self):
         for name, value in self.__dict__.items():
@@ -253,19 +260,22 @@ def _vector(value, size):
 class _Nominal:
     """The nominal state and its covariance at time t (a small mutable record, copied by value)."""
 
-    __slots__ = ("P", "b_a", "b_g", "e", "g", "heading_rejected_row", "p", "q", "r", "rejected_row", "t", "v")
+    __slots__ = ("P", "b_a", "b_g", "e", "g", "heading_rejected_row", "p", "q", "r", "rejected_row",
+                 "restart_rejected_row", "t", "v")
 
-    def __init__(self, t, p, v, q, b_a, b_g, r, g, e, P, rejected_row=0, heading_rejected_row=0):
+    def __init__(self, t, p, v, q, b_a, b_g, r, g, e, P, rejected_row=0, heading_rejected_row=0,
+                 restart_rejected_row=0):
         self.e = e
         self.t, self.p, self.v, self.q, self.b_a, self.b_g, self.r, self.g = t, p, v, q, b_a, b_g, r, g
         self.P = P
         self.rejected_row = rejected_row  # fixes rejected by the gate in a row (rolled back with the state)
         self.heading_rejected_row = heading_rejected_row  # heading references, likewise
+        self.restart_rejected_row = restart_rejected_row  # restart-only fixes outside the gate, likewise
 
     def copy(self):
         return _Nominal(self.t, self.p.copy(), self.v.copy(), self.q.copy(), self.b_a.copy(),
                         self.b_g.copy(), self.r.copy(), self.g.copy(), self.e, self.P.copy(),
-                        self.rejected_row, self.heading_rejected_row)
+                        self.rejected_row, self.heading_rejected_row, self.restart_rejected_row)
 
 
 class FusionFilter:
@@ -492,8 +502,10 @@ class FusionFilter:
         fixes : iterable of ``(t, position_mm, std_mm)``, as for :meth:`correct`
         pixels : iterable of ``(t, camera, uv, std_px)``, as for :meth:`correct_pixel`
         restart_only : bool
-            The fixes only start the filter, or restart it after ``gate_max_rejections`` rejections
-            in a row; otherwise they are left out, uncounted (a filter the pixels correct: the fixes
+            The fixes only start the filter, or restart it: after ``gate_max_rejections`` pixels
+            rejected in a row, or as many of these fixes in a row outside the gate (counted as
+            ``fix_rejected``: one camera's pixels accepted while the state drifts along its line of
+            sight). Otherwise they leave the state as it is (a filter the pixels correct: the fixes
             are estimates from the same blobs).
         """
         kind = "restart" if restart_only else "fix"
@@ -741,21 +753,32 @@ class FusionFilter:
         accepted and the skip reason to count for it (None: nothing to count)."""
         _, z, s, _, kind, camera, _ = fix
         R = _quat_matrix(x.q)
-        if kind != "pixel" and x.rejected_row >= self.params.gate_max_rejections:
+        most = self.params.gate_max_rejections
+        if kind != "pixel" and max(x.rejected_row, x.restart_rejected_row) >= most:
             self._restart_position(x, z, s, R)
             return True, None
-        if kind == "restart":
-            return False, None  # (the pixels correct the filter; this fix is only for a restart)
         H = self._H(R, x)
         marker = _marker(x, R)
+        if kind == "restart":
+            # Only a check: the pixels correct the filter. Outside the gate too often in a row (the pixels
+            # of one camera accepted while the state drifts along its line of sight), the next restarts it.
+            y = z - marker
+            outside = float(y @ np.linalg.solve(H @ x.P @ H.T + np.diag(s * s), y)) > self._gate
+            x.restart_rejected_row = x.restart_rejected_row + 1 if outside else 0
+            return False, "fix_rejected" if outside else None
         if kind == "pixel":
-            uv, J = project_points_jacobian(camera, marker)
+            # (vreelab.camera.project_points_jacobian for one point, compiled: the optical filter's)
+            uv, J = project_point(camera.K, camera.dist, camera.R, camera.t, marker)
             if not np.all(np.isfinite(J)):
                 return False, "pixel_behind_camera"
+            # The exposure time's error moves the blob along its image motion (the marker's velocity,
+            # the lever arm's turn left out: a few cm at a few rad/s next to a hand's 1 m/s).
+            flow = J @ x.v
+            noise = np.diag(s * s) + np.outer(flow, flow) * self.params.pixel_time_std_s ** 2
             y, H, gate, reason = z - uv, J @ H, self._gate_2, "pixel_rejected"
         else:
-            y, gate, reason = z - marker, self._gate, "fix_rejected"
-        S = H @ x.P @ H.T + np.diag(s * s)
+            y, noise, gate, reason = z - marker, np.diag(s * s), self._gate, "fix_rejected"
+        S = H @ x.P @ H.T + noise
         S_inv = np.linalg.inv(S)
         if float(y @ S_inv @ y) > gate:
             x.rejected_row += 1
@@ -763,7 +786,7 @@ class FusionFilter:
         K = x.P @ H.T @ S_inv
         dx = K @ y
         IKH = np.eye(N_ERROR) - K @ H
-        _inject(x, dx, IKH @ x.P @ IKH.T + K @ np.diag(s * s) @ K.T)  # Joseph form
+        _inject(x, dx, IKH @ x.P @ IKH.T + K @ noise @ K.T)  # Joseph form
         x.rejected_row = 0
         return True, None
 
@@ -843,7 +866,7 @@ class FusionFilter:
         x.P[:, 0:6] = 0.0
         x.P[0:3, 0:3] = np.diag(s * s)
         x.P[3:6, 3:6] = np.eye(3) * p.velocity_std_mm_s ** 2
-        x.rejected_row = 0
+        x.rejected_row = x.restart_rejected_row = 0
         self.skipped["restarts"] += 1
 
     def _apply(self, x, fix):
