@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from vreelab.camera import Camera, look_at, project_points
 from vreelab.conventions import LIMBS, POSE_STREAMS, STREAM_PORTS
 from vreelab.fusion import ImuAlignment, imu_alignment_from_json
 from vreelab.live import OrientationStage, track
@@ -29,6 +30,11 @@ REST_S = 5.0  # switched on at rest first: the tracker's own filter learns its g
 LEVER = np.array([10.0, -5.0, 25.0])  # mm, the marker in the sensor frame
 CAMERA_HZ = 60.0  # the optical stream's measured outputs
 NOISE_MM = 0.8
+PIXEL_NOISE_PX = 0.2  # a blob's centroid noise (the optical filter's, KalmanParameters.pixel_noise_px)
+#: Two cameras about 2.8 m in front of the wall, left and right (C920-like: f 1360 px).
+CAMERAS = [Camera(name, [[1360.0, 0.0, 960.0], [0.0, 1360.0, 540.0], [0.0, 0.0, 1.0]], np.zeros(5), (1920, 1080),
+                  *look_at(center, [800.0, 1400.0, 350.0]))
+           for name, center in (("left", [-700.0, 1700.0, 3000.0]), ("right", [2200.0, 1600.0, 2900.0]))]
 
 
 def reaching(t):
@@ -60,10 +66,12 @@ class Sent:
 
 
 def feed(motion, seconds, *, alignments=None, fix_delay_s=0.06, clock_offset_s=0.0, fixes=True, bad=(),
-         quaternion_only=False, seed=2, gap=None):
+         quaternion_only=False, seed=2, gap=None, observations=False, fix_bias_mm=(0.0, 0.0, 0.0)):
     """One tracker (ID 1, left hand) through an orientation and a fusion stage: IMU samples at 100 Hz,
     the marker's noisy positions at 60 Hz delivered ``fix_delay_s`` after their capture. Samples are
     stamped ``t - clock_offset_s`` (the tracker's clock); none of the fixes is taken in ``gap`` (t0, t1).
+    With ``observations`` the stage takes the blobs too (two cameras' noisy pixels at 30 Hz each,
+    delivered as late as the fixes), the fixes offset by ``fix_bias_mm``.
     Returns the stage, what it sent and the truth functions."""
 
     def enu(t):
@@ -74,18 +82,29 @@ def feed(motion, seconds, *, alignments=None, fix_delay_s=0.06, clock_offset_s=0
     rng = np.random.default_rng(seed)
     tf = np.arange(0.0, seconds, 1.0 / CAMERA_HZ) + 0.003
     q, p = motion(tf)
-    z = p + quat_rotate(q, LEVER) + rng.normal(0.0, NOISE_MM, (len(tf), 3))
+    z = p + quat_rotate(q, LEVER) + rng.normal(0.0, NOISE_MM, (len(tf), 3)) + np.asarray(fix_bias_mm)
     ids = {"left_hand": 1}
     orientation = OrientationStage(ids, magnetometer={1: (recording.hard_iron, recording.soft_iron)})
-    stage = FusionStage(ids, orientation, alignments=alignments)
+    stage = FusionStage(ids, orientation, alignments=alignments, observations=observations)
     out = Sent()
     events = [(t, 0, i) for i, t in enumerate(recording.t)]
     if fixes:
         seen = [gap is None or not gap[0] <= t < gap[1] for t in tf]
         events += [(t + fix_delay_s, 1, j) for j, t in enumerate(tf) if seen[j]]
+    blobs = []
+    if observations:
+        for k, camera in enumerate(CAMERAS):
+            tb = np.arange(0.0, seconds, 2.0 / CAMERA_HZ) + 0.007 + k / CAMERA_HZ
+            qb, pb = motion(tb)
+            uv = project_points(camera, pb + quat_rotate(qb, LEVER)) + rng.normal(0.0, PIXEL_NOISE_PX, (len(tb), 2))
+            blobs += [(t, camera, uv[j]) for j, t in enumerate(tb)]
+        events += [(b[0] + fix_delay_s, 2, j) for j, b in enumerate(blobs)]
     for _, kind, i in sorted(events):
         if kind == 1:
             stage.on_fix("left_hand", tf[i], z[i], np.full(3, NOISE_MM))
+            continue
+        if kind == 2:
+            stage.on_observation("left_hand", *blobs[i])
             continue
         gyr, acc = recording.gyr[i], recording.acc[i]
         if i in bad:
@@ -206,6 +225,24 @@ def test_after_a_gap_the_pose_snaps_back_in_steps_of_the_noise():
     assert np.all(np.linalg.norm(error[after], axis=1) < bound)
 
 
+def test_with_observations_a_running_filter_takes_the_blobs_and_the_fixes_only_start_it():
+    """Fixes 2 mm off in x (a bias the optical filter's smoothing could leave, within their gate) and
+    true blobs: with ``observations`` the poses follow the blobs, without it the fixes."""
+    bias = np.array([2.0, 0.0, 0.0])
+    means = {}
+    for observations in (False, True):
+        stage, out, marker, _ = feed(reaching, REST_S + 4.0, alignments=GIVEN, fix_bias_mm=bias,
+                                     observations=observations)
+        t, xyz, _, flags = poses(out)
+        late = t > 1.0
+        means[observations] = (xyz[late] - marker(t[late])).mean(axis=0)
+        skipped = stage.summary()["trackers"]["left_hand"]["skipped"]
+        assert skipped["restarts"] == 0 and set(flags[np.argmax(late):]) == {"M"}
+    np.testing.assert_allclose(means[False], bias, atol=0.3)
+    np.testing.assert_allclose(means[True], np.zeros(3), atol=0.3)
+    assert skipped["pixel_rejected"] <= 3  # of about 480 blobs (the gate's 1e-3)
+
+
 def test_bad_imu_samples_are_counted_and_the_pose_goes_on():
     bad = set(range(600, 700, 7))
     stage, out, marker, _ = feed(reaching, REST_S + 4.0, bad=bad, alignments=GIVEN)
@@ -230,6 +267,9 @@ def test_the_stage_refuses_bad_options():
     for name in ("align_s", "retry_s", "heading_period_s"):
         with pytest.raises(ValueError, match=name):
             FusionStage({"left_hand": 1}, None, **{name: 0.0})
+    for name, value in (("observations", "yes"), ("pixel_std_px", 0.0), ("pixel_std_px", math.nan)):
+        with pytest.raises(ValueError, match=name):
+            FusionStage({"left_hand": 1}, None, **{name: value})
 
 
 # --------------------------------------------------------------- track: the Pose: streams end to end
