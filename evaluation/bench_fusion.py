@@ -7,7 +7,9 @@ Two sections, each side by side in one run:
   :class:`vreelab.fusion.FusionFilter` (``predict`` and ``pose`` per sample, the live stage's
   path) with the fixes on time and with the fixes 60 ms late (each late fix rolls the filter
   back and applies the samples since again: the live loop's case, the optical tracker waiting for
-  later frames), beside the tracker's own filter per sample
+  later frames), and with the blobs instead of the fixes, 60 ms late (the stage's ``observations``:
+  every IR camera's pixel of the marker at 30 Hz where it projects into the image, occlusion left
+  out, so an upper bound of their number), beside the tracker's own filter per sample
   (:meth:`vreelab.inertial.ComplementaryFilter.update`, the orientation stage's work). Prints the
   ratio to the complementary filter and the share of one core four trackers at 200 Hz take.
 * ``loop``: the live loop in real time (:func:`vreelab.live.track`) on one simulated climb
@@ -47,6 +49,25 @@ def _scene(seconds: float, seed: int):
     return climb, recording, tf, fixes
 
 
+def _blobs(climb, seconds: float, seed: int):
+    """Every IR camera's pixel of the right hand's marker at 30 Hz (cameras out of phase), where it
+    falls inside the image: [(t, camera, uv (2,))] in time order, centroid noise 0.2 px."""
+    from vreelab.camera import project_points
+
+    rng = np.random.default_rng(seed + 1)
+    blobs = []
+    for k, c in enumerate(climb.wall.ir_cameras):
+        camera = c.camera
+        t = np.arange(0.05 + k / (4 * CAMERA_HZ), seconds - 0.05, 2.0 / CAMERA_HZ)
+        uv = project_points(camera, climb.marker_positions(t)[:, 2])
+        w, h = camera.image_size
+        inside = np.isfinite(uv).all(axis=1) & (uv[:, 0] >= 0) & (uv[:, 0] < w) \
+            & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+        uv = uv + rng.normal(0.0, 0.2, uv.shape)
+        blobs += [(t[i], camera, uv[i]) for i in np.flatnonzero(inside)]
+    return sorted(blobs, key=lambda b: b[0])
+
+
 def filter_section(seconds: float = 20.0, seed: int = 1) -> pd.DataFrame:
     """IMU samples per second of the fusion filter (fixes on time, late) and of the complementary filter."""
     from vreelab.fusion import FusionFilter
@@ -55,14 +76,19 @@ def filter_section(seconds: float = 20.0, seed: int = 1) -> pd.DataFrame:
     climb, recording, tf, fixes = _scene(seconds, seed)
     q0 = climb.orientations_world(tf[:1])[0, 2]
 
-    def fused(late_s):
+    blobs = _blobs(climb, seconds, seed)
+
+    def fused(late_s, pixels=False):
         f = FusionFilter(enu_to_world=climb.enu_to_world, lever_arm_mm=climb.imu_lever_arms_mm[2],
                          initial_orientation=q0)
         events = sorted([(t, 0, i) for i, t in enumerate(recording.t)]
-                        + [(t + late_s, 1, j) for j, t in enumerate(tf)])
+                        + [(t + late_s, 1, j) for j, t in enumerate(tf[:1] if pixels else tf)]
+                        + ([(b[0] + late_s, 2, j) for j, b in enumerate(blobs)] if pixels else []))
         start = time.perf_counter()
         for _, kind, i in events:
-            if kind:
+            if kind == 2:
+                f.correct_pixel(*blobs[i], 0.2)
+            elif kind:
                 f.correct(tf[i], fixes[i], 0.8)
             else:
                 f.predict(recording.t[i], recording.gyr[i], recording.acc[i])
@@ -85,10 +111,14 @@ def filter_section(seconds: float = 20.0, seed: int = 1) -> pd.DataFrame:
     base = complementary()
     on_time, f_on = fused(0.0)
     late, f_late = fused(LATE_S)
+    pixels, _ = fused(LATE_S, pixels=True)
     rows = [{"method": "complementary update per sample", "samples": n, "seconds": base},
             {"method": "fusion predict + pose, fixes on time", "samples": n, "seconds": on_time},
             {"method": f"fusion predict + pose, fixes {1000 * LATE_S:.0f} ms late", "samples": n,
-             "seconds": late}]
+             "seconds": late},
+            {"method": f"fusion predict + pose, {len(blobs) / seconds:.0f} blobs/s, "
+                       f"{1000 * LATE_S:.0f} ms late",
+             "samples": n, "seconds": pixels}]
     table = pd.DataFrame(rows)
     table["samples_per_s"] = table["samples"] / table["seconds"]
     table["ratio_to_complementary"] = table["samples_per_s"] / (n / base)

@@ -99,7 +99,7 @@ def test_live_benchmark_runs_the_whole_loop_both_ways():
 
 def test_fusion_benchmark_times_the_filter_on_the_same_samples_and_late_fixes_change_nothing():
     table = load_script("bench_fusion").filter_section(seconds=1.5, seed=2)
-    assert list(table["samples"]) == [300, 300, 300]  # 1.5 s at 200 Hz, every method the same samples
+    assert list(table["samples"]) == [300] * 4  # 1.5 s at 200 Hz, every method the same samples
     assert table.loc[0, "ratio_to_complementary"] == 1.0
     np.testing.assert_allclose(table["core_share_4_trackers"], 4 * 200 / table["samples_per_s"])
     # The roll-back is exact: fixes 60 ms late end in the state of fixes on time.

@@ -552,7 +552,8 @@ def run_pixels(motion, seconds, seed=1, latency_s=0.0):
         pose = f.pose()
         positions.append(pose.position if pose is not None else np.full(3, np.nan))
         stds.append(pose.position_std if pose is not None else np.full(3, np.nan))
-    f.correct_all((), [(o[1], o[2], o[3], PIXEL_NOISE_PX) for o in pixels[j:]])  # (arrived after the last sample)
+    # (those that arrived after the last sample)
+    f.correct_all((), [(o[1], o[2], o[3], PIXEL_NOISE_PX) for o in pixels[j:]])
     return f, rec, np.array(positions), np.array(stds), truth
 
 
@@ -570,7 +571,7 @@ def test_a_static_marker_seen_by_two_cameras_converges_to_the_truth_within_its_s
 
 
 def test_a_moving_marker_is_followed_from_pixels_alone():
-    f, rec, xyz, std, truth = run_pixels(hand_motion, 4.0)
+    f, rec, xyz, _, truth = run_pixels(hand_motion, 4.0)
     settled = rec.t > 1.0
     error = np.linalg.norm(xyz[settled] - truth[settled], axis=1)
     assert np.sqrt(np.mean(error ** 2)) < 1.0, np.sqrt(np.mean(error ** 2))
@@ -634,7 +635,8 @@ def test_restart_only_fixes_start_and_restart_a_filter_the_pixels_correct():
     camera = pixel_cameras()[0]
     before = f.state()
     t = rec.t[-1] - 0.01
-    f.correct_all([(t, truth[-1] + np.array([4.0, 0.0, 0.0]), 1.0)], restart_only=True)  # while running: unused
+    # While the pixels correct it, a fix leaves the state as it is.
+    f.correct_all([(t, truth[-1] + np.array([4.0, 0.0, 0.0]), 1.0)], restart_only=True)
     np.testing.assert_allclose(f.state()["p"], before["p"], atol=1e-9)
     assert f.skipped == before["skipped"]
     # The marker is lost (its pixels 40 px off): after gate_max_rejections the next fix restarts it.
@@ -644,7 +646,8 @@ def test_restart_only_fixes_start_and_restart_a_filter_the_pixels_correct():
         t = rec.t[-1] + k * dt
         f.predict(t, rec.gyr[-1], rec.acc[-1])
         if k % 3 == 0:
-            f.correct_pixel(t, camera, project_points(camera, truth[-1]) + [40.0, 0.0], PIXEL_NOISE_PX)
+            off = project_points(camera, truth[-1]) + np.array([40.0, 0.0])
+            f.correct_pixel(t, camera, off, PIXEL_NOISE_PX)
     assert f.skipped["pixel_rejected"] == f.params.gate_max_rejections + 9
     assert f.skipped["restarts"] == 0
     f.correct_all([(t, moved, 1.0)], restart_only=True)

@@ -30,10 +30,11 @@ REST_S = 5.0  # switched on at rest first: the tracker's own filter learns its g
 LEVER = np.array([10.0, -5.0, 25.0])  # mm, the marker in the sensor frame
 CAMERA_HZ = 60.0  # the optical stream's measured outputs
 NOISE_MM = 0.8
-PIXEL_NOISE_PX = 0.2  # a blob's centroid noise (the optical filter's, KalmanParameters.pixel_noise_px)
+#: A blob's centroid noise, px (the optical filter's: KalmanParameters.pixel_noise_px).
+PIXEL_NOISE_PX = 0.2
 #: Two cameras about 2.8 m in front of the wall, left and right (C920-like: f 1360 px).
-CAMERAS = [Camera(name, [[1360.0, 0.0, 960.0], [0.0, 1360.0, 540.0], [0.0, 0.0, 1.0]], np.zeros(5), (1920, 1080),
-                  *look_at(center, [800.0, 1400.0, 350.0]))
+K_PX = [[1360.0, 0.0, 960.0], [0.0, 1360.0, 540.0], [0.0, 0.0, 1.0]]
+CAMERAS = [Camera(name, K_PX, np.zeros(5), (1920, 1080), *look_at(center, [800.0, 1400.0, 350.0]))
            for name, center in (("left", [-700.0, 1700.0, 3000.0]), ("right", [2200.0, 1600.0, 2900.0]))]
 
 
@@ -96,7 +97,8 @@ def feed(motion, seconds, *, alignments=None, fix_delay_s=0.06, clock_offset_s=0
         for k, camera in enumerate(CAMERAS):
             tb = np.arange(0.0, seconds, 2.0 / CAMERA_HZ) + 0.007 + k / CAMERA_HZ
             qb, pb = motion(tb)
-            uv = project_points(camera, pb + quat_rotate(qb, LEVER)) + rng.normal(0.0, PIXEL_NOISE_PX, (len(tb), 2))
+            uv = project_points(camera, pb + quat_rotate(qb, LEVER))
+            uv = uv + rng.normal(0.0, PIXEL_NOISE_PX, uv.shape)
             blobs += [(t, camera, uv[j]) for j, t in enumerate(tb)]
         events += [(b[0] + fix_delay_s, 2, j) for j, b in enumerate(blobs)]
     for _, kind, i in sorted(events):

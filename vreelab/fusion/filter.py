@@ -1,4 +1,5 @@
-"""The per-tracker error-state Kalman filter: IMU samples propagate, optical marker positions correct.
+"""The per-tracker error-state Kalman filter: IMU samples propagate, optical marker positions (or the
+blobs behind them) correct.
 
 Beyond the thesis, whose positions (optical, 60 Hz, interpolated) and orientations (IMU) travel as
 separate streams (Fig. 4.2, 5.2.3) and whose positions are lost in the dead zone (6.4.1): as
@@ -42,6 +43,15 @@ the same, to rounding, as if it had arrived on time. States and samples of the l
 ``history_s`` (at least) are kept for this; a fix older than that is dropped and counted.
 Over an IMU gap longer than ``max_dt_s``, and for fixes applied with a held reading, the
 covariance grows as for an unmeasured motion (``blind_acc_m_s2``, ``blind_rate_rad_s``).
+
+Pixel observations (tight coupling). Instead of the optical tracker's fixes (its filter's estimates,
+smoothed: their errors are correlated from one fix to the next, which the update takes for
+independent), the filter can take the blobs themselves (:meth:`FusionFilter.correct_pixel`): the
+marker's projection into the camera that saw it, ``project(camera, p + R r - e v)``, at the blob's
+exposure time, linearised with the projection's Jacobian (px/mm) times the marker's; its noise is
+the centroid's std per image axis plus the blob's image motion over the exposure time's jitter
+(``pixel_time_std_s``). They are timed, late and gated (2 dof) as the fixes are. One view does not
+give a position: pixels neither start nor restart the filter, the fixes do (``restart_only``).
 
 Outliers. A fix whose innovation fails a chi-square gate (3 dof, ``gate_false_rejection``) is
 left out and counted; after ``gate_max_rejections`` in a row the next fix restarts the position
@@ -502,11 +512,12 @@ class FusionFilter:
         fixes : iterable of ``(t, position_mm, std_mm)``, as for :meth:`correct`
         pixels : iterable of ``(t, camera, uv, std_px)``, as for :meth:`correct_pixel`
         restart_only : bool
-            The fixes only start the filter, or restart it: after ``gate_max_rejections`` pixels
-            rejected in a row, or as many of these fixes in a row outside the gate (counted as
-            ``fix_rejected``: one camera's pixels accepted while the state drifts along its line of
-            sight). Otherwise they leave the state as it is (a filter the pixels correct: the fixes
-            are estimates from the same blobs).
+            For a filter the pixels correct (the fixes are estimates from the same blobs): the fixes
+            start the filter, or restart it after ``gate_max_rejections`` pixels rejected in a row
+            or as many of these fixes in a row outside the gate (counted as ``fix_rejected``: one
+            camera's pixels accepted while the state drifts along its line of sight), and correct it
+            only where it knows the marker less well than the fix does on some axis (after a gap or
+            a restart: the blobs have not corrected it yet); otherwise they leave it as it is.
         """
         kind = "restart" if restart_only else "fix"
         for t, position_mm, std_mm in fixes:
@@ -760,12 +771,16 @@ class FusionFilter:
         H = self._H(R, x)
         marker = _marker(x, R)
         if kind == "restart":
-            # Only a check: the pixels correct the filter. Outside the gate too often in a row (the pixels
-            # of one camera accepted while the state drifts along its line of sight), the next restarts it.
+            # A check while the pixels correct the filter: outside the gate too often in a row (the pixels
+            # of one camera accepted while the state drifts along its line of sight), the next restarts
+            # it. A fix is taken only where the filter knows the marker less well than the fix (after a
+            # gap, a restart, a marker seen by one camera): its blobs have not corrected the filter yet.
             y = z - marker
-            outside = float(y @ np.linalg.solve(H @ x.P @ H.T + np.diag(s * s), y)) > self._gate
+            C = H @ x.P @ H.T
+            outside = float(y @ np.linalg.solve(C + np.diag(s * s), y)) > self._gate
             x.restart_rejected_row = x.restart_rejected_row + 1 if outside else 0
-            return False, "fix_rejected" if outside else None
+            if outside or not np.any(np.diag(C) > s * s):
+                return False, "fix_rejected" if outside else None
         if kind == "pixel":
             # (vreelab.camera.project_points_jacobian for one point, compiled: the optical filter's)
             uv, J = project_point(camera.K, camera.dist, camera.R, camera.t, marker)
