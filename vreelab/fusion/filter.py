@@ -171,12 +171,22 @@ class FusionParameters:
     # std is sqrt(1 - 2/pi) of its scale: 1.2 ms (its mean, 1.6 ms, is a constant delay, the clock
     # offset's). A time error moves the blob along its image motion: J v dt.
     pixel_time_std_s: float = 0.002 * math.sqrt(1.0 - 2.0 / math.pi)
+    # The std the live stage gives its filter's clock offset (0: held). Fixes are smoothed estimates
+    # whose timing errors the offset would take on, so with fixes it is held; a blob's time is its
+    # exposure's, so with pixels it is refined from the alignment's, which the stage accepts with a
+    # std of up to 5 ms (vreelab.live.fusion.ACCEPT_OFFSET_STD_S) and whose std understates its error
+    # (0.7 ms reported, 5.5 ms off on a simulated hand): 5 ms, that acceptance bound.
+    clock_offset_prior_std_s: float = 0.0
 
     def __post_init__(self):
         for name, value in self.__dict__.items():
             if name == "gate_false_rejection":
                 ok = isinstance(value, int | float) and math.isfinite(value) and 0.0 <= value < 1.0
                 expected = "a number in [0, 1)"
+            elif name == "clock_offset_prior_std_s":
+                ok = isinstance(value, int | float) and not isinstance(value, bool) \
+                    and math.isfinite(value) and value >= 0
+                expected = "a finite number >= 0"
             elif name == "gate_max_rejections":
                 ok = isinstance(value, int) and not isinstance(value, bool) and value >= 1
                 expected = "an integer >= 1"

@@ -139,16 +139,19 @@ def _estimate(arrays):
 def _filter(alignment, params, initial_orientation=None):
     """A tracker's filter: the alignment's rotation and clock offset; its lever arm where it was
     determined (the filter refines it within its std), else estimated from zero by the filter; the
-    world's vertical refined from the alignment's. The clock offset is held: refining it too (the
-    filter can, ``clock_offset_std_s``) made it worse on the simulated climb's hands (2-7 ms off,
-    against 0.6-3 ms held), the optical stream's own timing errors taken for the offset's."""
+    world's vertical refined from the alignment's. The clock offset is refined within
+    ``params.clock_offset_prior_std_s`` (0: held). Refining it from the fixes made it worse on the
+    simulated climb's hands (2-7 ms off, against 0.6-3 ms held), the optical stream's own timing
+    errors taken for the offset's; from the blobs (their exposure times) it comes within about 0.5
+    ms (:class:`FusionStage`'s ``observations``)."""
     if alignment.lever_arm_determined:
         lever, std = alignment.lever_arm_mm, float(np.max(alignment.lever_arm_std_mm))
     else:
         lever, std = np.zeros(3), params.lever_arm_prior_std_mm
     return FusionFilter(params, enu_to_world=alignment.enu_to_board, lever_arm_mm=lever, lever_arm_std_mm=std,
                         gravity_tilt_std_rad=params.gravity_tilt_prior_std_rad,
-                        clock_offset_s=alignment.clock_offset_s, initial_orientation=initial_orientation)
+                        clock_offset_s=alignment.clock_offset_s,
+                        clock_offset_std_s=params.clock_offset_prior_std_s, initial_orientation=initial_orientation)
 
 
 class FusionStage:
@@ -196,7 +199,9 @@ class FusionStage:
                                                   and math.isfinite(pixel_std_px) and pixel_std_px > 0):
             raise ValueError(f"pixel_std_px: expected a positive number (px), got {pixel_std_px!r}")
         self.pixel_std_px = float(pixel_std_px)
-        self.params = params or FusionParameters(measured_within_s=MEASURED_WITHIN_S)
+        self.params = params or FusionParameters(
+            measured_within_s=MEASURED_WITHIN_S,
+            clock_offset_prior_std_s=ACCEPT_OFFSET_STD_S if observations else 0.0)
         self.orientation = orientation
         self.align_s, self.retry_s = float(align_s), float(retry_s)
         self.heading_period_s = float(heading_period_s)
