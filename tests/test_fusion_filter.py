@@ -188,7 +188,8 @@ def test_gap_accuracy_on_a_hand_like_motion(gap_s):
 
 @pytest.mark.parametrize("field, value", [("gyr_noise_density", -1.0), ("history_s", 0.0),
                                           ("acc_bias_walk", math.nan), ("gate_false_rejection", 1.0),
-                                          ("gate_max_rejections", 0), ("measured_within_s", "fast")])
+                                          ("gate_max_rejections", 0), ("measured_within_s", "fast"),
+                                          ("clock_offset_prior_std_s", -0.001), ("pixel_time_std_s", 0.0)])
 def test_bad_parameters_are_refused_by_name(field, value):
     with pytest.raises(ValueError, match=field):
         FusionParameters(**{field: value})

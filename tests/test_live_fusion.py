@@ -245,6 +245,19 @@ def test_with_observations_a_running_filter_takes_the_blobs_and_the_fixes_only_s
     assert skipped["pixel_rejected"] <= 3  # of about 480 blobs (the gate's 1e-3)
 
 
+def test_with_observations_the_clock_offset_is_refined_from_the_blobs():
+    """A given alignment 6 ms off in its clock offset: the blobs' exposure times bring it back (the
+    fixes alone hold it, FusionParameters.clock_offset_prior_std_s)."""
+    refined = {}
+    for observations in (False, True):
+        stage, _, _, _ = feed(reaching, REST_S + 6.0, alignments=GIVEN, clock_offset_s=0.006,
+                                     observations=observations)
+        refined[observations] = stage.refined("left_hand")
+    assert refined[False]["clock_offset_s"] == 0.0 and refined[False]["clock_offset_std_s"] == 0.0
+    assert abs(refined[True]["clock_offset_s"] - 0.006) < 0.0015, refined[True]["clock_offset_s"]
+    assert refined[True]["clock_offset_std_s"] < 0.0015
+
+
 def test_bad_imu_samples_are_counted_and_the_pose_goes_on():
     bad = set(range(600, 700, 7))
     stage, out, marker, _ = feed(reaching, REST_S + 4.0, bad=bad, alignments=GIVEN)

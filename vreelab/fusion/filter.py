@@ -523,11 +523,10 @@ class FusionFilter:
         pixels : iterable of ``(t, camera, uv, std_px)``, as for :meth:`correct_pixel`
         restart_only : bool
             For a filter the pixels correct (the fixes are estimates from the same blobs): the fixes
-            start the filter, or restart it after ``gate_max_rejections`` pixels rejected in a row
-            or as many of these fixes in a row outside the gate (counted as ``fix_rejected``: one
-            camera's pixels accepted while the state drifts along its line of sight), and correct it
-            only where it knows the marker less well than the fix does on some axis (after a gap or
-            a restart: the blobs have not corrected it yet); otherwise they leave it as it is.
+            only start the filter, or restart it after ``gate_max_rejections`` pixels rejected in a
+            row or as many of these fixes in a row outside the gate (counted as ``fix_rejected``:
+            one camera's pixels accepted while the state drifts along its line of sight); otherwise
+            they leave it as it is.
         """
         kind = "restart" if restart_only else "fix"
         for t, position_mm, std_mm in fixes:
@@ -781,16 +780,15 @@ class FusionFilter:
         H = self._H(R, x)
         marker = _marker(x, R)
         if kind == "restart":
-            # A check while the pixels correct the filter: outside the gate too often in a row (the pixels
-            # of one camera accepted while the state drifts along its line of sight), the next restarts
-            # it. A fix is taken only where the filter knows the marker less well than the fix (after a
-            # gap, a restart, a marker seen by one camera): its blobs have not corrected the filter yet.
+            # Only a check: the pixels correct the filter. Outside the gate too often in a row (the pixels
+            # of one camera accepted while the state drifts along its line of sight), the next restarts it.
+            # (Taking a fix where the filter knows the marker less well than the fix, after a gap, made
+            # the simulated climb's worst limb and the snap back worse: the fixes of a restarted optical
+            # track are the noisier.)
             y = z - marker
-            C = H @ x.P @ H.T
-            outside = float(y @ np.linalg.solve(C + np.diag(s * s), y)) > self._gate
+            outside = float(y @ np.linalg.solve(H @ x.P @ H.T + np.diag(s * s), y)) > self._gate
             x.restart_rejected_row = x.restart_rejected_row + 1 if outside else 0
-            if outside or not np.any(np.diag(C) > s * s):
-                return False, "fix_rejected" if outside else None
+            return False, "fix_rejected" if outside else None
         if kind == "pixel":
             # (vreelab.camera.project_points_jacobian for one point, compiled: the optical filter's)
             uv, J = project_point(camera.K, camera.dist, camera.R, camera.t, marker)

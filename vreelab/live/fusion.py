@@ -151,7 +151,8 @@ def _filter(alignment, params, initial_orientation=None):
     return FusionFilter(params, enu_to_world=alignment.enu_to_board, lever_arm_mm=lever, lever_arm_std_mm=std,
                         gravity_tilt_std_rad=params.gravity_tilt_prior_std_rad,
                         clock_offset_s=alignment.clock_offset_s,
-                        clock_offset_std_s=params.clock_offset_prior_std_s, initial_orientation=initial_orientation)
+                        clock_offset_std_s=params.clock_offset_prior_std_s,
+                        initial_orientation=initial_orientation)
 
 
 class FusionStage:
