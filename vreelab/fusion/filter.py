@@ -50,8 +50,12 @@ independent), the filter can take the blobs themselves (:meth:`FusionFilter.corr
 marker's projection into the camera that saw it, ``project(camera, p + R r - e v)``, at the blob's
 exposure time, linearised with the projection's Jacobian (px/mm) times the marker's; its noise is
 the centroid's std per image axis plus the blob's image motion over the exposure time's jitter
-(``pixel_time_std_s``). They are timed, late and gated (2 dof) as the fixes are. One view does not
-give a position: pixels neither start nor restart the filter, the fixes do (``restart_only``).
+(``pixel_time_std_s``). They are timed, late and gated (2 dof, ``pixel_rejected``) as the fixes
+are. One view does not give a position: pixels neither start nor restart the filter, the fixes
+do (``correct_all(..., restart_only=True)``: after ``gate_max_rejections`` pixels rejected in a
+row, or as many fixes in a row outside the gate, the next fix restarts it). With pixels the
+exposure times are the blobs' own, so the clock offset can be refined from them
+(``clock_offset_std_s``); the fixes' timing errors would be taken for the offset's.
 
 Outliers. A fix whose innovation fails a chi-square gate (3 dof, ``gate_false_rejection``) is
 left out and counted; after ``gate_max_rejections`` in a row the next fix restarts the position

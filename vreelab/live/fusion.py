@@ -3,16 +3,24 @@
 design "Wire protocol", ports 2011-2014).
 
 Per tracker a :class:`vreelab.fusion.FusionFilter`: every raw IMU sample propagates it and sends
-the marker's pose at the sample's time (the IMU's rate); every measured optical output of the
-marker (the position stage's ``M`` outputs, at their capture time, with the optical filter's
-standard deviation) corrects it, at its time: it arrives after later IMU samples (the optical
-tracker waits for later frames), and the filter rolls back for it. Through an optical gap (dead
-zone, occlusion) the pose goes on from the IMU, flagged ``P``, its uncertainty growing, for up
-to ``MAX_COAST_S``. A correction of the filter (a fix after a gap, a heading or vertical
-reference) is not shown at once: the output walks onto the filter's estimate by at most the
-marker's measurement noise per pose beyond the filter's own motion
-(:class:`vreelab.fusion.blend.CorrectionBlend`), the offset not yet shown counted in the pose's
-std. The tracker's own orientation (the orientation stage's quaternion, heading from the
+the marker's pose at the sample's time (the IMU's rate); every blob of the marker the optical
+tracker's filter takes (the position stage's observations: camera, pixel, exposure time) corrects
+it, at its time (:meth:`vreelab.fusion.FusionFilter.correct_pixel`, a tight coupling): it arrives
+after later IMU samples (the optical tracker waits for later frames), and the filter rolls back
+for it. The measured optical outputs of the marker (the position stage's ``M`` outputs, at their
+capture time, with the optical filter's standard deviation) start the filter and restart it when
+it has lost the marker. They are the optical filter's smoothed estimates, their errors correlated
+from one output to the next: taken as independent measurements (``observations=False``, the
+loose coupling) they made the fused stream overconfident (on the simulated climb, 40 s, seeds 1
+and 2: errors at the end of 0.5 s gaps up to 7 times their reported std, against 2.5 with the
+blobs, and a normal-tracking error of 0.9 mm median against 0.3 mm); and with blobs, whose times
+are their exposures', each filter refines its clock offset, which it holds with fixes
+(:func:`_filter`). Through an optical gap (dead zone, occlusion) the pose goes on from the IMU,
+flagged ``P``, its uncertainty growing, for up to ``MAX_COAST_S``. A correction of the filter (a
+fix after a gap, a heading or vertical reference) is not shown at once: the output walks onto
+the filter's estimate by at most the marker's measurement noise (its fixes' std) per pose beyond
+the filter's own motion (:class:`vreelab.fusion.blend.CorrectionBlend`), the offset not yet shown
+counted in the pose's std. The tracker's own orientation (the orientation stage's quaternion, heading from the
 magnetometer) is the filter's heading reference a few times a second; the world's vertical, a
 state of each filter, is shared: each tracker takes the others' median vertical as a reference as
 often (a foot that rests gets the hands', which turn), which can make it at most as certain as
@@ -173,10 +181,15 @@ class FusionStage:
     observations : bool
         A running filter is corrected by its marker's blobs (:meth:`on_observation`,
         :meth:`vreelab.fusion.FusionFilter.correct_pixel`) instead of its fixes, which then only
-        start or restart it; False: by the fixes.
+        start or restart it, and refines its clock offset (the default ``params``:
+        ``clock_offset_prior_std_s`` :data:`ACCEPT_OFFSET_STD_S`); False: by the fixes, the clock
+        offset held.
     pixel_std_px : float, px
         The blobs' centroid noise per image axis (default the optical filter's own,
-        ``KalmanParameters().pixel_noise_px``).
+        ``KalmanParameters().pixel_noise_px``, 0.2 px: the thesis' 0.4 mm jitter at 2.7 m; the
+        simulator's centroids scatter by about 0.1 px against the truth at rest), to which the
+        filter adds the blob's image motion over the exposure time's jitter
+        (``FusionParameters.pixel_time_std_s``: 0.2-0.5 px in the simulator at 0.2-2 m/s).
     background : bool
         Estimate the alignments in a worker thread (real time: a fit takes a few hundred ms, which
         would stall the loop); False (lockstep) fits in line, so that a run is reproducible.
@@ -187,7 +200,7 @@ class FusionStage:
     def __init__(self, tracker_ids: dict, orientation, alignments=None,
                  params: FusionParameters | None = None, align_s: float = ALIGN_S, retry_s: float = RETRY_S,
                  heading_period_s: float = HEADING_PERIOD_S, background: bool = False,
-                 observations: bool = False, pixel_std_px: float | None = None):
+                 observations: bool = True, pixel_std_px: float | None = None):
         durations = (("align_s", align_s), ("retry_s", retry_s), ("heading_period_s", heading_period_s))
         for name, value in durations:
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
@@ -240,7 +253,7 @@ class FusionStage:
 
     def _observed(self, tracker: _Tracker, t: float, camera, uv) -> None:
         """A blob of a tracker whose filter runs: kept, as its fixes, until its next IMU sample (with
-        ``observations``; else the fixes correct it)."""
+        ``observations``; without, the fixes correct the filter)."""
         if self.observations:
             tracker.pixels.append((float(t), camera, np.array(uv, float), self.pixel_std_px))
 
