@@ -39,6 +39,7 @@ import numpy as np
 from ..conventions import POSE_STREAMS
 from ..fusion import FusionFilter, FusionParameters, estimate_alignment
 from ..fusion.blend import CorrectionBlend
+from ..fusion.trajectory import fit_trajectory
 from ..rotations import quat_multiply
 from ..sources import ImuSample
 
@@ -83,6 +84,9 @@ NOISE_FIXES = 60
 #: The tracker's own orientation corrects the heading this often, s (its error is slow: a
 #: reference at every sample would be trusted as if its errors were independent).
 HEADING_PERIOD_S = 0.2
+#: The self-alignment fits the marker's path to its blobs when it has at least this many (a
+#: second of one camera's 30 fps); with fewer it takes the optical tracker's outputs.
+MIN_BLOBS = 30
 
 
 class _Tracker:
@@ -120,8 +124,23 @@ def warm_up() -> None:
     f.pose()
 
 
-def _estimate(arrays):
-    """The alignment of one window (t_imu, gyr, acc, q, t_optical, positions), or why it failed."""
+def _estimate(arrays, blobs=()):
+    """The alignment of one window (t_imu, gyr, acc, q, t_optical, positions), or why it failed.
+
+    With the marker's blobs (t, camera, uv) the optical positions are those of the path fitted to
+    them (:func:`vreelab.fusion.trajectory.fit_trajectory`: the optical tracker's outputs lag a
+    moving marker, a lag the fit would take for a clock offset); without, or where that fit fails,
+    the tracker's outputs themselves."""
+    arrays = list(arrays)
+    if len(blobs) >= MIN_BLOBS:
+        try:
+            path = fit_trajectory([b[0] for b in blobs], [b[1] for b in blobs], [b[2] for b in blobs],
+                                  arrays[4], arrays[5])
+        except ValueError:
+            path = None
+        if path is not None:
+            fitted = path.positions(arrays[4])
+            arrays[5] = np.where(np.isfinite(arrays[5]), fitted, np.nan)
     try:
         alignment = estimate_alignment(*arrays, search_s=SEARCH_S)
     except ValueError as exc:
@@ -314,16 +333,16 @@ class FusionStage:
         if not tracker.imu or t - tracker.imu[0][0] < self.align_s or t < tracker.next_attempt:
             return
         tracker.next_attempt = t + self.retry_s
-        imu, fixes = list(tracker.imu), list(tracker.fixes)
+        imu, fixes, blobs = list(tracker.imu), list(tracker.fixes), list(tracker.observations)
         if len(fixes) < 2:
             tracker.error = "no optical fixes of its marker"
             return
         arrays = (*(np.array([s[k] for s in imu]) for k in range(4)),
                   *(np.array([f[k] for f in fixes]) for k in range(2)))
         if self._pool is not None:
-            tracker.job = self._pool.submit(_estimate, arrays)
+            tracker.job = self._pool.submit(_estimate, arrays, blobs)
         else:
-            self._aligned(tracker, t, _estimate(arrays))
+            self._aligned(tracker, t, _estimate(arrays, blobs))
 
     def _aligned(self, tracker: _Tracker, t: float, result) -> None:
         """Start the tracker's filter with a self-alignment's result (or keep its error)."""
