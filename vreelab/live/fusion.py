@@ -21,10 +21,12 @@ that reference (:meth:`vreelab.fusion.FusionFilter.predict`).
 Alignment. A tracker whose alignment (:class:`vreelab.fusion.ImuAlignment`: ENU to the board
 frame, clock offset, lever arm) is not given aligns itself on the session's first seconds:
 :func:`vreelab.fusion.estimate_alignment` over its samples, its orientations and its marker's
-fixes once ``align_s`` of them are kept, tried again every ``retry_s`` on all kept (the newest
-``MAX_ALIGN_S``) until the climber has moved enough for a fit whose standard errors are small
-enough (``ACCEPT_ROTATION_STD_DEG``, ``ACCEPT_OFFSET_STD_S``); meanwhile it sends nothing. The
-filter then starts on the last second of what was kept.
+path at the fixes' times (fitted to the blobs the optical tracker took for it,
+:func:`vreelab.fusion.trajectory.fit_trajectory`: the fixes themselves lag a moving marker, a lag
+the alignment would take for a clock offset) once ``align_s`` of them are kept, tried again every
+``retry_s`` on all kept (the newest ``MAX_ALIGN_S``) until the climber has moved enough for a fit
+whose standard errors are small enough (``ACCEPT_ROTATION_STD_DEG``, ``ACCEPT_OFFSET_STD_S``);
+meanwhile it sends nothing. The filter then starts on the last second of what was kept.
 A tracker that sends only quaternions (a real tracker's ``Quat:``) has no raw samples: nothing is
 fused for it (counted).
 """
@@ -37,9 +39,8 @@ from collections import deque
 import numpy as np
 
 from ..conventions import POSE_STREAMS
-from ..fusion import FusionFilter, FusionParameters, estimate_alignment
+from ..fusion import FusionFilter, FusionParameters, estimate_alignment, fit_trajectory
 from ..fusion.blend import CorrectionBlend
-from ..fusion.trajectory import fit_trajectory
 from ..rotations import quat_multiply
 from ..sources import ImuSample
 
