@@ -265,6 +265,10 @@ def test_tables_of_a_synthetic_run_give_its_known_figures():
     assert orientation.loc[(LIMBS[0], "quat"), "rms_deg"] == pytest.approx(0.0, abs=1e-5)
     alignment = tables["alignment"].set_index("limb")
     np.testing.assert_allclose(alignment["rotation_error_deg"], 0.5, atol=1e-6)
+    # The alignment's error is a turn of 0.5 degrees about the world's y, its up: all heading.
+    np.testing.assert_allclose(alignment["tilt_error_deg"], 0.0, atol=1e-6)
+    np.testing.assert_allclose(alignment["heading_error_deg"], 0.5, atol=1e-6)
+    np.testing.assert_allclose(orientation.loc[(slice(None), "quat"), "heading_mean_deg"], 0.0, atol=1e-5)
     np.testing.assert_allclose(alignment["clock_offset_error_ms"], 1.0, atol=1e-9)
     np.testing.assert_allclose(alignment["lever_arm_error_mm"], 3.0, atol=1e-9)
     np.testing.assert_allclose(alignment["refined_rotation_error_deg"], 0.2, atol=1e-6)
@@ -278,6 +282,9 @@ def test_tables_of_a_synthetic_run_give_its_known_figures():
     assert summary["fused_gap_max_mm"] == pytest.approx(30.0 * 0.495, abs=0.01)
     assert summary["optical_gap_coverage"] == 0.0 and math.isnan(summary["optical_gap_max_mm"])
     assert summary["rotation_error_deg"] == pytest.approx(0.5, abs=1e-6)
+    assert summary["tilt_error_deg"] == pytest.approx(0.0, abs=1e-6)
+    # The Quat: stream is exact here: all of the heading error is the alignment's own.
+    assert summary["heading_beyond_quat_deg"] == pytest.approx(0.5, abs=1e-5)
     assert summary["refined_rotation_error_deg"] == pytest.approx(0.2, abs=1e-6)
     assert summary["refined_clock_offset_error_ms"] == pytest.approx(0.5, abs=1e-9)
     # A turn of 0.2 degrees about the world's x tilts its vertical (y) by as much.
@@ -331,4 +338,6 @@ def test_a_short_live_run_with_a_dark_marker(monkeypatch):
     normal = tracking.loc[(gap.limb, "fused"), "messages"]
     assert 0 < normal <= 200.0 * (run.end_s - run.start(gap.limb) - left_out) + 2
     assert tables["alignment"]["aligned"].all()
-    assert np.isfinite(tables["alignment"]["clock_offset_error_ms"]).all()
+    # The goal for the clock offset, on the path fitted to the blobs (the optical filter's
+    # outputs themselves lag a reach, which the fit took for an offset: 3-6 ms off on 8 s).
+    assert (np.abs(tables["alignment"]["clock_offset_error_ms"]) < 2.0).all()

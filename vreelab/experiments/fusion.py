@@ -42,7 +42,7 @@ import pandas as pd
 
 from ..conventions import FLAGS, LIMBS, ORIENTATION_STREAMS, POSITION_STREAMS, PREDICTED
 from ..metrics import orientation_errors
-from ..rotations import quat_multiply, quat_rotate
+from ..rotations import quat_conjugate, quat_multiply, quat_rotate, rotvec_from_quat
 from .thesis import THESIS
 
 #: The gap lengths of the issue, s.
@@ -842,7 +842,10 @@ def orientation_table(runs) -> pd.DataFrame:
     Returns
     -------
     pandas.DataFrame
-        ``seed, limb, kind`` (``"quat"`` or ``"fused"``), ``messages, rms_deg, p95_deg``.
+        ``seed, limb, kind`` (``"quat"`` or ``"fused"``), ``messages, rms_deg, p95_deg``;
+        ``heading_mean_deg``: for ``"quat"``, the mean of its heading error (the error's rotation
+        ``q_true q^-1`` about ENU's up, signed; NaN for ``"fused"``), the part of the tracker's own
+        error that a self-alignment on it takes into its rotation.
     """
     rows = []
     for run in runs:
@@ -858,11 +861,15 @@ def orientation_table(runs) -> pd.DataFrame:
                     truth = true_orientations_world(run, t, limb) if kind == FUSED else \
                         run.truth.orientations(t + clock - run.truth_offset_s)[:, k]
                     angle = angle_deg(a["q"][chosen], truth)
+                    heading = math.degrees(float(np.mean(rotvec_from_quat(
+                        quat_multiply(truth, quat_conjugate(a["q"][chosen])))[:, 2]))) if kind == "quat" \
+                        else math.nan
                 else:
-                    angle = np.zeros(0)
+                    angle, heading = np.zeros(0), math.nan
                 rows.append({"seed": run.seed, "limb": limb, "kind": kind, "messages": len(angle),
                              "rms_deg": float(np.sqrt(np.mean(angle ** 2))) if len(angle) else math.nan,
-                             "p95_deg": float(np.percentile(angle, 95)) if len(angle) else math.nan})
+                             "p95_deg": float(np.percentile(angle, 95)) if len(angle) else math.nan,
+                             "heading_mean_deg": heading})
     return pd.DataFrame(rows)
 
 
@@ -873,7 +880,9 @@ def alignment_table(runs) -> pd.DataFrame:
     -------
     pandas.DataFrame
         ``seed, limb, aligned`` (the stage found one), ``rotation_error_deg`` (the estimated
-        ENU-to-world rotation against the true one), ``rotation_std_deg`` (its own), ``clock_offset_ms``
+        ENU-to-world rotation against the true one; ``tilt_error_deg``: the vertical's part,
+        ``heading_error_deg``: the signed turn about ENU's up of ``true^-1 estimated``),
+        ``rotation_std_deg`` (its own), ``clock_offset_ms``
         (estimated), ``clock_offset_error_ms``, ``lever_arm_error_mm`` (3-D; NaN where it was not
         determined), ``lever_arm_determined``: the stage's self-alignment; and ``refined_*`` of the
         same (``refined_rotation_error_deg``, ``refined_tilt_error_deg``: the world's vertical
@@ -890,7 +899,8 @@ def alignment_table(runs) -> pd.DataFrame:
         for k, limb in enumerate(LIMBS):
             a = alignments.get(limb)
             row = {"seed": run.seed, "limb": limb, "aligned": a is not None, "rotation_error_deg": math.nan,
-                   "rotation_std_deg": math.nan, "clock_offset_ms": math.nan,
+                   "tilt_error_deg": math.nan, "heading_error_deg": math.nan, "rotation_std_deg": math.nan,
+                   "clock_offset_ms": math.nan,
                    "clock_offset_error_ms": math.nan,
                    "lever_arm_error_mm": math.nan, "lever_arm_determined": False,
                    "refined_rotation_error_deg": math.nan, "refined_tilt_error_deg": math.nan,
@@ -914,8 +924,13 @@ def alignment_table(runs) -> pd.DataFrame:
             if a is not None:
                 q = np.asarray(a["enu_to_board"], float)
                 arm = np.array([math.nan if v is None else v for v in a["lever_arm_mm"]], float)
-                rotation = float(angle_deg(q, np.asarray(run.truth.enu_to_world, float))[0])
+                true_q = np.asarray(run.truth.enu_to_world, float)
+                rotation = float(angle_deg(q, true_q)[0])
+                up, true_up = quat_rotate(q, [0.0, 0.0, 1.0]), quat_rotate(true_q, [0.0, 0.0, 1.0])
+                error = rotvec_from_quat(quat_multiply(quat_conjugate(true_q), q))  # in ENU
                 row.update({"rotation_error_deg": rotation,
+                            "tilt_error_deg": math.degrees(math.acos(min(1.0, float(up @ true_up)))),
+                            "heading_error_deg": math.degrees(float(error[2])),
                             "rotation_std_deg": math.nan if a.get("rotation_std_deg") is None
                             else float(a["rotation_std_deg"]),
                             "clock_offset_ms": 1000.0 * float(a["clock_offset_s"]),
@@ -950,7 +965,12 @@ def figures(tables: dict) -> dict:
         (0.5 s gaps, the largest),
         ``fused_orientation_rms_deg`` / ``quat_orientation_rms_deg``, ``rotation_error_deg``,
         ``clock_offset_error_ms`` (the worst limb's, absolute), ``lever_arm_error_mm`` (the worst
-        determined one): the self-alignment's; ``refined_rotation_error_deg``,
+        determined one), ``tilt_error_deg`` and ``heading_error_deg`` (the rotation's vertical and
+        heading, the worst limb's, absolute): the self-alignment's; ``quat_heading_mean_deg`` (the
+        ``Quat:`` stream's mean heading error, the worst limb's, absolute) and
+        ``heading_beyond_quat_deg`` (the worst limb's self-alignment heading error less its
+        ``Quat:`` stream's mean heading error: the part the alignment adds to the tracker's own);
+        ``refined_rotation_error_deg``,
         ``refined_tilt_error_deg`` (the world's vertical alone, the worst tracker),
         ``refined_vertical_error_deg`` (the vertical of the tracker most certain of it, which the
         others share, the worst run), ``refined_clock_offset_error_ms``,
@@ -1009,6 +1029,10 @@ def figures(tables: dict) -> dict:
         "fused_orientation_rms_deg": rms(kind(orientation, FUSED)["rms_deg"]),
         "quat_orientation_rms_deg": rms(kind(orientation, "quat")["rms_deg"]),
         "rotation_error_deg": worst(alignment["rotation_error_deg"]),
+        "tilt_error_deg": worst(alignment["tilt_error_deg"]),
+        "heading_error_deg": worst(np.abs(alignment["heading_error_deg"])),
+        "quat_heading_mean_deg": worst(np.abs(kind(orientation, "quat")["heading_mean_deg"])),
+        "heading_beyond_quat_deg": worst(np.abs(_heading_beyond_quat(alignment, orientation))),
         "clock_offset_error_ms": worst(np.abs(alignment["clock_offset_error_ms"])),
         "lever_arm_error_mm": worst(alignment.loc[alignment["lever_arm_determined"], "lever_arm_error_mm"]),
         "refined_rotation_error_deg": worst(alignment["refined_rotation_error_deg"]),
@@ -1018,6 +1042,15 @@ def figures(tables: dict) -> dict:
         "refined_clock_offset_error_ms": worst(np.abs(alignment["refined_clock_offset_error_ms"])),
         "refined_lever_arm_error_mm": worst(alignment["refined_lever_arm_error_mm"]),
     }
+
+
+def _heading_beyond_quat(alignment, orientation) -> np.ndarray:
+    """Per seed and limb, the self-alignment's heading error less the ``Quat:`` stream's mean
+    heading error (which a rotation fitted to that stream's orientations takes on), deg."""
+    quat = orientation[orientation["kind"] == "quat"].set_index(["seed", "limb"])["heading_mean_deg"]
+    own = [quat.get((seed, limb), math.nan) for seed, limb in zip(alignment["seed"], alignment["limb"],
+                                                                  strict=True)]
+    return np.asarray(alignment["heading_error_deg"], float) - np.asarray(own, float)
 
 
 def _best_vertical_error(rows) -> float:
