@@ -35,14 +35,18 @@ Summary rows and their bounds:
   period (the issue's goal), beside the Vive's 1 ms;
 * fused error in 0.5 s gaps (the largest in any such gap): at most 20 mm (the issue's goal),
   beside the optical stream's coverage of those gaps and its error where it has one;
-* alignment: no bound here (the issue's 1 deg and 2 ms are met by ``vreelab.fusion.estimate_alignment``
-  with reference orientations, ``tests/test_fusion_alignment.py``, and the stage's vertical by
-  ``tests/test_live_fusion.py``; on these runs not yet): the world's vertical as the filters end
-  with it (a filter state, shared between the trackers: each takes the others' median), the
-  worst tracker's and that of the tracker most certain of it; the whole rotation (its heading is
-  the tracker's own filter's, whose error the heading reference cancels in the fused
-  orientation); the self-alignment's rotation; the clock offset (held as the self-alignment
-  found it) and the lever arm;
+* alignment, the clock offset (the worst tracker's self-alignment, held by the filter): at most
+  2 ms (the issue's goal; the optical positions it is fitted to are the path fitted to the marker's
+  blobs, ``vreelab.fusion.trajectory``, not the optical filter's lagging outputs);
+* alignment, the rotation: no bound here (the issue's 1 deg is met by
+  ``vreelab.fusion.estimate_alignment`` on a waved recording, with reference orientations and with
+  the orientation filter's, ``tests/test_fusion_alignment.py``): on the climb, the self-alignment's
+  rotation split into its vertical (refined by the filters: each tracker's, and the one they share,
+  the vertical of the tracker most certain of it) and its heading, beside the ``Quat:`` stream's
+  own mean heading error: north is known only through the tracker's magnetometer (its orientation
+  filter's heading), which the accelerations do not see, so the alignment takes that error on (the
+  heading reference then holds the fused orientation to it); the heading error less the ``Quat:``
+  stream's is the alignment's own; the lever arm;
 * the largest jump when the marker is seen again (the change of the fused error from one pose to
   the next in the second after a gap) over the limb's optical noise (its normal-tracking RMS): at
   most 3 (the issue: no jump larger than the measurement noise; the output walks a correction in
@@ -82,10 +86,12 @@ DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "fusion"
 EXPERIMENT = "IMU + optical fusion (beyond the thesis)"
 #: The trackers' sample rate the issue sets (the firmware's 200 Hz setting), Hz.
 IMU_RATE_HZ = 200.0
-#: The issue's goal for the position error in 0.5 s gaps, mm.
 #: The largest jump after a gap over the optical noise (see the module's docstring).
 JUMP_NOISE_MAX = 3.0
+#: The issue's goal for the position error in 0.5 s gaps, mm.
 GAP_GOAL_MM = 20.0
+#: The issue's goal for the alignment's clock offset, ms.
+CLOCK_OFFSET_MAX_MS = 2.0
 
 
 def main(argv=None) -> Report:
@@ -195,11 +201,21 @@ def main(argv=None) -> Report:
                                 "included (worst tracker)", figures["refined_rotation_error_deg"], "deg",
                     data=data),
         summary_row(EXPERIMENT, "alignment: clock offset error (worst tracker)",
-                    figures["clock_offset_error_ms"], "ms", data=data),
+                    figures["clock_offset_error_ms"], "ms", data=data,
+                    bound=Bound(high=CLOCK_OFFSET_MAX_MS,
+                                reason="the issue's goal: a clock offset within 2 ms")),
         summary_row(EXPERIMENT, "alignment refined by the filter: lever arm error (worst tracker)",
                     figures["refined_lever_arm_error_mm"], "mm", data=data),
         summary_row(EXPERIMENT, "self-alignment before the filter: ENU-to-world rotation error "
                                 "(worst tracker)", figures["rotation_error_deg"], "deg", data=data),
+        summary_row(EXPERIMENT, "self-alignment before the filter: its vertical's error (worst tracker)",
+                    figures["tilt_error_deg"], "deg", data=data),
+        summary_row(EXPERIMENT, "self-alignment before the filter: its heading error (worst tracker)",
+                    figures["heading_error_deg"], "deg", data=data),
+        summary_row(EXPERIMENT, "Quat: stream's mean heading error, which the self-alignment takes on "
+                                "(worst tracker)", figures["quat_heading_mean_deg"], "deg", data=data),
+        summary_row(EXPERIMENT, "self-alignment's heading error less its Quat: stream's (worst tracker)",
+                    figures["heading_beyond_quat_deg"], "deg", data=data),
     ]
 
     pd.set_option("display.width", 200)
