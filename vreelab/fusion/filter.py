@@ -178,8 +178,9 @@ class FusionParameters:
     # The std the live stage gives its filter's clock offset (0: held). Fixes are smoothed estimates
     # whose timing errors the offset would take on, so with fixes it is held; a blob's time is its
     # exposure's, so with pixels it is refined from the alignment's, which the stage accepts with a
-    # std of up to 5 ms (vreelab.live.fusion.ACCEPT_OFFSET_STD_S) and whose std understates its error
-    # (0.7 ms reported, 5.5 ms off on a simulated hand): 5 ms, that acceptance bound.
+    # std of up to 5 ms (vreelab.live.fusion.ACCEPT_OFFSET_STD_S) and whose std can understate its
+    # error (an alignment on the optical filter's outputs: 0.7 ms reported, 5.5 ms off on a simulated
+    # hand): 5 ms, that acceptance bound.
     clock_offset_prior_std_s: float = 0.0
 
     def __post_init__(self):

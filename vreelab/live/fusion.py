@@ -11,11 +11,12 @@ for it. The measured optical outputs of the marker (the position stage's ``M`` o
 capture time, with the optical filter's standard deviation) start the filter and restart it when
 it has lost the marker. They are the optical filter's smoothed estimates, their errors correlated
 from one output to the next: taken as independent measurements (``observations=False``, the
-loose coupling) they made the fused stream overconfident (on the simulated climb, 40 s, seeds 1
-and 2: errors at the end of 0.5 s gaps up to 7 times their reported std, against 2.5 with the
-blobs, and a normal-tracking error of 0.9 mm median against 0.3 mm); and with blobs, whose times
-are their exposures', each filter refines its clock offset, which it holds with fixes
-(:func:`_filter`). Through an optical gap (dead zone, occlusion) the pose goes on from the IMU,
+loose coupling) they leave the fused stream more overconfident and less precise (on the
+simulated climb, 40 s, seeds 1 and 2, 18 gaps: errors at the end of 0.5 s gaps up to 2.4 times
+their reported std, against 1.5 with the blobs; normal-tracking error 0.45 mm median against 0.26
+mm; a lag of 0.9 ms against 0.07 ms); and with blobs, whose times are their exposures', each
+filter refines its clock offset (to 0.5 ms against the alignment's 1.2 ms there), which it holds
+with fixes (:func:`_filter`). Through an optical gap (dead zone, occlusion) the pose goes on from the IMU,
 flagged ``P``, its uncertainty growing, for up to ``MAX_COAST_S``. A correction of the filter (a
 fix after a gap, a heading or vertical reference) is not shown at once: the output walks onto
 the filter's estimate by at most the marker's measurement noise (its fixes' std) per pose beyond
