@@ -1,4 +1,5 @@
-"""The per-tracker error-state Kalman filter: IMU samples propagate, optical marker positions correct.
+"""The per-tracker error-state Kalman filter: IMU samples propagate, optical marker positions (or the
+blobs behind them) correct.
 
 Beyond the thesis, whose positions (optical, 60 Hz, interpolated) and orientations (IMU) travel as
 separate streams (Fig. 4.2, 5.2.3) and whose positions are lost in the dead zone (6.4.1): as
@@ -43,6 +44,19 @@ the same, to rounding, as if it had arrived on time. States and samples of the l
 Over an IMU gap longer than ``max_dt_s``, and for fixes applied with a held reading, the
 covariance grows as for an unmeasured motion (``blind_acc_m_s2``, ``blind_rate_rad_s``).
 
+Pixel observations (tight coupling). Instead of the optical tracker's fixes (its filter's estimates,
+smoothed: their errors are correlated from one fix to the next, which the update takes for
+independent), the filter can take the blobs themselves (:meth:`FusionFilter.correct_pixel`): the
+marker's projection into the camera that saw it, ``project(camera, p + R r - e v)``, at the blob's
+exposure time, linearised with the projection's Jacobian (px/mm) times the marker's; its noise is
+the centroid's std per image axis plus the blob's image motion over the exposure time's jitter
+(``pixel_time_std_s``). They are timed, late and gated (2 dof, ``pixel_rejected``) as the fixes
+are. One view does not give a position: pixels neither start nor restart the filter, the fixes
+do (``correct_all(..., restart_only=True)``: after ``gate_max_rejections`` pixels rejected in a
+row, or as many fixes in a row outside the gate, the next fix restarts it). With pixels the
+exposure times are the blobs' own, so the clock offset can be refined from them
+(``clock_offset_std_s``); the fixes' timing errors would be taken for the offset's.
+
 Outliers. A fix whose innovation fails a chi-square gate (3 dof, ``gate_false_rejection``) is
 left out and counted; after ``gate_max_rejections`` in a row the next fix restarts the position
 and velocity (a filter that lost the marker would otherwise refuse it forever).
@@ -64,7 +78,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._state import check_state
+from ..camera import Camera
 from ..conventions import FLAGS, MEASURED, PREDICTED
+from ..optical._filter_kernels import project_point
 from ..rotations import (
     orientation_from_vectors,
     quat_from_rotvec,
@@ -84,7 +100,8 @@ ENU_TO_BOARD = quat_from_rotvec([-math.pi / 2, 0.0, 0.0])
 #: Reasons for which :class:`FusionFilter` leaves out an IMU sample or an optical fix.
 SKIP_REASONS = ("imu_invalid", "imu_out_of_order", "imu_gap", "fix_invalid", "fix_too_old",
                 "fix_before_start", "fix_rejected", "restarts", "heading_invalid", "heading_rejected",
-                "heading_restarts", "gravity_invalid")
+                "heading_restarts", "gravity_invalid", "pixel_invalid", "pixel_too_old", "pixel_before_start",
+                "pixel_rejected", "pixel_behind_camera")
 
 FLAG_MEASURED, FLAG_PREDICTED = FLAGS[MEASURED], FLAGS[PREDICTED]  # the Pose: stream's flags
 #: The error state's size: position, velocity, orientation, the two biases, the lever arm, the
@@ -152,12 +169,29 @@ class FusionParameters:
     # trackers, tests/test_live.py's figures), so a live self-alignment's tilt is given this std
     # about each horizontal axis and refined (assumed: a few degrees).
     gravity_tilt_prior_std_rad: float = 3.0 * _DEG
+    # A pixel observation's exposure time is known to within this: a webcam frame's time is its host
+    # timestamp less a known delay, and the timestamp's delivery jitter (USB, driver) stays in it
+    # (the simulator: |N(0, 2 ms)| on every frame, vreelab.sim.params.Timing, assumed). A half-normal's
+    # std is sqrt(1 - 2/pi) of its scale: 1.2 ms (its mean, 1.6 ms, is a constant delay, the clock
+    # offset's). A time error moves the blob along its image motion: J v dt.
+    pixel_time_std_s: float = 0.002 * math.sqrt(1.0 - 2.0 / math.pi)
+    # The std the live stage gives its filter's clock offset (0: held). Fixes are smoothed estimates
+    # whose timing errors the offset would take on, so with fixes it is held; a blob's time is its
+    # exposure's, so with pixels it is refined from the alignment's, which the stage accepts with a
+    # std of up to 5 ms (vreelab.live.fusion.ACCEPT_OFFSET_STD_S) and whose std can understate its
+    # error (an alignment on the optical filter's outputs: 0.7 ms reported, 5.5 ms off on a simulated
+    # hand): 5 ms, that acceptance bound.
+    clock_offset_prior_std_s: float = 0.0
 
     def __post_init__(self):
         for name, value in self.__dict__.items():
             if name == "gate_false_rejection":
                 ok = isinstance(value, int | float) and math.isfinite(value) and 0.0 <= value < 1.0
                 expected = "a number in [0, 1)"
+            elif name == "clock_offset_prior_std_s":
+                ok = isinstance(value, int | float) and not isinstance(value, bool) \
+                    and math.isfinite(value) and value >= 0
+                expected = "a finite number >= 0"
             elif name == "gate_max_rejections":
                 ok = isinstance(value, int) and not isinstance(value, bool) and value >= 1
                 expected = "an integer >= 1"
@@ -251,19 +285,22 @@ def _vector(value, size):
 class _Nominal:
     """The nominal state and its covariance at time t (a small mutable record, copied by value)."""
 
-    __slots__ = ("P", "b_a", "b_g", "e", "g", "heading_rejected_row", "p", "q", "r", "rejected_row", "t", "v")
+    __slots__ = ("P", "b_a", "b_g", "e", "g", "heading_rejected_row", "p", "q", "r", "rejected_row",
+                 "restart_rejected_row", "t", "v")
 
-    def __init__(self, t, p, v, q, b_a, b_g, r, g, e, P, rejected_row=0, heading_rejected_row=0):
+    def __init__(self, t, p, v, q, b_a, b_g, r, g, e, P, rejected_row=0, heading_rejected_row=0,
+                 restart_rejected_row=0):
         self.e = e
         self.t, self.p, self.v, self.q, self.b_a, self.b_g, self.r, self.g = t, p, v, q, b_a, b_g, r, g
         self.P = P
         self.rejected_row = rejected_row  # fixes rejected by the gate in a row (rolled back with the state)
         self.heading_rejected_row = heading_rejected_row  # heading references, likewise
+        self.restart_rejected_row = restart_rejected_row  # restart-only fixes outside the gate, likewise
 
     def copy(self):
         return _Nominal(self.t, self.p.copy(), self.v.copy(), self.q.copy(), self.b_a.copy(),
                         self.b_g.copy(), self.r.copy(), self.g.copy(), self.e, self.P.copy(),
-                        self.rejected_row, self.heading_rejected_row)
+                        self.rejected_row, self.heading_rejected_row, self.restart_rejected_row)
 
 
 class FusionFilter:
@@ -344,6 +381,7 @@ class FusionFilter:
 
         self._gate = chi2.ppf(1.0 - p.gate_false_rejection, 3) if p.gate_false_rejection > 0 else math.inf
         self._gate_1 = chi2.ppf(1.0 - p.gate_false_rejection, 1) if p.gate_false_rejection > 0 else math.inf
+        self._gate_2 = chi2.ppf(1.0 - p.gate_false_rejection, 2) if p.gate_false_rejection > 0 else math.inf
         # Noise densities as variances per second in the state's units (mm, rad).
         self._q_acc = (p.acc_noise_density * 1000.0) ** 2
         self._q_gyr = p.gyr_noise_density ** 2
@@ -358,7 +396,10 @@ class FusionFilter:
         """Forget everything: the next valid fix starts the filter again."""
         # (t, gyr, acc, heading reference or None) in time order, cameras' clock, rad/s, mm/s^2
         self._imu = []
-        self._fixes = []  # [t, z, std, accepted] in time order, not yet older than the history
+        # [t, z, std, accepted, kind, camera, reason] in time order, not yet older than the history:
+        # kind "fix" (z (3,) mm), "restart" (a fix that only starts or restarts), "pixel" (z = uv (2,)
+        # px seen by camera); accepted None until applied; reason the skip counted for it, or None.
+        self._fixes = []
         self._states = []  # (index into _imu or -1 for the start, _Nominal after that sample)
         self._pending = []  # fixes newer than the newest IMU sample
         self._rollback_t = math.inf  # the earliest late fix filed and not yet applied
@@ -452,12 +493,51 @@ class FusionFilter:
         """
         self.correct_all([(t, position_mm, std_mm)])
 
-    def correct_all(self, fixes) -> None:
-        """Several fixes that arrived together, each ``(t, position_mm, std_mm)`` as for
-        :meth:`correct`: the same result as one :meth:`correct` after another, with one roll-back
-        (to the earliest late one) instead of one each."""
+    def correct_pixel(self, t: float, camera: Camera, uv, std_px) -> None:
+        """One camera's observation of the marker (its blob's centroid), exposed at ``t``.
+
+        The update of a tight coupling: the measurement is the projection of the marker's position
+        (the position update's ``p + R r - e v``) into the camera, with lens distortion, linearised
+        with :func:`vreelab.camera.project_points_jacobian` (px/mm) times the marker's Jacobian. Each
+        blob is one measurement with its own noise, where a fix is the optical filter's estimate
+        from many of them (smoothed: its errors correlated from one fix to the next).
+
+        Parameters
+        ----------
+        t : float, s, cameras' clock (the blob's exposure time)
+        camera : Camera, with extrinsics
+        uv : array_like (2,), px, distorted pixel coordinates
+        std_px : float or array_like (2,), px, the centroid's standard deviation per image axis
+
+        Applied at its time like a fix (rolling back when it arrives late), with a chi-square gate
+        of 2 dof. Pixels cannot start the filter nor restart a lost one (one view does not fix a
+        position): before the start they are counted and left out, and after ``gate_max_rejections``
+        rejections in a row the next fix restarts it (see :meth:`correct_all`'s ``restart_only``). A
+        marker behind the camera (no projection) is counted and left out.
+        """
+        self.correct_all((), [(t, camera, uv, std_px)])
+
+    def correct_all(self, fixes, pixels=(), restart_only: bool = False) -> None:
+        """Several fixes and pixel observations that arrived together: the same result as one
+        :meth:`correct` and :meth:`correct_pixel` after another, with one roll-back (to the earliest
+        late one) instead of one each.
+
+        Parameters
+        ----------
+        fixes : iterable of ``(t, position_mm, std_mm)``, as for :meth:`correct`
+        pixels : iterable of ``(t, camera, uv, std_px)``, as for :meth:`correct_pixel`
+        restart_only : bool
+            For a filter the pixels correct (the fixes are estimates from the same blobs): the fixes
+            only start the filter, or restart it after ``gate_max_rejections`` pixels rejected in a
+            row or as many of these fixes in a row outside the gate (counted as ``fix_rejected``:
+            one camera's pixels accepted while the state drifts along its line of sight); otherwise
+            they leave it as it is.
+        """
+        kind = "restart" if restart_only else "fix"
         for t, position_mm, std_mm in fixes:
-            self._insert(t, position_mm, std_mm)
+            self._insert(t, position_mm, std_mm, kind)
+        for t, camera, uv, std_px in pixels:
+            self._insert(t, uv, std_px, "pixel", camera)
         self._roll_back()
 
     def _roll_back(self) -> None:
@@ -473,19 +553,28 @@ class FusionFilter:
         for i in range(self._states[-1][0] + 1, len(self._imu)):
             self._step(i)
 
-    def _insert(self, t, position_mm, std_mm) -> None:
-        """Validate one fix and file it: pending (before the start, or newer than the newest IMU
-        sample), or among the fixes applied again from its time at the next :meth:`_roll_back`."""
-        z = _vector(position_mm, 3)
+    def _insert(self, t, position_mm, std_mm, kind="fix", camera=None) -> None:
+        """Validate one fix (or pixel observation: ``position_mm`` its uv, ``std_mm`` px) and file
+        it: pending (before the start, or newer than the newest IMU sample), or among the fixes
+        applied again from its time at the next :meth:`_roll_back`."""
+        pixel = kind == "pixel"
+        if pixel and not (isinstance(camera, Camera) and camera.has_pose):
+            raise ValueError(f"camera: expected a Camera with extrinsics, got {camera!r}")
+        size, what = (2, "pixel") if pixel else (3, "fix")
+        z = _vector(position_mm, size)
         try:
             t = float(t)
-            s = _vector(np.broadcast_to(np.asarray(std_mm, float), 3) if np.ndim(std_mm) == 0 else std_mm, 3)
+            s = _vector(np.broadcast_to(np.asarray(std_mm, float), size) if np.ndim(std_mm) == 0 else std_mm,
+                        size)
         except (TypeError, ValueError):
             t, s = math.nan, None
         if z is None or s is None or np.any(s <= 0) or not math.isfinite(t):
-            self.skipped["fix_invalid"] += 1
+            self.skipped[f"{what}_invalid"] += 1
             return
-        fix = [t, z, s, None]
+        fix = [t, z, s, None, kind, camera, None]
+        if self._state is None and pixel:
+            self.skipped["pixel_before_start"] += 1  # (one view cannot start the filter)
+            return
         if self._state is None:
             bisect.insort(self._pending, fix, key=lambda f: f[0])
             while self._pending[0][0] < self._pending[-1][0] - self.params.history_s:
@@ -501,7 +590,7 @@ class FusionFilter:
             return
         oldest = self._states[0][1].t
         if t <= oldest:
-            self.skipped["fix_too_old"] += 1
+            self.skipped[f"{what}_too_old"] += 1
             return
         bisect.insort(self._fixes, fix, key=lambda f: f[0])
         self._rollback_t = min(self._rollback_t, t)
@@ -685,25 +774,49 @@ class FusionFilter:
         x.t = t
 
     def _update(self, x, fix):
-        """Correct x (at the fix's time) with the fix; returns whether it was accepted."""
-        _, z, s, _ = fix
+        """Correct x (at the fix's time) with the fix or pixel observation; returns whether it was
+        accepted and the skip reason to count for it (None: nothing to count)."""
+        _, z, s, _, kind, camera, _ = fix
         R = _quat_matrix(x.q)
-        H = self._H(R, x)
-        y = z - _marker(x, R)
-        S = H @ x.P @ H.T + np.diag(s * s)
-        S_inv = np.linalg.inv(S)
-        if x.rejected_row >= self.params.gate_max_rejections:
+        most = self.params.gate_max_rejections
+        if kind != "pixel" and max(x.rejected_row, x.restart_rejected_row) >= most:
             self._restart_position(x, z, s, R)
-            return True
-        if float(y @ S_inv @ y) > self._gate:
+            return True, None
+        H = self._H(R, x)
+        marker = _marker(x, R)
+        if kind == "restart":
+            # Only a check: the pixels correct the filter. Outside the gate too often in a row (the pixels
+            # of one camera accepted while the state drifts along its line of sight), the next restarts it.
+            # (Taking a fix where the filter knows the marker less well than the fix, after a gap, made
+            # the simulated climb's worst limb and the snap back worse: the fixes of a restarted optical
+            # track are the noisier.)
+            y = z - marker
+            outside = float(y @ np.linalg.solve(H @ x.P @ H.T + np.diag(s * s), y)) > self._gate
+            x.restart_rejected_row = x.restart_rejected_row + 1 if outside else 0
+            return False, "fix_rejected" if outside else None
+        if kind == "pixel":
+            # (vreelab.camera.project_points_jacobian for one point, compiled: the optical filter's)
+            uv, J = project_point(camera.K, camera.dist, camera.R, camera.t, marker)
+            if not np.all(np.isfinite(J)):
+                return False, "pixel_behind_camera"
+            # The exposure time's error moves the blob along its image motion (the marker's velocity,
+            # the lever arm's turn left out: a few cm at a few rad/s next to a hand's 1 m/s).
+            flow = J @ x.v
+            noise = np.diag(s * s) + np.outer(flow, flow) * self.params.pixel_time_std_s ** 2
+            y, H, gate, reason = z - uv, J @ H, self._gate_2, "pixel_rejected"
+        else:
+            y, noise, gate, reason = z - marker, np.diag(s * s), self._gate, "fix_rejected"
+        S = H @ x.P @ H.T + noise
+        S_inv = np.linalg.inv(S)
+        if float(y @ S_inv @ y) > gate:
             x.rejected_row += 1
-            return False
+            return False, reason
         K = x.P @ H.T @ S_inv
         dx = K @ y
         IKH = np.eye(N_ERROR) - K @ H
-        _inject(x, dx, IKH @ x.P @ IKH.T + K @ np.diag(s * s) @ K.T)  # Joseph form
+        _inject(x, dx, IKH @ x.P @ IKH.T + K @ noise @ K.T)  # Joseph form
         x.rejected_row = 0
-        return True
+        return True, None
 
     def _heading_update(self, x, reference):
         """Correct x's heading (the turn about the world's vertical) towards ``reference``."""
@@ -781,16 +894,16 @@ class FusionFilter:
         x.P[:, 0:6] = 0.0
         x.P[0:3, 0:3] = np.diag(s * s)
         x.P[3:6, 3:6] = np.eye(3) * p.velocity_std_mm_s ** 2
-        x.rejected_row = 0
+        x.rejected_row = x.restart_rejected_row = 0
         self.skipped["restarts"] += 1
 
     def _apply(self, x, fix):
-        accepted = self._update(x, fix)
-        if fix[3] is not None and fix[3] != accepted:
-            self.skipped["fix_rejected"] += -1 if accepted else 1
-        elif fix[3] is None and not accepted:
-            self.skipped["fix_rejected"] += 1
-        fix[3] = accepted
+        accepted, reason = self._update(x, fix)
+        if fix[6] is not None:
+            self.skipped[fix[6]] -= 1  # (applied again after a roll-back: counted as it goes now)
+        if reason is not None:
+            self.skipped[reason] += 1
+        fix[3], fix[6] = accepted, reason
 
     def _step(self, i):
         """Propagate from the newest state to IMU sample i, applying the fixes in between."""
@@ -866,7 +979,7 @@ class FusionFilter:
 
     def _start(self, fix, q):
         p = self.params
-        t, z, s, _ = fix
+        t, z, s = fix[:3]
         R = _quat_matrix(q)
         P = np.zeros((N_ERROR, N_ERROR))
         P[0:3, 0:3] = np.diag(s * s)

@@ -3,16 +3,25 @@
 design "Wire protocol", ports 2011-2014).
 
 Per tracker a :class:`vreelab.fusion.FusionFilter`: every raw IMU sample propagates it and sends
-the marker's pose at the sample's time (the IMU's rate); every measured optical output of the
-marker (the position stage's ``M`` outputs, at their capture time, with the optical filter's
-standard deviation) corrects it, at its time: it arrives after later IMU samples (the optical
-tracker waits for later frames), and the filter rolls back for it. Through an optical gap (dead
-zone, occlusion) the pose goes on from the IMU, flagged ``P``, its uncertainty growing, for up
-to ``MAX_COAST_S``. A correction of the filter (a fix after a gap, a heading or vertical
-reference) is not shown at once: the output walks onto the filter's estimate by at most the
-marker's measurement noise per pose beyond the filter's own motion
-(:class:`vreelab.fusion.blend.CorrectionBlend`), the offset not yet shown counted in the pose's
-std. The tracker's own orientation (the orientation stage's quaternion, heading from the
+the marker's pose at the sample's time (the IMU's rate); every blob of the marker the optical
+tracker's filter takes (the position stage's observations: camera, pixel, exposure time) corrects
+it, at its time (:meth:`vreelab.fusion.FusionFilter.correct_pixel`, a tight coupling): it arrives
+after later IMU samples (the optical tracker waits for later frames), and the filter rolls back
+for it. The measured optical outputs of the marker (the position stage's ``M`` outputs, at their
+capture time, with the optical filter's standard deviation) start the filter and restart it when
+it has lost the marker. They are the optical filter's smoothed estimates, their errors correlated
+from one output to the next: taken as independent measurements (``observations=False``, the
+loose coupling) they leave the fused stream more overconfident and less precise (on the
+simulated climb, 40 s, seeds 1 and 2, 18 gaps: errors at the end of 0.5 s gaps up to 2.4 times
+their reported std, against 1.5 with the blobs; normal-tracking error 0.45 mm median against 0.26
+mm; a lag of 0.9 ms against 0.07 ms); and with blobs, whose times are their exposures', each
+filter refines its clock offset (to 0.5 ms against the alignment's 1.2 ms there), which it holds
+with fixes (:func:`_filter`). Through an optical gap (dead zone, occlusion) the pose goes on from the IMU,
+flagged ``P``, its uncertainty growing, for up to ``MAX_COAST_S``. A correction of the filter (a
+fix after a gap, a heading or vertical reference) is not shown at once: the output walks onto
+the filter's estimate by at most the marker's measurement noise (its fixes' std) per pose beyond
+the filter's own motion (:class:`vreelab.fusion.blend.CorrectionBlend`), the offset not yet shown
+counted in the pose's std. The tracker's own orientation (the orientation stage's quaternion, heading from the
 magnetometer) is the filter's heading reference a few times a second; the world's vertical, a
 state of each filter, is shared: each tracker takes the others' median vertical as a reference as
 often (a foot that rests gets the hands', which turn), which can make it at most as certain as
@@ -41,6 +50,7 @@ import numpy as np
 from ..conventions import POSE_STREAMS
 from ..fusion import FusionFilter, FusionParameters, estimate_alignment, fit_trajectory
 from ..fusion.blend import CorrectionBlend
+from ..optical import KalmanParameters
 from ..rotations import quat_multiply
 from ..sources import ImuSample
 
@@ -108,6 +118,7 @@ class _Tracker:
         self.job = None  # a self-alignment running in the background
         self.coasted_out = 0  # poses not sent: the marker unseen for longer than MAX_COAST_S
         self.waiting = []  # fixes since the tracker's last IMU sample
+        self.pixels = []  # blobs since the tracker's last IMU sample, once its filter runs (observations)
         self.estimated = alignment is None
         # The output's offset from the filter (its corrections spread over the next outputs); its
         # step per output is the marker's measurement noise while tracked (NOISE_FIXES).
@@ -157,16 +168,20 @@ def _estimate(arrays, blobs=()):
 def _filter(alignment, params, initial_orientation=None):
     """A tracker's filter: the alignment's rotation and clock offset; its lever arm where it was
     determined (the filter refines it within its std), else estimated from zero by the filter; the
-    world's vertical refined from the alignment's. The clock offset is held: refining it too (the
-    filter can, ``clock_offset_std_s``) made it worse on the simulated climb's hands (2-7 ms off,
-    against 0.6-3 ms held), the optical stream's own timing errors taken for the offset's."""
+    world's vertical refined from the alignment's. The clock offset is refined within
+    ``params.clock_offset_prior_std_s`` (0: held). Refining it from the fixes made it worse on the
+    simulated climb's hands (2-7 ms off, against 0.6-3 ms held), the optical stream's own timing
+    errors taken for the offset's; from the blobs (their exposure times) it comes within about 0.5
+    ms (:class:`FusionStage`'s ``observations``)."""
     if alignment.lever_arm_determined:
         lever, std = alignment.lever_arm_mm, float(np.max(alignment.lever_arm_std_mm))
     else:
         lever, std = np.zeros(3), params.lever_arm_prior_std_mm
     return FusionFilter(params, enu_to_world=alignment.enu_to_board, lever_arm_mm=lever, lever_arm_std_mm=std,
                         gravity_tilt_std_rad=params.gravity_tilt_prior_std_rad,
-                        clock_offset_s=alignment.clock_offset_s, initial_orientation=initial_orientation)
+                        clock_offset_s=alignment.clock_offset_s,
+                        clock_offset_std_s=params.clock_offset_prior_std_s,
+                        initial_orientation=initial_orientation)
 
 
 class FusionStage:
@@ -184,6 +199,18 @@ class FusionStage:
     params : FusionParameters, optional
     align_s, retry_s, heading_period_s : float
         :data:`ALIGN_S`, :data:`RETRY_S`, :data:`HEADING_PERIOD_S`.
+    observations : bool
+        A running filter is corrected by its marker's blobs (:meth:`on_observation`,
+        :meth:`vreelab.fusion.FusionFilter.correct_pixel`) instead of its fixes, which then only
+        start or restart it, and refines its clock offset (the default ``params``:
+        ``clock_offset_prior_std_s`` :data:`ACCEPT_OFFSET_STD_S`); False: by the fixes, the clock
+        offset held.
+    pixel_std_px : float, px
+        The blobs' centroid noise per image axis (default the optical filter's own,
+        ``KalmanParameters().pixel_noise_px``, 0.2 px: the thesis' 0.4 mm jitter at 2.7 m; the
+        simulator's centroids scatter by about 0.1 px against the truth at rest), to which the
+        filter adds the blob's image motion over the exposure time's jitter
+        (``FusionParameters.pixel_time_std_s``: 0.2-0.5 px in the simulator at 0.2-2 m/s).
     background : bool
         Estimate the alignments in a worker thread (real time: a fit takes a few hundred ms, which
         would stall the loop); False (lockstep) fits in line, so that a run is reproducible.
@@ -193,12 +220,23 @@ class FusionStage:
 
     def __init__(self, tracker_ids: dict, orientation, alignments=None,
                  params: FusionParameters | None = None, align_s: float = ALIGN_S, retry_s: float = RETRY_S,
-                 heading_period_s: float = HEADING_PERIOD_S, background: bool = False):
+                 heading_period_s: float = HEADING_PERIOD_S, background: bool = False,
+                 observations: bool = True, pixel_std_px: float | None = None):
         durations = (("align_s", align_s), ("retry_s", retry_s), ("heading_period_s", heading_period_s))
         for name, value in durations:
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: expected a positive duration in s, got {value!r}")
-        self.params = params or FusionParameters(measured_within_s=MEASURED_WITHIN_S)
+        if not isinstance(observations, bool):
+            raise ValueError(f"observations: expected True or False, got {observations!r}")
+        self.observations = observations
+        pixel_std_px = KalmanParameters().pixel_noise_px if pixel_std_px is None else pixel_std_px
+        if isinstance(pixel_std_px, bool) or not (isinstance(pixel_std_px, int | float)
+                                                  and math.isfinite(pixel_std_px) and pixel_std_px > 0):
+            raise ValueError(f"pixel_std_px: expected a positive number (px), got {pixel_std_px!r}")
+        self.pixel_std_px = float(pixel_std_px)
+        self.params = params or FusionParameters(
+            measured_within_s=MEASURED_WITHIN_S,
+            clock_offset_prior_std_s=ACCEPT_OFFSET_STD_S if observations else 0.0)
         self.orientation = orientation
         self.align_s, self.retry_s = float(align_s), float(retry_s)
         self.heading_period_s = float(heading_period_s)
@@ -231,12 +269,26 @@ class FusionStage:
         tracker = self.by_limb.get(limb)
         if tracker is not None and tracker.filter is None:
             tracker.observations.append((float(t), camera, np.array(uv, float)))
+        elif tracker is not None:
+            self._observed(tracker, t, camera, uv)
+
+    def _observed(self, tracker: _Tracker, t: float, camera, uv) -> None:
+        """A blob of a tracker whose filter runs: kept, as its fixes, until its next IMU sample (with
+        ``observations``; without, the fixes correct the filter)."""
+        if self.observations:
+            tracker.pixels.append((float(t), camera, np.array(uv, float), self.pixel_std_px))
+
+    def _correct(self, tracker: _Tracker, fixes, pixels) -> None:
+        """Correct a tracker's filter with what came since its last IMU sample: its fixes, or (with
+        ``observations``) its blobs, the fixes then only starting or restarting it."""
+        tracker.filter.correct_all(fixes, pixels, restart_only=self.observations)
 
     def on_event(self, sample: ImuSample, outputs) -> None:
         tracker = self.trackers.get(int(sample.tracker))
         if tracker is None:
             return  # the orientation stage counts unknown trackers
         waiting, tracker.waiting = tracker.waiting, []
+        pixels, tracker.pixels = tracker.pixels, []
         if sample.gyr is None or sample.acc is None:
             self.quaternion_only += 1  # (and its fixes: nothing to fuse them with)
             return
@@ -245,7 +297,8 @@ class FusionStage:
         # the output keeps to it (CorrectionBlend). Only a fix or a reference corrects the state;
         # after a pause the stream restarts as it is.
         predicted = None
-        if tracker.filter is not None and tracker.sending and (waiting or t >= tracker.next_heading):
+        corrected = waiting or pixels or t >= tracker.next_heading
+        if tracker.filter is not None and tracker.sending and corrected:
             predicted = tracker.filter.pose(t + tracker.filter.clock_offset_s)
         tracker.sending = False
         for fix in waiting:
@@ -253,7 +306,7 @@ class FusionStage:
             if math.isfinite(noise) and noise > 0:
                 tracker.noise.append(noise)
         if tracker.filter is not None:
-            tracker.filter.correct_all(waiting)
+            self._correct(tracker, waiting, pixels)
         else:
             tracker.fixes.extend(waiting)
         newest = self.orientation.latest.get(int(sample.tracker))
