@@ -9,7 +9,8 @@ Two sections, each side by side in one run:
   back and applies the samples since again: the live loop's case, the optical tracker waiting for
   later frames), and with the blobs instead of the fixes, 60 ms late (the stage's ``observations``:
   every IR camera's pixel of the marker at 30 Hz where it projects into the image, occlusion left
-  out, so an upper bound of their number), beside the tracker's own filter per sample
+  out, so an upper bound of their number), one at a time and applied together once per frame
+  period (the stage's ``CORRECT_PERIOD_S``: one roll-back each), beside the tracker's own filter per sample
   (:meth:`vreelab.inertial.ComplementaryFilter.update`, the orientation stage's work). Prints the
   ratio to the complementary filter and the share of one core four trackers at 200 Hz take.
 * ``loop``: the live loop in real time (:func:`vreelab.live.track`) on one simulated climb
@@ -78,21 +79,31 @@ def filter_section(seconds: float = 20.0, seed: int = 1) -> pd.DataFrame:
 
     blobs = _blobs(climb, seconds, seed)
 
-    def fused(late_s, pixels=False):
+    def fused(late_s, pixels=False, batch_s=None):
+        """With ``batch_s`` the blobs that arrived wait, as in the live stage, until an IMU sample
+        at least ``batch_s`` after the last batch applies them together (one roll-back)."""
         f = FusionFilter(enu_to_world=climb.enu_to_world, lever_arm_mm=climb.imu_lever_arms_mm[2],
                          initial_orientation=q0)
         events = sorted([(t, 0, i) for i, t in enumerate(recording.t)]
                         + [(t + late_s, 1, j) for j, t in enumerate(tf[:1] if pixels else tf)]
                         + ([(b[0] + late_s, 2, j) for j, b in enumerate(blobs)] if pixels else []))
+        waiting, next_batch = [], -np.inf
         start = time.perf_counter()
         for _, kind, i in events:
-            if kind == 2:
+            if kind == 2 and batch_s is not None:
+                waiting.append((*blobs[i], 0.2))
+            elif kind == 2:
                 f.correct_pixel(*blobs[i], 0.2)
             elif kind:
                 f.correct(tf[i], fixes[i], 0.8)
             else:
+                if waiting and recording.t[i] >= next_batch:
+                    f.correct_all((), waiting)
+                    waiting, next_batch = [], recording.t[i] + batch_s
                 f.predict(recording.t[i], recording.gyr[i], recording.acc[i])
                 f.pose(recording.t[i])
+        if waiting:
+            f.correct_all((), waiting)  # what arrived after the last batch
         return time.perf_counter() - start, f
 
     def complementary():
@@ -105,20 +116,23 @@ def filter_section(seconds: float = 20.0, seed: int = 1) -> pd.DataFrame:
         return time.perf_counter() - start
 
     n = len(recording.t)
-    from vreelab.live.fusion import warm_up
+    from vreelab.live.fusion import CORRECT_PERIOD_S, warm_up
 
     warm_up()  # compiled before timing
     base = complementary()
     on_time, f_on = fused(0.0)
     late, f_late = fused(LATE_S)
-    pixels, _ = fused(LATE_S, pixels=True)
+    pixels, f_pixels = fused(LATE_S, pixels=True)
+    batched, f_batched = fused(LATE_S, pixels=True, batch_s=CORRECT_PERIOD_S)
     rows = [{"method": "complementary update per sample", "samples": n, "seconds": base},
             {"method": "fusion predict + pose, fixes on time", "samples": n, "seconds": on_time},
             {"method": f"fusion predict + pose, fixes {1000 * LATE_S:.0f} ms late", "samples": n,
              "seconds": late},
             {"method": f"fusion predict + pose, {len(blobs) / seconds:.0f} blobs/s, "
                        f"{1000 * LATE_S:.0f} ms late",
-             "samples": n, "seconds": pixels}]
+             "samples": n, "seconds": pixels},
+            {"method": f"the same, applied together every {1000 * CORRECT_PERIOD_S:.1f} ms (the stage's)",
+             "samples": n, "seconds": batched}]
     table = pd.DataFrame(rows)
     table["samples_per_s"] = table["samples"] / table["seconds"]
     table["ratio_to_complementary"] = table["samples_per_s"] / (n / base)
@@ -126,6 +140,8 @@ def filter_section(seconds: float = 20.0, seed: int = 1) -> pd.DataFrame:
     # The same answer either way (the roll-back is exact): the last states agree.
     table.attrs["late_minus_on_time_mm"] = float(np.linalg.norm(np.subtract(f_late.state()["p"],
                                                                             f_on.state()["p"])))
+    table.attrs["batched_minus_single_mm"] = float(np.linalg.norm(np.subtract(f_batched.state()["p"],
+                                                                              f_pixels.state()["p"])))
     return table
 
 
@@ -173,7 +189,9 @@ def main(argv=None) -> dict:
         print(f"fusion filter, one tracker at {RATE_HZ:g} Hz for {args.seconds:g} s, "
               f"fixes at {CAMERA_HZ:g} Hz")
         print(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
-        print(f"late fixes end in the on-time state within {table.attrs['late_minus_on_time_mm']:.2g} mm")
+        print(f"late fixes end in the on-time state within {table.attrs['late_minus_on_time_mm']:.2g} mm; "
+              f"blobs applied together end within {table.attrs['batched_minus_single_mm']:.2g} mm of "
+              "blobs applied one by one")
         out["filter"] = table
     if "loop" in args.section:
         table = loop_section(args.loop_seconds, args.seed)

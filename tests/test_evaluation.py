@@ -99,11 +99,13 @@ def test_live_benchmark_runs_the_whole_loop_both_ways():
 
 def test_fusion_benchmark_times_the_filter_on_the_same_samples_and_late_fixes_change_nothing():
     table = load_script("bench_fusion").filter_section(seconds=1.5, seed=2)
-    assert list(table["samples"]) == [300] * 4  # 1.5 s at 200 Hz, every method the same samples
+    assert list(table["samples"]) == [300] * 5  # 1.5 s at 200 Hz, every method the same samples
     assert table.loc[0, "ratio_to_complementary"] == 1.0
     np.testing.assert_allclose(table["core_share_4_trackers"], 4 * 200 / table["samples_per_s"])
     # The roll-back is exact: fixes 60 ms late end in the state of fixes on time.
     assert table.attrs["late_minus_on_time_mm"] < 1e-6
+    # Blobs applied together (the live stage's batches) end where blobs applied one by one do.
+    assert table.attrs["batched_minus_single_mm"] < 1e-6
 
 
 def test_orientation_benchmark_measures_each_method_on_the_same_samples():

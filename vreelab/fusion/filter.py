@@ -227,6 +227,7 @@ class FusedPose:
 
 _quat_matrix = _kernel.quat_matrix  # rotation matrix (3, 3) of one unit quaternion (4,)
 _quat_step = _kernel.quat_step  # q * exp(phi), unit, w >= 0
+_IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
 
 def _inject(x, dx, P):
@@ -239,7 +240,8 @@ def _inject(x, dx, P):
     x.b_g = x.b_g + dx[12:15]
     x.r = x.r + dx[15:18]
     x.e = x.e + float(dx[20])
-    x.g = quat_rotate(quat_from_rotvec(_tilt_basis(x.g) @ dx[18:20]), x.g)
+    if dx[18] != 0.0 or dx[19] != 0.0:  # (zero where the tilt is held)
+        x.g = _quat_matrix(_quat_step(_IDENTITY, _tilt_basis(x.g) @ dx[18:20])) @ x.g
     G = np.eye(N_ERROR)
     G[6:9, 6:9] = np.eye(3) - skew(0.5 * dx[6:9])
     x.P = G @ P @ G.T
@@ -744,13 +746,11 @@ class FusionFilter:
         return H
 
     def _last_accepted_before(self, t):
-        best = -math.inf
-        for f in self._fixes:
-            if f[0] <= t and f[3]:
-                best = f[0]
-        if best == -math.inf and self._last_accepted <= t:
-            best = self._last_accepted
-        return best
+        # The newest accepted fix at or before t: from t backwards (the fixes are in time order).
+        for k in range(bisect.bisect_right(self._fixes, t, key=lambda f: f[0]) - 1, -1, -1):
+            if self._fixes[k][3]:
+                return self._fixes[k][0]
+        return self._last_accepted if self._last_accepted <= t else -math.inf
 
     @staticmethod
     def _reading(a, b, t):

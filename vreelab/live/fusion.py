@@ -74,10 +74,20 @@ MAX_ALIGN_S = 20.0
 #: errors, and its heading error, which the rotation takes on, the heading reference cancels.
 ACCEPT_ROTATION_STD_DEG = 2.0
 ACCEPT_OFFSET_STD_S = 0.005
+#: A running filter's waiting fixes and blobs are applied together at most this often, s: one
+#: frame period of the 30 fps cameras (thesis 5.1). They reach the stage one to two frame periods
+#: after their exposure (the optical tracker waits for later frames), and each application rolls
+#: the filter back to the earliest of them and applies the IMU samples since again (a dozen at
+#: 200 Hz): once per frame period instead of once per camera frame (four cameras: 120 Hz; the
+#: filter section of evaluation/bench_fusion.py measures the saving). The output moves with the IMU
+#: at every sample; a correction shows up to one frame period later (and then in steps of the
+#: noise, CorrectionBlend).
+CORRECT_PERIOD_S = 1.0 / 30.0
 #: A fused pose is flagged ``M`` while a fix was accepted within this long: the optical tracker
 #: gives an output once the next frames of every camera have come (up to two frame periods of the
-#: 30 fps cameras after it, vreelab.optical.AsyncTracker), plus one frame: three frame periods.
-MEASURED_WITHIN_S = 3.0 / 30.0
+#: 30 fps cameras after it, vreelab.optical.AsyncTracker), plus one frame, plus CORRECT_PERIOD_S:
+#: four frame periods.
+MEASURED_WITHIN_S = 4.0 / 30.0
 #: A tracker whose marker has not been seen for this long stops sending (as the optical stream
 #: stops after its filter's max_prediction_s, 0.5 s), until a fix comes: twice the longest gap the
 #: fusion is evaluated on (1 s); an IMU-only position drifts with the square of the time, so the
@@ -114,6 +124,7 @@ class _Tracker:
         self.next_attempt = -math.inf
         self.error = None  # why the last self-alignment failed
         self.next_heading = -math.inf
+        self.next_correction = -math.inf  # a running filter's waiting fixes and blobs wait until then
         self.position_std = []  # per Pose message sent
         self.job = None  # a self-alignment running in the background
         self.coasted_out = 0  # poses not sent: the marker unseen for longer than MAX_COAST_S
@@ -124,6 +135,7 @@ class _Tracker:
         # step per output is the marker's measurement noise while tracked (NOISE_FIXES).
         self.blend = CorrectionBlend()
         self.noise = deque(maxlen=NOISE_FIXES)
+        self.step = math.inf  # the median of noise, as of the newest fixes
         self.sending = False  # whether the previous sample's pose went out
 
 
@@ -287,12 +299,17 @@ class FusionStage:
         tracker = self.trackers.get(int(sample.tracker))
         if tracker is None:
             return  # the orientation stage counts unknown trackers
-        waiting, tracker.waiting = tracker.waiting, []
-        pixels, tracker.pixels = tracker.pixels, []
         if sample.gyr is None or sample.acc is None:
             self.quaternion_only += 1  # (and its fixes: nothing to fuse them with)
+            tracker.waiting, tracker.pixels = [], []
             return
         t = float(sample.timestamp_s)
+        waiting = pixels = ()
+        if tracker.filter is None or t >= tracker.next_correction:
+            waiting, tracker.waiting = tracker.waiting, []
+            pixels, tracker.pixels = tracker.pixels, []
+            if tracker.filter is not None and (waiting or pixels):
+                tracker.next_correction = t + CORRECT_PERIOD_S
         # Where the pose would be without this sample's corrections (the newest state moved on):
         # the output keeps to it (CorrectionBlend). Only a fix or a reference corrects the state;
         # after a pause the stream restarts as it is.
@@ -305,10 +322,10 @@ class FusionStage:
             noise = float(np.sqrt(np.mean(fix[2] ** 2)))
             if math.isfinite(noise) and noise > 0:
                 tracker.noise.append(noise)
-        if tracker.filter is not None:
-            self._correct(tracker, waiting, pixels)
-        else:
+        if tracker.filter is None:
             tracker.fixes.extend(waiting)
+        elif waiting or pixels:
+            self._correct(tracker, waiting, pixels)
         newest = self.orientation.latest.get(int(sample.tracker))
         q_enu = newest[1] if newest is not None and newest[0] == sample.timestamp_s else None
         if tracker.filter is None:
@@ -336,7 +353,9 @@ class FusionStage:
             tracker.blend.reset()
             return
         tracker.sending = True
-        step = float(np.median(tracker.noise)) if tracker.noise else math.inf
+        if waiting:
+            tracker.step = float(np.median(tracker.noise)) if tracker.noise else math.inf
+        step = tracker.step
         before = None if predicted is None else predicted.position
         xyz, offset = tracker.blend.output(pose.position, before, step)
         # The offset kept is a known error of the output: added to the filter's std per axis.
