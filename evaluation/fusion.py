@@ -204,6 +204,8 @@ def main(argv=None) -> Report:
                     figures["clock_offset_error_ms"], "ms", data=data,
                     bound=Bound(high=CLOCK_OFFSET_MAX_MS,
                                 reason="the issue's goal: a clock offset within 2 ms")),
+        summary_row(EXPERIMENT, "alignment refined by the filter: clock offset error (worst tracker)",
+                    figures["refined_clock_offset_error_ms"], "ms", data=data),
         summary_row(EXPERIMENT, "alignment refined by the filter: lever arm error (worst tracker)",
                     figures["refined_lever_arm_error_mm"], "mm", data=data),
         summary_row(EXPERIMENT, "self-alignment before the filter: ENU-to-world rotation error "

@@ -67,7 +67,8 @@ class Sent:
 
 
 def feed(motion, seconds, *, alignments=None, fix_delay_s=0.06, clock_offset_s=0.0, fixes=True, bad=(),
-         quaternion_only=False, seed=2, gap=None, observations=False, fix_bias_mm=(0.0, 0.0, 0.0)):
+         quaternion_only=False, seed=2, gap=None, observations=False, fix_bias_mm=(0.0, 0.0, 0.0),
+         background=False):
     """One tracker (ID 1, left hand) through an orientation and a fusion stage: IMU samples at 100 Hz,
     the marker's noisy positions at 60 Hz delivered ``fix_delay_s`` after their capture. Samples are
     stamped ``t - clock_offset_s`` (the tracker's clock); none of the fixes is taken in ``gap`` (t0, t1).
@@ -86,7 +87,8 @@ def feed(motion, seconds, *, alignments=None, fix_delay_s=0.06, clock_offset_s=0
     z = p + quat_rotate(q, LEVER) + rng.normal(0.0, NOISE_MM, (len(tf), 3)) + np.asarray(fix_bias_mm)
     ids = {"left_hand": 1}
     orientation = OrientationStage(ids, magnetometer={1: (recording.hard_iron, recording.soft_iron)})
-    stage = FusionStage(ids, orientation, alignments=alignments, observations=observations)
+    stage = FusionStage(ids, orientation, alignments=alignments, observations=observations,
+                        background=background)
     out = Sent()
     events = [(t, 0, i) for i, t in enumerate(recording.t)]
     if fixes:
@@ -139,6 +141,33 @@ def angle_deg(q1, q2):
 @pytest.fixture(scope="module")
 def reaching_run():
     return feed(reaching, REST_S + 18.0, clock_offset_s=0.012)
+
+
+def test_a_self_alignment_in_its_own_process_finds_what_one_in_line_does(monkeypatch):
+    """Real time fits in a worker process (the window's samples, fixes, blobs and their cameras sent
+    there): the same fit as in line, where lockstep makes it."""
+    from vreelab.live import fusion as live_fusion
+
+    windows = []
+    estimate = live_fusion._estimate
+
+    def recorded(arrays, blobs=()):
+        windows.append((arrays, blobs))
+        return estimate(arrays, blobs)
+
+    monkeypatch.setattr(live_fusion, "_estimate", recorded)
+    stage, _, _, _ = feed(reaching, REST_S + 18.0, clock_offset_s=0.012, observations=True)
+    monkeypatch.undo()  # (the worker is sent the module's own function)
+    inline = stage.by_limb["left_hand"].alignment
+    assert inline is not None and len(windows[-1][1]) >= live_fusion.MIN_BLOBS
+    worker_stage = FusionStage({"left_hand": 1}, None, background=True)
+    try:
+        worker = worker_stage._pool.submit(estimate, *windows[-1]).result(timeout=300)
+    finally:
+        worker_stage.stop(None)
+    assert worker.clock_offset_s == pytest.approx(inline.clock_offset_s, abs=1e-9)
+    np.testing.assert_allclose(worker.enu_to_board, inline.enu_to_board, atol=1e-9)
+    assert abs(inline.clock_offset_s - 0.012) < 0.002
 
 
 def test_the_stage_aligns_itself_and_then_sends_at_the_imu_rate(reaching_run):

@@ -224,7 +224,7 @@ class FusionStage:
         filter adds the blob's image motion over the exposure time's jitter
         (``FusionParameters.pixel_time_std_s``: 0.2-0.5 px in the simulator at 0.2-2 m/s).
     background : bool
-        Estimate the alignments in a worker thread (real time: a fit takes a few hundred ms, which
+        Estimate the alignments in a worker process (real time: a fit takes a few hundred ms, which
         would stall the loop); False (lockstep) fits in line, so that a run is reproducible.
     """
 
@@ -259,9 +259,12 @@ class FusionStage:
         self.quaternion_only = 0  # samples without raw readings (nothing to fuse)
         self._pool = None
         if background:
-            from concurrent.futures import ThreadPoolExecutor
+            # Its own process: a fit is mostly Python (the least-squares callbacks), which in a thread
+            # would hold the interpreter's lock against the loop for most of its few hundred ms.
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
 
-            self._pool = ThreadPoolExecutor(1, thread_name_prefix="vreelab-align")
+            self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
 
     def handles(self, event) -> bool:
         return isinstance(event, ImuSample)
