@@ -170,6 +170,44 @@ def test_a_self_alignment_in_its_own_process_finds_what_one_in_line_does(monkeyp
     assert abs(inline.clock_offset_s - 0.012) < 0.002
 
 
+def test_a_dead_alignment_worker_is_said_and_the_stage_aligns_in_line(monkeypatch):
+    """The worker process dies during a fit (its future fails), then the pool refuses new jobs: the
+    failure is the tracker's state until the next attempt, which is fitted in line."""
+    import concurrent.futures
+    from concurrent.futures.process import BrokenProcessPool
+
+    class DyingPool:
+        def __init__(self, *args, **kwargs):
+            self.jobs = 0
+
+        def submit(self, *args):
+            self.jobs += 1
+            if self.jobs > 1:
+                raise BrokenProcessPool("a child process terminated abruptly")
+            future = concurrent.futures.Future()
+            future.set_exception(BrokenProcessPool("a child process terminated abruptly"))
+            return future
+
+        def shutdown(self, **kwargs):
+            pass
+
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", DyingPool)
+    errors = []
+    original = FusionStage._aligned
+
+    def aligned(self, tracker, t, result):
+        if isinstance(result, str):
+            errors.append(result)
+        original(self, tracker, t, result)
+
+    monkeypatch.setattr(FusionStage, "_aligned", aligned)
+    stage, out, _, _ = feed(reaching, REST_S + 18.0, clock_offset_s=0.012, background=True)
+    assert errors and "worker failed" in errors[0] and "BrokenProcessPool" in errors[0]
+    assert stage._pool is None  # fitted in line after the pool refused
+    assert stage.summary()["trackers"]["left_hand"]["state"] == "fusing"
+    assert len(poses(out)[0]) > 0
+
+
 def test_the_stage_aligns_itself_and_then_sends_at_the_imu_rate(reaching_run):
     stage, out, _, motion = reaching_run
     summary = stage.summary()["trackers"]["left_hand"]

@@ -404,7 +404,11 @@ class FusionStage:
             if not tracker.job.done():
                 return
             job, tracker.job = tracker.job, None
-            self._aligned(tracker, t, job.result())
+            try:
+                result = job.result()
+            except Exception as exc:  # the worker process died (killed, out of memory): said, tried again
+                result = f"the alignment's worker failed ({type(exc).__name__}: {exc})"
+            self._aligned(tracker, t, result)
             return
         if not tracker.imu or t - tracker.imu[0][0] < self.align_s or t < tracker.next_attempt:
             return
@@ -416,9 +420,12 @@ class FusionStage:
         arrays = (*(np.array([s[k] for s in imu]) for k in range(4)),
                   *(np.array([f[k] for f in fixes]) for k in range(2)))
         if self._pool is not None:
-            tracker.job = self._pool.submit(_estimate, arrays, blobs)
-        else:
-            self._aligned(tracker, t, _estimate(arrays, blobs))
+            try:
+                tracker.job = self._pool.submit(_estimate, arrays, blobs)
+                return
+            except RuntimeError:  # a broken pool (its worker died): fitted in line from now on
+                self._pool = None
+        self._aligned(tracker, t, _estimate(arrays, blobs))
 
     def _aligned(self, tracker: _Tracker, t: float, result) -> None:
         """Start the tracker's filter with a self-alignment's result (or keep its error)."""
