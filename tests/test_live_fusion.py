@@ -170,6 +170,17 @@ def test_a_self_alignment_in_its_own_process_finds_what_one_in_line_does(monkeyp
     assert abs(inline.clock_offset_s - 0.012) < 0.002
 
 
+def test_with_blobs_the_blend_steps_by_one_blobs_noise_at_the_marker():
+    """The blend's step is one blob's noise at the marker (0.2 px at about 3 m over 1360 px: about
+    0.5 mm), not the fixes' std (0.8 mm here; tens of mm for a while after a lost optical track)."""
+    stage, _, marker, _ = feed(reaching, REST_S + 12.0, observations=True, alignments=GIVEN)
+    tracker = stage.by_limb["left_hand"]
+    position = marker(np.array([REST_S + 11.0]))[0]
+    depths = [float(c.R[2] @ position + c.t[2]) for c in CAMERAS]
+    assert tracker.step == pytest.approx(PIXEL_NOISE_PX * float(np.median(depths)) / K_PX[0][0], rel=0.2)
+    assert tracker.step < 0.8 * NOISE_MM
+
+
 def test_a_dead_alignment_worker_is_said_and_the_stage_aligns_in_line(monkeypatch):
     """The worker process dies during a fit (its future fails), then the pool refuses new jobs: the
     failure is the tracker's state until the next attempt, which is fitted in line."""

@@ -97,10 +97,14 @@ MAX_COAST_S = 2.0
 #: few tenths of a degree off on the simulated climb: assumed 0.3 deg).
 SHARE_FLOOR_RAD = math.radians(0.3)
 #: The fused output never moves by more than the measurement noise off the filter's motion (the issue:
-#: a snap back without a jump larger than the noise; vreelab.fusion.blend): the noise is the median,
-#: over the marker's newest this many fixes, of each fix's std (RMS of its axes): a second of the
-#: optical stream's 60 Hz, so that the newest fixes after a gap (a restarted optical track, a few
-#: times noisier) do not set it.
+#: a snap back without a jump larger than the noise; vreelab.fusion.blend): the noise is the median
+#: over the marker's newest this many measurements. With blobs (``observations``) a measurement's is
+#: what one blob measures at the marker: its centroid's std times the marker's depth in that camera
+#: over the focal length (0.2 px at 2.5 m and 1360 px: 0.37 mm). With fixes it is each fix's std
+#: (RMS of its axes), the optical filter's covariance, which after the marker was lost for a while
+#: stays large for many fixes (a 47 mm median seen on the simulated climb, which let a 16 mm
+#: correction through at once). 60: a second of the optical stream's 60 Hz (half a second of two
+#: cameras' blobs), so that the newest measurements after a gap do not set it alone.
 NOISE_FIXES = 60
 #: The tracker's own orientation corrects the heading this often, s (its error is slow: a
 #: reference at every sample would be trusted as if its errors were independent).
@@ -321,10 +325,7 @@ class FusionStage:
         if tracker.filter is not None and tracker.sending and corrected:
             predicted = tracker.filter.pose(t + tracker.filter.clock_offset_s)
         tracker.sending = False
-        for fix in waiting:
-            noise = float(np.sqrt(np.mean(fix[2] ** 2)))
-            if math.isfinite(noise) and noise > 0:
-                tracker.noise.append(noise)
+        self._measurement_noise(tracker, waiting, pixels)
         if tracker.filter is None:
             tracker.fixes.extend(waiting)
         elif waiting or pixels:
@@ -356,8 +357,6 @@ class FusionStage:
             tracker.blend.reset()
             return
         tracker.sending = True
-        if waiting:
-            tracker.step = float(np.median(tracker.noise)) if tracker.noise else math.inf
         step = tracker.step
         before = None if predicted is None else predicted.position
         xyz, offset = tracker.blend.output(pose.position, before, step)
@@ -367,6 +366,24 @@ class FusionStage:
                            q=tuple(float(v) for v in pose.quaternion), flag=pose.flag)
         if seq is not None:
             tracker.position_std.append(std)
+
+    def _measurement_noise(self, tracker: _Tracker, fixes, pixels) -> None:
+        """Keep the newest measurements' noise (:data:`NOISE_FIXES`), mm, and its median, the blend's
+        step: with blobs, each blob's centroid std at the marker's depth in its camera (the filter's
+        marker position); with fixes, each fix's std."""
+        noises = []
+        if self.observations:
+            newest = tracker.filter.pose() if pixels and tracker.filter is not None else None
+            for _, camera, _, std_px in pixels if newest is not None else ():
+                depth = float(camera.R[2] @ newest.position + camera.t[2])
+                if depth > 0:
+                    noises.append(float(np.max(std_px)) * depth / float(camera.K[0, 0]))
+        else:
+            noises = [float(np.sqrt(np.mean(fix[2] ** 2))) for fix in fixes]
+        kept = [n for n in noises if math.isfinite(n) and n > 0]
+        if kept:
+            tracker.noise.extend(kept)
+            tracker.step = float(np.median(tracker.noise))
 
     def _shared_gravity(self, tracker: _Tracker):
         """The world's vertical as the other trackers have it, as ``(g, std)`` for
