@@ -35,9 +35,10 @@ Summary rows and their bounds:
   period (the issue's goal), beside the Vive's 1 ms;
 * fused error in 0.5 s gaps (the largest in any such gap): at most 20 mm (the issue's goal),
   beside the optical stream's coverage of those gaps and its error where it has one;
-* alignment, the clock offset (the worst tracker's self-alignment, held by the filter): at most
-  2 ms (the issue's goal; the optical positions it is fitted to are the path fitted to the marker's
-  blobs, ``vreelab.fusion.trajectory``, not the optical filter's lagging outputs);
+* alignment, the clock offset (the worst tracker's self-alignment, which its filter then refines
+  from the blobs, beside it): at most 2 ms (the issue's goal; the optical positions it is fitted to
+  are the path fitted to the marker's blobs, ``vreelab.fusion.trajectory``, not the optical
+  filter's lagging outputs);
 * alignment, the rotation: no bound here (the issue's 1 deg is met by
   ``vreelab.fusion.estimate_alignment`` on a waved recording, with reference orientations and with
   the orientation filter's, ``tests/test_fusion_alignment.py``): on the climb, the self-alignment's
